@@ -1,0 +1,611 @@
+"""Task-parameterized Gaussian mixture model (TP-GMM) with time-driven GMR.
+
+Calinon's TP-GMM (S. Calinon, "A tutorial on task-parameterized movement learning and
+retrieval", Intelligent Service Robotics, 2016). Each demonstration is a sequence of
+samples ``[t, x_1..x_D]`` in the global frame together with P task frames ``(A_j, b_j)``.
+In frame j a sample is seen as ``[t, A_j^-1 (x - b_j)]``. A K-component mixture is fitted
+jointly over the frames: component k has one prior ``pi_k`` and, per frame, a Gaussian
+``N(mu_k^(j), Sigma_k^(j))``; the likelihood of a sample for component k is
+``pi_k prod_j N(xi^(j) | mu_k^(j), Sigma_k^(j))``.
+
+Conventions follow pbdlib-matlab (``init_tensorGMM_timeBased``, ``EM_tensorGMM``,
+``GMR``), so a fit with ``init="time_bins"`` reproduces its results:
+
+* time-bin init: [min t, max t] is split into K equal bins, sample i belongs to bin k
+  when ``edge_k <= t_i < edge_{k+1}`` (the samples at max t belong to no bin); per bin the
+  prior is its share of the binned samples, the mean and the unbiased covariance of the
+  stacked frame vectors, + ``reg`` I, split into per-frame blocks;
+* EM: the M-step covariance is the weighted (biased) covariance + ``reg`` I in every
+  frame; after EM step n (1-based) the fit stops when ``n > min_iter`` and the mean
+  log-likelihood (of the parameters the step started from) rose by less than ``tol``,
+  or after ``max_iter`` steps;
+* GMR output covariances include the between-component spread term, + ``reg`` I.
+
+Unlike pbdlib-matlab, the E-step works in the log domain, so samples far from every
+component get well-defined responsibilities instead of 0/0.
+
+``reg`` is in the squared units of the data (1e-4 m^2 is a 1 cm standard deviation).
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Iterable, Sequence
+from dataclasses import dataclass
+from typing import Literal
+
+import numpy as np
+
+from .checks import as_finite_array, check_shape, check_spd
+from .gaussians import LOG_2PI, inv_small, product_from_precisions
+from .gmr import gmr
+
+InitMethod = Literal["time_bins", "kmeans"]
+ReproMethod = Literal["gmr_then_product", "product_then_gmr"]
+REPRO_METHODS: tuple[str, ...] = ("gmr_then_product", "product_then_gmr")
+
+# Frames whose A is this badly conditioned are refused as singular.
+_MAX_COND = 1e12
+# Floor for a component's total responsibility, so an empty component cannot divide by 0.
+_TINY = 1e-300
+# Relative log-weights below this are raised to it (exp(-700) ~ 1e-304, still normal).
+_LOG_FLOOR = -700.0
+
+
+@dataclass(frozen=True, eq=False)
+class Frame:
+    """One task frame: orientation/scale ``A`` (D, D) and origin ``b`` (D,), global frame.
+
+    A point ``x`` (global) is ``A^-1 (x - b)`` in this frame. ``A`` need not be a
+    rotation, but it must be invertible.
+    """
+
+    A: np.ndarray
+    b: np.ndarray
+
+    def __post_init__(self) -> None:
+        A = as_finite_array(self.A, "Frame.A", ndim=2)
+        b = as_finite_array(self.b, "Frame.b", ndim=1)
+        if A.shape[0] != A.shape[1]:
+            raise ValueError(f"Frame.A must be square (D, D), got shape {A.shape}")
+        if b.shape[0] != A.shape[0]:
+            raise ValueError(f"Frame.b must have shape ({A.shape[0]},) to match A, got {b.shape}")
+        if np.linalg.cond(A) > _MAX_COND:
+            raise ValueError(f"Frame.A is singular (condition number {np.linalg.cond(A):.3g}): {A.tolist()}")
+        A.setflags(write=False)
+        b.setflags(write=False)
+        object.__setattr__(self, "A", A)
+        object.__setattr__(self, "b", b)
+
+    @property
+    def dim(self) -> int:
+        return int(self.b.shape[0])
+
+    @classmethod
+    def translation(cls, b: Sequence[float] | np.ndarray) -> Frame:
+        """A frame with identity orientation at origin ``b``."""
+        b = np.asarray(b, dtype=float)
+        return cls(np.eye(b.shape[0]), b)
+
+    def __repr__(self) -> str:
+        return f"Frame(A={self.A.tolist()}, b={self.b.tolist()})"
+
+
+def stack_frames(frames: Sequence[Sequence[Frame]], name: str = "frames") -> tuple[np.ndarray, np.ndarray]:
+    """Stack R situations of P frames into arrays ``A`` (R, P, D, D) and ``b`` (R, P, D)."""
+    if len(frames) == 0:
+        raise ValueError(f"{name} is empty")
+    n_frames = {len(f) for f in frames}
+    if len(n_frames) != 1 or 0 in n_frames:
+        raise ValueError(f"{name}: every situation needs the same number (>= 1) of frames, got {sorted(n_frames)}")
+    for r, situation in enumerate(frames):
+        for j, fr in enumerate(situation):
+            if not isinstance(fr, Frame):
+                raise ValueError(f"{name}[{r}][{j}] must be a Frame, got {type(fr).__name__}")
+    dims = {fr.dim for situation in frames for fr in situation}
+    if len(dims) != 1:
+        raise ValueError(f"{name}: all frames must have the same dimension, got {sorted(dims)}")
+    A = np.array([[fr.A for fr in situation] for situation in frames])
+    b = np.array([[fr.b for fr in situation] for situation in frames])
+    return A, b
+
+
+def _check_frame_arrays(A: np.ndarray, b: np.ndarray, name: str) -> tuple[np.ndarray, np.ndarray]:
+    A = as_finite_array(A, f"{name} A", ndim=4)
+    b = as_finite_array(b, f"{name} b", ndim=3)
+    R, P, D, D2 = A.shape
+    if D != D2:
+        raise ValueError(f"{name} A must have shape (R, P, D, D), got {A.shape}")
+    check_shape(b, (R, P, D), f"{name} b")
+    cond = np.linalg.cond(A.reshape(-1, D, D))
+    if np.any(cond > _MAX_COND):
+        r, j = np.unravel_index(int(np.argmax(cond)), (R, P))
+        raise ValueError(f"{name}: frame {j} of situation {r} has a singular A (condition number {cond.max():.3g})")
+    return A, b
+
+
+class TPGMM:
+    """Task-parameterized GMM over ``[t, x]``, fitted by EM, reproduced by GMR.
+
+    Parameters
+    ----------
+    n_components : number of Gaussian components K (>= 1).
+    reg : diagonal regularisation added to every covariance (init, M-step, GMR), in the
+        squared units of the data.
+    min_iter : EM cannot stop on convergence before step ``min_iter + 1``.
+    max_iter : maximum number of EM steps. pbdlib-matlab's ``nbMaxSteps = 100`` stops
+        after step 99, which is this default.
+    tol : convergence threshold on the rise of the mean log-likelihood per sample.
+    init : ``"time_bins"`` (pbdlib-matlab's time-based init) or ``"kmeans"`` (k-means on
+        the stacked local vectors, seeded by ``random_state``).
+    random_state : seed for ``init="kmeans"``.
+
+    Attributes (after ``fit``)
+    --------------------------
+    priors_ : (K,)
+    means_ : (K, P, 1 + D), per component and frame, time first.
+    covariances_ : (K, P, 1 + D, 1 + D)
+    n_iter_ : EM steps taken.
+    converged_ : whether the tolerance stopped EM (rather than ``max_iter``).
+    log_likelihood_ : total log-likelihood of the training samples under the fitted
+        parameters (sum over samples, natural log).
+    n_samples_ : number of training samples.
+    """
+
+    def __init__(
+        self,
+        n_components: int,
+        reg: float = 1e-4,
+        min_iter: int = 5,
+        max_iter: int = 99,
+        tol: float = 1e-5,
+        init: InitMethod = "time_bins",
+        random_state: int | None = None,
+    ) -> None:
+        if isinstance(n_components, bool) or not isinstance(n_components, (int, np.integer)) or n_components < 1:
+            raise ValueError(f"n_components must be an integer >= 1, got {n_components!r}")
+        if not (np.isfinite(reg) and reg >= 0):
+            raise ValueError(f"reg must be a finite number >= 0, got {reg!r}")
+        if min_iter < 0 or max_iter < 1:
+            raise ValueError(f"need min_iter >= 0 and max_iter >= 1, got {min_iter}, {max_iter}")
+        if not (np.isfinite(tol) and tol >= 0):
+            raise ValueError(f"tol must be a finite number >= 0, got {tol!r}")
+        if init not in ("time_bins", "kmeans"):
+            raise ValueError(f"init must be 'time_bins' or 'kmeans', got {init!r}")
+        self.n_components = int(n_components)
+        self.reg = float(reg)
+        self.min_iter = int(min_iter)
+        self.max_iter = int(max_iter)
+        self.tol = float(tol)
+        self.init = init
+        self.random_state = random_state
+
+    def __repr__(self) -> str:
+        return (
+            f"TPGMM(n_components={self.n_components}, reg={self.reg}, min_iter={self.min_iter}, "
+            f"max_iter={self.max_iter}, tol={self.tol}, init={self.init!r}, random_state={self.random_state!r})"
+        )
+
+    # ------------------------------------------------------------------ parameters
+
+    @classmethod
+    def from_parameters(
+        cls,
+        priors: np.ndarray,
+        means: np.ndarray,
+        covariances: np.ndarray,
+        reg: float = 1e-4,
+    ) -> TPGMM:
+        """A model with the given parameters, as if fitted (for stored fits and tests).
+
+        Parameters
+        ----------
+        priors : (K,) non-negative, summing to 1.
+        means : (K, P, 1 + D)
+        covariances : (K, P, 1 + D, 1 + D) symmetric positive definite.
+        reg : regularisation added to GMR output covariances.
+        """
+        priors = as_finite_array(priors, "priors", ndim=1)
+        means = as_finite_array(means, "means", ndim=3)
+        covariances = as_finite_array(covariances, "covariances", ndim=4)
+        K, P, d = means.shape
+        check_shape(priors, (K,), "priors")
+        check_shape(covariances, (K, P, d, d), "covariances")
+        if d < 2:
+            raise ValueError(f"means must have 1 + D >= 2 columns (time first), got {d}")
+        if np.any(priors < 0) or not math.isclose(float(priors.sum()), 1.0, rel_tol=0, abs_tol=1e-8):
+            raise ValueError(f"priors must be non-negative and sum to 1, got sum {priors.sum()!r}")
+        check_spd(covariances, "covariances")
+        model = cls(K, reg=reg)
+        model._set_parameters(priors, means, covariances)
+        model.n_iter_ = 0
+        model.converged_ = True
+        model.log_likelihood_ = float("nan")
+        model.n_samples_ = 0
+        return model
+
+    def _set_parameters(self, priors: np.ndarray, means: np.ndarray, covariances: np.ndarray) -> None:
+        self.priors_ = priors
+        self.means_ = means
+        self.covariances_ = covariances
+        self._precisions = inv_small(covariances)
+
+    def _check_fitted(self) -> None:
+        if not hasattr(self, "priors_"):
+            raise ValueError("this TPGMM is not fitted yet: call fit() or build it with from_parameters()")
+
+    @property
+    def n_frames(self) -> int:
+        self._check_fitted()
+        return int(self.means_.shape[1])
+
+    @property
+    def n_dims(self) -> int:
+        """Spatial dimension D (the model dimension is 1 + D)."""
+        self._check_fitted()
+        return int(self.means_.shape[2] - 1)
+
+    def n_parameters(self) -> int:
+        """Free parameters: (K - 1) priors + K * P * (d + d (d + 1) / 2), d = 1 + D."""
+        self._check_fitted()
+        K, P, d = self.means_.shape
+        return (K - 1) + K * P * (d + d * (d + 1) // 2)
+
+    # ------------------------------------------------------------------ fitting
+
+    def fit(self, demos: Sequence[np.ndarray], frames: Sequence[Sequence[Frame]]) -> TPGMM:
+        """Fit by EM.
+
+        Parameters
+        ----------
+        demos : N arrays (T_n, 1 + D), columns ``[t, x_1..x_D]`` in the global frame;
+            lengths may differ.
+        frames : per demo, P ``Frame`` objects (constant over the demo).
+
+        Returns
+        -------
+        self
+        """
+        data = local_data(demos, frames)
+        self._fit_local(data)
+        return self
+
+    def _fit_local(self, data: np.ndarray) -> None:
+        """Fit to local data (N, P, d); see ``local_data``."""
+        n, P, d = data.shape
+        K = self.n_components
+        if n < K:
+            raise ValueError(f"{n} samples cannot fit {K} components: give more samples or fewer components")
+        # Centre each frame's data: EM is translation-equivariant, and centred data keeps
+        # the expanded quadratic forms of _Moments free of cancellation.
+        centre = data.mean(axis=0)
+        centred = data - centre
+        moments = _Moments(centred)
+        priors, means, covs = self._initial(centred, data[:, 0, 0])
+        eye = self.reg * np.eye(d)
+        prev_ll = -np.inf
+        converged = False
+        step = 0
+        for step in range(1, self.max_iter + 1):
+            resp, ll = moments.responsibilities(priors, means, covs)
+            nk, new_means, second = moments.moments(resp)
+            new_covs = second - new_means[..., :, None] * new_means[..., None, :] + eye
+            if nk.min() < 1e-12 * n:
+                # A component nobody is responsible for keeps its parameters.
+                empty = nk < 1e-12 * n
+                new_means[empty] = means[empty]
+                new_covs[empty] = covs[empty]
+            priors, means, covs = nk / n, new_means, new_covs
+            if step > self.min_iter and ll - prev_ll < self.tol:
+                converged = True
+                break
+            prev_ll = ll
+        _, ll_final = moments.responsibilities(priors, means, covs)
+        self._set_parameters(priors, means + centre, covs)
+        self.n_iter_ = step
+        self.converged_ = converged
+        self.log_likelihood_ = float(ll_final * n)
+        self.n_samples_ = n
+
+    def _initial(self, x: np.ndarray, t: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Initial priors (K,), means (K, P, d), covariances (K, P, d, d) of centred data."""
+        n, P, d = x.shape
+        K = self.n_components
+        flat = x.reshape(n, P * d)
+        if self.init == "time_bins":
+            edges = np.linspace(t.min(), t.max(), K + 1)
+            labels = np.full(n, -1)
+            for k in range(K):
+                labels[(t >= edges[k]) & (t < edges[k + 1])] = k
+            counts = np.bincount(labels[labels >= 0], minlength=K)
+            if np.any(counts < 2):
+                k = int(np.argmin(counts))
+                raise ValueError(
+                    f"time bin {k} of {K} holds {counts[k]} samples (needs >= 2): "
+                    "use fewer components or init='kmeans'"
+                )
+        else:
+            from sklearn.cluster import KMeans
+
+            km = KMeans(n_clusters=K, n_init=4, random_state=self.random_state)
+            labels = km.fit_predict(flat)
+            counts = np.bincount(labels, minlength=K)
+        priors = counts / counts.sum()
+        means = np.zeros((K, P * d))
+        covs = np.zeros((K, P, d, d))
+        big_eye = self.reg * np.eye(P * d)
+        for k in range(K):
+            members = flat[labels == k]
+            means[k] = members.mean(axis=0)
+            full = np.cov(members, rowvar=False) if len(members) > 1 else np.zeros((P * d, P * d))
+            full = np.atleast_2d(full) + big_eye
+            for j in range(P):
+                covs[k, j] = full[j * d : (j + 1) * d, j * d : (j + 1) * d]
+        if np.any(counts == 0):
+            # k-means can leave a cluster empty only on duplicated points; give it the
+            # overall spread so EM can still move it.
+            overall = np.cov(flat, rowvar=False) + big_eye if n > 1 else big_eye
+            for k in np.flatnonzero(counts == 0):
+                for j in range(P):
+                    covs[k, j] = overall[j * d : (j + 1) * d, j * d : (j + 1) * d]
+            priors = np.where(counts == 0, 1.0 / n, priors)
+            priors = priors / priors.sum()
+        return priors, means.reshape(K, P, d), covs
+
+    # ------------------------------------------------------------------ scoring
+
+    def log_likelihood(self, demos: Sequence[np.ndarray], frames: Sequence[Sequence[Frame]]) -> float:
+        """Total log-likelihood of the samples of ``demos`` seen in their ``frames``."""
+        self._check_fitted()
+        data = self._check_local(local_data(demos, frames))
+        # Centre for accuracy, moving the model with the data.
+        centre = data.mean(axis=0)
+        _, ll = _Moments(data - centre).responsibilities(self.priors_, self.means_ - centre, self.covariances_)
+        return float(ll * len(data))
+
+    def bic(self, demos: Sequence[np.ndarray], frames: Sequence[Sequence[Frame]]) -> float:
+        """Bayesian information criterion ``-2 ln L + n_params ln N``.
+
+        ``ln L`` is the total log-likelihood of all N samples (every sample of every demo
+        counts once, not once per frame); ``n_params`` counts ``(K - 1)`` priors and, per
+        component and frame, ``d`` mean entries and ``d (d + 1) / 2`` covariance entries
+        with ``d = 1 + D`` (the per-frame Gaussians are free parameters of a TP-GMM).
+        """
+        n = sum(len(np.asarray(x)) for x in demos)
+        return -2.0 * self.log_likelihood(demos, frames) + self.n_parameters() * math.log(n)
+
+    def _bic_from_fit(self) -> float:
+        return -2.0 * self.log_likelihood_ + self.n_parameters() * math.log(self.n_samples_)
+
+    def _check_local(self, data: np.ndarray) -> np.ndarray:
+        if data.shape[1:] != self.means_.shape[1:]:
+            raise ValueError(
+                f"demos give {data.shape[1]} frames of dimension {data.shape[2]}, "
+                f"the model has {self.means_.shape[1]} of dimension {self.means_.shape[2]}"
+            )
+        return data
+
+    # ------------------------------------------------------------------ reproduction
+
+    def reproduce(
+        self,
+        t: np.ndarray,
+        frames: Sequence[Frame],
+        method: ReproMethod = "gmr_then_product",
+    ) -> tuple[np.ndarray, np.ndarray]:
+        """Reproduce one trajectory for new task ``frames``.
+
+        Parameters
+        ----------
+        t : (T,) time inputs.
+        frames : P frames of the new situation.
+        method : ``"gmr_then_product"`` (GMR in each frame, mapped to global, then the
+            product over frames) or ``"product_then_gmr"`` (product of each component's
+            frame Gaussians, then GMR).
+
+        Returns
+        -------
+        mean (T, D), covariance (T, D, D) in the global frame.
+        """
+        A, b = stack_frames([frames])
+        mean, cov = self.reproduce_batch(t, A, b, method)
+        return mean[0], cov[0]
+
+    def reproduce_batch(
+        self,
+        t: np.ndarray,
+        A: np.ndarray | Sequence[Sequence[Frame]],
+        b: np.ndarray | None = None,
+        method: ReproMethod = "gmr_then_product",
+    ) -> tuple[np.ndarray, np.ndarray]:
+        """Reproduce R situations at once.
+
+        Parameters
+        ----------
+        t : (T,) time inputs.
+        A : (R, P, D, D) frame orientations, or a sequence of R sequences of P ``Frame``
+            (then ``b`` is omitted).
+        b : (R, P, D) frame origins.
+        method : see ``reproduce``.
+
+        Returns
+        -------
+        mean (R, T, D), covariance (R, T, D, D) in the global frame.
+        """
+        self._check_fitted()
+        if b is None:
+            A, b = stack_frames(A)  # type: ignore[arg-type]
+        A, b = _check_frame_arrays(np.asarray(A), np.asarray(b), "reproduction frames")
+        t = as_finite_array(t, "t", ndim=1)
+        K, P, d = self.means_.shape
+        if A.shape[1] != P or A.shape[2] != d - 1:
+            raise ValueError(
+                f"reproduction frames have P={A.shape[1]}, D={A.shape[2]}; the model has P={P}, D={d - 1}"
+            )
+        if method == "gmr_then_product":
+            return self._gmr_then_product(t, A, b)
+        if method == "product_then_gmr":
+            return self._product_then_gmr(t, A, b)
+        raise ValueError(f"method must be one of {REPRO_METHODS}, got {method!r}")
+
+    def _gmr_then_product(self, t: np.ndarray, A: np.ndarray, b: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        # GMR in each frame does not depend on the situation: do it once for all R.
+        mean_l, cov_l = gmr(
+            self.priors_, np.swapaxes(self.means_, 0, 1), np.swapaxes(self.covariances_, 0, 1), t, reg=self.reg
+        )  # (P, T, D), (P, T, D, D)
+        prec_l = inv_small(cov_l)
+        a_inv = inv_small(A)  # (R, P, D, D)
+        # In global coordinates frame j gives precision A^-T L A^-1 and information
+        # vector A^-T L (m + A^-1 b); the product sums both over the frames.
+        prec = np.einsum("rpji,ptjk,rpkl->rtil", a_inv, prec_l, a_inv, optimize=True)
+        info_l = np.einsum("ptjk,ptk->ptj", prec_l, mean_l)
+        origin = np.einsum("rpij,rpj->rpi", a_inv, b)
+        info = info_l[None] + np.einsum("ptjk,rpk->rptj", prec_l, origin, optimize=True)
+        eta = np.einsum("rpji,rptj->rti", a_inv, info, optimize=True)
+        cov = inv_small(prec)
+        mean = np.einsum("rtij,rtj->rti", cov, eta)
+        return mean, cov
+
+    def _product_then_gmr(self, t: np.ndarray, A: np.ndarray, b: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        R, P, D, _ = A.shape
+        d = D + 1
+        a_full = np.zeros((R, P, d, d))
+        a_full[..., 0, 0] = 1.0
+        a_full[..., 1:, 1:] = A
+        b_full = np.zeros((R, P, d))
+        b_full[..., 1:] = b
+        a_inv = inv_small(a_full)
+        # Component k seen from frame j of situation r: N(A mu + b, A Sigma A^T).
+        prec = np.einsum("rpji,kpjl,rplm->rkpim", a_inv, self._precisions, a_inv, optimize=True)
+        mu = np.einsum("rpij,kpj->rkpi", a_full, self.means_) + b_full[:, None]
+        mean_k, cov_k = product_from_precisions(mu, prec, axis=-3)  # (R, K, d), (R, K, d, d)
+        return gmr(self.priors_, mean_k, cov_k, t, reg=self.reg)
+
+
+class _Moments:
+    """Per-sample statistics that turn each EM half-step into one matrix product.
+
+    For stacked local vectors x (n, P d), the rows of ``z`` are the per-frame outer
+    products x x^T, x itself and 1. Then for a Gaussian per frame the log density is
+    linear in z: -0.5 x'Lx + m'Lx - 0.5 m'Lm - 0.5 log|S| - ..., and the weighted first
+    and second moments of the M-step are a weighted sum of the same rows.
+    """
+
+    def __init__(self, x: np.ndarray) -> None:
+        n, P, d = x.shape
+        self.shape = (P, d)
+        flat = x.reshape(n, P * d)
+        outer = (x[..., :, None] * x[..., None, :]).reshape(n, P * d * d)
+        self.zt = np.concatenate([outer, flat, np.ones((n, 1))], axis=1)  # (n, q + l + 1)
+        self.z = np.ascontiguousarray(self.zt.T)
+        self.q = P * d * d
+        self.l = P * d
+
+    def responsibilities(
+        self, priors: np.ndarray, means: np.ndarray, covs: np.ndarray
+    ) -> tuple[np.ndarray, float]:
+        """Responsibilities (K, n), normalised in the log domain, and the mean log-likelihood."""
+        K = means.shape[0]
+        P, d = self.shape
+        q, l = self.q, self.l
+        prec = np.linalg.inv(covs)  # (K, P, d, d)
+        _, logdet = np.linalg.slogdet(covs.reshape(K, P, d, d))
+        prec_mu = (prec @ means[..., None]).reshape(K, l)
+        coef = np.empty((K, q + l + 1))
+        np.multiply(prec.reshape(K, q), -0.5, out=coef[:, :q])
+        coef[:, q : q + l] = prec_mu
+        quad = np.einsum("ki,ki->k", prec_mu, means.reshape(K, l)) + logdet.sum(axis=1)
+        coef[:, -1] = np.log(np.maximum(priors, _TINY)) - 0.5 * (quad + P * d * LOG_2PI)
+        log_joint = coef @ self.z  # (K, n)
+        top = log_joint.max(axis=0)
+        log_joint -= top
+        # Floor at -700: exp() of -708..-745 gives subnormals, which cost ~50x more.
+        np.maximum(log_joint, _LOG_FLOOR, out=log_joint)
+        resp = np.exp(log_joint, out=log_joint)
+        total = resp.sum(axis=0)
+        resp /= total
+        n = total.shape[0]
+        return resp, float((np.log(total).sum() + top.sum()) / n)
+
+    def moments(self, resp: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Responsibility totals (K,), weighted means (K, P, d) and second moments (K, P, d, d).
+
+        ``resp`` (K, n) are the responsibilities; the column of ones in ``zt`` gives the
+        totals in the same matrix product as the moments.
+        """
+        K = resp.shape[0]
+        P, d = self.shape
+        mom = resp @ self.zt
+        nk = mom[:, -1].copy()
+        mom /= np.maximum(nk, _TINY)[:, None]
+        return nk, mom[:, self.q : self.q + self.l].reshape(K, P, d), mom[:, : self.q].reshape(K, P, d, d)
+
+
+def local_data(demos: Sequence[np.ndarray], frames: Sequence[Sequence[Frame]]) -> np.ndarray:
+    """Stack demos seen in their frames: (N, P, 1 + D), row ``[t, A_j^-1 (x - b_j)]``.
+
+    Raises ``ValueError`` naming the demo for NaN/inf, a wrong shape, an empty demo or
+    frames that do not match.
+    """
+    if isinstance(demos, np.ndarray) and demos.ndim == 2:
+        raise ValueError("demos must be a sequence of (T_n, 1 + D) arrays, got one 2-D array: wrap it in a list")
+    demos = list(demos)
+    frames = list(frames)
+    if not demos:
+        raise ValueError("demos is empty: give at least one demonstration")
+    if len(frames) != len(demos):
+        raise ValueError(f"got {len(demos)} demos but frames for {len(frames)}: give P frames per demo")
+    A, b = stack_frames(frames)
+    D = A.shape[-1]
+    blocks = []
+    for n, demo in enumerate(demos):
+        arr = as_finite_array(demo, f"demo {n}", ndim=2)
+        if arr.shape[0] == 0:
+            raise ValueError(f"demo {n} is empty")
+        if arr.shape[1] != 1 + D:
+            raise ValueError(f"demo {n} must have 1 + D = {1 + D} columns [t, x...], got shape {arr.shape}")
+        rel = arr[None, :, 1:] - b[n][:, None, :]  # (P, T, D)
+        loc = np.linalg.solve(A[n][:, None], rel[..., None])[..., 0]  # (P, T, D)
+        t = np.broadcast_to(arr[None, :, :1], (A.shape[1], arr.shape[0], 1))
+        blocks.append(np.concatenate([t, loc], axis=-1).transpose(1, 0, 2))
+    return np.concatenate(blocks, axis=0)
+
+
+def select_by_bic(
+    demos: Sequence[np.ndarray],
+    frames: Sequence[Sequence[Frame]],
+    k_range: Iterable[int],
+    **kwargs: object,
+) -> tuple[TPGMM, dict[int, float]]:
+    """Fit one TPGMM per K in ``k_range`` and return the one with the lowest BIC.
+
+    ``kwargs`` go to ``TPGMM``. BIC is counted as in ``TPGMM.bic``. A K that cannot be
+    fitted (e.g. more components than samples, or an empty time bin) is skipped and its
+    BIC reported as ``inf``; ties go to the smaller K.
+
+    Returns
+    -------
+    (best model, {K: BIC})
+    """
+    ks = sorted({int(k) for k in k_range})
+    if not ks:
+        raise ValueError("k_range is empty")
+    data = local_data(demos, frames)
+    scores: dict[int, float] = {}
+    best: TPGMM | None = None
+    best_bic = math.inf
+    errors: list[str] = []
+    for k in ks:
+        model = TPGMM(k, **kwargs)  # type: ignore[arg-type]
+        try:
+            model._fit_local(data)
+        except ValueError as exc:
+            scores[k] = math.inf
+            errors.append(f"K={k}: {exc}")
+            continue
+        scores[k] = model._bic_from_fit()
+        if scores[k] < best_bic:
+            best, best_bic = model, scores[k]
+    if best is None:
+        raise ValueError("no K in k_range could be fitted: " + "; ".join(errors))
+    return best, scores

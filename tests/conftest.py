@@ -1,0 +1,34 @@
+"""Shared test helpers: where the conformance data lives, and loading it."""
+
+from __future__ import annotations
+
+import os
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from learner.tpgmm import Frame
+
+TESTS = Path(__file__).resolve().parent
+DATA = TESTS / "data"
+# ../shared/conformance/tpgmm beside the clone (as laid out for developers and CI).
+SHARED = Path(os.environ.get("LFDLOG_SHARED", TESTS.parent.parent / "shared"))
+CONFORMANCE = SHARED / "conformance" / "tpgmm"
+
+
+def conformance_file(name: str) -> Path:
+    """The named reference file: the full shared copy if present, else the slice in tests/data."""
+    for folder in (CONFORMANCE, DATA):
+        path = folder / f"{name}.npz"
+        if path.exists():
+            return path
+    pytest.skip(f"conformance file {name}.npz not found in {CONFORMANCE} or {DATA}")
+
+
+def load_case(name: str) -> dict:
+    """A conformance case as demos (list of (T, 3) arrays), frames (lists of Frame) and the arrays."""
+    d = dict(np.load(conformance_file(name)))
+    d["demos"] = [np.column_stack([d["t"], x]) for x in d["demos_x"]]
+    d["frames"] = [[Frame(A, b) for A, b in zip(As, bs)] for As, bs in zip(d["frames_A"], d["frames_b"])]
+    return d
