@@ -67,17 +67,41 @@ def inv_small(m: np.ndarray) -> np.ndarray:
         out /= (a * e - b * c)[..., None, None]
         return out
     if d == 3:
-        out = np.empty_like(m)
-        # Cofactor C_ij; the inverse is C^T / det.
-        for i in range(3):
-            i1, i2 = (i + 1) % 3, (i + 2) % 3
-            for j in range(3):
-                j1, j2 = (j + 1) % 3, (j + 2) % 3
-                out[..., j, i] = m[..., i1, j1] * m[..., i2, j2] - m[..., i1, j2] * m[..., i2, j1]
-        det = np.einsum("...j,...j->...", m[..., 0, :], out[..., :, 0])
-        out /= det[..., None, None]
-        return out
+        cof = _cofactors3(m)
+        det = np.einsum("...j,...j->...", m[..., 0, :], cof[..., 0, :])
+        return np.swapaxes(cof, -1, -2) / det[..., None, None]
     return np.linalg.inv(m)
+
+
+# Cofactor C_ij of a 3 x 3 matrix is m[i1, j1] m[i2, j2] - m[i1, j2] m[i2, j1] with
+# i1, i2 = (i + 1) % 3, (i + 2) % 3 (the cyclic order absorbs the sign).
+_I1 = np.array([[1, 1, 1], [2, 2, 2], [0, 0, 0]])
+_I2 = np.array([[2, 2, 2], [0, 0, 0], [1, 1, 1]])
+_J1 = np.array([[1, 2, 0], [1, 2, 0], [1, 2, 0]])
+_J2 = np.array([[2, 0, 1], [2, 0, 1], [2, 0, 1]])
+
+
+def _cofactors3(m: np.ndarray) -> np.ndarray:
+    return m[..., _I1, _J1] * m[..., _I2, _J2] - m[..., _I1, _J2] * m[..., _I2, _J1]
+
+
+def inv_logdet_spd(m: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Inverse and log-determinant of a stack of symmetric positive definite matrices.
+
+    Uses the closed form for d <= 3 when the stack holds many matrices (where LAPACK's
+    per-matrix overhead dominates), ``np.linalg`` otherwise.
+    """
+    m = np.asarray(m, dtype=float)
+    d = m.shape[-1]
+    if d <= 3 and m.size // (d * d) >= 24:
+        if d == 3:
+            cof = _cofactors3(m)
+            det = np.einsum("...j,...j->...", m[..., 0, :], cof[..., 0, :])
+            return np.swapaxes(cof, -1, -2) / det[..., None, None], np.log(det)
+        inv = inv_small(m)
+        det = m[..., 0, 0] if d == 1 else m[..., 0, 0] * m[..., 1, 1] - m[..., 0, 1] * m[..., 1, 0]
+        return inv, np.log(det)
+    return np.linalg.inv(m), np.linalg.slogdet(m)[1]
 
 
 def product_from_precisions(

@@ -37,7 +37,8 @@ from typing import Literal
 import numpy as np
 
 from .checks import as_finite_array, check_shape, check_spd
-from .gaussians import LOG_2PI, inv_small, product_from_precisions
+from .em import EMResult, SufficientStats, fit_em
+from .gaussians import inv_small, product_from_precisions
 from .gmr import gmr
 
 InitMethod = Literal["time_bins", "kmeans"]
@@ -46,10 +47,6 @@ REPRO_METHODS: tuple[str, ...] = ("gmr_then_product", "product_then_gmr")
 
 # Frames whose A is this badly conditioned are refused as singular.
 _MAX_COND = 1e12
-# Floor for a component's total responsibility, so an empty component cannot divide by 0.
-_TINY = 1e-300
-# Relative log-weights below this are raised to it (exp(-700) ~ 1e-304, still normal).
-_LOG_FLOOR = -700.0
 
 
 @dataclass(frozen=True, eq=False)
@@ -272,45 +269,24 @@ class TPGMM:
 
     def _fit_local(self, data: np.ndarray) -> None:
         """Fit to local data (N, P, d); see ``local_data``."""
-        n, P, d = data.shape
-        K = self.n_components
-        if n < K:
-            raise ValueError(f"{n} samples cannot fit {K} components: give more samples or fewer components")
-        # Centre each frame's data: EM is translation-equivariant, and centred data keeps
-        # the expanded quadratic forms of _Moments free of cancellation.
-        centre = data.mean(axis=0)
-        centred = data - centre
-        moments = _Moments(centred)
-        priors, means, covs = self._initial(centred, data[:, 0, 0])
-        eye = self.reg * np.eye(d)
-        prev_ll = -np.inf
-        converged = False
-        step = 0
-        for step in range(1, self.max_iter + 1):
-            resp, ll = moments.responsibilities(priors, means, covs)
-            nk, new_means, second = moments.moments(resp)
-            new_covs = second - new_means[..., :, None] * new_means[..., None, :] + eye
-            if nk.min() < 1e-12 * n:
-                # A component nobody is responsible for keeps its parameters.
-                empty = nk < 1e-12 * n
-                new_means[empty] = means[empty]
-                new_covs[empty] = covs[empty]
-            priors, means, covs = nk / n, new_means, new_covs
-            if step > self.min_iter and ll - prev_ll < self.tol:
-                converged = True
-                break
-            prev_ll = ll
-        _, ll_final = moments.responsibilities(priors, means, covs)
-        self._set_parameters(priors, means + centre, covs)
-        self.n_iter_ = step
-        self.converged_ = converged
-        self.log_likelihood_ = float(ll_final * n)
+        centre, stats = _centred_stats(data)
+        init = self._initial(data - centre, data[:, 0, 0])
+        (result,) = fit_em(stats, [init], self.reg, self.min_iter, self.max_iter, self.tol)
+        self._set_result(result, centre, stats.n)
+
+    def _set_result(self, result: EMResult, centre: np.ndarray, n: int) -> None:
+        self._set_parameters(result.priors, result.means + centre, result.covariances)
+        self.n_iter_ = result.n_iter
+        self.converged_ = result.converged
+        self.log_likelihood_ = result.log_likelihood
         self.n_samples_ = n
 
     def _initial(self, x: np.ndarray, t: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """Initial priors (K,), means (K, P, d), covariances (K, P, d, d) of centred data."""
         n, P, d = x.shape
         K = self.n_components
+        if n < K:
+            raise ValueError(f"{n} samples cannot fit {K} components: give more samples or fewer components")
         flat = x.reshape(n, P * d)
         if self.init == "time_bins":
             edges = np.linspace(t.min(), t.max(), K + 1)
@@ -359,9 +335,9 @@ class TPGMM:
         self._check_fitted()
         data = self._check_local(local_data(demos, frames))
         # Centre for accuracy, moving the model with the data.
-        centre = data.mean(axis=0)
-        _, ll = _Moments(data - centre).responsibilities(self.priors_, self.means_ - centre, self.covariances_)
-        return float(ll * len(data))
+        centre, stats = _centred_stats(data)
+        _, ll = stats.responsibilities(self.priors_[None], (self.means_ - centre)[None], self.covariances_[None])
+        return float(ll[0] * len(data))
 
     def bic(self, demos: Sequence[np.ndarray], frames: Sequence[Sequence[Frame]]) -> float:
         """Bayesian information criterion ``-2 ln L + n_params ln N``.
@@ -482,63 +458,11 @@ class TPGMM:
         return gmr(self.priors_, mean_k, cov_k, t, reg=self.reg)
 
 
-class _Moments:
-    """Per-sample statistics that turn each EM half-step into one matrix product.
-
-    For stacked local vectors x (n, P d), the rows of ``z`` are the per-frame outer
-    products x x^T, x itself and 1. Then for a Gaussian per frame the log density is
-    linear in z: -0.5 x'Lx + m'Lx - 0.5 m'Lm - 0.5 log|S| - ..., and the weighted first
-    and second moments of the M-step are a weighted sum of the same rows.
-    """
-
-    def __init__(self, x: np.ndarray) -> None:
-        n, P, d = x.shape
-        self.shape = (P, d)
-        flat = x.reshape(n, P * d)
-        outer = (x[..., :, None] * x[..., None, :]).reshape(n, P * d * d)
-        self.zt = np.concatenate([outer, flat, np.ones((n, 1))], axis=1)  # (n, q + l + 1)
-        self.z = np.ascontiguousarray(self.zt.T)
-        self.q = P * d * d
-        self.l = P * d
-
-    def responsibilities(
-        self, priors: np.ndarray, means: np.ndarray, covs: np.ndarray
-    ) -> tuple[np.ndarray, float]:
-        """Responsibilities (K, n), normalised in the log domain, and the mean log-likelihood."""
-        K = means.shape[0]
-        P, d = self.shape
-        q, l = self.q, self.l
-        prec = np.linalg.inv(covs)  # (K, P, d, d)
-        _, logdet = np.linalg.slogdet(covs.reshape(K, P, d, d))
-        prec_mu = (prec @ means[..., None]).reshape(K, l)
-        coef = np.empty((K, q + l + 1))
-        np.multiply(prec.reshape(K, q), -0.5, out=coef[:, :q])
-        coef[:, q : q + l] = prec_mu
-        quad = np.einsum("ki,ki->k", prec_mu, means.reshape(K, l)) + logdet.sum(axis=1)
-        coef[:, -1] = np.log(np.maximum(priors, _TINY)) - 0.5 * (quad + P * d * LOG_2PI)
-        log_joint = coef @ self.z  # (K, n)
-        top = log_joint.max(axis=0)
-        log_joint -= top
-        # Floor at -700: exp() of -708..-745 gives subnormals, which cost ~50x more.
-        np.maximum(log_joint, _LOG_FLOOR, out=log_joint)
-        resp = np.exp(log_joint, out=log_joint)
-        total = resp.sum(axis=0)
-        resp /= total
-        n = total.shape[0]
-        return resp, float((np.log(total).sum() + top.sum()) / n)
-
-    def moments(self, resp: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        """Responsibility totals (K,), weighted means (K, P, d) and second moments (K, P, d, d).
-
-        ``resp`` (K, n) are the responsibilities; the column of ones in ``zt`` gives the
-        totals in the same matrix product as the moments.
-        """
-        K = resp.shape[0]
-        P, d = self.shape
-        mom = resp @ self.zt
-        nk = mom[:, -1].copy()
-        mom /= np.maximum(nk, _TINY)[:, None]
-        return nk, mom[:, self.q : self.q + self.l].reshape(K, P, d), mom[:, : self.q].reshape(K, P, d, d)
+def _centred_stats(data: np.ndarray) -> tuple[np.ndarray, SufficientStats]:
+    """Centre each frame's data (EM is translation-equivariant, and centred data keeps
+    the expanded quadratic forms of ``SufficientStats`` free of cancellation)."""
+    centre = data.mean(axis=0)
+    return centre, SufficientStats(data - centre)
 
 
 def local_data(demos: Sequence[np.ndarray], frames: Sequence[Sequence[Frame]]) -> np.ndarray:
@@ -591,21 +515,24 @@ def select_by_bic(
     if not ks:
         raise ValueError("k_range is empty")
     data = local_data(demos, frames)
+    centre, stats = _centred_stats(data)
+    models, inits, errors = [], [], []
     scores: dict[int, float] = {}
-    best: TPGMM | None = None
-    best_bic = math.inf
-    errors: list[str] = []
     for k in ks:
         model = TPGMM(k, **kwargs)  # type: ignore[arg-type]
         try:
-            model._fit_local(data)
+            inits.append(model._initial(data - centre, data[:, 0, 0]))
         except ValueError as exc:
             scores[k] = math.inf
             errors.append(f"K={k}: {exc}")
             continue
-        scores[k] = model._bic_from_fit()
-        if scores[k] < best_bic:
-            best, best_bic = model, scores[k]
-    if best is None:
+        models.append(model)
+    if not models:
         raise ValueError("no K in k_range could be fitted: " + "; ".join(errors))
-    return best, scores
+    first = models[0]
+    results = fit_em(stats, inits, first.reg, first.min_iter, first.max_iter, first.tol)
+    for model, result in zip(models, results):
+        model._set_result(result, centre, stats.n)
+        scores[model.n_components] = model._bic_from_fit()
+    best = min(models, key=lambda m: (scores[m.n_components], m.n_components))
+    return best, dict(sorted(scores.items()))

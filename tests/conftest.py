@@ -32,3 +32,14 @@ def load_case(name: str) -> dict:
     d["demos"] = [np.column_stack([d["t"], x]) for x in d["demos_x"]]
     d["frames"] = [[Frame(A, b) for A, b in zip(As, bs)] for As, bs in zip(d["frames_A"], d["frames_b"])]
     return d
+
+
+@pytest.fixture(scope="session")
+def maze_libraries(tmp_path_factory):
+    """The default maze's planner and expert demo libraries (built once per test run)."""
+    from learner.demos import DemoLibrary, LibrarySettings
+    from learner.task import maze_task
+
+    cache = tmp_path_factory.mktemp("demo-cache")
+    task = maze_task()
+    return task, cache, {s: DemoLibrary.build(task, LibrarySettings(source=s), cache_dir=cache) for s in ("planner", "expert")}

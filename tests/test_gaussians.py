@@ -72,3 +72,15 @@ def test_product_batched_equals_loop() -> None:
             mi, si = product_of_gaussians(means[i, j], covs[i, j])
             np.testing.assert_allclose(m[i, j], mi)
             np.testing.assert_allclose(s[i, j], si)
+
+
+@pytest.mark.parametrize("d", [1, 2, 3, 4])
+@pytest.mark.parametrize("count", [2, 64])
+def test_inv_logdet_spd_matches_numpy(d: int, count: int) -> None:
+    from learner.gaussians import inv_logdet_spd
+
+    rng = np.random.default_rng(d * count)
+    m = random_spd(rng, d, (count,))
+    inv, logdet = inv_logdet_spd(m)
+    np.testing.assert_allclose(inv, np.linalg.inv(m), rtol=1e-9, atol=1e-12)
+    np.testing.assert_allclose(logdet, np.linalg.slogdet(m)[1], rtol=1e-10, atol=1e-12)

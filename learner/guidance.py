@@ -1,0 +1,238 @@
+"""Guidance rules: where should the teacher give the next demonstration?
+
+Every rule looks at the same ``GuidanceState`` (the task, the current evaluation over the
+test grid, its entropy map, the grid points demonstrated so far) and returns one grid
+index. Rules never suggest a point already demonstrated while another is left. Ties are
+broken deterministically: scores are compared after rounding to 12 significant digits,
+then the lower grid index wins.
+
+* ``entropy``: the point of highest entropy (paper section III); the full map is the
+  heatmap shown to the teacher, the point the single-point display.
+* ``heuristic``: Sena et al. (2020), paper section II: (i) one demo anywhere; (ii) within
+  4 cm of the first demo until the points within 4 cm of it all succeed; (iii) within
+  4 cm of successful points, in the area with the most failed points.
+* ``random``: a uniformly random point not yet demonstrated (seeded).
+* ``corners``: the strategy users adopted after training (paper IV-D): the grid's
+  corners, farthest from the demos so far first; then the failing point farthest from
+  every demo (spreading "points along the diagonals in between").
+* ``lookahead`` (ours): for each candidate point, predict the demonstration the teacher
+  would give there with a proxy teacher (the planner), refit, re-evaluate, and pick the
+  point that yields the most successful grid points (ties: the higher entropy).
+* ``uncertainty`` (ours): the failing point whose reproduction the model itself is least
+  sure of: the largest mean trace of the GMR predictive covariance.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from .scoring import Evaluation, neighbours
+from .task import TaskSpec
+
+RULES: tuple[str, ...] = ("entropy", "heuristic", "random", "corners", "lookahead", "uncertainty")
+HEURISTIC_RADIUS = 0.04  # metres, Sena et al.
+
+# Predicts the evaluation after adding a demo at grid index i to the current demos.
+Lookahead = Callable[[int], Evaluation]
+
+
+@dataclass
+class GuidanceState:
+    """What a rule may look at.
+
+    demonstrated : grid indices of the demos so far, in the order given.
+    entropy : (G,) entropy map of the current evaluation.
+    uncertainty : (G,) mean trace of the predictive covariance per grid point, if known.
+    lookahead : predicts the evaluation after a demo at a grid index (``lookahead`` rule).
+    """
+
+    task: TaskSpec
+    evaluation: Evaluation
+    entropy: np.ndarray
+    demonstrated: Sequence[int]
+    rng: np.random.Generator = field(default_factory=lambda: np.random.default_rng(0))
+    uncertainty: np.ndarray | None = None
+    lookahead: Lookahead | None = None
+
+    def candidates(self) -> np.ndarray:
+        """Grid indices not demonstrated yet (all indices once every point has a demo)."""
+        G = self.task.n_points
+        left = np.setdiff1d(np.arange(G), np.asarray(self.demonstrated, dtype=int))
+        return left if left.size else np.arange(G)
+
+
+def _rounded(x: np.ndarray) -> np.ndarray:
+    x = np.asarray(x, dtype=float)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        scale = np.where(x != 0, 10 ** (11 - np.floor(np.log10(np.abs(np.where(x != 0, x, 1.0))))), 1.0)
+    return np.round(x * scale) / scale
+
+
+def best(candidates: np.ndarray, *keys: np.ndarray) -> int:
+    """The candidate with the largest ``keys[0]``, then ``keys[1]``..., then lowest index.
+
+    Each key is indexed by grid index (G,).
+    """
+    cand = np.asarray(candidates, dtype=int)
+    if cand.size == 0:
+        raise ValueError("no candidate grid points")
+    # np.lexsort sorts by the last key first, ascending: negate for "largest first".
+    order = np.lexsort([cand] + [-_rounded(np.asarray(k, float)[cand]) for k in reversed(keys)])
+    return int(cand[order[0]])
+
+
+def _min_distance(points: np.ndarray, to: np.ndarray) -> np.ndarray:
+    if to.size == 0:
+        return np.full(len(points), np.inf)
+    return np.min(np.linalg.norm(points[:, None, :] - to[None, :, :], axis=-1), axis=1)
+
+
+# ---------------------------------------------------------------------- rules
+
+
+def suggest_entropy(state: GuidanceState) -> int:
+    """The highest-entropy point not yet demonstrated."""
+    return best(state.candidates(), state.entropy)
+
+
+def suggest_random(state: GuidanceState) -> int:
+    """A uniformly random point not yet demonstrated."""
+    return int(state.rng.choice(state.candidates()))
+
+
+def suggest_corners(state: GuidanceState) -> int:
+    """Corners first (farthest from the demos so far), then the farthest failing point."""
+    task = state.task
+    rows, cols = task.grid_shape
+    pts = task.grid_points()
+    cand = state.candidates()
+    done = pts[np.asarray(state.demonstrated, dtype=int)] if len(state.demonstrated) else np.empty((0, task.dim))
+    corners = np.array([0, cols - 1, (rows - 1) * cols, rows * cols - 1])
+    open_corners = np.intersect1d(corners, cand)
+    far = _min_distance(pts, done)
+    if open_corners.size:
+        return best(open_corners, far)
+    failing = cand[~state.evaluation.success[cand]]
+    return best(failing if failing.size else cand, far)
+
+
+def suggest_heuristic(state: GuidanceState) -> int:
+    """Sena et al.'s three rules (see the module docstring)."""
+    task = state.task
+    success = state.evaluation.success
+    pts = task.grid_points()
+    cand = state.candidates()
+    cand_set = set(cand.tolist())
+    near = neighbours(task, HEURISTIC_RADIUS)
+    if not state.demonstrated:
+        # (i) anywhere: the middle of the grid.
+        return best(cand, -np.linalg.norm(pts - pts.mean(axis=0), axis=1))
+    first = int(state.demonstrated[0])
+    dist_first = np.linalg.norm(pts - pts[first], axis=1)
+    # (ii) within 4 cm of the first demo until everything within 4 cm of it succeeds.
+    ring = [j for j in near[first] if j in cand_set]
+    surrounded = bool(np.all(success[near[first]])) and bool(success[first])
+    if not surrounded:
+        failing_ring = [j for j in ring if not success[j]]
+        if failing_ring:
+            return best(np.array(failing_ring), -dist_first)
+    # (iii) within 4 cm of successful points, in the area with the most failed points.
+    failed = np.flatnonzero(~success)
+    if failed.size == 0:
+        return best(cand, -dist_first)
+    areas = _components(failed, near)
+    sizes = np.array([len(a) for a in areas])
+    n_failed_near = np.array([np.sum(~success[near[i]]) for i in range(len(pts))])
+    for k in np.argsort(-sizes, kind="stable"):
+        area = areas[k]
+        frontier = [i for i in area if i in cand_set and np.any(success[near[i]])]
+        if frontier:
+            return best(np.array(frontier), n_failed_near, -dist_first)
+        inside = [i for i in area if i in cand_set]
+        if inside:
+            return best(np.array(inside), n_failed_near, -dist_first)
+    return best(cand, -dist_first)
+
+
+def _components(nodes: np.ndarray, near: list[np.ndarray]) -> list[list[int]]:
+    """Connected components of ``nodes`` under the ``near`` adjacency, each sorted, in
+    order of their smallest index."""
+    todo = set(nodes.tolist())
+    out = []
+    for start in sorted(todo):
+        if start not in todo:
+            continue
+        stack, comp = [start], []
+        todo.discard(start)
+        while stack:
+            i = stack.pop()
+            comp.append(i)
+            for j in near[i]:
+                j = int(j)
+                if j in todo:
+                    todo.discard(j)
+                    stack.append(j)
+        out.append(sorted(comp))
+    return out
+
+
+def lookahead_candidates(state: GuidanceState, max_candidates: int) -> np.ndarray:
+    """Up to ``max_candidates`` failing, undemonstrated points spread over the grid:
+    greedy farthest-point sampling, seeded with the highest-entropy point."""
+    cand = state.candidates()
+    failing = cand[~state.evaluation.success[cand]]
+    pool = failing if failing.size else cand
+    if pool.size <= max_candidates:
+        return pool
+    pts = state.task.grid_points()
+    chosen = [best(pool, state.entropy)]
+    dist = np.linalg.norm(pts[pool] - pts[chosen[0]], axis=1)
+    while len(chosen) < max_candidates:
+        nxt = int(pool[np.argmax(dist)])
+        chosen.append(nxt)
+        dist = np.minimum(dist, np.linalg.norm(pts[pool] - pts[nxt], axis=1))
+    return np.array(sorted(chosen))
+
+
+def suggest_lookahead(state: GuidanceState, max_candidates: int = 12) -> int:
+    """The candidate whose predicted demo leaves the most grid points successful."""
+    if state.lookahead is None:
+        raise ValueError("the lookahead rule needs a proxy teacher (GuidanceState.lookahead)")
+    cand = lookahead_candidates(state, max_candidates)
+    gain = np.full(state.task.n_points, -1.0)
+    for i in cand:
+        gain[i] = float(np.sum(state.lookahead(int(i)).success))
+    return best(cand, gain, state.entropy)
+
+
+def suggest_uncertainty(state: GuidanceState) -> int:
+    """The failing point with the largest predictive covariance (mean trace over time)."""
+    if state.uncertainty is None:
+        raise ValueError("the uncertainty rule needs the predictive covariance (GuidanceState.uncertainty)")
+    cand = state.candidates()
+    failing = cand[~state.evaluation.success[cand]]
+    return best(failing if failing.size else cand, state.uncertainty, state.entropy)
+
+
+_RULES: dict[str, Callable[[GuidanceState], int]] = {
+    "entropy": suggest_entropy,
+    "heuristic": suggest_heuristic,
+    "random": suggest_random,
+    "corners": suggest_corners,
+    "lookahead": suggest_lookahead,
+    "uncertainty": suggest_uncertainty,
+}
+
+
+def check_rule(name: str) -> str:
+    if name not in _RULES:
+        raise ValueError(f"unknown guidance rule {name!r}: choose one of {', '.join(RULES)}")
+    return name
+
+
+def suggest(rule: str, state: GuidanceState) -> int:
+    """The next grid index under ``rule``."""
+    return _RULES[check_rule(rule)](state)

@@ -1,0 +1,144 @@
+"""One step of the teaching loop: fit the policy, score the grid, entropy, next point.
+
+``update`` is what happens after every demonstration (paper Fig. 1): fit a TP-GMM with
+K chosen by BIC, reproduce from every grid point, score, compute the entropy map, and
+ask the guidance rule for the next point. The experiment and the teaching session both
+call it, so a recorded session and a simulated trial follow the same numbers.
+"""
+
+from __future__ import annotations
+
+import time
+from collections.abc import Sequence
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from .collision import Engine, make_checker
+from .entropy import FORMULAS, EntropyWeights, Formula, entropy_map, failure_probability
+from .guidance import GuidanceState, Lookahead, check_rule, suggest
+from .scoring import Evaluation, frames_for, score_trajectories, situation_frames
+from .task import TaskSpec
+from .tpgmm import REPRO_METHODS, TPGMM, select_by_bic
+
+
+@dataclass(frozen=True)
+class LearnerSettings:
+    """TP-GMM settings of the loop.
+
+    k_range : (first, last) K tried by BIC, inclusive. BIC tends to pick the top of the
+        range once there are two or more demos, so the range is a real setting.
+    reg : covariance regularisation in m^2 (1e-6 m^2 = a 1 mm standard deviation);
+        much larger values smooth the path through the maze away.
+    """
+
+    k_range: tuple[int, int] = (1, 8)
+    reg: float = 1e-6
+    tol: float = 1e-5
+    max_iter: int = 99
+    init: str = "time_bins"
+    method: str = "gmr_then_product"
+    engine: Engine = "fast"
+
+    def __post_init__(self) -> None:
+        lo, hi = self.k_range
+        if not (1 <= lo <= hi):
+            raise ValueError(f"k_range must be (first, last) with 1 <= first <= last, got {self.k_range}")
+        if not (np.isfinite(self.reg) and self.reg > 0):
+            raise ValueError(f"reg must be a positive number of m^2, got {self.reg}")
+        if self.init not in ("time_bins", "kmeans"):
+            raise ValueError(f"init must be 'time_bins' or 'kmeans', got {self.init!r}")
+        if self.method not in REPRO_METHODS:
+            raise ValueError(f"method must be one of {REPRO_METHODS}, got {self.method!r}")
+        if self.engine not in ("fast", "fcl"):
+            raise ValueError(f"engine must be 'fast' or 'fcl', got {self.engine!r}")
+
+
+@dataclass(frozen=True)
+class GuidanceSettings:
+    """Entropy and guidance settings: weights and formula of eq. 1-2, the rule, the display."""
+
+    weights: EntropyWeights = EntropyWeights()
+    formula: Formula = "paper"
+    rule: str = "entropy"
+    display: str = "heatmap"  # what the headset shows: "heatmap", "single" point, or "none"
+
+    def __post_init__(self) -> None:
+        if self.formula not in FORMULAS:
+            raise ValueError(f"entropy formula must be one of {FORMULAS}, got {self.formula!r}")
+        check_rule(self.rule)
+        if self.display not in ("heatmap", "single", "none"):
+            raise ValueError(f"display must be 'heatmap', 'single' or 'none', got {self.display!r}")
+
+
+@dataclass
+class Update:
+    """Everything one loop step computed."""
+
+    model: TPGMM
+    bic: dict[int, float]
+    evaluation: Evaluation
+    failure: np.ndarray  # (G,) p of eq. 2
+    entropy: np.ndarray  # (G,)
+    uncertainty: np.ndarray  # (G,) mean trace of the predictive covariance (m^2)
+    suggestion: int | None = None
+    timings: dict[str, float] = field(default_factory=dict)
+
+
+def fit_policy(
+    demos: Sequence[np.ndarray],
+    starts: np.ndarray,
+    goals: np.ndarray,
+    settings: LearnerSettings,
+) -> tuple[TPGMM, dict[int, float]]:
+    """Fit on demos already on the time base, with frames at each demo's start and goal."""
+    frames = [frames_for(s, g) for s, g in zip(starts, goals)]
+    lo, hi = settings.k_range
+    return select_by_bic(
+        demos, frames, range(lo, hi + 1), reg=settings.reg, init=settings.init, tol=settings.tol, max_iter=settings.max_iter
+    )
+
+
+def evaluate_policy(model: TPGMM, task: TaskSpec, settings: LearnerSettings) -> tuple[Evaluation, np.ndarray]:
+    """Evaluation over the grid and the mean predictive-covariance trace per point."""
+    A, b = situation_frames(task)
+    mean, cov = model.reproduce_batch(task.time_base(), A, b, method=settings.method)  # type: ignore[arg-type]
+    evaluation = score_trajectories(task, mean, make_checker(task, settings.engine))
+    uncertainty = np.trace(cov, axis1=-2, axis2=-1).mean(axis=1)
+    return evaluation, uncertainty
+
+
+def update(
+    task: TaskSpec,
+    demos: Sequence[np.ndarray],
+    starts: np.ndarray,
+    goals: np.ndarray,
+    demonstrated: Sequence[int],
+    learner: LearnerSettings = LearnerSettings(),
+    guidance: GuidanceSettings | None = GuidanceSettings(),
+    rng: np.random.Generator | None = None,
+    lookahead: Lookahead | None = None,
+) -> Update:
+    """Fit, evaluate, entropy and (if ``guidance`` is given) the next suggested grid index.
+
+    demos : demos on the task's time base (n_samples, 1 + D), one per demonstration.
+    starts, goals : (N, D) start and goal of each demo's situation (its frames).
+    demonstrated : grid index of each demo (for the guidance rule).
+    """
+    t0 = time.perf_counter()
+    model, bic = fit_policy(demos, np.asarray(starts), np.asarray(goals), learner)
+    t1 = time.perf_counter()
+    evaluation, uncertainty = evaluate_policy(model, task, learner)
+    t2 = time.perf_counter()
+    g = guidance or GuidanceSettings()
+    failure = failure_probability(evaluation, g.weights)
+    ent = entropy_map(evaluation, g.weights, g.formula, task.grid_shape)
+    out = Update(model, bic, evaluation, failure, ent, uncertainty)
+    if guidance is not None:
+        state = GuidanceState(
+            task, evaluation, ent, list(demonstrated), rng or np.random.default_rng(0), uncertainty, lookahead
+        )
+        out.suggestion = suggest(guidance.rule, state)
+    t3 = time.perf_counter()
+    out.timings = {"fit_s": t1 - t0, "evaluate_s": t2 - t1, "guidance_s": t3 - t2}
+    return out

@@ -1,0 +1,85 @@
+"""Demo sources: OMPL planner demos and simulated expert demos, checked with python-fcl."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from learner.collision import FclChecker
+from learner.demos import DemoLibrary, LibrarySettings, expert_demo, time_path, to_time_base
+from learner.planner import PlannerSettings, plan_paths_seeded
+
+
+def path_length(xs: np.ndarray) -> float:
+    return float(np.sum(np.linalg.norm(np.diff(xs, axis=0), axis=1)))
+
+
+@pytest.mark.parametrize("source", ["planner", "expert"])
+def test_library_demos_are_valid(maze_libraries, source) -> None:
+    task, _, libs = maze_libraries
+    lib = libs[source]
+    fcl = FclChecker(task)
+    starts, goals = task.situations()
+    for i, demo in enumerate(lib.demos):
+        xs = demo[:, 1:]
+        assert np.all(np.diff(demo[:, 0]) > 0)
+        np.testing.assert_allclose(demo[1, 0] - demo[0, 0], 0.01)  # 100 Hz
+        np.testing.assert_allclose(xs[0], starts[i], atol=1e-12)
+        assert np.linalg.norm(xs[-1] - goals[i]) <= (1e-9 if source == "planner" else 0.005)
+        assert not np.any(fcl.collides(xs[::5])), f"{source} demo {i} collides"
+        assert np.all(task.workspace.contains(xs))
+
+
+def test_expert_demos_are_human_like(maze_libraries) -> None:
+    _, _, libs = maze_libraries
+    planner, expert = libs["planner"], libs["expert"]
+    ratio = [path_length(e[:, 1:]) / path_length(p[:, 1:]) for p, e in zip(planner.demos, expert.demos)]
+    # The same route (corner cutting and wobble about cancel out) ...
+    assert 0.9 < np.median(ratio) < 1.2
+
+    def roughness(d):
+        acc = np.diff(d[:, 1:], n=2, axis=0) / 0.01**2
+        return float(np.mean(np.linalg.norm(acc, axis=1)))
+
+    # ... driven less smoothly (measured: about twice the mean acceleration) ...
+    assert np.median([roughness(e) for e in expert.demos]) > 1.5 * np.median([roughness(p) for p in planner.demos])
+    durations = [e[-1, 0] for e in expert.demos]
+    assert np.std(durations) > 0.5  # ... at a speed that varies from demo to demo
+
+
+def test_library_is_seeded_and_cached(maze_libraries, tmp_path) -> None:
+    task, cache, libs = maze_libraries
+    again = DemoLibrary.build(task, LibrarySettings(source="planner"), cache_dir=cache)  # from the cache
+    assert all(np.array_equal(a, b) for a, b in zip(again.demos, libs["planner"].demos))
+    # A fresh plan with the same seed (in a new worker process) gives the same paths.
+    starts, goals = task.situations()
+    req = list(zip(starts[:3], goals[:3]))
+    a = plan_paths_seeded(task, req, seed=0, settings=PlannerSettings())
+    b = plan_paths_seeded(task, req, seed=0, settings=PlannerSettings())
+    assert all(np.array_equal(x, y) for x, y in zip(a, b))
+
+
+def test_time_base_and_timing() -> None:
+    path = np.array([[0.0, 0.0], [0.3, 0.0], [0.3, 0.4]])
+    demo = time_path(path, speed=0.1, rate=100.0)
+    assert demo[-1, 0] == pytest.approx(7.0)
+    np.testing.assert_allclose(demo[[0, -1], 1:], path[[0, -1]])
+    base = to_time_base(demo, 100)
+    assert base.shape == (100, 3) and base[0, 0] == 0.0 and base[-1, 0] == 1.0
+    np.testing.assert_allclose(base[[0, -1], 1:], path[[0, -1]])
+    for bad, msg in [(demo[:1], "N >= 2"), (demo[::-1], "increasing"), (np.where(demo == demo[3, 1], np.nan, demo), "NaN")]:
+        with pytest.raises(ValueError, match=msg):
+            to_time_base(bad, 100)
+
+
+def test_expert_gives_up_on_an_impossible_route(maze_libraries) -> None:
+    task, _, _ = maze_libraries
+    route = np.array([[0.05, 0.05], [0.05, 0.40], [0.30, 0.64]])  # straight through wall A
+    with pytest.raises(RuntimeError, match="no collision-free expert demo"):
+        expert_demo(task, route, np.random.default_rng(0))
+
+
+def test_unknown_source(maze_libraries) -> None:
+    task, cache, _ = maze_libraries
+    with pytest.raises(ValueError, match="demo source"):
+        DemoLibrary.build(task, LibrarySettings(source="teleop"), cache_dir=cache)  # type: ignore[arg-type]
