@@ -23,7 +23,7 @@ from scipy import stats
 
 from .demos import DemoLibrary
 from .guidance import GuidanceState, check_rule, suggest
-from .loop import GuidanceSettings, LearnerSettings, Update, update
+from .loop import GuidanceSettings, LearnerSettings, Update, assess, disagreement
 from .task import TaskSpec
 
 PROXY = "planner"  # the lookahead rule's proxy teacher
@@ -68,21 +68,9 @@ class Evaluator:
             self.hits += 1
             return hit
         idx = np.array([i for _, i in key])
-        result = update(
-            self.task,
-            [self._demo(s, i) for s, i in key],
-            self.starts[idx],
-            self.goals[idx],
-            idx.tolist(),
-            self.learner,
-            None,
+        result = assess(
+            self.task, [self._demo(s, i) for s, i in key], self.starts[idx], self.goals[idx], self.learner, self.guidance
         )
-        # Entropy for this run's weights and formula (update() without guidance uses defaults).
-        from .entropy import entropy_map, failure_probability
-
-        result.failure = failure_probability(result.evaluation, self.guidance.weights)
-        result.entropy = entropy_map(result.evaluation, self.guidance.weights, self.guidance.formula, self.task.grid_shape)
-        result.model = None  # type: ignore[assignment]  # keep the memo small
         self.memo[key] = result
         return result
 
@@ -110,8 +98,12 @@ def run_trial(
         def lookahead(i: int, _points: Sequence[int] = tuple(points)) -> object:
             return evaluator([(source, j) for j in _points] + [(proxy_source, i)]).evaluation
 
+        def committee(_points: Sequence[int] = tuple(points), _full: Update = result) -> np.ndarray:
+            members = [evaluator([(source, j) for j in _points if j != k]).evaluation.trajectories for k in _points]
+            return disagreement(_full.evaluation.trajectories, members)
+
         state = GuidanceState(
-            evaluator.task, ev, result.entropy, list(points), rng, result.uncertainty, lookahead  # type: ignore[arg-type]
+            evaluator.task, ev, result.entropy, list(points), rng, lookahead, committee  # type: ignore[arg-type]
         )
         points.append(suggest(rule, state))
     efficacy = curve[-1]

@@ -18,8 +18,11 @@ then the lower grid index wins.
 * ``lookahead`` (ours): for each candidate point, predict the demonstration the teacher
   would give there with a proxy teacher (the planner), refit, re-evaluate, and pick the
   point that yields the most successful grid points (ties: the higher entropy).
-* ``uncertainty`` (ours): the failing point whose reproduction the model itself is least
-  sure of: the largest mean trace of the GMR predictive covariance.
+* ``disagreement`` (ours, query by committee): refit the policy leaving out one demo at a
+  time and pick the failing point where these models disagree most with the full model
+  (mean distance between their reproductions). With one demo there is no committee and
+  the rule falls back to ``entropy``. (The GMR predictive covariance is no use here: with
+  translation-only frames it is the same at every grid point.)
 """
 
 from __future__ import annotations
@@ -32,7 +35,7 @@ import numpy as np
 from .scoring import Evaluation, neighbours
 from .task import TaskSpec
 
-RULES: tuple[str, ...] = ("entropy", "heuristic", "random", "corners", "lookahead", "uncertainty")
+RULES: tuple[str, ...] = ("entropy", "heuristic", "random", "corners", "lookahead", "disagreement")
 HEURISTIC_RADIUS = 0.04  # metres, Sena et al.
 
 # Predicts the evaluation after adding a demo at grid index i to the current demos.
@@ -45,7 +48,7 @@ class GuidanceState:
 
     demonstrated : grid indices of the demos so far, in the order given.
     entropy : (G,) entropy map of the current evaluation.
-    uncertainty : (G,) mean trace of the predictive covariance per grid point, if known.
+    disagreement : gives (G,) the committee's disagreement per grid point (``disagreement`` rule).
     lookahead : predicts the evaluation after a demo at a grid index (``lookahead`` rule).
     """
 
@@ -54,8 +57,8 @@ class GuidanceState:
     entropy: np.ndarray
     demonstrated: Sequence[int]
     rng: np.random.Generator = field(default_factory=lambda: np.random.default_rng(0))
-    uncertainty: np.ndarray | None = None
     lookahead: Lookahead | None = None
+    disagreement: Callable[[], np.ndarray] | None = None
 
     def candidates(self) -> np.ndarray:
         """Grid indices not demonstrated yet (all indices once every point has a demo)."""
@@ -208,13 +211,15 @@ def suggest_lookahead(state: GuidanceState, max_candidates: int = 12) -> int:
     return best(cand, gain, state.entropy)
 
 
-def suggest_uncertainty(state: GuidanceState) -> int:
-    """The failing point with the largest predictive covariance (mean trace over time)."""
-    if state.uncertainty is None:
-        raise ValueError("the uncertainty rule needs the predictive covariance (GuidanceState.uncertainty)")
+def suggest_disagreement(state: GuidanceState) -> int:
+    """The failing point where leave-one-demo-out models disagree most with the full model."""
+    if len(state.demonstrated) < 2:
+        return suggest_entropy(state)
+    if state.disagreement is None:
+        raise ValueError("the disagreement rule needs the committee (GuidanceState.disagreement)")
     cand = state.candidates()
     failing = cand[~state.evaluation.success[cand]]
-    return best(failing if failing.size else cand, state.uncertainty, state.entropy)
+    return best(failing if failing.size else cand, state.disagreement(), state.entropy)
 
 
 _RULES: dict[str, Callable[[GuidanceState], int]] = {
@@ -223,7 +228,7 @@ _RULES: dict[str, Callable[[GuidanceState], int]] = {
     "random": suggest_random,
     "corners": suggest_corners,
     "lookahead": suggest_lookahead,
-    "uncertainty": suggest_uncertainty,
+    "disagreement": suggest_disagreement,
 }
 
 

@@ -80,7 +80,6 @@ class Update:
     evaluation: Evaluation
     failure: np.ndarray  # (G,) p of eq. 2
     entropy: np.ndarray  # (G,)
-    uncertainty: np.ndarray  # (G,) mean trace of the predictive covariance (m^2)
     suggestion: int | None = None
     timings: dict[str, float] = field(default_factory=dict)
 
@@ -99,13 +98,40 @@ def fit_policy(
     )
 
 
-def evaluate_policy(model: TPGMM, task: TaskSpec, settings: LearnerSettings) -> tuple[Evaluation, np.ndarray]:
-    """Evaluation over the grid and the mean predictive-covariance trace per point."""
+def evaluate_policy(model: TPGMM, task: TaskSpec, settings: LearnerSettings) -> Evaluation:
+    """Reproduce from every grid point and score."""
     A, b = situation_frames(task)
-    mean, cov = model.reproduce_batch(task.time_base(), A, b, method=settings.method)  # type: ignore[arg-type]
-    evaluation = score_trajectories(task, mean, make_checker(task, settings.engine))
-    uncertainty = np.trace(cov, axis1=-2, axis2=-1).mean(axis=1)
-    return evaluation, uncertainty
+    mean, _ = model.reproduce_batch(task.time_base(), A, b, method=settings.method)  # type: ignore[arg-type]
+    return score_trajectories(task, mean, make_checker(task, settings.engine))
+
+
+def disagreement(full: np.ndarray, others: Sequence[np.ndarray]) -> np.ndarray:
+    """Mean distance (m) per grid point between the full model's reproductions (G, T, D)
+    and each committee member's, averaged over time and members."""
+    return np.mean([np.linalg.norm(full - o, axis=-1).mean(axis=-1) for o in others], axis=0)
+
+
+def assess(
+    task: TaskSpec,
+    demos: Sequence[np.ndarray],
+    starts: np.ndarray,
+    goals: np.ndarray,
+    learner: LearnerSettings = LearnerSettings(),
+    guidance: GuidanceSettings = GuidanceSettings(),
+) -> Update:
+    """Fit, evaluate over the grid and compute the entropy map (no suggestion).
+
+    demos : demos on the task's time base (n_samples, 1 + D), one per demonstration.
+    starts, goals : (N, D) start and goal of each demo's situation (its frames).
+    """
+    t0 = time.perf_counter()
+    model, bic = fit_policy(demos, np.asarray(starts), np.asarray(goals), learner)
+    t1 = time.perf_counter()
+    evaluation = evaluate_policy(model, task, learner)
+    failure = failure_probability(evaluation, guidance.weights)
+    ent = entropy_map(evaluation, guidance.weights, guidance.formula, task.grid_shape)
+    t2 = time.perf_counter()
+    return Update(model, bic, evaluation, failure, ent, timings={"fit_s": t1 - t0, "evaluate_s": t2 - t1})
 
 
 def update(
@@ -115,30 +141,30 @@ def update(
     goals: np.ndarray,
     demonstrated: Sequence[int],
     learner: LearnerSettings = LearnerSettings(),
-    guidance: GuidanceSettings | None = GuidanceSettings(),
+    guidance: GuidanceSettings = GuidanceSettings(),
     rng: np.random.Generator | None = None,
     lookahead: Lookahead | None = None,
 ) -> Update:
-    """Fit, evaluate, entropy and (if ``guidance`` is given) the next suggested grid index.
+    """``assess``, then the guidance rule's next grid index (``Update.suggestion``).
 
-    demos : demos on the task's time base (n_samples, 1 + D), one per demonstration.
-    starts, goals : (N, D) start and goal of each demo's situation (its frames).
     demonstrated : grid index of each demo (for the guidance rule).
+    lookahead : the proxy teacher's prediction, for the ``lookahead`` rule.
     """
+    out = assess(task, demos, starts, goals, learner, guidance)
     t0 = time.perf_counter()
-    model, bic = fit_policy(demos, np.asarray(starts), np.asarray(goals), learner)
-    t1 = time.perf_counter()
-    evaluation, uncertainty = evaluate_policy(model, task, learner)
-    t2 = time.perf_counter()
-    g = guidance or GuidanceSettings()
-    failure = failure_probability(evaluation, g.weights)
-    ent = entropy_map(evaluation, g.weights, g.formula, task.grid_shape)
-    out = Update(model, bic, evaluation, failure, ent, uncertainty)
-    if guidance is not None:
-        state = GuidanceState(
-            task, evaluation, ent, list(demonstrated), rng or np.random.default_rng(0), uncertainty, lookahead
-        )
-        out.suggestion = suggest(guidance.rule, state)
-    t3 = time.perf_counter()
-    out.timings = {"fit_s": t1 - t0, "evaluate_s": t2 - t1, "guidance_s": t3 - t2}
+
+    def committee() -> np.ndarray:
+        # Leave one demo out at a time (the rule asks only with two or more demos).
+        members = []
+        for k in range(len(demos)):
+            keep = [j for j in range(len(demos)) if j != k]
+            m, _ = fit_policy([demos[j] for j in keep], np.asarray(starts)[keep], np.asarray(goals)[keep], learner)
+            members.append(evaluate_policy(m, task, learner).trajectories)
+        return disagreement(out.evaluation.trajectories, members)
+
+    state = GuidanceState(
+        task, out.evaluation, out.entropy, list(demonstrated), rng or np.random.default_rng(0), lookahead, committee
+    )
+    out.suggestion = suggest(guidance.rule, state)
+    out.timings["guidance_s"] = time.perf_counter() - t0
     return out

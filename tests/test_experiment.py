@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 
 from learner.experiment import initial_points, mean_ci, run_experiment, summarise
-from learner.loop import GuidanceSettings, LearnerSettings, update
+from learner.loop import GuidanceSettings, LearnerSettings, assess, update
 from learner.scoring import evaluate
 
 
@@ -33,7 +33,7 @@ def test_trials_are_consistent(small_run) -> None:
     lib = libs[t.source]
     idx = sorted(t.points)
     starts, goals = task.situations()
-    fresh = update(task, [lib.learning_data(i) for i in idx], starts[idx], goals[idx], idx, guidance=None)
+    fresh = assess(task, [lib.learning_data(i) for i in idx], starts[idx], goals[idx])
     assert fresh.evaluation.efficacy == t.efficacy
     assert evaluate(fresh.model, task).efficacy == t.efficacy
 
@@ -77,3 +77,18 @@ def test_initial_points_and_bad_settings(maze_libraries) -> None:
     with pytest.raises(ValueError, match="formula"):
         GuidanceSettings(formula="renyi")  # type: ignore[arg-type]
     assert np.isfinite(LearnerSettings().reg)
+
+
+def test_live_update_with_the_committee(maze_libraries) -> None:
+    from learner.loop import disagreement
+
+    task, _, libs = maze_libraries
+    lib = libs["expert"]
+    idx = [0, 13]
+    starts, goals = task.situations()
+    u = update(task, [lib.learning_data(i) for i in idx], starts[idx], goals[idx], idx, guidance=GuidanceSettings(rule="disagreement"))
+    assert u.suggestion not in idx and not u.evaluation.success[u.suggestion]
+    a = np.zeros((3, 5, 2))
+    b = a.copy()
+    b[1] += [0.3, 0.4]
+    np.testing.assert_allclose(disagreement(a, [b, a]), [0, 0.25, 0])

@@ -113,12 +113,16 @@ def test_lookahead_picks_the_largest_predicted_gain() -> None:
         suggest("lookahead", make_state(success))
 
 
-def test_uncertainty_rule_prefers_failing_points() -> None:
+def test_disagreement_rule_prefers_failing_points() -> None:
     success = np.zeros(G, bool)
     success[50] = True
-    unc = np.zeros(G)
-    unc[50], unc[20] = 9.0, 5.0
-    assert suggest("uncertainty", make_state(success, uncertainty=unc)) == 20
+    dis = np.zeros(G)
+    dis[50], dis[20] = 9.0, 5.0
+    state = make_state(success, demonstrated=[0, 1], disagreement=lambda: dis)
+    assert suggest("disagreement", state) == 20
+    # One demo: no committee, the entropy rule decides.
+    ent = np.linspace(0, 1, G)
+    assert suggest("disagreement", make_state(success, ent, demonstrated=[0])) == G - 1
 
 
 def test_unknown_rule() -> None:
