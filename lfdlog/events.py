@@ -1,0 +1,232 @@
+"""The session's immutable events: frozen pydantic models, past-tense names.
+
+Every event carries the envelope (``seq`` gap-free from 0, ``session_id``, ``time_ns``,
+``kind``, ``schema_version``, ``prev_hash``, ``hash``) and its kind's payload. Events are
+facts: a botched demonstration is withdrawn by a ``DemonstrationDiscarded`` event, never
+deleted. ``Event`` is the discriminated union of all kinds on ``kind``.
+
+This module knows neither files nor wires: ``lfdlog.codec`` turns events into bytes.
+"""
+
+from __future__ import annotations
+
+from typing import Annotated, Any, ClassVar, Literal, Union
+
+from pydantic import BaseModel, ConfigDict, Field
+
+GENESIS_HASH = "0" * 64
+PHASES = ("baseline", "training", "retention", "transfer")
+DEMO_SOURCES = ("human", "planner", "expert", "simulated")
+
+Vector = tuple[float, ...]
+
+
+class Envelope(BaseModel):
+    """Fields every event carries. ``hash`` is the sha256 of the event's canonical
+    encoding without ``hash`` (see ``lfdlog.codec``); ``prev_hash`` is the previous
+    event's hash (``GENESIS_HASH`` for seq 0), so the chain shows any edit or removal."""
+
+    model_config = ConfigDict(frozen=True, extra="forbid")
+
+    SCHEMA_VERSION: ClassVar[int] = 1
+
+    seq: int = Field(default=0, ge=0)
+    session_id: str = ""
+    time_ns: int = Field(default=0, ge=0)
+    schema_version: int = 1
+    prev_hash: str = GENESIS_HASH
+    hash: str = ""
+
+
+class DerivedFrom(BaseModel):
+    model_config = ConfigDict(frozen=True, extra="forbid")
+
+    file_sha256: str
+    session_id: str
+
+
+class GuidanceConfig(BaseModel):
+    """Entropy weights and formula, guidance rule and what the headset displays."""
+
+    model_config = ConfigDict(frozen=True, extra="forbid")
+
+    weights: tuple[float, float, float] = (1.0, 1.0, 1.0)
+    formula: str = "paper"
+    rule: str = "entropy"
+    display: str = "heatmap"
+
+
+class LearnerConfig(BaseModel):
+    model_config = ConfigDict(frozen=True, extra="forbid")
+
+    k_range: tuple[int, int] = (1, 8)
+    reg: float = 1e-6
+    tol: float = 1e-5
+    max_iter: int = 99
+    init: str = "time_bins"
+    method: str = "gmr_then_product"
+    engine: str = "fast"
+
+
+class SessionStarted(Envelope):
+    """The session header: everything needed to re-run the session."""
+
+    kind: Literal["SessionStarted"] = "SessionStarted"
+    tool_version: str
+    task: dict[str, Any]
+    learner: LearnerConfig = LearnerConfig()
+    guidance: GuidanceConfig = GuidanceConfig()
+    phase: str = "training"
+    participant: str = ""
+    condition: str = ""
+    seed: int = 0
+    derived_from: DerivedFrom | None = None
+    notes: str = ""
+
+
+class PhaseChanged(Envelope):
+    kind: Literal["PhaseChanged"] = "PhaseChanged"
+    phase: str
+    reason: str = ""
+
+
+class DemonstrationRecorded(Envelope):
+    """A demonstration as given: samples ``[t, x...]`` (t in s from its start, x in m)."""
+
+    kind: Literal["DemonstrationRecorded"] = "DemonstrationRecorded"
+    demo_id: int = Field(ge=0)
+    source: str
+    grid_index: int = Field(ge=0)
+    start: Vector
+    goal: Vector
+    suggested_index: int | None = None
+    samples: tuple[tuple[float, ...], ...]
+    duration_s: float = Field(ge=0.0)
+
+
+class DemonstrationDiscarded(Envelope):
+    kind: Literal["DemonstrationDiscarded"] = "DemonstrationDiscarded"
+    demo_id: int = Field(ge=0)
+    reason: str = ""
+
+
+class ModelFitted(Envelope):
+    """A TP-GMM fitted to the active demonstrations (local frames: start, goal)."""
+
+    kind: Literal["ModelFitted"] = "ModelFitted"
+    demo_ids: tuple[int, ...]
+    n_components: int
+    bic: dict[str, float]
+    priors: tuple[float, ...]
+    means: tuple[tuple[tuple[float, ...], ...], ...]  # (K, P, 1 + D)
+    covariances: tuple[tuple[tuple[tuple[float, ...], ...], ...], ...]  # (K, P, 1 + D, 1 + D)
+    n_iter: int
+    converged: bool
+    log_likelihood: float
+    reg: float
+    fit_s: float = 0.0  # wall time: volatile, not part of the determinism audit
+
+
+class PolicyEvaluated(Envelope):
+    """The fitted model reproduced from every grid point and scored."""
+
+    kind: Literal["PolicyEvaluated"] = "PolicyEvaluated"
+    model_seq: int
+    d_goal: tuple[float, ...]
+    n_collision: tuple[int, ...]
+    n_outside: tuple[int, ...]
+    success: tuple[bool, ...]
+    efficacy: float
+    efficiency: float
+    n_demos: int
+    trajectories_sha256: str  # digest of the reproduced means (G, T, D) as float64
+
+
+class EntropyMapComputed(Envelope):
+    kind: Literal["EntropyMapComputed"] = "EntropyMapComputed"
+    evaluation_seq: int
+    weights: tuple[float, float, float]
+    formula: str
+    failure: tuple[float, ...]
+    entropy: tuple[float, ...]
+
+
+class GuidanceSuggested(Envelope):
+    """The next demonstration point the guidance rule suggests (what the headset shows)."""
+
+    kind: Literal["GuidanceSuggested"] = "GuidanceSuggested"
+    entropy_seq: int
+    rule: str
+    display: str
+    suggested_index: int
+    point: Vector
+
+
+class SessionEnded(Envelope):
+    kind: Literal["SessionEnded"] = "SessionEnded"
+    reason: str
+    n_demos: int
+    efficacy: float | None = None
+    efficiency: float | None = None
+    reached: bool = False
+
+
+class JoystickSampled(Envelope):
+    """One joystick sample: axes in [-1, 1] and the buttons held."""
+
+    kind: Literal["JoystickSampled"] = "JoystickSampled"
+    axes: tuple[float, ...]
+    buttons: tuple[int, ...] = ()
+
+
+class RobotStateSampled(Envelope):
+    """One robot end-effector state sample (m, m/s)."""
+
+    kind: Literal["RobotStateSampled"] = "RobotStateSampled"
+    position: Vector
+    velocity: Vector = ()
+
+
+Event = Annotated[
+    Union[
+        SessionStarted,
+        PhaseChanged,
+        DemonstrationRecorded,
+        DemonstrationDiscarded,
+        ModelFitted,
+        PolicyEvaluated,
+        EntropyMapComputed,
+        GuidanceSuggested,
+        SessionEnded,
+        JoystickSampled,
+        RobotStateSampled,
+    ],
+    Field(discriminator="kind"),
+]
+
+EVENT_TYPES: dict[str, type[Envelope]] = {
+    cls.model_fields["kind"].default: cls  # type: ignore[misc]
+    for cls in (
+        SessionStarted,
+        PhaseChanged,
+        DemonstrationRecorded,
+        DemonstrationDiscarded,
+        ModelFitted,
+        PolicyEvaluated,
+        EntropyMapComputed,
+        GuidanceSuggested,
+        SessionEnded,
+        JoystickSampled,
+        RobotStateSampled,
+    )
+}
+DEVICE_KINDS = frozenset({"JoystickSampled", "RobotStateSampled"})
+# Kinds whose payloads follow from the demonstrations and the settings (the audit's subject).
+DERIVED_KINDS = ("ModelFitted", "PolicyEvaluated", "EntropyMapComputed", "GuidanceSuggested")
+VOLATILE_FIELDS = frozenset({"fit_s"})
+ENVELOPE_FIELDS = frozenset(Envelope.model_fields)
+
+
+def payload(event: Envelope) -> dict[str, Any]:
+    """The event's kind-specific fields (no envelope), JSON-ready."""
+    return event.model_dump(mode="json", exclude=set(ENVELOPE_FIELDS))

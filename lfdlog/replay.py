@@ -1,0 +1,144 @@
+"""Replay: the session state as a pure fold over its events.
+
+``fold(events)`` starts from the empty state and applies each event with ``apply``; both
+are pure (they return new frozen states and never touch their inputs), so
+``fold(a + b) == fold(b, start=fold(a))`` and a replayed recording gives exactly the
+state the live session had. ``fold(..., until_seq=N)`` or ``until_time_ns=T`` stops
+there: "what did the participant see before demo 3".
+"""
+
+from __future__ import annotations
+
+from collections.abc import Iterable
+from dataclasses import dataclass, field, replace
+from typing import Any
+
+from .events import (
+    DemonstrationDiscarded,
+    DemonstrationRecorded,
+    EntropyMapComputed,
+    Envelope,
+    GuidanceSuggested,
+    ModelFitted,
+    PhaseChanged,
+    PolicyEvaluated,
+    SessionEnded,
+    SessionStarted,
+)
+
+
+@dataclass(frozen=True)
+class DemoSummary:
+    demo_id: int
+    seq: int
+    source: str
+    grid_index: int
+    suggested_index: int | None
+    n_samples: int
+    duration_s: float
+    active: bool = True
+    discard_reason: str = ""
+
+
+@dataclass(frozen=True)
+class SessionState:
+    """What a session amounts to after some of its events."""
+
+    session_id: str = ""
+    header: SessionStarted | None = None
+    phase: str = ""
+    last_seq: int = -1
+    last_time_ns: int = 0
+    counts: tuple[tuple[str, int], ...] = ()
+    demos: tuple[DemoSummary, ...] = ()
+    model: ModelFitted | None = None
+    evaluation: PolicyEvaluated | None = None
+    entropy: EntropyMapComputed | None = None
+    suggestion: GuidanceSuggested | None = None
+    ended: SessionEnded | None = None
+    efficacy_curve: tuple[tuple[int, float], ...] = field(default=())  # (n_demos, efficacy) per evaluation
+
+    @property
+    def active_demos(self) -> tuple[DemoSummary, ...]:
+        return tuple(d for d in self.demos if d.active)
+
+    def count(self, kind: str) -> int:
+        return dict(self.counts).get(kind, 0)
+
+    def summary(self) -> dict[str, Any]:
+        """A JSON-ready digest (what ``lfdlog replay --json`` prints)."""
+        ev, ent, sug = self.evaluation, self.entropy, self.suggestion
+        return {
+            "session_id": self.session_id,
+            "last_seq": self.last_seq,
+            "phase": self.phase,
+            "counts": dict(self.counts),
+            "demos": [vars(d) for d in self.demos],
+            "n_active_demos": len(self.active_demos),
+            "model": None
+            if self.model is None
+            else {"seq": self.model.seq, "n_components": self.model.n_components, "demo_ids": list(self.model.demo_ids)},
+            "evaluation": None
+            if ev is None
+            else {"seq": ev.seq, "efficacy": ev.efficacy, "efficiency": ev.efficiency, "success": list(ev.success)},
+            "entropy": None if ent is None else {"seq": ent.seq, "formula": ent.formula, "weights": list(ent.weights), "entropy": list(ent.entropy)},
+            "suggestion": None
+            if sug is None
+            else {"seq": sug.seq, "rule": sug.rule, "display": sug.display, "index": sug.suggested_index, "point": list(sug.point)},
+            "ended": None if self.ended is None else {"reason": self.ended.reason, "efficacy": self.ended.efficacy, "reached": self.ended.reached},
+            "efficacy_curve": [list(x) for x in self.efficacy_curve],
+        }
+
+
+def _bump(counts: tuple[tuple[str, int], ...], kind: str) -> tuple[tuple[str, int], ...]:
+    d = dict(counts)
+    d[kind] = d.get(kind, 0) + 1
+    return tuple(sorted(d.items()))
+
+
+def apply(state: SessionState, event: Envelope) -> SessionState:
+    """The state after ``event``."""
+    kind = event.kind  # type: ignore[attr-defined]
+    s = replace(state, last_seq=event.seq, last_time_ns=event.time_ns, counts=_bump(state.counts, kind))
+    if isinstance(event, SessionStarted):
+        return replace(s, session_id=event.session_id, header=event, phase=event.phase)
+    if isinstance(event, PhaseChanged):
+        # A new phase shows no guidance from the previous one.
+        return replace(s, phase=event.phase, suggestion=None)
+    if isinstance(event, DemonstrationRecorded):
+        demo = DemoSummary(
+            event.demo_id, event.seq, event.source, event.grid_index, event.suggested_index, len(event.samples), event.duration_s
+        )
+        return replace(s, demos=s.demos + (demo,))
+    if isinstance(event, DemonstrationDiscarded):
+        demos = tuple(replace(d, active=False, discard_reason=event.reason) if d.demo_id == event.demo_id else d for d in s.demos)
+        return replace(s, demos=demos)
+    if isinstance(event, ModelFitted):
+        return replace(s, model=event)
+    if isinstance(event, PolicyEvaluated):
+        return replace(s, evaluation=event, efficacy_curve=s.efficacy_curve + ((event.n_demos, event.efficacy),))
+    if isinstance(event, EntropyMapComputed):
+        return replace(s, entropy=event)
+    if isinstance(event, GuidanceSuggested):
+        return replace(s, suggestion=event)
+    if isinstance(event, SessionEnded):
+        return replace(s, ended=event, suggestion=None)
+    return s  # device samples only count
+
+
+def fold(
+    events: Iterable[Envelope],
+    start: SessionState | None = None,
+    until_seq: int | None = None,
+    until_time_ns: int | None = None,
+) -> SessionState:
+    """Apply ``events`` in order from ``start`` (default: the empty state), stopping
+    after ``until_seq`` or before the first event later than ``until_time_ns``."""
+    state = start or SessionState()
+    for event in events:
+        if until_seq is not None and event.seq > until_seq:
+            break
+        if until_time_ns is not None and event.time_ns > until_time_ns:
+            break
+        state = apply(state, event)
+    return state

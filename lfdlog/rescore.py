@@ -1,0 +1,167 @@
+"""Re-scoring: re-run a recorded session's teacher actions under other settings.
+
+The teacher's actions (demonstrations, discards, phase changes, device samples, the
+end) are replayed in order, with their original times, through a new ``TeachingSession``
+whose header carries the new settings and names its source (``derived_from``: the source
+file's sha256 and session id). The learner's events are computed afresh. The source file
+is only read, never written.
+
+With the original settings the new derived events equal the original ones field for
+field (wall times excepted): ``audit`` checks exactly that.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+from .errors import InvalidInputError
+from .events import (
+    DERIVED_KINDS,
+    DEVICE_KINDS,
+    VOLATILE_FIELDS,
+    DemonstrationDiscarded,
+    DemonstrationRecorded,
+    DerivedFrom,
+    Envelope,
+    GuidanceConfig,
+    LearnerConfig,
+    PhaseChanged,
+    SessionEnded,
+    SessionStarted,
+    payload,
+)
+from .session import TeachingSession, new_session_id
+from .store import SessionReader, SessionWriter, file_sha256
+
+
+@dataclass
+class RescoreSummary:
+    source_session: str
+    new_session: str
+    n_demos: int
+    suggestions_before: list[int | None] = field(default_factory=list)
+    suggestions_after: list[int | None] = field(default_factory=list)
+    efficacy_before: list[float] = field(default_factory=list)
+    efficacy_after: list[float] = field(default_factory=list)
+
+    @property
+    def changed_suggestions(self) -> list[int]:
+        """Indices (0-based, per learner update) whose suggestion differs."""
+        n = max(len(self.suggestions_before), len(self.suggestions_after))
+        pad = lambda xs: xs + [None] * (n - len(xs))  # noqa: E731
+        return [i for i, (a, b) in enumerate(zip(pad(self.suggestions_before), pad(self.suggestions_after))) if a != b]
+
+    def as_dict(self) -> dict[str, Any]:
+        return {
+            "source_session": self.source_session,
+            "new_session": self.new_session,
+            "n_demos": self.n_demos,
+            "suggestions_before": self.suggestions_before,
+            "suggestions_after": self.suggestions_after,
+            "changed_suggestions": self.changed_suggestions,
+            "efficacy_before": self.efficacy_before,
+            "efficacy_after": self.efficacy_after,
+        }
+
+
+def _per_update(events: list[Envelope]) -> tuple[list[int | None], list[float]]:
+    """Suggestion (or None) and efficacy of each learner update, in order."""
+    suggestions: list[int | None] = []
+    efficacy: list[float] = []
+    for e in events:
+        if e.kind == "PolicyEvaluated":  # type: ignore[attr-defined]
+            efficacy.append(e.efficacy)  # type: ignore[attr-defined]
+            suggestions.append(None)
+        elif e.kind == "GuidanceSuggested" and suggestions:  # type: ignore[attr-defined]
+            suggestions[-1] = e.suggested_index  # type: ignore[attr-defined]
+    return suggestions, efficacy
+
+
+def rescore(
+    src: str | Path,
+    dst: str | Path,
+    weights: tuple[float, float, float] | None = None,
+    formula: str | None = None,
+    rule: str | None = None,
+    learner: dict[str, Any] | None = None,
+    session_id: str | None = None,
+) -> RescoreSummary:
+    """Write a re-scored copy of ``src`` to ``dst`` (a new file) and summarise the change."""
+    src, dst = Path(src), Path(dst)
+    if src.resolve() == dst.resolve():
+        raise InvalidInputError("rescore writes a new session: --out must differ from the source file")
+    reader = SessionReader(src)
+    events = list(reader.events())
+    if not events or not isinstance(events[0], SessionStarted):
+        raise InvalidInputError(f"{src}: does not start with a SessionStarted event")
+    header: SessionStarted = events[0]
+    g = header.guidance
+    new_guidance = GuidanceConfig(
+        weights=tuple(weights) if weights is not None else g.weights,  # type: ignore[arg-type]
+        formula=formula or g.formula,
+        rule=rule or g.rule,
+        display=g.display,
+    )
+    new_learner = LearnerConfig(**{**header.learner.model_dump(), **(learner or {})})
+    new_header = SessionStarted(
+        time_ns=header.time_ns,
+        tool_version=header.tool_version,
+        task=header.task,
+        learner=new_learner,
+        guidance=new_guidance,
+        phase=header.phase,
+        participant=header.participant,
+        condition=header.condition,
+        seed=header.seed,
+        derived_from=DerivedFrom(file_sha256=file_sha256(src), session_id=header.session_id),
+        notes=f"re-scored from {header.session_id}",
+    )
+    new_id = session_id or new_session_id()
+    out: list[Envelope] = []
+    with SessionWriter(dst, new_id) as writer:
+        session = TeachingSession(writer, new_header)
+        out.append(session.header)
+        for e in events[1:]:
+            t = e.time_ns
+            if isinstance(e, DemonstrationRecorded):
+                out += session.record_demonstration(e.samples, e.source, e.suggested_index, time_ns=t)  # type: ignore[arg-type]
+            elif isinstance(e, DemonstrationDiscarded):
+                out += session.discard(e.demo_id, e.reason, time_ns=t)
+            elif isinstance(e, PhaseChanged):
+                out.append(session.change_phase(e.phase, e.reason, time_ns=t))
+            elif isinstance(e, SessionEnded):
+                out.append(session.end(e.reason, time_ns=t))
+            elif e.kind in DEVICE_KINDS:  # type: ignore[attr-defined]
+                out.append(writer.append_sample(type(e).model_validate(payload(e)), time_ns=t))
+    before = _per_update(events)
+    after = _per_update(out)
+    n_demos = sum(isinstance(e, DemonstrationRecorded) for e in events)
+    return RescoreSummary(header.session_id, new_id, n_demos, before[0], after[0], before[1], after[1])
+
+
+def audit(original: str | Path, rescored: str | Path) -> list[str]:
+    """Differences between the derived events of two sessions (empty: identical).
+
+    Compares each derived event's payload in order, wall-time fields excepted.
+    """
+    def derived(path: str | Path) -> list[dict[str, Any]]:
+        rows = []
+        for e in SessionReader(path).events(kinds=DERIVED_KINDS):
+            p = payload(e)
+            for f in VOLATILE_FIELDS:
+                p.pop(f, None)
+            # Cross-references are seqs within each file; both files share the order.
+            rows.append(p)
+        return rows
+
+    a, b = derived(original), derived(rescored)
+    problems = []
+    if len(a) != len(b):
+        problems.append(f"{len(a)} derived events in the original, {len(b)} in the re-scored session")
+    for i, (x, y) in enumerate(zip(a, b)):
+        if x != y:
+            keys = sorted(k for k in set(x) | set(y) if x.get(k) != y.get(k))
+            problems.append(f"derived event {i} ({x.get('kind')}): fields differ: {', '.join(keys)}")
+    return problems

@@ -1,0 +1,361 @@
+"""Session files: one MCAP file per session (the only module that imports mcap).
+
+Layout: profile ``lfdlog``; one channel per event kind (topic ``/lfdlog/<Kind>``, JSON
+messages, a JSON Schema of ``type: object`` from the pydantic model, so Foxglove shows
+them); a metadata record ``lfdlog`` with the format version, the session id and the
+header event; zstd-compressed chunks. The MCAP message ``sequence`` is the event's seq.
+
+Durability: ``SessionWriter.append`` returns once the event is written to the operating
+system (its chunk is closed and the file flushed; pass ``fsync=True`` to also wait for
+the disk), so a killed process loses nothing it appended. Device samples
+(``append_sample``) are batched into chunks that are flushed at least every 100 ms.
+
+``SessionReader`` streams the records instead of using the summary, so it also reads a
+file whose writer was killed, up to its last complete record, and says where it ends.
+"""
+
+from __future__ import annotations
+
+import fcntl
+import hashlib
+import json
+import os
+import struct
+import threading
+import time
+from collections.abc import Iterable, Iterator
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+from mcap.exceptions import InvalidMagic, McapError
+from mcap.records import Channel, Footer, Message, Metadata
+from mcap.stream_reader import StreamReader
+from mcap.writer import CompressionType, Writer
+
+from . import __version__
+from .codec import check_chain, decode, encode, raw, seal
+from .errors import InvalidInputError, NewerVersionError, NotASessionError, WriterBusyError
+from .events import DEVICE_KINDS, EVENT_TYPES, GENESIS_HASH, Envelope, SessionStarted
+
+FORMAT_VERSION = 1
+PROFILE = "lfdlog"
+TOPIC_PREFIX = "/lfdlog/"
+SAMPLE_FLUSH_S = 0.1
+
+
+def file_sha256(path: str | Path) -> str:
+    h = hashlib.sha256()
+    with open(path, "rb") as fh:
+        for block in iter(lambda: fh.read(1 << 20), b""):
+            h.update(block)
+    return h.hexdigest()
+
+
+def _schema_bytes(kind: str) -> bytes:
+    schema = EVENT_TYPES[kind].model_json_schema()
+    schema["type"] = "object"
+    return json.dumps(schema, sort_keys=True).encode()
+
+
+class SessionWriter:
+    """The single writer of a session file; a context manager.
+
+    The file must not exist: sessions are never rewritten. A second writer for the same
+    file is refused. ``append`` seals the event (seq, session id, time, hash chain) and
+    returns the sealed event once it is on disk.
+    """
+
+    def __init__(self, path: str | Path, session_id: str, *, fsync: bool = False, chunk_size: int = 1 << 20) -> None:
+        self.path = Path(path)
+        self.session_id = session_id
+        self.fsync = fsync
+        try:
+            self._file = open(self.path, "xb")
+        except FileExistsError:
+            raise self._refusal() from None
+        try:
+            fcntl.flock(self._file.fileno(), fcntl.LOCK_EX | fcntl.LOCK_NB)
+        except OSError:  # pragma: no cover - just created by us
+            self._file.close()
+            raise WriterBusyError(f"{self.path}: another writer holds this session file") from None
+        self._writer = Writer(self._file, chunk_size=chunk_size, compression=CompressionType.ZSTD)
+        self._writer.start(profile=PROFILE, library=f"lfdlog {__version__}")
+        self._channels: dict[str, int] = {}
+        self._lock = threading.RLock()
+        self._seq = 0
+        self._prev = GENESIS_HASH
+        self._pending = 0
+        self._last_flush = time.monotonic()
+        self._closed = False
+        self._flusher: threading.Thread | None = None
+        self._stop = threading.Event()
+
+    def _refusal(self) -> Exception:
+        try:
+            with open(self.path, "rb") as fh:
+                fcntl.flock(fh.fileno(), fcntl.LOCK_EX | fcntl.LOCK_NB)
+        except OSError:
+            return WriterBusyError(f"{self.path}: another writer is recording this session")
+        return InvalidInputError(f"{self.path} already exists: sessions are never rewritten, choose a new file")
+
+    # ------------------------------------------------------------------ writing
+
+    @property
+    def next_seq(self) -> int:
+        return self._seq
+
+    def _channel(self, kind: str) -> int:
+        ch = self._channels.get(kind)
+        if ch is None:
+            schema = self._writer.register_schema(name=kind, encoding="jsonschema", data=_schema_bytes(kind))
+            ch = self._writer.register_channel(topic=TOPIC_PREFIX + kind, message_encoding="json", schema_id=schema)
+            self._channels[kind] = ch
+        return ch
+
+    def _write(self, event: Envelope, time_ns: int | None) -> Envelope:
+        if self._closed:
+            raise InvalidInputError(f"{self.path}: the writer is closed")
+        if self._seq == 0 and not isinstance(event, SessionStarted):
+            raise InvalidInputError("the first event of a session must be SessionStarted")
+        if self._seq > 0 and isinstance(event, SessionStarted):
+            raise InvalidInputError("a session has one SessionStarted event, at seq 0")
+        stamp = time.time_ns() if time_ns is None else int(time_ns)
+        sealed = seal(event, self._seq, self.session_id, stamp, self._prev)
+        data = encode(sealed)
+        self._writer.add_message(self._channel(event.kind), log_time=stamp, data=data, publish_time=stamp, sequence=self._seq)  # type: ignore[attr-defined]
+        if self._seq == 0:
+            self._writer.add_metadata(
+                "lfdlog",
+                {"format_version": str(FORMAT_VERSION), "session_id": self.session_id, "header": data.decode()},
+            )
+        self._seq += 1
+        self._prev = sealed.hash
+        return sealed
+
+    def append(self, event: Envelope, time_ns: int | None = None) -> Envelope:
+        """Seal and write ``event``; returns the sealed event once it is on disk."""
+        with self._lock:
+            sealed = self._write(event, time_ns)
+            self._flush_locked()
+            return sealed
+
+    def append_sample(self, event: Envelope, time_ns: int | None = None) -> Envelope:
+        """Seal and write a device sample; batched, flushed at least every 100 ms."""
+        if event.kind not in DEVICE_KINDS:  # type: ignore[attr-defined]
+            raise InvalidInputError(f"append_sample takes device samples ({sorted(DEVICE_KINDS)}), got {event.kind}")  # type: ignore[attr-defined]
+        with self._lock:
+            sealed = self._write(event, time_ns)
+            self._pending += 1
+            if time.monotonic() - self._last_flush >= SAMPLE_FLUSH_S:
+                self._flush_locked()
+            elif self._flusher is None:
+                self._flusher = threading.Thread(target=self._flush_loop, name="lfdlog-flush", daemon=True)
+                self._flusher.start()
+            return sealed
+
+    def _flush_loop(self) -> None:
+        while not self._stop.wait(SAMPLE_FLUSH_S / 2):
+            with self._lock:
+                if self._pending and time.monotonic() - self._last_flush >= SAMPLE_FLUSH_S / 2:
+                    self._flush_locked()
+
+    def _flush_locked(self) -> None:
+        self._writer.flush()
+        if self.fsync:
+            os.fsync(self._file.fileno())
+        self._pending = 0
+        self._last_flush = time.monotonic()
+
+    def flush(self) -> None:
+        with self._lock:
+            self._flush_locked()
+
+    def close(self) -> None:
+        """Write the summary and footer and release the file."""
+        with self._lock:
+            if self._closed:
+                return
+            self._stop.set()
+            self._writer.finish()
+            self._file.flush()
+            os.fsync(self._file.fileno())
+            fcntl.flock(self._file.fileno(), fcntl.LOCK_UN)
+            self._file.close()
+            self._closed = True
+        if self._flusher is not None:
+            self._flusher.join(timeout=1.0)
+
+    def __enter__(self) -> SessionWriter:
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()
+
+
+@dataclass
+class FileEnd:
+    """Where a read stopped: ``complete`` when the footer was reached."""
+
+    complete: bool
+    offset: int  # bytes of the file that were read as whole records
+    size: int
+    reason: str = ""
+
+    def describe(self) -> str:
+        if self.complete:
+            return f"complete ({self.size} bytes)"
+        return f"cut off: whole records up to byte {self.offset} of {self.size} ({self.reason})"
+
+
+@dataclass
+class StoredEvent:
+    """One message as stored: its kind, the exact bytes, and the decoded JSON dict."""
+
+    kind: str
+    data: bytes
+    stored: dict[str, Any]
+    log_time: int
+
+
+class SessionReader:
+    """Reads a session file in order, also when it was cut off.
+
+    ``events()`` yields decoded (upcast) events with optional filters; ``stored()``
+    the raw stored messages; ``end`` says where the file ended after a full pass.
+    """
+
+    def __init__(self, path: str | Path) -> None:
+        self.path = Path(path)
+        if not self.path.exists():
+            raise InvalidInputError(f"{self.path}: no such session file")
+        self.end: FileEnd | None = None
+        self.metadata: dict[str, str] = {}
+        self.profile = ""
+
+    def stored(self) -> Iterator[StoredEvent]:
+        size = self.path.stat().st_size
+        channels: dict[int, str] = {}
+        with open(self.path, "rb") as fh:
+            reader = StreamReader(fh, validate_crcs=True)
+            offset = 0
+            try:
+                for record in reader.records:
+                    if isinstance(record, Channel):
+                        if not record.topic.startswith(TOPIC_PREFIX):
+                            raise NotASessionError(f"{self.path}: channel {record.topic!r} is not an lfdlog channel")
+                        channels[record.id] = record.topic[len(TOPIC_PREFIX) :]
+                    elif isinstance(record, Metadata) and record.name == "lfdlog":
+                        self.metadata = dict(record.metadata)
+                        self._check_format()
+                    elif isinstance(record, Message):
+                        kind = channels.get(record.channel_id)
+                        if kind is None:
+                            raise NotASessionError(f"{self.path}: message on an unknown channel {record.channel_id}")
+                        yield StoredEvent(kind, bytes(record.data), raw(bytes(record.data)), record.log_time)
+                    elif isinstance(record, Footer):
+                        self.end = FileEnd(True, size, size)
+                        return
+                    offset = fh.tell()
+                self.end = FileEnd(False, size, size, "no footer: the writer did not finish")
+            except (NotASessionError, NewerVersionError):
+                raise
+            except InvalidMagic as exc:
+                raise NotASessionError(f"{self.path}: not an lfdlog session (not an MCAP file: {exc})") from None
+            except (McapError, struct.error, EOFError, ValueError) as exc:
+                self.end = FileEnd(False, offset, size, f"{type(exc).__name__} {exc}".strip())
+
+    def _check_format(self) -> None:
+        version = int(self.metadata.get("format_version", "0"))
+        if version > FORMAT_VERSION:
+            raise NewerVersionError(
+                f"{self.path}: session file format {version} is newer than this lfdlog reads ({FORMAT_VERSION}): upgrade lfdlog"
+            )
+
+    def events(
+        self,
+        kinds: Iterable[str] | None = None,
+        seq: tuple[int | None, int | None] = (None, None),
+        time_ns: tuple[int | None, int | None] = (None, None),
+    ) -> Iterator[Envelope]:
+        """Decoded events, optionally only of ``kinds``, with seq and time in the inclusive ranges."""
+        want = set(kinds) if kinds is not None else None
+        lo, hi = seq
+        tlo, thi = time_ns
+        for item in self.stored():
+            s = item.stored.get("seq", -1)
+            t = item.stored.get("time_ns", 0)
+            if want is not None and item.kind not in want:
+                continue
+            if (lo is not None and s < lo) or (tlo is not None and t < tlo):
+                continue
+            if hi is not None and s > hi:
+                break
+            if thi is not None and t > thi:
+                continue
+            yield decode(item.stored)
+
+    def header(self) -> SessionStarted:
+        for item in self.stored():
+            event = decode(item.stored)
+            if not isinstance(event, SessionStarted):
+                raise NotASessionError(f"{self.path}: the first event is {event.kind}, not SessionStarted")  # type: ignore[attr-defined]
+            return event
+        raise NotASessionError(f"{self.path}: holds no events")
+
+
+def verify(path: str | Path) -> tuple[int, str | None, FileEnd | None]:
+    """Check seq, the hash chain and every event's schema.
+
+    Returns (number of intact events, the first problem or None, where the file ended).
+    """
+    reader = SessionReader(path)
+    prev, n = GENESIS_HASH, 0
+    try:
+        for item in reader.stored():
+            problem = check_chain(item.stored, n, prev)
+            if problem is None and item.stored.get("kind") != item.kind:
+                problem = f"seq {n}: a {item.stored.get('kind')} event on the {item.kind} channel"
+            if problem is None:
+                try:
+                    decode(item.stored)
+                except ValueError as exc:
+                    problem = f"seq {n}: {exc}"
+            if problem is not None:
+                return n, problem, reader.end
+            prev = item.stored["hash"]
+            n += 1
+    except (NotASessionError, NewerVersionError):
+        raise
+    except ValueError as exc:
+        return n, f"seq {n}: unreadable ({exc})", reader.end
+    end = reader.end
+    if end is not None and not end.complete and end.offset < end.size:
+        return n, f"after seq {n - 1}: the file is damaged or cut off ({end.describe()})", end
+    return n, None, end
+
+
+def recover(src: str | Path, dst: str | Path) -> tuple[int, FileEnd | None]:
+    """Write a finalized copy of a (cut-off) session: the same events, byte for byte, up
+    to the last whole record; returns (events copied, where the source ended)."""
+    reader = SessionReader(src)
+    items = list(reader.stored())
+    if not items:
+        raise NotASessionError(f"{src}: holds no readable events to recover")
+    session_id = str(items[0].stored.get("session_id", ""))
+    with open(dst, "xb") as fh:
+        w = Writer(fh, compression=CompressionType.ZSTD)
+        w.start(profile=PROFILE, library=f"lfdlog {__version__}")
+        chans: dict[str, int] = {}
+        for i, item in enumerate(items):
+            if item.kind not in chans:
+                sid = w.register_schema(name=item.kind, encoding="jsonschema", data=_schema_bytes(item.kind))
+                chans[item.kind] = w.register_channel(topic=TOPIC_PREFIX + item.kind, message_encoding="json", schema_id=sid)
+            w.add_message(chans[item.kind], log_time=item.log_time, data=item.data, publish_time=item.log_time, sequence=int(item.stored.get("seq", i)))
+            if i == 0:
+                meta = dict(reader.metadata) or {"format_version": str(FORMAT_VERSION), "session_id": session_id, "header": item.data.decode()}
+                meta["recovered_from"] = str(src)
+                meta["recovered_end"] = reader.end.describe() if reader.end else ""
+                w.add_metadata("lfdlog", meta)
+        w.finish()
+    return len(items), reader.end
