@@ -172,19 +172,25 @@ class SessionEnded(Envelope):
 
 
 class JoystickSampled(Envelope):
-    """One joystick sample: axes in [-1, 1] and the buttons held."""
+    """A batch of joystick samples (at most 100 ms of them): per sample its time, the
+    axes in [-1, 1] and the buttons held. ``first_sample`` is the device's running
+    sample number of the first one, so gaps between batches show missed samples."""
 
     kind: Literal["JoystickSampled"] = "JoystickSampled"
-    axes: tuple[float, ...]
-    buttons: tuple[int, ...] = ()
+    t_ns: tuple[int, ...]
+    axes: tuple[tuple[float, ...], ...]
+    buttons: tuple[tuple[int, ...], ...] = ()
+    first_sample: int = 0
 
 
 class RobotStateSampled(Envelope):
-    """One robot end-effector state sample (m, m/s)."""
+    """A batch of robot end-effector states (m, m/s), at most 100 ms of them."""
 
     kind: Literal["RobotStateSampled"] = "RobotStateSampled"
-    position: Vector
-    velocity: Vector = ()
+    t_ns: tuple[int, ...]
+    position: tuple[tuple[float, ...], ...]
+    velocity: tuple[tuple[float, ...], ...] = ()
+    first_sample: int = 0
 
 
 Event = Annotated[

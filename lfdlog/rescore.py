@@ -134,7 +134,7 @@ def rescore(
             elif isinstance(e, SessionEnded):
                 out.append(session.end(e.reason, time_ns=t))
             elif e.kind in DEVICE_KINDS:  # type: ignore[attr-defined]
-                out.append(writer.append_sample(type(e).model_validate(payload(e)), time_ns=t))
+                out.append(writer.append(type(e).model_validate(payload(e)), time_ns=t))
     before = _per_update(events)
     after = _per_update(out)
     n_demos = sum(isinstance(e, DemonstrationRecorded) for e in events)

@@ -8,7 +8,8 @@ header event; zstd-compressed chunks. The MCAP message ``sequence`` is the event
 Durability: ``SessionWriter.append`` returns once the event is written to the operating
 system (its chunk is closed and the file flushed; pass ``fsync=True`` to also wait for
 the disk), so a killed process loses nothing it appended. Device samples
-(``append_sample``) are batched into chunks that are flushed at least every 100 ms.
+(``add_sample``) are gathered into one batch event per device kind and written at
+least every 100 ms.
 
 ``SessionReader`` streams the records instead of using the summary, so it also reads a
 file whose writer was killed, up to its last complete record, and says where it ends.
@@ -86,6 +87,7 @@ class SessionWriter:
         self._seq = 0
         self._prev = GENESIS_HASH
         self._pending = 0
+        self._samples: dict[str, dict[str, Any]] = {}
         self._last_flush = time.monotonic()
         self._closed = False
         self._flusher: threading.Thread | None = None
@@ -134,30 +136,53 @@ class SessionWriter:
         return sealed
 
     def append(self, event: Envelope, time_ns: int | None = None) -> Envelope:
-        """Seal and write ``event``; returns the sealed event once it is on disk."""
+        """Seal and write ``event``; returns the sealed event once it is on disk.
+
+        Device samples buffered before it are written first, so the log keeps their order.
+        """
         with self._lock:
+            if self._samples:
+                self._write_samples()
             sealed = self._write(event, time_ns)
             self._flush_locked()
             return sealed
 
-    def append_sample(self, event: Envelope, time_ns: int | None = None) -> Envelope:
-        """Seal and write a device sample; batched, flushed at least every 100 ms."""
-        if event.kind not in DEVICE_KINDS:  # type: ignore[attr-defined]
-            raise InvalidInputError(f"append_sample takes device samples ({sorted(DEVICE_KINDS)}), got {event.kind}")  # type: ignore[attr-defined]
+    def add_sample(self, kind: str, t_ns: int, sample_number: int | None = None, **values: Any) -> None:
+        """Buffer one device sample; samples are written as batch events of their kind
+        (``JoystickSampled``: ``axes``, ``buttons``; ``RobotStateSampled``: ``position``,
+        ``velocity``) and reach the disk at most 100 ms after they were added."""
+        if kind not in DEVICE_KINDS:
+            raise InvalidInputError(f"device samples are {sorted(DEVICE_KINDS)}, got {kind!r}")
         with self._lock:
-            sealed = self._write(event, time_ns)
+            buf = self._samples.setdefault(kind, {"t_ns": [], "first_sample": sample_number, **{k: [] for k in values}})
+            if set(values) | {"t_ns", "first_sample"} != set(buf):
+                raise InvalidInputError(f"{kind} samples need the same fields, got {sorted(values)}")
+            buf["t_ns"].append(int(t_ns))
+            for k, v in values.items():
+                buf[k].append(tuple(v))
             self._pending += 1
             if time.monotonic() - self._last_flush >= SAMPLE_FLUSH_S:
+                self._write_samples()
                 self._flush_locked()
+            elif buf["t_ns"][-1] - buf["t_ns"][0] >= SAMPLE_FLUSH_S * 1e9:
+                # A batch holds at most 100 ms of sample time.
+                self._write_samples([kind])
             elif self._flusher is None:
                 self._flusher = threading.Thread(target=self._flush_loop, name="lfdlog-flush", daemon=True)
                 self._flusher.start()
-            return sealed
+
+    def _write_samples(self, kinds: Iterable[str] | None = None) -> None:
+        for kind in list(self._samples if kinds is None else kinds):
+            buf = self._samples.pop(kind)
+            fields = {k: tuple(v) for k, v in buf.items() if k != "first_sample"}
+            event = EVENT_TYPES[kind](first_sample=buf["first_sample"] or 0, **fields)
+            self._write(event, buf["t_ns"][0])
 
     def _flush_loop(self) -> None:
-        while not self._stop.wait(SAMPLE_FLUSH_S / 2):
+        while not self._stop.wait(SAMPLE_FLUSH_S / 4):
             with self._lock:
-                if self._pending and time.monotonic() - self._last_flush >= SAMPLE_FLUSH_S / 2:
+                if self._pending and time.monotonic() - self._last_flush >= SAMPLE_FLUSH_S * 0.75:
+                    self._write_samples()
                     self._flush_locked()
 
     def _flush_locked(self) -> None:
@@ -169,6 +194,8 @@ class SessionWriter:
 
     def flush(self) -> None:
         with self._lock:
+            if self._samples:
+                self._write_samples()
             self._flush_locked()
 
     def close(self) -> None:
@@ -177,6 +204,8 @@ class SessionWriter:
             if self._closed:
                 return
             self._stop.set()
+            if self._samples:
+                self._write_samples()
             self._writer.finish()
             self._file.flush()
             os.fsync(self._file.fileno())
@@ -331,7 +360,7 @@ def verify(path: str | Path) -> tuple[int, str | None, FileEnd | None]:
         return n, f"seq {n}: unreadable ({exc})", reader.end
     end = reader.end
     if end is not None and not end.complete and end.offset < end.size:
-        return n, f"after seq {n - 1}: the file is damaged or cut off ({end.describe()})", end
+        return n, f"seq {n}: unreadable, the file is damaged or cut off here ({end.describe()})", end
     return n, None, end
 
 

@@ -50,3 +50,37 @@ def test_experiment_writes_json_and_plot(maze_libraries, tmp_path, capsys) -> No
 def test_bad_arguments_give_clear_errors(args, message, capsys) -> None:
     assert main(args) == 2
     assert message in capsys.readouterr().err
+
+
+def test_session_commands(tmp_path, capsys) -> None:
+    from .conftest import DATA
+
+    golden = DATA / "golden_session.mcap"
+    assert main(["info", str(golden)]) == 0
+    out = capsys.readouterr().out
+    assert "integrity: intact" in out and "DemonstrationRecorded    4" in out
+    assert main(["replay", str(golden), "--until-seq", "5", "--json"]) == 0
+    state = json.loads(capsys.readouterr().out)
+    assert state["last_seq"] == 5 and state["suggestion"]["index"] == 33
+    assert main(["verify", str(golden)]) == 0
+    blob = bytearray(golden.read_bytes())
+    blob[len(blob) // 2] ^= 0x55
+    bad = tmp_path / "bad.mcap"
+    bad.write_bytes(bytes(blob))
+    assert main(["verify", str(bad)]) == 1
+    assert "BROKEN at seq" in capsys.readouterr().out
+    cut = tmp_path / "cut.mcap"
+    cut.write_bytes(golden.read_bytes()[: len(blob) // 2])
+    assert main(["recover", str(cut), str(tmp_path / "fixed.mcap")]) == 0
+    assert "intact" in capsys.readouterr().out
+    assert main(["rescore", str(golden), "--out", str(tmp_path / "re.mcap")]) == 0
+    assert "derived events identical" in capsys.readouterr().out
+    assert main(["rescore", str(golden), "--weights", "1,0,0", "--rule", "corners", "--out", str(tmp_path / "re2.mcap")]) == 0
+    assert "suggestions that differ" in capsys.readouterr().out
+    assert main(["export", str(golden), "--out", str(tmp_path / "ev.jsonl")]) == 0
+    lines = (tmp_path / "ev.jsonl").read_text().splitlines()
+    assert [json.loads(x)["seq"] for x in lines] == list(range(len(lines)))
+    assert main(["export", str(golden), "--format", "csv", "--out", str(tmp_path / "csv"), "--kinds", "PolicyEvaluated"]) == 0
+    assert (tmp_path / "csv" / "PolicyEvaluated.csv").read_text().count("\n") == 5
+    assert main(["info", str(tmp_path / "missing.mcap")]) == 2
+    assert "no such session file" in capsys.readouterr().err

@@ -1,0 +1,90 @@
+"""Event-log speed: append throughput (events, device samples), replay of a one-hour
+session (50 demos + 360 000 device samples at 100 Hz), and re-scoring cost per demo.
+
+Run: ``.venv/bin/python benchmarks/bench_store.py [--samples 360000]``
+
+Anchors on this machine kind: the mcap package writes ~150 k small JSON messages/s and
+reads ~100 k/s. Targets: replay of the one-hour session under 5 s.
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+import numpy as np
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+
+from learner.demos import DemoLibrary, LibrarySettings  # noqa: E402
+from learner.task import maze_task  # noqa: E402
+from lfdlog.events import PhaseChanged  # noqa: E402
+from lfdlog.replay import fold  # noqa: E402
+from lfdlog.rescore import rescore  # noqa: E402
+from lfdlog.session import TeachingSession  # noqa: E402
+from lfdlog.store import SessionReader, SessionWriter  # noqa: E402
+
+
+def main() -> int:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--samples", type=int, default=360_000)
+    parser.add_argument("--demos", type=int, default=50)
+    parser.add_argument("--cache", default=None)
+    args = parser.parse_args()
+    task = maze_task()
+    lib = DemoLibrary.build(task, LibrarySettings(source="expert"), cache_dir=args.cache)
+    tmp = Path(tempfile.mkdtemp())
+
+    # Durable appends: every event flushed to the OS before append returns.
+    path = tmp / "events.mcap"
+    with SessionWriter(path, "bench-events") as w:
+        TeachingSession.start(w, task)
+        n = 2000
+        t0 = time.perf_counter()
+        for i in range(n):
+            w.append(PhaseChanged(phase="training", reason=f"r{i}"))
+        dt = time.perf_counter() - t0
+    print(f"append (durable, flushed each): {n / dt:,.0f} events/s ({dt / n * 1e6:.0f} us each)")
+
+    # One hour of teaching: device samples at 100 Hz interleaved with demos and refits.
+    path = tmp / "hour.mcap"
+    per_demo = args.samples // args.demos
+    t_samples = 0.0
+    t_demos = 0.0
+    with SessionWriter(path, "bench-hour") as w:
+        session = TeachingSession.start(w, task)
+        k = 0
+        for d in range(args.demos):
+            t0 = time.perf_counter()
+            for _ in range(per_demo // 2):
+                # 100 Hz per device: time stamps 10 ms apart (written as fast as possible).
+                t_ns = 1_000_000_000 + k * 5_000_000
+                w.add_sample("JoystickSampled", t_ns, sample_number=k // 2, axes=(0.1, -0.2), buttons=(0,))
+                w.add_sample("RobotStateSampled", t_ns, sample_number=k // 2, position=(0.2, 0.1), velocity=(0.01, 0.0))
+                k += 2
+            t_samples += time.perf_counter() - t0
+            t0 = time.perf_counter()
+            session.record_demonstration(lib.demo(d % task.n_points), source="expert")
+            t_demos += time.perf_counter() - t0
+        session.end("benchmark")
+    size = path.stat().st_size
+    print(f"append device samples (batched, flushed every 100 ms): {k / t_samples:,.0f} samples/s")
+    print(f"one-hour session: {k:,} samples + {args.demos} demos (with refits: {t_demos / args.demos * 1e3:.0f} ms per demo), {size / 1e6:.1f} MB")
+
+    t0 = time.perf_counter()
+    state = fold(SessionReader(path).events())
+    dt = time.perf_counter() - t0
+    print(f"replay (read + decode + fold, all {state.last_seq + 1:,} events): {dt:.2f} s (target < 5 s)")
+
+    t0 = time.perf_counter()
+    summary = rescore(path, tmp / "rescored.mcap", weights=(1.0, 0.5, 0.5))
+    dt = time.perf_counter() - t0
+    print(f"rescore: {dt:.1f} s for {summary.n_demos} demos, {dt / summary.n_demos * 1e3:.0f} ms per demo (samples copied)")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,177 @@
+"""Teaching sessions: replay equals the live state, bad input appends nothing, re-scoring."""
+
+from __future__ import annotations
+
+import json
+import math
+
+import numpy as np
+import pytest
+
+from learner.loop import GuidanceSettings
+from learner.task import maze_task
+from lfdlog import codec
+from lfdlog.errors import InvalidInputError, NewerVersionError, UnknownKindError
+from lfdlog.events import PhaseChanged, SessionStarted
+from lfdlog.replay import SessionState, apply, fold
+from lfdlog.rescore import audit, rescore
+from lfdlog.session import TeachingSession
+from lfdlog.simulate import simulate
+from lfdlog.store import SessionReader, SessionWriter, file_sha256, verify
+
+from .conftest import DATA
+
+
+@pytest.fixture(scope="module")
+def recorded(maze_libraries, tmp_path_factory):
+    """A simulated session, with the state the live session had after each event."""
+    _, cache, _ = maze_libraries
+    path = tmp_path_factory.mktemp("sessions") / "sim.mcap"
+    live: list[SessionState] = []
+    state = SessionState()
+
+    def on_events(events):
+        nonlocal state
+        for e in events:
+            state = apply(state, e)
+            live.append(state)
+
+    simulate(path, maze_task(), "expert", seed=0, cache_dir=cache, session_id="sim00001", on_events=on_events)
+    return path, list(SessionReader(path).events()), live
+
+
+def test_replay_equals_the_live_session(recorded) -> None:
+    path, events, live = recorded
+    assert verify(path)[1] is None
+    assert [e.seq for e in events] == list(range(len(events)))
+    for k, state in enumerate(live):
+        assert fold(events, until_seq=k) == state
+    final = fold(events)
+    assert final.ended is not None and final.ended.reached
+    assert final.evaluation.efficacy >= 0.9
+
+
+def test_fold_properties(recorded) -> None:
+    _, events, _ = recorded
+    whole = fold(events)
+    assert fold(events) == whole  # deterministic
+    for k in range(len(events) + 1):
+        assert fold(events[k:], start=fold(events[:k])) == whole
+    t = events[5].time_ns
+    assert fold(events, until_time_ns=t).last_seq == max(e.seq for e in events if e.time_ns <= t)
+
+
+def test_what_the_teacher_saw_before_each_demo(recorded) -> None:
+    _, events, _ = recorded
+    demos = [e for e in events if e.kind == "DemonstrationRecorded"]
+    for demo in demos[1:]:
+        before = fold(events, until_seq=demo.seq - 1)
+        # The simulated teacher followed the suggestion it was shown.
+        assert before.suggestion is not None and before.suggestion.suggested_index == demo.grid_index == demo.suggested_index
+
+
+def test_bad_input_appends_nothing(maze_libraries, tmp_path) -> None:
+    task, _, libs = maze_libraries
+    path = tmp_path / "s.mcap"
+    with SessionWriter(path, "bad00001") as w:
+        session = TeachingSession.start(w, task)
+        good = libs["expert"].demo(0)
+        n0 = w.next_seq
+        nan = good.copy()
+        nan[5, 1] = math.nan
+        outside = good.copy()
+        outside[:, 2] += 0.3  # starts above the start zone
+        for samples, msg in [
+            (nan, "NaN"),
+            (np.empty((0, 3)), "at least 2 samples"),
+            (good[:1], "at least 2 samples"),
+            (good[:, :2], "shape"),
+            (outside, "outside the start zone"),
+            (good[::-1], "increasing"),
+        ]:
+            with pytest.raises(InvalidInputError, match=msg):
+                session.record_demonstration(samples)
+        with pytest.raises(InvalidInputError, match="demo source"):
+            session.record_demonstration(good, source="telepathy")
+        with pytest.raises(InvalidInputError, match="no active demonstration"):
+            session.discard(7)
+        with pytest.raises(InvalidInputError, match="phase"):
+            session.change_phase("warmup")
+        assert w.next_seq == n0
+        events = session.record_demonstration(good, source="human")
+        assert [e.kind for e in events][:2] == ["DemonstrationRecorded", "ModelFitted"]
+        session.discard(0, "botched")
+        session.end("done")
+        with pytest.raises(InvalidInputError, match="ended"):
+            session.record_demonstration(good)
+    assert verify(path)[1] is None
+    state = fold(SessionReader(path).events())
+    assert [d.active for d in state.demos] == [False] and state.demos[0].discard_reason == "botched"
+
+
+def test_bad_settings_are_refused_before_the_header(tmp_path) -> None:
+    with pytest.raises(ValueError, match="non-negative"):
+        GuidanceSettings(weights=__import__("learner.entropy", fromlist=["EntropyWeights"]).EntropyWeights(-1, 1, 1))
+    path = tmp_path / "s.mcap"
+    with SessionWriter(path, "bad00002") as w:
+        header = SessionStarted(tool_version="t", task=maze_task().model_dump(mode="json"), guidance={"rule": "oracle"})
+        with pytest.raises(InvalidInputError, match="unknown guidance rule"):
+            TeachingSession(w, header)
+        assert w.next_seq == 0
+
+
+def test_rescore_keeps_the_original_and_names_it(recorded, tmp_path) -> None:
+    path, events, _ = recorded
+    before = path.read_bytes()
+    same = tmp_path / "same.mcap"
+    summary = rescore(path, same, session_id="re000001")
+    assert path.read_bytes() == before
+    assert audit(path, same) == []  # the determinism audit
+    assert summary.changed_suggestions == []
+    new = list(SessionReader(same).events())
+    assert new[0].derived_from.session_id == "sim00001" and new[0].derived_from.file_sha256 == file_sha256(path)
+    other = tmp_path / "other.mcap"
+    summary = rescore(path, other, weights=(1.0, 0.0, 0.0), formula="binary", rule="corners")
+    assert path.read_bytes() == before
+    assert verify(other)[1] is None
+    assert summary.efficacy_after == summary.efficacy_before  # same demos, same fits
+    assert summary.changed_suggestions  # corners suggests other points
+    assert audit(path, other)  # and the audit sees it
+    with pytest.raises(InvalidInputError, match="must differ"):
+        rescore(path, path)
+
+
+def test_upcasting_old_events(monkeypatch) -> None:
+    # Pretend PhaseChanged is at schema version 2, where version 1 called `reason` `why`.
+    monkeypatch.setattr(PhaseChanged, "SCHEMA_VERSION", 2)
+    monkeypatch.setitem(codec.UPCASTERS, ("PhaseChanged", 1), lambda d: {**{k: v for k, v in d.items() if k != "why"}, "reason": d["why"]})
+    old = {"kind": "PhaseChanged", "schema_version": 1, "seq": 3, "session_id": "s", "time_ns": 1, "phase": "retention", "why": "after training", "prev_hash": "0" * 64}
+    old["hash"] = codec.digest(old)
+    e = codec.decode(codec.canonical(old))
+    assert e.reason == "after training" and e.schema_version == 2
+    assert codec.check_chain(old, 3, "0" * 64) is None  # hashes are checked on the stored form
+    with pytest.raises(NewerVersionError, match="upgrade lfdlog"):
+        codec.decode({**old, "schema_version": 3})
+    with pytest.raises(UnknownKindError, match="unknown event kind"):
+        codec.decode({**old, "kind": "TeleportHappened"})
+
+
+def test_golden_session_keeps_replaying() -> None:
+    golden = DATA / "golden_session.mcap"
+    expected = json.loads((DATA / "golden_session.json").read_text())
+    assert verify(golden)[1] is None
+    assert fold(SessionReader(golden).events()).summary() == expected
+
+
+def test_simulate_appends_as_it_goes(maze_libraries, tmp_path) -> None:
+    _, cache, _ = maze_libraries
+    path = tmp_path / "live.mcap"
+    seen = []
+
+    def on_events(events):
+        # Every event handed back is already readable from the file being written.
+        on_disk = [item.stored["seq"] for item in SessionReader(path).stored()]
+        seen.append(on_disk[-1] == events[-1].seq)
+
+    simulate(path, maze_task(), "planner", seed=0, max_demos=2, cache_dir=cache, on_events=on_events)
+    assert seen and all(seen)
