@@ -15,9 +15,11 @@ import tempfile
 import time
 from pathlib import Path
 
-import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+
+from _sessions import make_hour_session  # noqa: E402
 
 from learner.demos import DemoLibrary, LibrarySettings  # noqa: E402
 from learner.task import maze_task  # noqa: E402
@@ -51,28 +53,10 @@ def main() -> int:
 
     # One hour of teaching: device samples at 100 Hz interleaved with demos and refits.
     path = tmp / "hour.mcap"
-    per_demo = args.samples // args.demos
-    t_samples = 0.0
-    t_demos = 0.0
-    with SessionWriter(path, "bench-hour") as w:
-        session = TeachingSession.start(w, task)
-        k = 0
-        for d in range(args.demos):
-            t0 = time.perf_counter()
-            for _ in range(per_demo // 2):
-                # 100 Hz per device: time stamps 10 ms apart (written as fast as possible).
-                t_ns = 1_000_000_000 + k * 5_000_000
-                w.add_sample("JoystickSampled", t_ns, sample_number=k // 2, axes=(0.1, -0.2), buttons=(0,))
-                w.add_sample("RobotStateSampled", t_ns, sample_number=k // 2, position=(0.2, 0.1), velocity=(0.01, 0.0))
-                k += 2
-            t_samples += time.perf_counter() - t0
-            t0 = time.perf_counter()
-            session.record_demonstration(lib.demo(d % task.n_points), source="expert")
-            t_demos += time.perf_counter() - t0
-        session.end("benchmark")
+    made = make_hour_session(path, task, lib, args.samples, args.demos)
     size = path.stat().st_size
-    print(f"append device samples (batched, flushed every 100 ms): {k / t_samples:,.0f} samples/s")
-    print(f"one-hour session: {k:,} samples + {args.demos} demos (with refits: {t_demos / args.demos * 1e3:.0f} ms per demo), {size / 1e6:.1f} MB")
+    print(f"append device samples (batched, written every 100 ms): {made['samples'] / made['samples_s']:,.0f} samples/s")
+    print(f"one-hour session: {made['samples']:,} samples + {args.demos} demos ({made['per_demo_s'] * 1e3:.0f} ms per demo with its refit), {size / 1e6:.1f} MB")
 
     t0 = time.perf_counter()
     state = fold(SessionReader(path).events())

@@ -122,6 +122,7 @@ def fit_em(
         means[m, : ks[m]] = mu
         covs[m, : ks[m]] = s
     eye = reg * np.eye(d)
+    padded = min(ks) < K
     results: list[EMResult | None] = [None] * M
     active = np.arange(M)
     prev_ll = np.full(M, -np.inf)
@@ -131,14 +132,17 @@ def fit_em(
         nk, new_means, second = stats.moments(resp)
         new_covs = second - new_means[..., :, None] * new_means[..., None, :]
         new_covs += eye
-        empty = (nk < 1e-12 * n) & (priors > 0)
-        if np.any(empty):
+        if nk.min() < 1e-12 * n:
+            # A component nobody is responsible for keeps its parameters (empty padding
+            # slots included: their parameters are never used).
+            empty = nk < 1e-12 * n
             new_means[empty] = means[empty]
             new_covs[empty] = covs[empty]
-        slot = priors > 0
-        priors = np.where(slot, nk / n, 0.0)
-        means = np.where(slot[..., None, None], new_means, means)
-        covs = np.where(slot[..., None, None, None], new_covs, covs)
+        if padded:
+            priors = np.where(priors > 0, nk / n, 0.0)
+        else:
+            priors = nk / n
+        means, covs = new_means, new_covs
         done = (ll - prev_ll < tol) if step > min_iter else np.zeros(len(active), bool)
         if step == max_iter:
             done = done | True
@@ -162,5 +166,6 @@ def fit_em(
             # Shrink the padding to the largest K still running.
             k_left = max(ks[m] for m in active)
             priors, means, covs = priors[:, :k_left], means[:, :k_left], covs[:, :k_left]
+            padded = min(ks[m] for m in active) < k_left
         prev_ll = ll
     return results  # type: ignore[return-value]

@@ -194,10 +194,10 @@ def _cmd_teach(args: argparse.Namespace) -> int:
     while True:
         data = [lib.learning_data(i) for i in points]
 
-        def lookahead(i, _points=tuple(points)):
+        def lookahead(i, _points=tuple(points), _data=tuple(data)):
             extra = libs[PROXY if PROXY in libs else args.source].learning_data(i)
             idx = list(_points) + [i]
-            return assess(task, data + [extra], starts[idx], goals[idx], learner, guidance).evaluation
+            return assess(task, [*_data, extra], starts[idx], goals[idx], learner, guidance).evaluation
 
         u = update(task, data, starts[points], goals[points], points, learner, guidance, rng, lookahead)
         ev = u.evaluation

@@ -6,6 +6,7 @@ from __future__ import annotations
 import argparse
 import csv
 import json
+import os
 import sys
 from collections import Counter
 from pathlib import Path
@@ -206,6 +207,59 @@ def _cmd_export(args: argparse.Namespace) -> int:
     return 0
 
 
+def _cmd_view(args: argparse.Namespace) -> int:
+    import subprocess
+    import tempfile
+
+    from .store import SessionReader
+    from .viewer import save_rrd
+
+    outs = []
+    for i, path in enumerate(args.files):
+        reader = SessionReader(path)
+        if args.save and len(args.files) == 1:
+            target = Path(args.save)
+        elif args.save:
+            target = Path(args.save).with_name(f"{Path(args.save).stem}-{i}{Path(args.save).suffix or '.rrd'}")
+        else:
+            target = Path(tempfile.mkdtemp()) / f"{Path(path).stem}.rrd"
+        logger = save_rrd(reader.events(), target, show_reproductions=not args.no_reproductions)
+        end = reader.end
+        if end is not None and not end.complete:
+            print(f"warning: {path} is {end.describe()}; shown up to its last whole record", file=sys.stderr)
+        for w in logger.warnings:
+            print(f"warning: {path}: {w}", file=sys.stderr)
+        print(f"{path} -> {target}")
+        outs.append(str(target))
+    rerun = [sys.executable, "-m", "rerun"]
+    if args.serve:
+        cmd = rerun + ["--serve-web", "--bind", args.bind, "--web-viewer-port", str(args.web_port)] + outs
+        print(f"serving the web viewer on http://{args.bind}:{args.web_port} (Ctrl-C to stop)")
+        return subprocess.call(cmd)
+    if args.spawn:
+        if not (os.environ.get("DISPLAY") or os.environ.get("WAYLAND_DISPLAY")):
+            print("no display: use --save OUT.rrd or --serve instead of --spawn", file=sys.stderr)
+            return 2
+        subprocess.Popen(rerun + outs)
+    return 0
+
+
+def _cmd_plot(args: argparse.Namespace) -> int:
+    import numpy as np
+
+    from .plots import plot_session_state
+    from .replay import fold
+    from .store import SessionReader
+
+    events = list(SessionReader(args.file).events(seq=(None, args.seq)))
+    state = fold(events)
+    active = {d.demo_id for d in state.active_demos}
+    demos = [(e.source, np.asarray(e.samples)[:, 1:3]) for e in events if e.kind == "DemonstrationRecorded" and e.demo_id in active]  # type: ignore[attr-defined]
+    plot_session_state(state, args.png, demos)
+    print(f"wrote {args.png} (state at seq {state.last_seq})")
+    return 0
+
+
 def add_session_commands(sub: argparse._SubParsersAction, positive_int, k_range) -> None:
     sim = sub.add_parser("simulate", help="a simulated teacher teaches a task; the session is recorded as it happens")
     sim.add_argument("--out", required=True, help="session file to write (must not exist)")
@@ -252,6 +306,22 @@ def add_session_commands(sub: argparse._SubParsersAction, positive_int, k_range)
     res.add_argument("--formula", default=None)
     res.add_argument("--rule", default=None)
     res.set_defaults(func=_cmd_rescore)
+
+    view = sub.add_parser("view", help="show sessions in Rerun: --save OUT.rrd, --spawn (native viewer) or --serve (web)")
+    view.add_argument("files", nargs="+", help="session files (several are shown side by side)")
+    view.add_argument("--save", default=None, help="write the recording(s) here (.rrd) instead of only a temporary file")
+    view.add_argument("--spawn", action="store_true", help="open the native viewer (needs a display)")
+    view.add_argument("--serve", action="store_true", help="serve the web viewer")
+    view.add_argument("--bind", default="127.0.0.1", help="address the web viewer binds to (default 127.0.0.1)")
+    view.add_argument("--web-port", type=int, default=9090)
+    view.add_argument("--no-reproductions", action="store_true", help="leave out the reproduced trajectories")
+    view.set_defaults(func=_cmd_view)
+
+    plot = sub.add_parser("plot", help="the heatmap and outcomes at a seq as a PNG")
+    plot.add_argument("file")
+    plot.add_argument("--png", required=True)
+    plot.add_argument("--seq", type=int, default=None, help="the state after this seq (default: the end)")
+    plot.set_defaults(func=_cmd_plot)
 
     exp = sub.add_parser("export", help="events as JSON lines, or one CSV per kind")
     exp.add_argument("file")

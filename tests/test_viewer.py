@@ -1,0 +1,119 @@
+"""The Rerun visualiser: write .rrd files and read them back."""
+
+from __future__ import annotations
+
+from collections import defaultdict
+
+import numpy as np
+import pytest
+import rerun.chunk as rc
+
+from lfdlog.cli import main
+from lfdlog.replay import fold
+from lfdlog.store import SessionReader
+from lfdlog.viewer import BLUE, RED, save_rrd
+
+from .conftest import DATA
+
+GOLDEN = DATA / "golden_session.mcap"
+
+
+def read_rrd(path) -> tuple[str, dict[str, list[dict]]]:
+    """Recording id and, per entity, its rows: seq (None for static) and component columns."""
+    reader = rc.RrdReader(path)
+    (recording,) = reader.recordings()
+    rows: dict[str, list[dict]] = defaultdict(list)
+    for chunk in reader.stream():
+        batch = chunk.to_record_batch()
+        names = [n for n in batch.schema.names if ":" in n]
+        seqs = batch.column("seq").to_pylist() if "seq" in batch.schema.names else [None] * batch.num_rows
+        cols = {n: batch.column(n).to_pylist() for n in names}
+        for i in range(batch.num_rows):
+            rows[chunk.entity_path].append({"seq": seqs[i], **{n: cols[n][i] for n in names}})
+    for entity in rows:
+        rows[entity].sort(key=lambda r: -1 if r["seq"] is None else r["seq"])
+    return recording.recording_id, rows
+
+
+def rgba(packed: int) -> tuple[int, int, int]:
+    return ((packed >> 24) & 255, (packed >> 16) & 255, (packed >> 8) & 255)
+
+
+@pytest.fixture(scope="module")
+def golden_rrd(tmp_path_factory):
+    path = tmp_path_factory.mktemp("rrd") / "golden.rrd"
+    logger = save_rrd(SessionReader(GOLDEN).events(), path)
+    assert logger.warnings == []  # recomputed reproductions match the recorded digests
+    return read_rrd(path)
+
+
+def test_entities_and_timelines(golden_rrd) -> None:
+    recording_id, rows = golden_rrd
+    events = list(SessionReader(GOLDEN).events())
+    assert recording_id == events[0].session_id
+    for entity in ("/maze/workspace", "/maze/walls", "/maze/start_zone", "/maze/grid", "/maze/goal"):
+        assert [r["seq"] for r in rows[entity]] == [None]  # static
+    demos = [e for e in events if e.kind == "DemonstrationRecorded"]
+    for d in demos:
+        (row,) = rows[f"/demos/{d.demo_id}"]
+        assert row["seq"] == d.seq
+        np.testing.assert_allclose(np.array(row["LineStrips2D:strips"][0]), np.array(d.samples)[:, 1:3], rtol=1e-6)
+    assert [r["seq"] for r in rows["/events"]] == [e.seq for e in events]  # a text line per event
+
+
+def test_outcomes_heatmap_and_suggestions_follow_the_fold(golden_rrd) -> None:
+    _, rows = golden_rrd
+    events = list(SessionReader(GOLDEN).events())
+    evals = [e for e in events if e.kind == "PolicyEvaluated"]
+    assert [r["seq"] for r in rows["/grid/outcome"]] == [e.seq for e in evals]
+    for row, ev in zip(rows["/grid/outcome"], evals):
+        colours = [rgba(c) for c in row["Points2D:colors"]]
+        assert colours == [BLUE if ok else RED for ok in ev.success]
+        # Scrubbing to this seq shows the state fold gives at this seq.
+        assert fold(events, until_seq=row["seq"]).evaluation == ev
+    assert [r["Scalars:scalars"][0] for r in rows["/metrics/efficacy"]] == [e.efficacy for e in evals]
+    sugg = [e for e in events if e.kind == "GuidanceSuggested"]
+    got = [r for r in rows["/guidance/suggestion"] if "Points2D:positions" in r and r["Points2D:positions"]]
+    assert [r["seq"] for r in got] == [s.seq for s in sugg]
+    np.testing.assert_allclose([r["Points2D:positions"][0] for r in got], [s.point for s in sugg], rtol=1e-6)
+    assert len(rows["/guidance/entropy"]) == len(evals) and len(rows["/grid/reproductions"]) == len(evals)
+    assert len(rows["/model/components"]) == len(evals)
+
+
+def test_cut_off_and_foreign_files(tmp_path, capsys) -> None:
+    cut = tmp_path / "cut.mcap"
+    data = GOLDEN.read_bytes()
+    cut.write_bytes(data[: len(data) * 2 // 3])
+    assert main(["view", str(cut), "--save", str(tmp_path / "cut.rrd")]) == 0
+    assert "warning" in capsys.readouterr().err
+    _, rows = read_rrd(tmp_path / "cut.rrd")
+    assert rows["/events"]  # shown up to where it ends
+    junk = tmp_path / "junk.mcap"
+    junk.write_bytes(b"not a session")
+    assert main(["view", str(junk), "--save", str(tmp_path / "junk.rrd")]) == 2
+    assert "not an lfdlog session" in capsys.readouterr().err
+
+
+def test_plot_png(tmp_path) -> None:
+    png = tmp_path / "state.png"
+    assert main(["plot", str(GOLDEN), "--png", str(png), "--seq", "12"]) == 0
+    assert png.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n" and png.stat().st_size > 20_000
+
+
+def test_device_samples_go_in_columns(maze_libraries, tmp_path) -> None:
+    from lfdlog.session import TeachingSession
+    from lfdlog.store import SessionWriter
+
+    task, _, libs = maze_libraries
+    path = tmp_path / "dev.mcap"
+    axes = [(np.sin(i / 10), np.cos(i / 10)) for i in range(250)]
+    with SessionWriter(path, "dev00001") as w:
+        session = TeachingSession.start(w, task)
+        for i, a in enumerate(axes):
+            w.add_sample("JoystickSampled", 1_000_000_000 + i * 10_000_000, sample_number=i, axes=a)
+        session.record_demonstration(libs["expert"].demo(3), source="expert")
+    save_rrd(SessionReader(path).events(), tmp_path / "dev.rrd")
+    _, rows = read_rrd(tmp_path / "dev.rrd")
+    got = [r["Scalars:scalars"] for r in rows["/devices/joystick/axes"]]
+    np.testing.assert_allclose(np.array(got), np.array(axes))
+    assert not any("JoystickSampled" in str(r.get("TextLog:text")) for r in rows["/events"])
