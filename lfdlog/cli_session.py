@@ -29,6 +29,11 @@ def _cmd_simulate(args: argparse.Namespace) -> int:
         weights=EntropyWeights.parse(args.weights), formula=args.formula, rule=check_rule(args.rule), display=args.display
     )
     learner = LearnerSettings(k_range=args.k_range, reg=args.reg)
+    from .session import new_session_id
+
+    session_id = args.session_id or new_session_id()
+    out = Path(args.out) if args.out else Path("sessions") / f"{session_id}.mcap"
+    out.parent.mkdir(parents=True, exist_ok=True)
     bar = tqdm(total=args.max_demos, desc="demos", unit="demo", disable=args.quiet, file=sys.stderr)
 
     def on_events(events: list[Envelope]) -> None:
@@ -38,13 +43,13 @@ def _cmd_simulate(args: argparse.Namespace) -> int:
                 bar.set_postfix(efficacy=f"{e.efficacy:.2f}")  # type: ignore[attr-defined]
 
     session = simulate(
-        args.out, task, args.source, learner, guidance, seed=args.seed, max_demos=args.max_demos,
-        start_index=args.start, session_id=args.session_id, cache_dir=args.cache, on_events=on_events,
+        out, task, args.source, learner, guidance, seed=args.seed, max_demos=args.max_demos,
+        start_index=args.start, session_id=session_id, cache_dir=args.cache, on_events=on_events,
     )
     bar.close()
     ev = session.last.evaluation  # type: ignore[union-attr]
     print(
-        f"wrote {args.out}: session {session.writer.session_id}, {session.n_active} demos, "
+        f"wrote {out}: session {session.writer.session_id}, {session.n_active} demos, "
         f"efficacy {ev.efficacy:.2f}, efficiency {ev.efficiency(session.n_active):.3f}, "
         f"{'reached' if ev.reached else 'did not reach'} 90 %"
     )
@@ -144,8 +149,11 @@ def _cmd_rescore(args: argparse.Namespace) -> int:
         raise ValueError(f"entropy formula must be one of {FORMULAS}, got {args.formula!r}")
     if args.rule:
         check_rule(args.rule)
+    from tqdm import tqdm
+
     before = file_sha256(args.src)
-    summary = rescore(args.src, args.out, weights, args.formula, args.rule)
+    with tqdm(desc="re-scoring", unit="event", file=sys.stderr, disable=args.quiet) as bar:
+        summary = rescore(args.src, args.out, weights, args.formula, args.rule, progress=bar.update)
     assert file_sha256(args.src) == before  # the original is only read
     print(f"wrote {args.out}: session {summary.new_session}, re-scored from {summary.source_session} ({summary.n_demos} demos)")
     print(f"{'update':>6} {'efficacy before':>16} {'after':>7} {'suggested before':>17} {'after':>6}")
@@ -234,14 +242,39 @@ def _cmd_view(args: argparse.Namespace) -> int:
     rerun = [sys.executable, "-m", "rerun"]
     if args.serve:
         cmd = rerun + ["--serve-web", "--bind", args.bind, "--web-viewer-port", str(args.web_port)] + outs
-        print(f"serving the web viewer on http://{args.bind}:{args.web_port} (Ctrl-C to stop)")
-        return subprocess.call(cmd)
+        print(f"serving the web viewer on http://{args.bind}:{args.web_port} (Ctrl-C to stop)", flush=True)
+        return _run_until_stopped(cmd)
     if args.spawn:
         if not (os.environ.get("DISPLAY") or os.environ.get("WAYLAND_DISPLAY")):
             print("no display: use --save OUT.rrd or --serve instead of --spawn", file=sys.stderr)
             return 2
         subprocess.Popen(rerun + outs)
     return 0
+
+
+def _run_until_stopped(cmd: list[str]) -> int:
+    """Run ``cmd`` in its own process group; Ctrl-C or SIGTERM stops it (and all it started)."""
+    import signal
+    import subprocess
+
+    proc = subprocess.Popen(cmd, start_new_session=True)
+
+    def stop(*_: object) -> None:
+        raise KeyboardInterrupt
+
+    previous = signal.signal(signal.SIGTERM, stop)
+    try:
+        return proc.wait()
+    except KeyboardInterrupt:
+        return 0
+    finally:
+        signal.signal(signal.SIGTERM, previous)
+        if proc.poll() is None:
+            os.killpg(proc.pid, signal.SIGTERM)
+            try:
+                proc.wait(timeout=10)
+            except subprocess.TimeoutExpired:
+                os.killpg(proc.pid, signal.SIGKILL)
 
 
 def _cmd_plot(args: argparse.Namespace) -> int:
@@ -262,7 +295,7 @@ def _cmd_plot(args: argparse.Namespace) -> int:
 
 def add_session_commands(sub: argparse._SubParsersAction, positive_int, k_range) -> None:
     sim = sub.add_parser("simulate", help="a simulated teacher teaches a task; the session is recorded as it happens")
-    sim.add_argument("--out", required=True, help="session file to write (must not exist)")
+    sim.add_argument("--out", default=None, help="session file to write, must not exist (default sessions/<session_id>.mcap)")
     sim.add_argument("--task", default="maze", help="built-in task name or a .json/.toml task file")
     sim.add_argument("--rule", default="entropy", help="entropy, heuristic, random, corners, lookahead, disagreement")
     sim.add_argument("--source", default="expert", choices=["planner", "expert"])
@@ -305,6 +338,7 @@ def add_session_commands(sub: argparse._SubParsersAction, positive_int, k_range)
     res.add_argument("--weights", default=None, help="alpha,beta,gamma")
     res.add_argument("--formula", default=None)
     res.add_argument("--rule", default=None)
+    res.add_argument("--quiet", action="store_true", help="no progress bar")
     res.set_defaults(func=_cmd_rescore)
 
     view = sub.add_parser("view", help="show sessions in Rerun: --save OUT.rrd, --spawn (native viewer) or --serve (web)")

@@ -12,6 +12,7 @@ field (wall times excepted): ``audit`` checks exactly that.
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -87,6 +88,7 @@ def rescore(
     rule: str | None = None,
     learner: dict[str, Any] | None = None,
     session_id: str | None = None,
+    progress: Callable[[int], object] | None = None,
 ) -> RescoreSummary:
     """Write a re-scored copy of ``src`` to ``dst`` (a new file) and summarise the change."""
     src, dst = Path(src), Path(dst)
@@ -135,6 +137,8 @@ def rescore(
                 out.append(session.end(e.reason, time_ns=t))
             elif e.kind in DEVICE_KINDS:  # type: ignore[attr-defined]
                 out.append(writer.append(type(e).model_validate(payload(e)), time_ns=t))
+            if progress is not None:
+                progress(1)
     before = _per_update(events)
     after = _per_update(out)
     n_demos = sum(isinstance(e, DemonstrationRecorded) for e in events)

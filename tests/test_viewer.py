@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 from collections import defaultdict
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -117,3 +118,34 @@ def test_device_samples_go_in_columns(maze_libraries, tmp_path) -> None:
     got = [r["Scalars:scalars"] for r in rows["/devices/joystick/axes"]]
     np.testing.assert_allclose(np.array(got), np.array(axes))
     assert not any("JoystickSampled" in str(r.get("TextLog:text")) for r in rows["/events"])
+
+
+def test_serve_binds_to_loopback(tmp_path) -> None:
+    import socket
+    import subprocess
+    import sys
+    import time
+    import urllib.request
+
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        port = s.getsockname()[1]
+    proc = subprocess.Popen(
+        [sys.executable, "-m", "lfdlog.cli", "view", str(GOLDEN), "--serve", "--web-port", str(port)],
+        stdout=subprocess.PIPE, stderr=subprocess.STDOUT,
+    )
+    try:
+        deadline, status = time.time() + 60, None
+        while time.time() < deadline and status is None:
+            try:
+                with urllib.request.urlopen(f"http://127.0.0.1:{port}/", timeout=2) as r:
+                    status = r.status
+            except OSError:
+                time.sleep(0.5)
+        assert status == 200
+        listening = subprocess.run(["ss", "-ltn"], capture_output=True, text=True).stdout if Path("/usr/bin/ss").exists() or Path("/bin/ss").exists() else ""
+        if listening:
+            assert f"0.0.0.0:{port}" not in listening and f"127.0.0.1:{port}" in listening
+    finally:
+        proc.terminate()
+        proc.wait(timeout=10)
