@@ -60,7 +60,42 @@ def build_parser() -> argparse.ArgumentParser:
     exp.set_defaults(func=_cmd_experiment)
 
     add_session_commands(sub, _positive_int, _k_range)
+
+    live = sub.add_parser("live", help="the live system over Zenoh: service, robot host, AR client and joystick as processes")
+    live.add_argument("--out", default=None, help="session file (default sessions/<session_id>.mcap)")
+    live.add_argument("--demos", type=_positive_int, default=3)
+    live.add_argument("--simulated", action="store_true", help="a simulated teacher drives the joystick")
+    live.add_argument("--script", default=None, help="replay a recorded joystick stream (JSON lines)")
+    live.add_argument("--task", default="maze")
+    live.add_argument("--rule", default="entropy")
+    live.add_argument("--start", type=int, default=0, help="grid index of the simulated teacher's first demo")
+    live.add_argument("--connect", action="append", default=[], help="also connect to this Zenoh endpoint (a router: tcp/HOST:7447)")
+    live.add_argument("--rrd", default=None, help="the AR client also renders the headset view into this .rrd")
+    live.add_argument("--time-scale", type=float, default=1.0, help="< 1 runs the simulated joystick faster than real time")
+    live.add_argument("--session-id", default=None)
+    live.set_defaults(func=_cmd_live)
     return parser
+
+
+def _cmd_live(args: argparse.Namespace) -> int:
+    # The launcher lives in bridges (the only package that imports zenoh); imported only here.
+    from pathlib import Path
+
+    from bridges.run import launch
+
+    from .session import new_session_id
+
+    session = args.session_id or new_session_id()
+    out = Path(args.out) if args.out else Path("sessions") / f"{session}.mcap"
+    out.parent.mkdir(parents=True, exist_ok=True)
+    if not args.simulated and not args.script:
+        print("lfdlog live: a real gamepad needs the joystick host on its machine; here use --simulated or --script FILE")
+    rc = launch(
+        str(out.resolve()), args.demos, session, task=args.task, simulated=args.simulated or not args.script,
+        script=args.script, start=args.start, time_scale=args.time_scale, rrd=args.rrd, rule=args.rule, connect=args.connect,
+    )
+    print(f"live session {session} recorded in {out}" if rc == 0 else f"live session failed (service exit code {rc})")
+    return rc
 
 
 def main(argv: Sequence[str] | None = None) -> int:

@@ -1,0 +1,266 @@
+"""The robot host and the joystick host.
+
+Robot host: a simulated end effector in the task's plane integrating joystick velocity
+commands (speed-limited). It publishes its state on every joystick sample and turns
+the samples between the start and stop buttons into a demonstration. A real robot
+plugs in at ``EndEffector``: implement ``move(velocity, dt) -> position`` and
+``reset(position)`` against its controller.
+
+Joystick host: a real gamepad (SDL through pygame, when installed and one is present),
+a recorded stream (``--script FILE``, JSON lines ``{"dt", "axes", "buttons"}``), or a
+simulated teacher that drives the robot along an expert demonstration from the point
+the guidance suggests (for headless runs).
+"""
+
+from __future__ import annotations
+
+import json
+import threading
+import time
+from collections.abc import Callable
+from typing import Protocol
+
+import numpy as np
+
+from .keys import Keys
+from .net import payload_json
+
+START, STOP, DISCARD = 0, 1, 2  # button indices
+
+
+class EndEffector(Protocol):
+    def move(self, velocity: np.ndarray, dt: float) -> np.ndarray: ...
+
+    def reset(self, position: np.ndarray) -> np.ndarray: ...
+
+
+class SimulatedEndEffector:
+    """Integrates velocity commands, limited to ``max_speed`` (m/s)."""
+
+    def __init__(self, position: np.ndarray, max_speed: float = 0.15) -> None:
+        self.position = np.asarray(position, float).copy()
+        self.max_speed = max_speed
+
+    def move(self, velocity: np.ndarray, dt: float) -> np.ndarray:
+        v = np.asarray(velocity, float)
+        speed = float(np.linalg.norm(v))
+        if speed > self.max_speed:
+            v = v * (self.max_speed / speed)
+        self.position = self.position + v * dt
+        return self.position
+
+    def reset(self, position: np.ndarray) -> np.ndarray:
+        self.position = np.asarray(position, float).copy()
+        return self.position
+
+
+class RobotHost:
+    """Subscribes the joystick, moves the end effector, publishes state and demos."""
+
+    def __init__(self, zs, keys: Keys, effector: EndEffector, log: Callable[[str], None] = print) -> None:
+        self.zs, self.keys, self.effector, self.log = zs, keys, effector, log
+        self.lock = threading.Lock()
+        self.recording = False
+        self.samples: list[list[float]] = []
+        self.t0_ns: int | None = None
+        self.last_t_ns: int | None = None
+        self.last_buttons = (0, 0, 0)
+        self.velocity = np.zeros(2)
+        self.n = 0
+        self.suggested: int | None = None
+        self.state_pub = zs.declare_publisher(keys.robot_state)
+        self.subs = [
+            zs.declare_subscriber(keys.joystick, self._on_joystick),
+            zs.declare_subscriber(keys.robot_command, self._on_command),
+            zs.declare_subscriber(keys.event("GuidanceSuggested"), self._on_suggestion),
+        ]
+        self.token = zs.liveliness().declare_token(keys.alive("robot"))
+
+    def _on_suggestion(self, sample) -> None:
+        try:
+            self.suggested = int(payload_json(sample)["suggested_index"])
+        except (ValueError, KeyError, TypeError) as exc:
+            self.log(f"robot: dropped a malformed suggestion: {exc}")
+
+    def _on_command(self, sample) -> None:
+        try:
+            cmd = payload_json(sample)
+            pos = np.asarray(cmd["reset"], float)
+            if pos.shape != (2,) or not np.all(np.isfinite(pos)):
+                raise ValueError(f"reset needs [x, y], got {cmd['reset']!r}")
+        except (ValueError, KeyError, TypeError) as exc:
+            self.log(f"robot: dropped a malformed command: {exc}")
+            return
+        with self.lock:
+            if self.recording:
+                self.log("robot: reset refused while recording a demonstration")
+                return
+            self.effector.reset(pos)
+            self.velocity = np.zeros(2)
+
+    def _on_joystick(self, sample) -> None:
+        try:
+            msg = payload_json(sample)
+            t_ns = int(msg["t_ns"])
+            int(msg["n"])  # required: the service counts gaps in it
+            axes = np.asarray(msg["axes"], float)[:2]
+            buttons = tuple(int(b) for b in msg.get("buttons", (0, 0, 0)))[:3]
+            buttons = buttons + (0,) * (3 - len(buttons))
+            if axes.shape != (2,) or not np.all(np.isfinite(axes)):
+                raise ValueError(f"axes must be two finite numbers, got {msg['axes']!r}")
+        except (ValueError, KeyError, TypeError) as exc:
+            self.log(f"robot: dropped a malformed joystick sample: {exc}")
+            return
+        with self.lock:
+            dt = 0.01 if self.last_t_ns is None else max(0.0, (t_ns - self.last_t_ns) * 1e-9)
+            self.last_t_ns = t_ns
+            max_speed = getattr(self.effector, "max_speed", 0.15)
+            self.velocity = np.clip(axes, -1, 1) * max_speed
+            pos = self.effector.move(self.velocity, dt)
+            pressed = [b and not p for b, p in zip(buttons, self.last_buttons)]
+            self.last_buttons = buttons
+            if pressed[START] and not self.recording:
+                self.recording, self.samples, self.t0_ns = True, [], t_ns
+            if self.recording:
+                self.samples.append([(t_ns - (self.t0_ns or t_ns)) * 1e-9, float(pos[0]), float(pos[1])])
+            demo = None
+            if pressed[STOP] and self.recording:
+                self.recording = False
+                demo = {"samples": self.samples, "suggested_index": self.suggested}
+            discard = pressed[DISCARD]
+            self.n += 1
+            state = {"t_ns": t_ns, "n": self.n, "position": pos.tolist(), "velocity": self.velocity.tolist(), "recording": self.recording}
+        self.state_pub.put(json.dumps(state).encode())
+        if demo is not None:
+            self.zs.put(self.keys.robot_demo, json.dumps(demo).encode())
+        if discard:
+            self.zs.put(self.keys.robot_discard, json.dumps({"demo_id": None, "reason": "discard button"}).encode())
+
+    def close(self) -> None:
+        self.token.undeclare()
+        for s in self.subs:
+            s.undeclare()
+
+
+class JoystickHost:
+    """Publishes joystick samples at ``rate`` Hz of device time; ``time_scale`` < 1 runs
+    the wall clock faster (for tests), device time stamps stay 1/rate apart."""
+
+    def __init__(self, zs, keys: Keys, rate: float = 100.0, time_scale: float = 1.0) -> None:
+        self.zs, self.keys = zs, keys
+        self.pub = zs.declare_publisher(keys.joystick)
+        self.period_ns = int(1e9 / rate)
+        self.time_scale = time_scale
+        self.t_ns = time.time_ns()
+        self.n = 0
+        self.token = zs.liveliness().declare_token(keys.alive("joystick"))
+
+    def send(self, axes, buttons=(0, 0, 0)) -> None:
+        self.t_ns += self.period_ns
+        self.n += 1
+        msg = {"t_ns": self.t_ns, "n": self.n, "axes": [float(a) for a in axes], "buttons": [int(b) for b in buttons]}
+        self.pub.put(json.dumps(msg).encode())
+        time.sleep(self.period_ns * 1e-9 * self.time_scale)
+
+    def play_script(self, path: str) -> int:
+        """Replay a recorded stream: JSON lines with ``axes``, ``buttons`` (one per sample)."""
+        n = 0
+        with open(path, encoding="utf-8") as fh:
+            for line in fh:
+                if line.strip():
+                    row = json.loads(line)
+                    self.send(row["axes"], row.get("buttons", (0, 0, 0)))
+                    n += 1
+        return n
+
+    def close(self) -> None:
+        self.token.undeclare()
+
+
+class SimulatedTeacher:
+    """Drives the robot along the expert demo of each suggested point (pure pursuit)."""
+
+    def __init__(self, joystick: JoystickHost, zs, keys: Keys, task, library, max_speed: float = 0.15) -> None:
+        self.js, self.zs, self.keys, self.task, self.library = joystick, zs, keys, task, library
+        self.max_speed = max_speed
+        self.position: np.ndarray | None = None
+        self.suggestion: int | None = None
+        self.evaluations = 0
+        self.suggestions = 0
+        self.ended = False
+        self.cv = threading.Condition()
+        self.subs = [
+            zs.declare_subscriber(keys.robot_state, self._on_state),
+            zs.declare_subscriber(keys.events, self._on_event),
+        ]
+
+    def _on_state(self, sample) -> None:
+        try:
+            pos = np.asarray(payload_json(sample)["position"], float)
+        except (ValueError, KeyError, TypeError):
+            return
+        with self.cv:
+            self.position = pos
+            self.cv.notify_all()
+
+    def _on_event(self, sample) -> None:
+        kind = str(sample.key_expr).rsplit("/", 1)[-1]
+        try:
+            data = payload_json(sample)
+        except ValueError:
+            return
+        with self.cv:
+            if kind == "GuidanceSuggested":
+                self.suggestion = int(data["suggested_index"])
+                self.suggestions += 1
+            elif kind == "PolicyEvaluated":
+                self.evaluations += 1
+            elif kind == "SessionEnded":
+                self.ended = True
+            self.cv.notify_all()
+
+    def demonstrate(self, index: int, timeout_s: float = 120.0) -> None:
+        path = self.library.demo(index)[:, 1:3]
+        self.zs.put(self.keys.robot_command, json.dumps({"reset": path[0].tolist()}).encode())
+        deadline = time.time() + timeout_s
+        # Wait until the robot reports the start position (zero-axes samples keep it publishing).
+        while (self.position is None or np.linalg.norm(self.position - path[0]) > 1e-6) and time.time() < deadline:
+            self.js.send((0.0, 0.0))
+        self.js.send((0.0, 0.0), (1, 0, 0))  # start
+        k = 0
+        goal = path[-1]
+        while time.time() < deadline:
+            pos = self.position
+            if pos is None:
+                continue
+            while k < len(path) - 1 and np.linalg.norm(path[k] - pos) < 0.01:
+                k += 1
+            if k >= len(path) - 1 and np.linalg.norm(goal - pos) < 0.004:
+                break
+            aim = path[min(k + 5, len(path) - 1)] - pos
+            dist = float(np.linalg.norm(aim))
+            speed = min(1.0, 0.1 / self.max_speed) if dist > 0.01 else max(0.05, dist / 0.01 * 0.3)
+            self.js.send(aim / max(dist, 1e-9) * speed)
+        self.js.send((0.0, 0.0), (0, 1, 0))  # stop
+        self.js.send((0.0, 0.0))
+
+    def teach(self, first_index: int, demos: int, timeout_s: float = 120.0) -> int:
+        """Give up to ``demos`` demonstrations; returns how many were processed."""
+        index = first_index
+        given = 0
+        for _ in range(demos):
+            before = self.suggestions
+            self.demonstrate(index, timeout_s)
+            given += 1
+            deadline = time.time() + timeout_s
+            # The learner answers with a new suggestion, or ends the session.
+            while self.suggestions == before and not self.ended and time.time() < deadline:
+                self.js.send((0.0, 0.0))  # idle stick while the learner works
+            if self.ended or self.suggestion is None:
+                break
+            index = self.suggestion
+        return given
+
+    def close(self) -> None:
+        for s in self.subs:
+            s.undeclare()

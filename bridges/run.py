@@ -1,0 +1,281 @@
+"""Process entry points: ``python -m bridges.run service|robot|joystick|ar ...`` and the
+launcher ``live`` that starts all four on the embedded default (Zenoh peer mode, a
+127.0.0.1 endpoint per host, multicast scouting off) and stops them cleanly.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import signal
+import socket
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+HOSTS = ("service", "robot", "ar", "joystick")
+
+
+def _free_port() -> int:
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+def _common(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--session", required=True)
+    p.add_argument("--listen", action="append", default=[], help="endpoint to listen on (repeatable)")
+    p.add_argument("--connect", action="append", default=[], help="endpoint to connect to (repeatable)")
+    p.add_argument("--config", default=None, help="a Zenoh JSON5 config file (auth, access control, TLS)")
+    p.add_argument("--mode", default="peer", choices=["peer", "client", "router"])
+    p.add_argument("--task", default="maze")
+
+
+def _task(name: str):
+    from learner.task import builtin_task, load_task
+
+    return load_task(name) if name.endswith((".json", ".toml")) else builtin_task(name)
+
+
+def _stop_on_signals(stop) -> None:
+    def handler(*_: object) -> None:
+        stop()
+
+    signal.signal(signal.SIGTERM, handler)
+    signal.signal(signal.SIGINT, handler)
+
+
+def run_service(args: argparse.Namespace) -> int:
+    from learner.entropy import EntropyWeights
+    from learner.loop import GuidanceSettings
+
+    from .keys import Keys
+    from .net import open_session
+    from .service import SessionService
+
+    zs = open_session(args.listen, args.connect, args.config, args.mode)
+    guidance = GuidanceSettings(weights=EntropyWeights.parse(args.weights), formula=args.formula, rule=args.rule, display=args.display)
+    service = SessionService(zs, Keys(args.session), args.out, _task(args.task), guidance=guidance, max_demos=args.demos, source=args.source, log=lambda m: print(m, file=sys.stderr, flush=True))
+    _stop_on_signals(service.stop)
+    print(f"service: recording session {args.session} to {args.out}", file=sys.stderr, flush=True)
+    try:
+        service.run()
+    finally:
+        service.close()
+        time.sleep(0.3)  # let the last events reach the subscribers
+        zs.close()
+    print(f"service: {service.published} events published and on disk; {service.dropped} malformed messages dropped", file=sys.stderr, flush=True)
+    return 0
+
+
+def run_robot(args: argparse.Namespace) -> int:
+    import numpy as np
+
+    from .hosts import RobotHost, SimulatedEndEffector
+    from .keys import Keys
+    from .net import open_session
+
+    task = _task(args.task)
+    zs = open_session(args.listen, args.connect, args.config, args.mode)
+    host = RobotHost(zs, Keys(args.session), SimulatedEndEffector(np.mean(task.grid_points(), axis=0), args.max_speed), log=lambda m: print(m, file=sys.stderr, flush=True))
+    stop = {"now": False}
+    _stop_on_signals(lambda: stop.update(now=True))
+    while not stop["now"]:
+        time.sleep(0.05)
+    host.close()
+    zs.close()
+    return 0
+
+
+def run_joystick(args: argparse.Namespace) -> int:
+    from .hosts import JoystickHost, SimulatedTeacher
+    from .keys import Keys
+    from .net import open_session
+
+    zs = open_session(args.listen, args.connect, args.config, args.mode)
+    keys = Keys(args.session)
+    js = JoystickHost(zs, keys, time_scale=args.time_scale)
+    time.sleep(args.wait)  # let the other hosts come up
+    if args.script:
+        n = js.play_script(args.script)
+        print(f"joystick: replayed {n} samples from {args.script}", file=sys.stderr, flush=True)
+    elif args.simulated:
+        from learner.demos import DemoLibrary, LibrarySettings
+
+        task = _task(args.task)
+        library = DemoLibrary.build(task, LibrarySettings(source="expert", seed=args.seed), cache_dir=args.cache)
+        teacher = SimulatedTeacher(js, zs, keys, task, library)
+        n = teacher.teach(args.start, args.demos)
+        print(f"joystick: simulated teacher gave {n} demonstrations", file=sys.stderr, flush=True)
+        teacher.close()
+    else:
+        return _gamepad(js)
+    js.close()
+    zs.close()
+    return 0
+
+
+def _gamepad(js) -> int:
+    try:
+        import pygame  # optional: SDL gamepads
+    except ImportError:
+        print("joystick: no gamepad support (pip install pygame), use --simulated or --script FILE", file=sys.stderr)
+        return 2
+    pygame.init()
+    pygame.joystick.init()
+    if pygame.joystick.get_count() == 0:
+        print("joystick: no gamepad found, use --simulated or --script FILE", file=sys.stderr)
+        return 2
+    pad = pygame.joystick.Joystick(0)
+    stop = {"now": False}
+    _stop_on_signals(lambda: stop.update(now=True))
+    while not stop["now"]:
+        pygame.event.pump()
+        axes = (pad.get_axis(0), -pad.get_axis(1))
+        buttons = tuple(pad.get_button(i) for i in range(min(3, pad.get_numbuttons())))
+        js.send(axes, buttons)
+    return 0
+
+
+def run_ar(args: argparse.Namespace) -> int:
+    from .ar_client import ARClient
+    from .keys import Keys
+    from .net import open_session
+
+    zs = open_session(args.listen, args.connect, args.config, args.mode)
+    logger = None
+    on_event = None
+    if args.rrd:
+        from lfdlog.viewer import SessionLogger, default_blueprint, recording_for
+
+        rec = recording_for(args.session)
+        rec.save(args.rrd, default_blueprint=default_blueprint())
+        logger = SessionLogger(rec)
+        on_event = logger.log_event
+    client = ARClient(zs, Keys(args.session), on_event=on_event, log=lambda m: print(m, file=sys.stderr, flush=True))
+    time.sleep(0.5)  # let the links come up before asking for the history
+    n = client.catch_up()
+    print(f"ar: caught up on {n} earlier events", file=sys.stderr, flush=True)
+    stop = {"now": False}
+    _stop_on_signals(lambda: stop.update(now=True))
+    while not stop["now"] and not client.ended.is_set():
+        time.sleep(0.05)
+    if logger is not None:
+        logger.flush()
+        logger.rec.flush()
+    if args.state_out:
+        with client.lock:
+            out = {"state": client.state.summary(), "received": client.received, "suggestions": client.suggestions, "dropped": client.dropped}
+        Path(args.state_out).write_text(json.dumps(out))
+    client.close()
+    zs.close()
+    return 0
+
+
+def launch(
+    out: str,
+    demos: int,
+    session: str,
+    *,
+    task: str = "maze",
+    simulated: bool = True,
+    script: str | None = None,
+    start: int = 0,
+    time_scale: float = 1.0,
+    rrd: str | None = None,
+    state_out: str | None = None,
+    rule: str = "entropy",
+    connect: list[str] | None = None,
+    timeout_s: float = 600.0,
+    cache: str | None = None,
+) -> int:
+    """Start service, robot host, AR client and joystick host; wait for the session to end."""
+    ports = {h: _free_port() for h in HOSTS}
+    py = [sys.executable, "-m", "bridges.run"]
+    env = dict(os.environ)
+    root = str(Path(__file__).resolve().parents[1])
+    env["PYTHONPATH"] = root + (os.pathsep + env["PYTHONPATH"] if env.get("PYTHONPATH") else "")
+
+    def endpoints(host: str) -> list[str]:
+        # A full mesh on loopback, one link per pair: each host listens on its own port
+        # and connects to the hosts started before it (no two hosts dial each other).
+        args = ["--session", session, "--task", task, "--listen", f"tcp/127.0.0.1:{ports[host]}"]
+        for other in HOSTS[: HOSTS.index(host)]:
+            args += ["--connect", f"tcp/127.0.0.1:{ports[other]}"]
+        for c in connect or []:
+            args += ["--connect", c]
+        return args
+
+    extra = {
+        "service": ["--out", out, "--demos", str(demos), "--rule", rule, "--source", "simulated" if simulated else "human"],
+        "robot": [],
+        "ar": (["--rrd", rrd] if rrd else []) + (["--state-out", state_out] if state_out else []),
+        "joystick": (["--simulated", "--demos", str(demos), "--start", str(start)] if simulated else [])
+        + (["--script", script] if script else [])
+        + ["--time-scale", str(time_scale)]
+        + (["--cache", cache] if cache else []),
+    }
+    procs: dict[str, subprocess.Popen] = {}
+    try:
+        for host in HOSTS:
+            procs[host] = subprocess.Popen(py + [host] + endpoints(host) + extra[host], env=env, cwd=root)
+            time.sleep(0.3)
+        deadline = time.time() + timeout_s
+        while procs["service"].poll() is None and time.time() < deadline:
+            time.sleep(0.1)
+    except KeyboardInterrupt:
+        pass
+    finally:
+        # The service first (it finalizes the recording), then the others.
+        for host in ("service", "joystick", "robot", "ar"):
+            p = procs.get(host)
+            if p is not None and p.poll() is None:
+                p.send_signal(signal.SIGTERM)
+                try:
+                    p.wait(timeout=15)
+                except subprocess.TimeoutExpired:
+                    p.kill()
+    return procs["service"].returncode if "service" in procs and procs["service"].returncode is not None else 1
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(prog="python -m bridges.run")
+    sub = parser.add_subparsers(dest="role", required=True)
+    s = sub.add_parser("service")
+    _common(s)
+    s.add_argument("--out", required=True)
+    s.add_argument("--demos", type=int, default=20)
+    s.add_argument("--rule", default="entropy")
+    s.add_argument("--weights", default="1,1,1")
+    s.add_argument("--formula", default="paper")
+    s.add_argument("--display", default="heatmap")
+    s.add_argument("--source", default="human")
+    s.set_defaults(func=run_service)
+    r = sub.add_parser("robot")
+    _common(r)
+    r.add_argument("--max-speed", type=float, default=0.15)
+    r.set_defaults(func=run_robot)
+    j = sub.add_parser("joystick")
+    _common(j)
+    j.add_argument("--simulated", action="store_true")
+    j.add_argument("--script", default=None)
+    j.add_argument("--demos", type=int, default=3)
+    j.add_argument("--start", type=int, default=0)
+    j.add_argument("--seed", type=int, default=0)
+    j.add_argument("--time-scale", type=float, default=1.0)
+    j.add_argument("--wait", type=float, default=1.0)
+    j.add_argument("--cache", default=None)
+    j.set_defaults(func=run_joystick)
+    a = sub.add_parser("ar")
+    _common(a)
+    a.add_argument("--rrd", default=None)
+    a.add_argument("--state-out", default=None)
+    a.set_defaults(func=run_ar)
+    args = parser.parse_args(argv)
+    return int(args.func(args))
+
+
+if __name__ == "__main__":
+    sys.exit(main())
