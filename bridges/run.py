@@ -174,6 +174,20 @@ def run_ar(args: argparse.Namespace) -> int:
     return 0
 
 
+def run_router(args: argparse.Namespace) -> int:
+    """A Zenoh router for a multi-host lab (there is no zenohd on the package registries)."""
+    from .net import open_session
+
+    zs = open_session(args.listen or ["tcp/0.0.0.0:7447"], args.connect, args.config, "router")
+    print(f"router: listening on {', '.join(args.listen or ['tcp/0.0.0.0:7447'])} (Ctrl-C to stop)", file=sys.stderr, flush=True)
+    stop = {"now": False}
+    _stop_on_signals(lambda: stop.update(now=True))
+    while not stop["now"]:
+        time.sleep(0.1)
+    zs.close()
+    return 0
+
+
 def launch(
     out: str,
     demos: int,
@@ -273,6 +287,11 @@ def main(argv: list[str] | None = None) -> int:
     a.add_argument("--rrd", default=None)
     a.add_argument("--state-out", default=None)
     a.set_defaults(func=run_ar)
+    rt = sub.add_parser("router")
+    rt.add_argument("--listen", action="append", default=[])
+    rt.add_argument("--connect", action="append", default=[])
+    rt.add_argument("--config", default=None)
+    rt.set_defaults(func=run_router)
     args = parser.parse_args(argv)
     return int(args.func(args))
 

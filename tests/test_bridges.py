@@ -97,3 +97,101 @@ def test_keys_are_under_one_prefix() -> None:
         "lfd/abc/joystick", "lfd/abc/robot/state", "lfd/abc/robot/command", "lfd/abc/robot/demo",
         "lfd/abc/event/ModelFitted", "lfd/abc/state", "lfd/abc/alive/robot",
     }
+
+
+def test_access_control_refuses_puts_from_the_headset(tmp_path) -> None:
+    import shutil
+    from pathlib import Path
+
+    examples = Path(__file__).resolve().parents[1] / "bridges" / "examples"
+    for f in examples.iterdir():
+        shutil.copy(f, tmp_path / f.name)
+    cfg = (tmp_path / "service-acl.json5").read_text().replace("bridges/examples/users.txt", str(tmp_path / "users.txt"))
+    (tmp_path / "service-acl.json5").write_text(cfg)
+    port = free_port()
+    svc = open_session([f"tcp/127.0.0.1:{port}"], [], str(tmp_path / "service-acl.json5"))
+    got: list[str] = []
+    svc.declare_subscriber("lfd/acl/**", lambda s: got.append(f"{s.key_expr}={s.payload.to_bytes().decode()}"))
+    ar = open_session([], [f"tcp/127.0.0.1:{port}"], str(tmp_path / "ar.json5"))
+    robot = open_session([], [f"tcp/127.0.0.1:{port}"], str(tmp_path / "robot.json5"))
+    bad = tmp_path / "intruder.json5"
+    bad.write_text('{ transport: { auth: { usrpwd: { user: "ar", password: "wrong" } } } }')
+    intruder = open_session([], [f"tcp/127.0.0.1:{port}"], str(bad))
+    try:
+        time.sleep(1.0)
+        ar.put("lfd/acl/event/GuidanceSuggested", b"ar")
+        ar.put("lfd/acl/robot/demo", b"ar")
+        intruder.put("lfd/acl/robot/demo", b"intruder")
+        robot.put("lfd/acl/robot/demo", b"robot")
+        deadline = time.time() + 5
+        while time.time() < deadline and "lfd/acl/robot/demo=robot" not in got:
+            time.sleep(0.05)
+        time.sleep(0.3)
+        assert got == ["lfd/acl/robot/demo=robot"]  # the headset may not put; a wrong password does not connect
+    finally:
+        for s in (intruder, robot, ar, svc):
+            s.close()
+
+
+def test_robot_host_killed_and_restarted(maze_libraries, tmp_path) -> None:
+    import os
+    import signal
+    import subprocess
+    import sys
+    import threading
+    from pathlib import Path
+
+    task, _, _ = maze_libraries
+    port, robot_port = free_port(), free_port()
+    keys = Keys("kill0001")
+    zs = open_session([f"tcp/127.0.0.1:{port}"], [])
+    messages: list[str] = []
+    service = SessionService(zs, keys, tmp_path / "s.mcap", task, max_demos=5, log=messages.append)
+    runner = threading.Thread(target=service.run, daemon=True)
+    runner.start()
+    joystick = open_session([f"tcp/127.0.0.1:{free_port()}"], [f"tcp/127.0.0.1:{port}", f"tcp/127.0.0.1:{robot_port}"])
+    root = str(Path(__file__).resolve().parents[1])
+    robot_cmd = [sys.executable, "-m", "bridges.run", "robot", "--session", keys.session,
+                 "--listen", f"tcp/127.0.0.1:{robot_port}", "--connect", f"tcp/127.0.0.1:{port}"]
+
+    def wait_for(text: str, count: int = 1, timeout: float = 20.0) -> bool:
+        deadline = time.time() + timeout
+        while time.time() < deadline:
+            if sum(text in m for m in messages) >= count:
+                return True
+            time.sleep(0.05)
+        return False
+
+    def drive(n: int, start: int) -> None:
+        for i in range(n):
+            joystick.put(keys.joystick, json.dumps({"t_ns": 10**9 + (start + i) * 10**7, "n": start + i, "axes": [0.1, 0.0], "buttons": [0, 0, 0]}).encode())
+            time.sleep(0.005)
+
+    try:
+        robot = subprocess.Popen(robot_cmd, cwd=root)
+        assert wait_for("host robot joined")
+        time.sleep(0.5)
+        drive(50, 1)
+        os.kill(robot.pid, signal.SIGKILL)
+        robot.wait()
+        assert wait_for("host robot left")
+        drive(20, 51)  # the service carries on without the robot
+        robot = subprocess.Popen(robot_cmd, cwd=root)
+        assert wait_for("host robot joined", count=2)
+        time.sleep(1.0)
+        drive(50, 71)
+        time.sleep(0.5)
+    finally:
+        service.stop()
+        runner.join(timeout=10)
+        service.close("test over")
+        robot.send_signal(signal.SIGTERM)
+        robot.wait(timeout=10)
+        joystick.close()
+        zs.close()
+    assert verify(tmp_path / "s.mcap")[1] is None
+    events = list(SessionReader(tmp_path / "s.mcap").events())
+    joy = [n for e in events if e.kind == "JoystickSampled" for n in range(e.first_sample, e.first_sample + len(e.t_ns))]
+    assert joy == list(range(1, 121))  # every joystick sample recorded, across the robot's restart
+    states = sum(len(e.t_ns) for e in events if e.kind == "RobotStateSampled")
+    assert states >= 60  # the robot's states before the kill and after the restart
