@@ -21,6 +21,7 @@ from collections.abc import Callable
 from typing import Protocol
 
 import numpy as np
+import zenoh
 
 from .keys import Keys
 from .net import payload_json
@@ -68,7 +69,7 @@ class RobotHost:
         self.velocity = np.zeros(2)
         self.n = 0
         self.suggested: int | None = None
-        self.state_pub = zs.declare_publisher(keys.robot_state)
+        self.state_pub = zs.declare_publisher(keys.robot_state, congestion_control=zenoh.CongestionControl.BLOCK)
         self.subs = [
             zs.declare_subscriber(keys.joystick, self._on_joystick),
             zs.declare_subscriber(keys.robot_command, self._on_command),
@@ -132,7 +133,7 @@ class RobotHost:
             state = {"t_ns": t_ns, "n": self.n, "position": pos.tolist(), "velocity": self.velocity.tolist(), "recording": self.recording}
         self.state_pub.put(json.dumps(state).encode())
         if demo is not None:
-            self.zs.put(self.keys.robot_demo, json.dumps(demo).encode())
+            self.zs.put(self.keys.robot_demo, json.dumps(demo).encode(), congestion_control=zenoh.CongestionControl.BLOCK)
         if discard:
             self.zs.put(self.keys.robot_discard, json.dumps({"demo_id": None, "reason": "discard button"}).encode())
 
@@ -148,7 +149,7 @@ class JoystickHost:
 
     def __init__(self, zs, keys: Keys, rate: float = 100.0, time_scale: float = 1.0) -> None:
         self.zs, self.keys = zs, keys
-        self.pub = zs.declare_publisher(keys.joystick)
+        self.pub = zs.declare_publisher(keys.joystick, congestion_control=zenoh.CongestionControl.BLOCK)
         self.period_ns = int(1e9 / rate)
         self.time_scale = time_scale
         self.t_ns = time.time_ns()

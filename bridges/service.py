@@ -79,7 +79,8 @@ class SessionService:
                 self.state = apply(self.state, e)
             data = encode(e)
             self.history.append(data)
-            self.zs.put(self.keys.event(e.kind), data)  # type: ignore[attr-defined]
+            # Reliable and never dropped under load: a headset must see every suggestion.
+            self.zs.put(self.keys.event(e.kind), data, congestion_control=zenoh.CongestionControl.BLOCK)  # type: ignore[attr-defined]
             self.published += 1
 
     def _on_query(self, query) -> None:
@@ -180,7 +181,7 @@ class SessionService:
             missed = sum(self.missed.values())
             if missed or self.dropped:
                 reason += f"; {missed} device samples missed, {self.dropped} malformed messages dropped"
-            self._publish([self.session.end(reason)])
+            self._publish([self.session.end(reason, missed_samples=self.missed, dropped_messages=self.dropped)])
         self.writer.close()
         self.token.undeclare()
         self.queryable.undeclare()

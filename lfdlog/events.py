@@ -169,6 +169,8 @@ class SessionEnded(Envelope):
     efficacy: float | None = None
     efficiency: float | None = None
     reached: bool = False
+    missed_samples: dict[str, int] = {}  # device samples missing from their sequence numbers, per kind
+    dropped_messages: int = 0  # malformed live messages refused (never written)
 
 
 class JoystickSampled(Envelope):

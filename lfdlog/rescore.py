@@ -134,7 +134,7 @@ def rescore(
             elif isinstance(e, PhaseChanged):
                 out.append(session.change_phase(e.phase, e.reason, time_ns=t))
             elif isinstance(e, SessionEnded):
-                out.append(session.end(e.reason, time_ns=t))
+                out.append(session.end(e.reason, time_ns=t, missed_samples=e.missed_samples, dropped_messages=e.dropped_messages))
             elif e.kind in DEVICE_KINDS:  # type: ignore[attr-defined]
                 out.append(writer.append(type(e).model_validate(payload(e)), time_ns=t))
             if progress is not None:

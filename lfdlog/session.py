@@ -231,7 +231,13 @@ class TeachingSession:
         self.phase = phase
         return self.writer.append(PhaseChanged(phase=phase, reason=reason), time_ns)
 
-    def end(self, reason: str = "finished", time_ns: int | None = None) -> Envelope:
+    def end(
+        self,
+        reason: str = "finished",
+        time_ns: int | None = None,
+        missed_samples: dict[str, int] | None = None,
+        dropped_messages: int = 0,
+    ) -> Envelope:
         self._check_open()
         ev = self.last.evaluation if self.last else None
         n = len(self._demos)
@@ -242,6 +248,8 @@ class TeachingSession:
                 efficacy=None if ev is None else ev.efficacy,
                 efficiency=None if ev is None or n == 0 else ev.efficiency(n),
                 reached=bool(ev is not None and ev.reached),
+                missed_samples=dict(missed_samples or {}),
+                dropped_messages=dropped_messages,
             ),
             time_ns,
         )

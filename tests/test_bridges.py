@@ -7,6 +7,7 @@ import socket
 import time
 
 import numpy as np
+import zenoh
 
 from bridges.keys import Keys
 from bridges.net import open_session
@@ -45,7 +46,7 @@ def test_end_to_end_with_real_processes(maze_libraries, tmp_path) -> None:
     replayed = fold(events).summary()
     for part in ("evaluation", "entropy", "suggestion", "demos", "ended"):
         assert ar["state"][part] == replayed[part], part  # replaying the MCAP gives the AR client's state
-    assert "missed" not in events[-1].reason
+    assert "missed" not in events[-1].reason and sum(events[-1].missed_samples.values()) == 0
 
 
 def test_malformed_messages_are_dropped_not_written(maze_libraries, tmp_path) -> None:
@@ -55,9 +56,13 @@ def test_malformed_messages_are_dropped_not_written(maze_libraries, tmp_path) ->
     zs = open_session([f"tcp/127.0.0.1:{port}"], [])
     other = open_session([], [f"tcp/127.0.0.1:{port}"])
     out = tmp_path / "s.mcap"
-    service = SessionService(zs, keys, out, task, max_demos=5, log=lambda m: None)
+    log: list[str] = []
+    service = SessionService(zs, keys, out, task, max_demos=5, log=log.append)
+    token = other.liveliness().declare_token(keys.alive("tester"))
     try:
-        time.sleep(0.5)
+        deadline = time.time() + 30
+        while time.time() < deadline and not any("host tester joined" in m for m in log):
+            time.sleep(0.05)  # the link is up once the service sees the tester's token
         good_demo = libs["expert"].demo(0)
         bad_nan = good_demo.copy()
         bad_nan[3, 1] = np.nan
@@ -72,7 +77,7 @@ def test_malformed_messages_are_dropped_not_written(maze_libraries, tmp_path) ->
             (keys.robot_demo, json.dumps({"samples": good_demo.tolist(), "suggested_index": None}).encode()),
         ]
         for key, payload in messages:
-            other.put(key, payload)
+            other.put(key, payload, congestion_control=zenoh.CongestionControl.BLOCK)
         deadline = time.time() + 30
         while time.time() < deadline and (service.session.n_active < 1 or service.dropped < 7):
             try:
@@ -82,13 +87,15 @@ def test_malformed_messages_are_dropped_not_written(maze_libraries, tmp_path) ->
             service.handle(what, sample)
         assert service.dropped == 7 and service.session.n_active == 1
     finally:
+        token.undeclare()
         service.close("test over")
         other.close()
         zs.close()
     assert verify(out)[1] is None
     kinds = [e.kind for e in SessionReader(out).events()]
     assert kinds.count("DemonstrationRecorded") == 1 and "JoystickSampled" not in kinds
-    assert "7 malformed messages dropped" in list(SessionReader(out).events())[-1].reason
+    end = list(SessionReader(out).events())[-1]
+    assert "7 malformed messages dropped" in end.reason and end.dropped_messages == 7
 
 
 def test_keys_are_under_one_prefix() -> None:
@@ -164,10 +171,13 @@ def test_robot_host_killed_and_restarted(maze_libraries, tmp_path) -> None:
 
     def drive(n: int, start: int) -> None:
         for i in range(n):
-            joystick.put(keys.joystick, json.dumps({"t_ns": 10**9 + (start + i) * 10**7, "n": start + i, "axes": [0.1, 0.0], "buttons": [0, 0, 0]}).encode())
+            msg = {"t_ns": 10**9 + (start + i) * 10**7, "n": start + i, "axes": [0.1, 0.0], "buttons": [0, 0, 0]}
+            joystick.put(keys.joystick, json.dumps(msg).encode(), congestion_control=zenoh.CongestionControl.BLOCK)
             time.sleep(0.005)
 
+    token = joystick.liveliness().declare_token(keys.alive("joystick"))
     try:
+        assert wait_for("host joystick joined")
         robot = subprocess.Popen(robot_cmd, cwd=root)
         assert wait_for("host robot joined")
         time.sleep(0.5)
@@ -187,6 +197,7 @@ def test_robot_host_killed_and_restarted(maze_libraries, tmp_path) -> None:
         service.close("test over")
         robot.send_signal(signal.SIGTERM)
         robot.wait(timeout=10)
+        token.undeclare()
         joystick.close()
         zs.close()
     assert verify(tmp_path / "s.mcap")[1] is None
