@@ -195,39 +195,21 @@ class RobotStateSampled(Envelope):
     first_sample: int = 0
 
 
-Event = Annotated[
-    Union[
-        SessionStarted,
-        PhaseChanged,
-        DemonstrationRecorded,
-        DemonstrationDiscarded,
-        ModelFitted,
-        PolicyEvaluated,
-        EntropyMapComputed,
-        GuidanceSuggested,
-        SessionEnded,
-        JoystickSampled,
-        RobotStateSampled,
-    ],
-    Field(discriminator="kind"),
-]
-
-EVENT_TYPES: dict[str, type[Envelope]] = {
-    cls.model_fields["kind"].default: cls  # type: ignore[misc]
-    for cls in (
-        SessionStarted,
-        PhaseChanged,
-        DemonstrationRecorded,
-        DemonstrationDiscarded,
-        ModelFitted,
-        PolicyEvaluated,
-        EntropyMapComputed,
-        GuidanceSuggested,
-        SessionEnded,
-        JoystickSampled,
-        RobotStateSampled,
-    )
-}
+EVENT_CLASSES = (
+    SessionStarted,
+    PhaseChanged,
+    DemonstrationRecorded,
+    DemonstrationDiscarded,
+    ModelFitted,
+    PolicyEvaluated,
+    EntropyMapComputed,
+    GuidanceSuggested,
+    SessionEnded,
+    JoystickSampled,
+    RobotStateSampled,
+)
+Event = Annotated[Union[EVENT_CLASSES], Field(discriminator="kind")]  # type: ignore[valid-type]
+EVENT_TYPES: dict[str, type[Envelope]] = {cls.model_fields["kind"].default: cls for cls in EVENT_CLASSES}  # type: ignore[misc]
 DEVICE_KINDS = frozenset({"JoystickSampled", "RobotStateSampled"})
 # Kinds whose payloads follow from the demonstrations and the settings (the audit's subject).
 DERIVED_KINDS = ("ModelFitted", "PolicyEvaluated", "EntropyMapComputed", "GuidanceSuggested")

@@ -12,7 +12,7 @@ from pathlib import Path
 
 import pytest
 from mcap.reader import make_reader
-from mcap.writer import Writer
+from mcap.writer import CompressionType, Writer
 
 from lfdlog.codec import canonical, decode, digest, encode, raw
 from lfdlog.errors import InvalidInputError, NewerVersionError, NotASessionError, WriterBusyError
@@ -165,14 +165,14 @@ def test_killed_writer_loses_nothing_it_appended(tmp_path) -> None:
     assert [e.hash for e in SessionReader(fixed).events()] == [e.hash for e in SessionReader(path).events()]
 
 
-def rewrite(src: Path, dst: Path, order) -> None:
+def rewrite(src: Path, dst: Path, order, chunked: bool = True) -> None:
     """Copy src's messages into dst in the given order of message indices (raw bytes kept)."""
     with open(src, "rb") as fh:
         reader = make_reader(fh)
         summary = reader.get_summary()
         msgs = list(reader.iter_messages())
     with open(dst, "wb") as out:
-        w = Writer(out)
+        w = Writer(out) if chunked else Writer(out, compression=CompressionType.NONE, use_chunking=False)
         w.start(profile="lfdlog", library="test")
         ids = {}
         for cid, ch in summary.channels.items():
@@ -199,22 +199,7 @@ def test_verify_names_where_a_file_was_tampered(tmp_path) -> None:
     assert verify(swapped)[1] == "expected seq 3, found seq 5"
     # Flip one byte inside an event: an unchunked copy (no chunk CRC), so only the hash can tell.
     plain = tmp_path / "plain.mcap"
-    with open(src, "rb") as fh:
-        reader = make_reader(fh)
-        msgs = list(reader.iter_messages())
-        summary = reader.get_summary()
-    with open(plain, "wb") as out:
-        from mcap.writer import CompressionType
-
-        w = Writer(out, compression=CompressionType.NONE, use_chunking=False)
-        w.start(profile="lfdlog", library="test")
-        ids = {}
-        for cid, ch in summary.channels.items():
-            sc = summary.schemas[ch.schema_id]
-            ids[cid] = w.register_channel(ch.topic, "json", w.register_schema(sc.name, sc.encoding, sc.data))
-        for _, ch, m in msgs:
-            w.add_message(ids[ch.id], m.log_time, m.data, m.publish_time, m.sequence)
-        w.finish()
+    rewrite(src, plain, range(n), chunked=False)
     blob = bytearray(plain.read_bytes())
     at = blob.find(b"step 6")
     blob[at + 5] = ord("9")  # "step 6" -> "step 9" in seq 7
