@@ -103,7 +103,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     args = parser.parse_args(argv)
     try:
         return int(args.func(args))
-    except (LfdlogError, ValueError) as exc:
+    except (LfdlogError, ValueError, OSError) as exc:
         print(f"lfdlog {args.command}: error: {exc}", file=sys.stderr)
         return 2
 

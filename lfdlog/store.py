@@ -372,6 +372,8 @@ def recover(src: str | Path, dst: str | Path) -> tuple[int, FileEnd | None]:
     if not items:
         raise NotASessionError(f"{src}: holds no readable events to recover")
     session_id = str(items[0].stored.get("session_id", ""))
+    if Path(dst).exists():
+        raise InvalidInputError(f"{dst} already exists: recover writes a new file")
     with open(dst, "xb") as fh:
         w = Writer(fh, compression=CompressionType.ZSTD)
         w.start(profile=PROFILE, library=f"lfdlog {__version__}")
