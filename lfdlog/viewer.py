@@ -100,6 +100,7 @@ class SessionLogger:
     def __init__(self, recording: rr.RecordingStream, show_reproductions: bool = True, sample_block: int = 20_000) -> None:
         self.rec = recording
         self.task: TaskSpec | None = None
+        self.method = "gmr_then_product"  # the session's reproduction order, from its header
         self.show_reproductions = show_reproductions
         self.models: dict[int, ModelFitted] = {}
         self.warnings: list[str] = []
@@ -139,6 +140,7 @@ class SessionLogger:
         rec.log("events", rr.TextLog(f"[{event.seq}] {kind}{self._describe(event)}", level=rr.TextLogLevel.INFO))
         if isinstance(event, SessionStarted):
             self.task = task_from_dict(event.task)
+            self.method = event.learner.method
             self._log_task(self.task)
         elif isinstance(event, DemonstrationRecorded):
             xy = np.asarray(event.samples)[:, 1:3]
@@ -226,8 +228,7 @@ class SessionLogger:
             from .session import trajectories_digest
 
             A, b = situation_frames(task)
-            lrn_method = "gmr_then_product"
-            mean, _ = self._model(model).reproduce_batch(task.time_base(), A, b, method=lrn_method)
+            mean, _ = self._model(model).reproduce_batch(task.time_base(), A, b, method=self.method)  # type: ignore[arg-type]
             if trajectories_digest(mean) != event.trajectories_sha256:
                 self.warnings.append(f"seq {event.seq}: recomputed reproductions differ from the recorded digest")
             self.rec.log("grid/reproductions", rr.LineStrips2D(list(mean[..., :2]), colors=colours, radii=0.0008))
