@@ -184,7 +184,10 @@ class TeachingSession:
         self._check_open()
         if source not in DEMO_SOURCES:
             raise InvalidInputError(f"demo source must be one of {DEMO_SOURCES}, got {source!r}")
-        arr = np.asarray(samples, dtype=float) if np.size(samples) else np.empty((0, 1 + self.task.dim))
+        try:
+            arr = np.asarray(samples, dtype=float) if len(samples) else np.empty((0, 1 + self.task.dim))
+        except (TypeError, ValueError):
+            raise InvalidInputError(f"a demonstration must be an (N, {1 + self.task.dim}) array of numbers [t, x...]") from None
         if arr.ndim != 2 or arr.shape[1] != 1 + self.task.dim:
             raise InvalidInputError(f"a demonstration must have shape (N, {1 + self.task.dim}) [t, x...], got {arr.shape}")
         if arr.shape[0] < 2:
@@ -265,6 +268,11 @@ class TeachingSession:
     @property
     def n_active(self) -> int:
         return len(self._demos)
+
+    @property
+    def demonstrated(self) -> list[int]:
+        """Grid index of each active demonstration, in order."""
+        return [d.grid_index for d in self._demos]
 
     @property
     def reached(self) -> bool:

@@ -21,6 +21,17 @@ from .session import TeachingSession, new_session_id
 from .store import SessionWriter
 
 
+def _own_choice(session: TeachingSession) -> int:
+    """Where the simulated teacher goes when the session shows no suggestion (a phase or
+    display without guidance): the entropy rule's point, as a trained teacher would."""
+    from learner.guidance import GuidanceState, suggest
+
+    last = session.last
+    assert last is not None
+    state = GuidanceState(session.task, last.evaluation, last.entropy, session.demonstrated)
+    return suggest("entropy", state)
+
+
 def simulate(
     path: str | Path,
     task: TaskSpec,
@@ -58,7 +69,7 @@ def simulate(
             if session.reached or session.n_active >= max_demos:
                 break
             suggested = session.last_suggestion
-            index = suggested if suggested is not None else int(session.last.suggestion)  # type: ignore[union-attr]
+            index = suggested if suggested is not None else _own_choice(session)
         reason = "reached 90 % of the grid" if session.reached else f"stopped at {max_demos} demonstrations"
         ended = session.end(reason)
         if on_events:

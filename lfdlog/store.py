@@ -181,6 +181,8 @@ class SessionWriter:
     def _flush_loop(self) -> None:
         while not self._stop.wait(SAMPLE_FLUSH_S / 4):
             with self._lock:
+                if self._closed:
+                    return
                 if self._pending and time.monotonic() - self._last_flush >= SAMPLE_FLUSH_S * 0.75:
                     self._write_samples()
                     self._flush_locked()
@@ -206,6 +208,7 @@ class SessionWriter:
             self._stop.set()
             if self._samples:
                 self._write_samples()
+            self._pending = 0
             self._writer.finish()
             self._file.flush()
             os.fsync(self._file.fileno())

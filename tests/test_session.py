@@ -175,3 +175,20 @@ def test_simulate_appends_as_it_goes(maze_libraries, tmp_path) -> None:
 
     simulate(path, maze_task(), "planner", seed=0, max_demos=2, cache_dir=cache, on_events=on_events)
     assert seen and all(seen)
+
+
+def test_unguided_display_shows_no_suggestions(maze_libraries, tmp_path) -> None:
+    _, cache, _ = maze_libraries
+    path = tmp_path / "none.mcap"
+    simulate(path, maze_task(), "expert", guidance=GuidanceSettings(display="none"), max_demos=3, cache_dir=cache)
+    kinds = [e.kind for e in SessionReader(path).events()]
+    assert "GuidanceSuggested" not in kinds and kinds.count("DemonstrationRecorded") >= 2
+
+
+def test_ragged_samples_are_refused(maze_libraries, tmp_path) -> None:
+    task, _, _ = maze_libraries
+    with SessionWriter(tmp_path / "s.mcap", "rag00001") as w:
+        session = TeachingSession.start(w, task)
+        with pytest.raises(InvalidInputError, match="array of numbers"):
+            session.record_demonstration([[0.0, 0.1, 0.02], [0.1, 0.2]])
+        assert w.next_seq == 1
