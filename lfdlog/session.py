@@ -15,7 +15,7 @@ from __future__ import annotations
 
 import hashlib
 import uuid
-from dataclasses import dataclass
+from dataclasses import asdict, dataclass
 
 import numpy as np
 
@@ -54,9 +54,8 @@ def new_session_id() -> str:
 
 
 def learner_settings(cfg: LearnerConfig) -> LearnerSettings:
-    return LearnerSettings(
-        k_range=tuple(cfg.k_range), reg=cfg.reg, tol=cfg.tol, max_iter=cfg.max_iter, init=cfg.init, method=cfg.method, engine=cfg.engine  # type: ignore[arg-type]
-    )
+    # LearnerConfig is the stored (versioned) form of LearnerSettings: the same fields.
+    return LearnerSettings(**cfg.model_dump())
 
 
 def guidance_settings(cfg: GuidanceConfig) -> GuidanceSettings:
@@ -124,10 +123,7 @@ class TeachingSession:
             time_ns=time_ns or 0,
             tool_version=__version__,
             task=task.model_dump(mode="json"),
-            learner=LearnerConfig(
-                k_range=learner.k_range, reg=learner.reg, tol=learner.tol, max_iter=learner.max_iter,
-                init=learner.init, method=learner.method, engine=learner.engine,
-            ),
+            learner=LearnerConfig(**asdict(learner)),
             guidance=GuidanceConfig(
                 weights=guidance.weights.as_tuple(), formula=guidance.formula, rule=guidance.rule, display=guidance.display
             ),
