@@ -161,7 +161,7 @@ def run_experiment(
     chunks = [[w for w in work if w[2] == p] for p in points]
     results: dict[tuple[str, str, int], Trial] = {}
     ctx = mp.get_context("fork")
-    with ctx.Pool(jobs) as pool:
+    with ctx.Pool(jobs, initializer=_one_blas_thread) as pool:
         for chunk in pool.imap_unordered(_run_chunk, chunks):
             for trial in chunk:
                 results[(trial.rule, trial.source, trial.initial_point)] = trial
@@ -170,6 +170,17 @@ def run_experiment(
     return [results[w] for w in work]
 
 
+def _one_blas_thread() -> None:
+    # Each worker process keeps BLAS to one thread: with the default (one thread per
+    # core) in every worker, the threads oversubscribe the cores and spin; measured on 2
+    # cores, the full experiment took 155 s instead of 26 s.
+    from threadpoolctl import threadpool_limits
+
+    global _LIMITS
+    _LIMITS = threadpool_limits(limits=1)
+
+
+_LIMITS: object | None = None
 _JOB: tuple | None = None
 _WORKER_EVALUATOR: Evaluator | None = None
 
