@@ -11,15 +11,20 @@ from __future__ import annotations
 import time
 from collections.abc import Sequence
 from dataclasses import dataclass, field
+from typing import Protocol
 
 import numpy as np
 
 from .collision import Engine, make_checker
 from .entropy import FORMULAS, EntropyWeights, Formula, entropy_map, failure_probability
-from .guidance import GuidanceState, Lookahead, check_rule, suggest
+from .guidance import GuidanceState, check_rule, suggest
 from .scoring import Evaluation, frames_for, score_trajectories, situation_frames
 from .task import TaskSpec
 from .tpgmm import REPRO_METHODS, TPGMM, select_by_bic
+
+
+class ProxyTeacher(Protocol):
+    def learning_data(self, index: int) -> np.ndarray: ...
 
 
 @dataclass(frozen=True)
@@ -143,15 +148,29 @@ def update(
     learner: LearnerSettings = LearnerSettings(),
     guidance: GuidanceSettings = GuidanceSettings(),
     rng: np.random.Generator | None = None,
-    lookahead: Lookahead | None = None,
+    proxy: ProxyTeacher | None = None,
 ) -> Update:
     """``assess``, then the guidance rule's next grid index (``Update.suggestion``).
 
     demonstrated : grid index of each demo (for the guidance rule).
-    lookahead : the proxy teacher's prediction, for the ``lookahead`` rule.
+    proxy : the proxy teacher of the ``lookahead`` rule: ``proxy.learning_data(i)`` is
+        the demo it predicts at grid point i (e.g. the planner's ``DemoLibrary``).
     """
     out = assess(task, demos, starts, goals, learner, guidance)
     t0 = time.perf_counter()
+    grid_starts, grid_goals = task.situations()
+
+    def lookahead(i: int) -> Evaluation:
+        if proxy is None:
+            raise ValueError("the lookahead rule needs a proxy teacher (update(..., proxy=...))")
+        return assess(
+            task,
+            [*demos, proxy.learning_data(i)],
+            np.vstack([starts, grid_starts[i]]),
+            np.vstack([goals, grid_goals[i]]),
+            learner,
+            guidance,
+        ).evaluation
 
     def committee() -> np.ndarray:
         # Leave one demo out at a time (the rule asks only with two or more demos).
@@ -163,7 +182,8 @@ def update(
         return disagreement(out.evaluation.trajectories, members)
 
     state = GuidanceState(
-        task, out.evaluation, out.entropy, list(demonstrated), rng or np.random.default_rng(0), lookahead, committee
+        task, out.evaluation, out.entropy, list(demonstrated), rng or np.random.default_rng(0),
+        lookahead if proxy is not None else None, committee,
     )
     out.suggestion = suggest(guidance.rule, state)
     out.timings["guidance_s"] = time.perf_counter() - t0

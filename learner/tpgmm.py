@@ -67,8 +67,9 @@ class Frame:
             raise ValueError(f"Frame.A must be square (D, D), got shape {A.shape}")
         if b.shape[0] != A.shape[0]:
             raise ValueError(f"Frame.b must have shape ({A.shape[0]},) to match A, got {b.shape}")
-        if np.linalg.cond(A) > _MAX_COND:
-            raise ValueError(f"Frame.A is singular (condition number {np.linalg.cond(A):.3g}): {A.tolist()}")
+        cond = np.linalg.cond(A)
+        if cond > _MAX_COND:
+            raise ValueError(f"Frame.A is singular (condition number {cond:.3g}): {A.tolist()}")
         A.setflags(write=False)
         b.setflags(write=False)
         object.__setattr__(self, "A", A)
@@ -107,18 +108,24 @@ def stack_frames(frames: Sequence[Sequence[Frame]], name: str = "frames") -> tup
     return A, b
 
 
-def _check_frame_arrays(A: np.ndarray, b: np.ndarray, name: str) -> tuple[np.ndarray, np.ndarray]:
+def _check_frame_arrays(A: np.ndarray, b: np.ndarray, name: str) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Checked frame arrays A (R, P, D, D), b (R, P, D) and the inverses of A."""
     A = as_finite_array(A, f"{name} A", ndim=4)
     b = as_finite_array(b, f"{name} b", ndim=3)
     R, P, D, D2 = A.shape
     if D != D2:
         raise ValueError(f"{name} A must have shape (R, P, D, D), got {A.shape}")
     check_shape(b, (R, P, D), f"{name} b")
-    cond = np.linalg.cond(A.reshape(-1, D, D))
-    if np.any(cond > _MAX_COND):
-        r, j = np.unravel_index(int(np.argmax(cond)), (R, P))
-        raise ValueError(f"{name}: frame {j} of situation {r} has a singular A (condition number {cond.max():.3g})")
-    return A, b
+    with np.errstate(divide="ignore", invalid="ignore"):
+        a_inv = inv_small(A)
+        # ||A|| ||A^-1|| (Frobenius) bounds the condition number within a factor D: cheap
+        # next to an SVD per frame, and the inverse is needed for the reproduction anyway.
+        cond = np.linalg.norm(A, axis=(-2, -1)) * np.linalg.norm(a_inv, axis=(-2, -1))
+    bad = ~np.isfinite(cond) | (cond > _MAX_COND)
+    if np.any(bad):
+        r, j = np.argwhere(bad)[0]
+        raise ValueError(f"{name}: frame {j} of situation {r} has a singular A: {A[r, j].tolist()}")
+    return A, b, a_inv
 
 
 class TPGMM:
@@ -411,7 +418,7 @@ class TPGMM:
         self._check_fitted()
         if b is None:
             A, b = stack_frames(A)  # type: ignore[arg-type]
-        A, b = _check_frame_arrays(np.asarray(A), np.asarray(b), "reproduction frames")
+        A, b, a_inv = _check_frame_arrays(np.asarray(A), np.asarray(b), "reproduction frames")
         t = as_finite_array(t, "t", ndim=1)
         K, P, d = self.means_.shape
         if A.shape[1] != P or A.shape[2] != d - 1:
@@ -419,18 +426,17 @@ class TPGMM:
                 f"reproduction frames have P={A.shape[1]}, D={A.shape[2]}; the model has P={P}, D={d - 1}"
             )
         if method == "gmr_then_product":
-            return self._gmr_then_product(t, A, b)
+            return self._gmr_then_product(t, a_inv, b)
         if method == "product_then_gmr":
-            return self._product_then_gmr(t, A, b)
+            return self._product_then_gmr(t, A, a_inv, b)
         raise ValueError(f"method must be one of {REPRO_METHODS}, got {method!r}")
 
-    def _gmr_then_product(self, t: np.ndarray, A: np.ndarray, b: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    def _gmr_then_product(self, t: np.ndarray, a_inv: np.ndarray, b: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         # GMR in each frame does not depend on the situation: do it once for all R.
         mean_l, cov_l = gmr(
             self.priors_, np.swapaxes(self.means_, 0, 1), np.swapaxes(self.covariances_, 0, 1), t, reg=self.reg
         )  # (P, T, D), (P, T, D, D)
         prec_l = inv_small(cov_l)
-        a_inv = inv_small(A)  # (R, P, D, D)
         # In global coordinates frame j gives precision A^-T L A^-1 and information
         # vector A^-T L (m + A^-1 b); the product sums both over the frames.
         prec = np.einsum("rpji,ptjk,rpkl->rtil", a_inv, prec_l, a_inv, optimize=True)
@@ -442,7 +448,7 @@ class TPGMM:
         mean = np.einsum("rtij,rtj->rti", cov, eta)
         return mean, cov
 
-    def _product_then_gmr(self, t: np.ndarray, A: np.ndarray, b: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    def _product_then_gmr(self, t: np.ndarray, A: np.ndarray, a_inv: np.ndarray, b: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         R, P, D, _ = A.shape
         d = D + 1
         a_full = np.zeros((R, P, d, d))
@@ -450,9 +456,11 @@ class TPGMM:
         a_full[..., 1:, 1:] = A
         b_full = np.zeros((R, P, d))
         b_full[..., 1:] = b
-        a_inv = inv_small(a_full)
+        full_inv = np.zeros_like(a_full)  # blkdiag(1, A)^-1 = blkdiag(1, A^-1)
+        full_inv[..., 0, 0] = 1.0
+        full_inv[..., 1:, 1:] = a_inv
         # Component k seen from frame j of situation r: N(A mu + b, A Sigma A^T).
-        prec = np.einsum("rpji,kpjl,rplm->rkpim", a_inv, self._precisions, a_inv, optimize=True)
+        prec = np.einsum("rpji,kpjl,rplm->rkpim", full_inv, self._precisions, full_inv, optimize=True)
         mu = np.einsum("rpij,kpj->rkpi", a_full, self.means_) + b_full[:, None]
         mean_k, cov_k = product_from_precisions(mu, prec, axis=-3)  # (R, K, d), (R, K, d, d)
         return gmr(self.priors_, mean_k, cov_k, t, reg=self.reg)

@@ -175,7 +175,7 @@ def _cmd_teach(args: argparse.Namespace) -> int:
     from learner.entropy import EntropyWeights
     from learner.experiment import PROXY
     from learner.guidance import check_rule
-    from learner.loop import GuidanceSettings, LearnerSettings, assess, update
+    from learner.loop import GuidanceSettings, LearnerSettings, update
 
     task = _task(args.task)
     rule = check_rule(args.rule)
@@ -194,12 +194,8 @@ def _cmd_teach(args: argparse.Namespace) -> int:
     while True:
         data = [lib.learning_data(i) for i in points]
 
-        def lookahead(i, _points=tuple(points), _data=tuple(data)):
-            extra = libs[PROXY if PROXY in libs else args.source].learning_data(i)
-            idx = list(_points) + [i]
-            return assess(task, [*_data, extra], starts[idx], goals[idx], learner, guidance).evaluation
-
-        u = update(task, data, starts[points], goals[points], points, learner, guidance, rng, lookahead)
+        proxy = libs[PROXY if PROXY in libs else args.source]
+        u = update(task, data, starts[points], goals[points], points, learner, guidance, rng, proxy)
         ev = u.evaluation
         n = len(points)
         done = ev.reached or n >= args.max_demos

@@ -123,6 +123,14 @@ def decode(data: bytes | dict[str, Any]) -> Envelope:
         raise CorruptEventError(f"invalid {current['kind']} event (seq {stored.get('seq')}): {exc}") from None
 
 
+def trajectories_digest(traj: Any) -> str:
+    """The sha256 of reproduced trajectories (G, T, D) as C-ordered float64: what
+    ``PolicyEvaluated`` records instead of the trajectories themselves."""
+    import numpy as np
+
+    return hashlib.sha256(np.ascontiguousarray(traj, dtype=np.float64).tobytes()).hexdigest()
+
+
 def check_chain(stored: dict[str, Any], expected_seq: int, prev_hash: str) -> str | None:
     """What is wrong with one stored event in the chain, or None."""
     if stored.get("seq") != expected_seq:
@@ -145,5 +153,6 @@ __all__ = [
     "raw",
     "register_upcaster",
     "seal",
+    "trajectories_digest",
     "upcast",
 ]

@@ -13,7 +13,6 @@ that does not exist) raises ``InvalidInputError`` before anything is appended.
 
 from __future__ import annotations
 
-import hashlib
 import uuid
 from dataclasses import asdict, dataclass
 
@@ -26,6 +25,7 @@ from learner.loop import GuidanceSettings, LearnerSettings, Update, assess, upda
 from learner.task import TaskSpec, task_from_dict
 
 from . import __version__
+from .codec import trajectories_digest
 from .errors import InvalidInputError
 from .events import (
     DEMO_SOURCES,
@@ -60,10 +60,6 @@ def learner_settings(cfg: LearnerConfig) -> LearnerSettings:
 
 def guidance_settings(cfg: GuidanceConfig) -> GuidanceSettings:
     return GuidanceSettings(weights=EntropyWeights(*cfg.weights), formula=cfg.formula, rule=cfg.rule, display=cfg.display)  # type: ignore[arg-type]
-
-
-def trajectories_digest(traj: np.ndarray) -> str:
-    return hashlib.sha256(np.ascontiguousarray(traj, dtype=np.float64).tobytes()).hexdigest()
 
 
 @dataclass
@@ -274,32 +270,17 @@ class TeachingSession:
     def reached(self) -> bool:
         return bool(self.last is not None and self.last.evaluation.reached)
 
-    def _lookahead(self):
+    def _proxy_teacher(self) -> DemoLibrary:
         if self._proxy is None:
             self._proxy = DemoLibrary.build(self.task, LibrarySettings(source=PROXY, seed=self.seed))
-        demos = list(self._demos)
-        proxy = self._proxy
-
-        def predict(i: int):
-            extra = proxy.learning_data(i)
-            starts, goals = self.task.situations()
-            return assess(
-                self.task,
-                [d.data for d in demos] + [extra],
-                np.array([d.start for d in demos] + [starts[i]]),
-                np.array([d.goal for d in demos] + [goals[i]]),
-                self.learner,
-                self.guidance,
-            ).evaluation
-
-        return predict
+        return self._proxy
 
     def _refit(self, time_ns: int | None) -> list[Envelope]:
         demos = self._demos
         self._refits += 1
         rng = np.random.default_rng([self.seed, self._refits])
         guided = self.phase in GUIDED_PHASES and self.guidance.display != "none"
-        lookahead = self._lookahead() if guided and self.guidance.rule == "lookahead" else None
+        proxy = self._proxy_teacher() if guided and self.guidance.rule == "lookahead" else None
         args = (
             self.task,
             [d.data for d in demos],
@@ -307,7 +288,7 @@ class TeachingSession:
             np.array([d.goal for d in demos]),
         )
         if guided:
-            u = update(*args, [d.grid_index for d in demos], self.learner, self.guidance, rng, lookahead)
+            u = update(*args, [d.grid_index for d in demos], self.learner, self.guidance, rng, proxy)
         else:
             u = assess(*args, self.learner, self.guidance)
         self.last = u

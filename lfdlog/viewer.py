@@ -29,10 +29,12 @@ import numpy as np
 import rerun as rr
 import rerun.blueprint as rrb
 
+from learner.gaussians import product_of_gaussians
 from learner.scoring import situation_frames
 from learner.task import Ball, Box, TaskSpec, task_from_dict
 from learner.tpgmm import TPGMM
 
+from .codec import trajectories_digest
 from .events import (
     DemonstrationDiscarded,
     DemonstrationRecorded,
@@ -193,8 +195,6 @@ class SessionLogger:
         mid = int(np.argmin(np.linalg.norm(task.grid_points() - task.grid_points().mean(0), axis=1)))
         # Each component seen in the global frame of the middle situation: the product of
         # its frames' Gaussians (spatial part).
-        from learner.gaussians import product_of_gaussians
-
         centres, axes, angles = [], [], []
         for k in range(model.n_components):
             mus = [A[mid, j] @ model.means_[k, j, 1:] + b[mid, j] for j in range(A.shape[1])]
@@ -225,8 +225,6 @@ class SessionLogger:
         self.rec.log("metrics/n_demos", rr.Scalars(event.n_demos))
         model = self.models.get(event.model_seq)
         if model is not None and self.show_reproductions:
-            from .session import trajectories_digest
-
             A, b = situation_frames(task)
             mean, _ = self._model(model).reproduce_batch(task.time_base(), A, b, method=self.method)  # type: ignore[arg-type]
             if trajectories_digest(mean) != event.trajectories_sha256:
