@@ -7,12 +7,16 @@ validated against the task's own collision checker with a clearance margin.
 OMPL's random seed can be set only once per process, before any planner exists, so a
 seeded, reproducible set of paths is made in a fresh worker process
 (``plan_paths_seeded``) that sets the seed and then plans every request in order.
+OMPL refuses the seed 0 (it warns and uses 1), so our seed n is OMPL's seed n + 1: every
+seed gives its own library. What OMPL prints (warnings, errors) reaches the
+``learner.planner`` logger instead of being lost with the worker's stderr.
 """
 
 from __future__ import annotations
 
 import io
 import json
+import logging
 import math
 import os
 import subprocess
@@ -25,6 +29,8 @@ import numpy as np
 
 from .collision import FastChecker
 from .task import TaskSpec
+
+log = logging.getLogger(__name__)
 
 
 @dataclass(frozen=True)
@@ -58,7 +64,7 @@ def plan_path(task: TaskSpec, start: np.ndarray, goal: np.ndarray, settings: Pla
     from ompl import geometric as og
     from ompl import util as ou
 
-    ou.setLogLevel(ou.LOG_ERROR)
+    ou.setLogLevel(ou.LOG_WARN)
     D = task.dim
     checker = FastChecker(task, margin=settings.margin)
     ws = task.workspace
@@ -117,10 +123,13 @@ def plan_paths_seeded(
 ) -> list[np.ndarray]:
     """Plan every (start, goal) request in order in a fresh process seeded with ``seed``.
 
+    ``seed`` is 0 .. 2**31 - 2; each seed gives its own paths (OMPL's seed is ``seed + 1``).
     The same task, requests, seed and settings give the same paths on every call. The
     worker is ``python -m learner.planner`` (JSON in on stdin, NPZ out on stdout), so
     the caller's ``__main__`` is never re-imported.
     """
+    if not (isinstance(seed, int) and 0 <= seed <= 2**31 - 2):
+        raise ValueError(f"planner seed must be a whole number 0..{2**31 - 2}, got {seed!r}")
     payload = json.dumps(
         {
             "task": task.model_dump(mode="json"),
@@ -136,8 +145,11 @@ def plan_paths_seeded(
         cwd=str(Path(__file__).resolve().parents[1]),
         check=False,
     )
+    err = proc.stderr.decode(errors="replace").strip().splitlines()
+    for line in err:
+        if line.strip():
+            log.warning("OMPL (seed %d): %s", seed, line.strip())
     if proc.returncode != 0:
-        err = proc.stderr.decode(errors="replace").strip().splitlines()
         raise PlanningError(f"planner worker failed: {err[-1] if err else 'exit code ' + str(proc.returncode)}")
     with np.load(io.BytesIO(proc.stdout)) as data:
         return [data[f"path{i}"] for i in range(len(requests))]
@@ -147,7 +159,7 @@ def _main() -> None:
     from ompl import util as ou
 
     job = json.loads(sys.stdin.buffer.read())
-    ou.RNG.setSeed(int(job["seed"]))
+    ou.RNG.setSeed(int(job["seed"]) + 1)  # OMPL takes no seed 0
     task = TaskSpec.model_validate(job["task"])
     settings = PlannerSettings(**job["settings"])
     paths = {f"path{i}": plan_path(task, np.array(a), np.array(b), settings) for i, (a, b) in enumerate(job["requests"])}

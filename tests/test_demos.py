@@ -61,8 +61,13 @@ def test_library_is_seeded_and_cached(maze_libraries, tmp_path) -> None:
 
 def test_time_base_and_timing() -> None:
     path = np.array([[0.0, 0.0], [0.3, 0.0], [0.3, 0.4]])
-    demo = time_path(path, speed=0.1, rate=100.0)
-    assert demo[-1, 0] == pytest.approx(7.0)
+    for timing in ("uniform", "min_jerk"):
+        assert time_path(path, 0.1, 100.0, timing)[-1, 0] == pytest.approx(7.0)  # 0.7 m at a mean 0.1 m/s
+    demo = time_path(path, speed=0.1, rate=100.0)  # trapezoid: plus one ramp time (0.25 s)
+    assert demo[-1, 0] == pytest.approx(7.25)
+    speed = np.linalg.norm(np.diff(demo[:, 1:], axis=0), axis=1) / 0.01
+    assert speed.max() == pytest.approx(0.1, rel=1e-6) and np.median(speed) == pytest.approx(0.1, rel=1e-6)
+    assert speed[0] < 0.01 and speed[-1] < 0.01  # ramps at both ends
     np.testing.assert_allclose(demo[[0, -1], 1:], path[[0, -1]])
     base = to_time_base(demo, 100)
     assert base.shape == (100, 3) and base[0, 0] == 0.0 and base[-1, 0] == 1.0
@@ -83,3 +88,31 @@ def test_unknown_source(maze_libraries) -> None:
     task, cache, _ = maze_libraries
     with pytest.raises(ValueError, match="demo source"):
         DemoLibrary.build(task, LibrarySettings(source="teleop"), cache_dir=cache)  # type: ignore[arg-type]
+
+
+def test_every_seed_gives_its_own_planner_library(maze_libraries) -> None:
+    task, _, _ = maze_libraries
+    starts, goals = task.situations()
+    req = list(zip(starts[:3], goals[:3]))
+    # OMPL turns a seed of 0 into 1; ours are offset by one, so 0 and 1 differ.
+    a, b = (plan_paths_seeded(task, req, seed=s, settings=PlannerSettings()) for s in (0, 1))
+    assert not any(x.shape == y.shape and np.allclose(x, y) for x, y in zip(a, b))
+    for bad in (-1, 2**31, 1.5):
+        with pytest.raises(ValueError, match="seed"):
+            plan_paths_seeded(task, req, seed=bad)  # type: ignore[arg-type]
+        with pytest.raises(ValueError, match="seed"):
+            LibrarySettings(source="planner", seed=bad)  # type: ignore[arg-type]
+
+
+def test_human_expert_hesitates_and_varies_its_route(maze_libraries) -> None:
+    from learner.demos import EXPERT_STYLES
+
+    task, _, libs = maze_libraries
+    route = np.array([[0.05, 0.05], [0.38, 0.20], [0.38, 0.30], [0.10, 0.38], [0.10, 0.48], [0.30, 0.64]])
+    human = [expert_demo(task, route, np.random.default_rng(i), EXPERT_STYLES["human"]) for i in range(4)]
+    steady = expert_demo(task, route, np.random.default_rng(0), EXPERT_STYLES["steady"])
+    still = lambda d: int(np.argmax(np.linalg.norm(d[:, 1:] - d[0, 1:], axis=1) > 1e-4))  # noqa: E731
+    assert min(still(d) for d in human) >= 20 and still(steady) <= 2  # >= 0.2 s of reaction time at 100 Hz
+    # Different demos along one route pass the corners on different lines.
+    mid = [d[np.argmin(np.abs(d[:, 2] - 0.34)), 1] for d in human]
+    assert np.ptp(mid) > 0.005
