@@ -1,20 +1,35 @@
 """Task-related information entropy over the test grid (paper eq. 1 and 2).
 
 Eq. 2 gives each grid point i a failure score from the features of its reproduction,
-each normalised by its maximum over the grid:
+each normalised, weighted and divided by the weight sum so that p_i lies in [0, 1]:
 
-    p_i = (alpha * d_i / max d + beta * c_i / max c + gamma * o_i / max o) / (alpha + beta + gamma)
+    p_i = (alpha * d_i / S_d + beta * c_i / S_c + gamma * o_i / S_o) / (alpha + beta + gamma)
 
-with d = ``d_goal``, c = ``n_collision``, o = ``n_outside`` (a feature whose maximum is
-0 contributes 0). Dividing by the weight sum keeps p_i in [0, 1] so it can be read as a
-probability; the relative weights are what the paper's alpha, beta, gamma set.
+with d = ``d_goal`` (m), c = ``n_collision``, o = ``n_outside`` (samples). The scales S
+are chosen by the *normalisation*:
+
+``task`` (default): fixed scales of the task: S_d is the workspace diagonal (the largest
+    possible miss), S_c = S_o = the number of samples of a trajectory; each feature is
+    then in [0, 1] and p_i means the same in every fit. A successful point scores close
+    to 0 even when every point succeeds.
+``grid_max`` (the paper's words: "each feature is normalized by its maximum value"):
+    S is the feature's maximum over the grid (a feature whose maximum is 0 contributes
+    0). The scale moves with every fit: when every point succeeds, the successful point
+    that ends farthest from the goal still gets d_i / S_d = 1.
 
 The paper then takes "the entropy of each region" with eq. 1, H = -sum p log p, without
-saying what the events of a region are. The formulas offered (natural log, nats):
+saying what the events of a region are. The formulas offered (natural log, nats); each
+has a fixed largest value (``FORMULA_MAX``), the absolute top of a heatmap's scale:
 
-``paper`` (default, the faithful reading: one region per grid point, its event the
-    failure with probability p_i):  H_i = -p_i ln p_i.
-    Zero for a perfect reproduction, largest (1/e) at p_i = 1/e.
+``monotone`` (default): the term of eq. 1 on the part of its domain where it rises,
+    H_i = -x ln x with x = p_i / e. It is 0 for a perfect reproduction, grows with the
+    failure score and is largest (1/e) where the policy fails worst (p_i = 1), so the
+    heatmap's brightest cell and the single point shown are the worst failure.
+``paper`` (the literal reading: one region per grid point, its event the failure with
+    probability p_i): H_i = -p_i ln p_i. Not monotone: it peaks at p_i = 1/e and falls to
+    0 at p_i = 1, so the worst failing point gets the entropy of a perfect one. (At the
+    end of 0.1's example session the one failing point was the lowest cell of the
+    heatmap and the successful cells near the top of the scale.)
 ``binary``: the same p_i as a Bernoulli failure probability, both outcomes counted:
     H_i = -p_i ln p_i - (1 - p_i) ln(1 - p_i).  Largest (ln 2) at p_i = 1/2.
 ``grid``: the events are "the failure is at point i", a distribution over the grid,
@@ -28,6 +43,7 @@ saying what the events of a region are. The formulas offered (natural log, nats)
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 from typing import Literal
 
@@ -35,8 +51,18 @@ import numpy as np
 
 from .scoring import Evaluation
 
-Formula = Literal["paper", "binary", "grid", "neighbourhood"]
-FORMULAS: tuple[str, ...] = ("paper", "binary", "grid", "neighbourhood")
+Formula = Literal["monotone", "paper", "binary", "grid", "neighbourhood"]
+FORMULAS: tuple[str, ...] = ("monotone", "paper", "binary", "grid", "neighbourhood")
+# The largest value each formula can give (nats): the fixed top of a heatmap's scale.
+FORMULA_MAX: dict[str, float] = {
+    "monotone": 1 / math.e,
+    "paper": 1 / math.e,
+    "binary": math.log(2),
+    "grid": 1 / math.e,
+    "neighbourhood": math.log(2),
+}
+Normalisation = Literal["task", "grid_max"]
+NORMALISATIONS: tuple[str, ...] = ("task", "grid_max")
 
 
 @dataclass(frozen=True)
@@ -77,15 +103,65 @@ def _normalised(x: np.ndarray) -> np.ndarray:
     return np.asarray(x, float) / top if top > 0 else np.zeros(x.shape)
 
 
-def failure_probability(evaluation: Evaluation, weights: EntropyWeights) -> np.ndarray:
-    """p_i of eq. 2 (G,), in [0, 1]; see the module docstring."""
+@dataclass(frozen=True)
+class TaskScale:
+    """The fixed scales of the ``task`` normalisation: the workspace diagonal (m) for
+    ``d_goal`` and the samples per trajectory for the two counts."""
+
+    distance: float
+    samples: int
+
+    def __post_init__(self) -> None:
+        if not (math.isfinite(self.distance) and self.distance > 0 and self.samples >= 1):
+            raise ValueError(f"task scales must be positive, got distance {self.distance} m, {self.samples} samples")
+
+
+def _scaled(x: np.ndarray, scale: float) -> np.ndarray:
+    return np.clip(np.asarray(x, float) / scale, 0.0, 1.0)
+
+
+def failure_probability(
+    evaluation: Evaluation,
+    weights: EntropyWeights,
+    normalisation: Normalisation = "grid_max",
+    scale: TaskScale | None = None,
+) -> np.ndarray:
+    """p_i of eq. 2 (G,), in [0, 1]; see the module docstring.
+
+    ``scale`` is needed by the ``task`` normalisation (``TaskSpec.entropy_scale()``).
+    """
+    if normalisation == "grid_max":
+        d, c, o = (_normalised(x) for x in (evaluation.d_goal, evaluation.n_collision, evaluation.n_outside))
+    elif normalisation == "task":
+        if scale is None:
+            raise ValueError("the task normalisation needs the task's scales (TaskSpec.entropy_scale())")
+        d = _scaled(evaluation.d_goal, scale.distance)
+        c = _scaled(evaluation.n_collision, scale.samples)
+        o = _scaled(evaluation.n_outside, scale.samples)
+    else:
+        raise ValueError(f"normalisation must be one of {NORMALISATIONS}, got {normalisation!r}")
     w = weights.as_tuple()
-    p = (
-        w[0] * _normalised(evaluation.d_goal)
-        + w[1] * _normalised(evaluation.n_collision)
-        + w[2] * _normalised(evaluation.n_outside)
-    ) / sum(w)
+    p = (w[0] * d + w[1] * c + w[2] * o) / sum(w)
     return np.clip(p, 0.0, 1.0)
+
+
+def entropy_of(p: np.ndarray, formula: Formula = "monotone", grid_shape: tuple[int, int] | None = None) -> np.ndarray:
+    """The entropy of each region (G,) in nats from failure scores p (G,) in [0, 1]."""
+    p = np.clip(np.asarray(p, float), 0.0, 1.0)
+    if formula == "monotone":
+        return -_xlogx(p / math.e)
+    if formula == "paper":
+        return -_xlogx(p)
+    if formula == "binary":
+        return binary_entropy(p)
+    if formula == "grid":
+        total = p.sum()
+        return -_xlogx(p / total) if total > 0 else np.zeros_like(p)
+    if formula == "neighbourhood":
+        if grid_shape is None or grid_shape[0] * grid_shape[1] != p.size:
+            raise ValueError(f"the neighbourhood formula needs the grid shape (rows, cols) of the {p.size} points")
+        return binary_entropy(neighbourhood_mean(p, grid_shape))
+    raise ValueError(f"entropy formula must be one of {FORMULAS}, got {formula!r}")
 
 
 def _xlogx(x: np.ndarray) -> np.ndarray:
@@ -111,23 +187,14 @@ def neighbourhood_mean(values: np.ndarray, grid_shape: tuple[int, int]) -> np.nd
 def entropy_map(
     evaluation: Evaluation,
     weights: EntropyWeights = EntropyWeights(),
-    formula: Formula = "paper",
+    formula: Formula = "monotone",
     grid_shape: tuple[int, int] | None = None,
+    normalisation: Normalisation = "grid_max",
+    scale: TaskScale | None = None,
 ) -> np.ndarray:
     """Entropy of each grid point's region (G,), in nats; see the module docstring.
 
-    ``grid_shape`` (rows, cols) is needed by the ``neighbourhood`` formula.
+    ``grid_shape`` (rows, cols) is needed by the ``neighbourhood`` formula, ``scale`` by
+    the ``task`` normalisation.
     """
-    p = failure_probability(evaluation, weights)
-    if formula == "paper":
-        return -_xlogx(p)
-    if formula == "binary":
-        return binary_entropy(p)
-    if formula == "grid":
-        total = p.sum()
-        return -_xlogx(p / total) if total > 0 else np.zeros_like(p)
-    if formula == "neighbourhood":
-        if grid_shape is None or grid_shape[0] * grid_shape[1] != p.size:
-            raise ValueError(f"the neighbourhood formula needs the grid shape (rows, cols) of the {p.size} points")
-        return binary_entropy(neighbourhood_mean(p, grid_shape))
-    raise ValueError(f"entropy formula must be one of {FORMULAS}, got {formula!r}")
+    return entropy_of(failure_probability(evaluation, weights, normalisation, scale), formula, grid_shape)

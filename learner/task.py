@@ -20,9 +20,14 @@ from pathlib import Path
 from typing import Annotated, Literal, Union
 
 import numpy as np
+from typing import TYPE_CHECKING
+
 from pydantic import BaseModel, ConfigDict, Field, ValidationError, model_validator
 
 Vector = tuple[float, ...]
+
+if TYPE_CHECKING:
+    from .entropy import TaskScale
 
 
 class _Frozen(BaseModel):
@@ -270,6 +275,14 @@ class TaskSpec(_Frozen):
         goals = np.broadcast_to(self.goal.points(), (G, self.dim)) if self.grid_varies == "start" else self.grid_points()
         return np.array(starts), np.array(goals)
 
+    def entropy_scale(self) -> TaskScale:
+        """The fixed feature scales of the ``task`` entropy normalisation: the workspace
+        diagonal for the goal distance, ``n_samples`` for the sample counts."""
+        from .entropy import TaskScale
+
+        ws = self.workspace
+        return TaskScale(float(np.linalg.norm(np.subtract(ws.upper, ws.lower))), self.n_samples)
+
     def time_base(self) -> np.ndarray:
         """The common time base of demos and reproductions: phase in [0, 1], ``n_samples`` points."""
         return np.linspace(0.0, 1.0, self.n_samples)
@@ -350,39 +363,65 @@ def save_task(task: TaskSpec, path: str | Path) -> None:
 # ---------------------------------------------------------------------- the paper's maze
 
 
-def maze_task() -> TaskSpec:
-    """The default maze (paper section IV-A), with obstacles of our design.
+def maze_task(
+    *,
+    gap: float = 0.15,
+    walls: int = 2,
+    goal_tolerance: float = 0.02,
+    rows: int = 4,
+    cols: int = 14,
+    name: str = "maze",
+) -> TaskSpec:
+    """The maze of the paper's section IV-A, with walls of our design; its arguments
+    make the variants of graded difficulty (``TASKS``).
 
     Workspace 0.45 m x 0.72 m (x right, y away from the teacher); start zone the near
-    0.15 m strip with a 4 x 14 test grid (3.2 cm x 3.75 cm spacing); goal at
-    (0.30, 0.64). Two walls make an S-shaped passage: wall A (y 0.24..0.27) runs from the
-    left edge to x = 0.30, leaving a 15 cm gap at the right; wall B (y 0.42..0.45) runs
-    from x = 0.15 to the right edge, leaving a 15 cm gap at the left. A path must go
-    right, then left, then right again, so a demonstration from one side of the start zone
-    shifted to the other side runs into wall A: one demonstration cannot cover the grid.
-    The end effector is a 1 cm radius disc; success needs the end point within 2 cm of
-    the goal.
+    0.15 m strip with a ``rows`` x ``cols`` test grid (4 x 14 in the paper: 3.2 cm x 3.75 cm
+    spacing); goal at (0.30, 0.64). ``walls`` walls 3 cm thick, 0.36 / walls apart from
+    y = 0.255, leave a ``gap`` wide opening alternately at the right and at the left edge,
+    so a path zig-zags through them and a demonstration from one side of the start zone,
+    shifted to the other side, runs into the first wall: one demonstration cannot cover
+    the grid. The default (2 walls, 15 cm gaps) is an S-shaped passage. The end effector
+    is a 1 cm radius disc; success needs the end point within ``goal_tolerance`` of the goal.
     """
+    width = 0.45
+    obstacles = []
+    for k in range(walls):
+        y = 0.255 + k * 0.36 / walls
+        left, right = (0.0, width - gap) if k % 2 == 0 else (gap, width)
+        # rounded so that the default maze has exactly 0.1's numbers (0.15, not 0.15000000000000002)
+        obstacles.append(Box(center=(round(0.5 * (left + right), 9), round(y, 9)), size=(round(right - left, 9), 0.03)))
+    doc = (maze_task.__doc__ or "").split("\n\n")[1].replace("\n    ", " ").strip()
     return TaskSpec(
-        name="maze",
-        description=maze_task.__doc__.split("\n\n")[1].replace("\n    ", " ").strip(),  # type: ignore[union-attr]
-        workspace=Rect(lower=(0.0, 0.0), upper=(0.45, 0.72)),
-        obstacles=(
-            Box(center=(0.15, 0.255), size=(0.30, 0.03)),
-            Box(center=(0.30, 0.435), size=(0.30, 0.03)),
-        ),
-        start=GridRegion(lower=(0.0, 0.0), upper=(0.45, 0.15), rows=4, cols=14),
+        name=name,
+        description=f"{doc} This variant: {walls} walls, {gap * 100:g} cm gaps, {rows} x {cols} grid, "
+        f"goal tolerance {goal_tolerance * 100:g} cm.",
+        workspace=Rect(lower=(0.0, 0.0), upper=(width, 0.72)),
+        obstacles=tuple(obstacles),
+        start=GridRegion(lower=(0.0, 0.0), upper=(width, 0.15), rows=rows, cols=cols),
         goal=PointRegion(point=(0.30, 0.64)),
         ee_radius=0.01,
-        goal_tolerance=0.02,
+        goal_tolerance=goal_tolerance,
     )
 
 
-TASKS = {"maze": maze_task, "maze-transfer": lambda: maze_task().transfer()}
+# Built-in tasks. The maze variants change one thing each, then all of them at once,
+# from easier to harder: narrower gaps, one more wall, a tighter goal tolerance, a
+# denser test grid (8 x 28: half the spacing, 224 points).
+TASKS = {
+    "maze": lambda: maze_task(),
+    "maze-transfer": lambda: maze_task().transfer(),
+    "maze-narrow": lambda: maze_task(gap=0.10, name="maze-narrow"),
+    "maze-walls3": lambda: maze_task(walls=3, name="maze-walls3"),
+    "maze-tight": lambda: maze_task(goal_tolerance=0.01, name="maze-tight"),
+    "maze-dense": lambda: maze_task(rows=8, cols=28, name="maze-dense"),
+    "maze-hard": lambda: maze_task(gap=0.10, walls=3, goal_tolerance=0.01, name="maze-hard"),
+}
 
 
 def builtin_task(name: str) -> TaskSpec:
-    """A task shipped with lfdlog by name: ``maze`` or ``maze-transfer``."""
+    """A task shipped with lfdlog by name (``TASKS``: ``maze``, ``maze-transfer`` and
+    the maze variants)."""
     try:
         return TASKS[name]()
     except KeyError:

@@ -544,3 +544,30 @@ def select_by_bic(
         scores[model.n_components] = model._bic_from_fit()
     best = min(models, key=lambda m: (scores[m.n_components], m.n_components))
     return best, dict(sorted(scores.items()))
+
+
+def select_by_bic_growing(
+    demos: Sequence[np.ndarray],
+    frames: Sequence[Sequence[Frame]],
+    k_range: tuple[int, int],
+    step: int,
+    k_cap: int,
+    **kwargs: object,
+) -> tuple[TPGMM, dict[int, float]]:
+    """``select_by_bic`` over ``k_range`` (first, last), and while the best K is the last
+    one tried, over the next ``step`` values too, up to ``k_cap``: so that the data, not
+    the range, chooses K. ``step`` 0 keeps the range fixed.
+
+    Returns (best model, {K: BIC} of every K tried).
+    """
+    lo, hi = k_range
+    best, scores = select_by_bic(demos, frames, range(lo, hi + 1), **kwargs)
+    top = hi
+    while step > 0 and best.n_components == top and top < k_cap:
+        nxt = min(top + step, k_cap)
+        more, more_scores = select_by_bic(demos, frames, range(top + 1, nxt + 1), **kwargs)
+        scores.update(more_scores)
+        if (more_scores[more.n_components], more.n_components) < (scores[best.n_components], best.n_components):
+            best = more
+        top = nxt
+    return best, dict(sorted(scores.items()))

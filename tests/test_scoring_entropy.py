@@ -119,3 +119,41 @@ def test_weights_parse() -> None:
     for text in ("1,2", "a,b,c", "1,1,-1"):
         with pytest.raises(ValueError):
             EntropyWeights.parse(text)
+
+
+def test_default_entropy_is_monotone_and_highest_at_the_worst_failure() -> None:
+    from learner.entropy import FORMULA_MAX, entropy_of
+
+    p = np.linspace(0.0, 1.0, 101)
+    h = entropy_of(p)  # the default formula
+    assert np.all(np.diff(h) > 0)  # strictly rising in the failure score
+    assert h[0] == 0.0 and h[-1] == pytest.approx(FORMULA_MAX["monotone"]) == pytest.approx(1 / math.e)
+    # The paper's literal term is not: the worst failure gets the entropy of a perfect point.
+    assert entropy_of(np.array([1.0]), "paper")[0] == 0.0
+    # On an evaluation: the point that misses the goal farthest and collides most is the top.
+    ev = evaluation([0.0, 0.01, 0.3, 0.2], [0, 0, 40, 5], [0, 0, 0, 0])
+    ent = entropy_map(ev)
+    assert int(np.argmax(ent)) == 2 and ent[0] == 0.0
+    for formula in ("monotone", "paper", "binary", "grid", "neighbourhood"):
+        values = entropy_of(np.random.default_rng(1).uniform(size=56), formula, (4, 14))  # type: ignore[arg-type]
+        assert values.max() <= FORMULA_MAX[formula] + 1e-12
+
+
+def test_task_normalisation_is_absolute() -> None:
+    from learner.task import maze_task
+
+    task = maze_task()
+    scale = task.entropy_scale()
+    assert scale.samples == task.n_samples and scale.distance == pytest.approx(math.hypot(0.45, 0.72))
+    # Every point succeeds, one ends 1.9 cm from the goal (inside the 2 cm tolerance).
+    ok = evaluation([0.001, 0.019, 0.005], [0, 0, 0], [0, 0, 0], success=[True, True, True])
+    by_max = failure_probability(ok, EntropyWeights(), "grid_max")
+    by_task = failure_probability(ok, EntropyWeights(), "task", scale)
+    assert by_max.max() == pytest.approx(1 / 3)  # relative: the best map still shows a "failure"
+    assert by_task.max() == pytest.approx(0.019 / scale.distance / 3) and by_task.max() < 0.01
+    bad = evaluation([0.3], [50], [100])
+    np.testing.assert_allclose(failure_probability(bad, EntropyWeights(), "task", scale), (0.3 / scale.distance + 0.5 + 1.0) / 3)
+    with pytest.raises(ValueError, match="needs the task"):
+        failure_probability(ok, EntropyWeights(), "task")
+    with pytest.raises(ValueError, match="normalisation"):
+        failure_probability(ok, EntropyWeights(), "softmax")  # type: ignore[arg-type]
