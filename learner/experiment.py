@@ -22,11 +22,16 @@ import numpy as np
 from scipy import stats
 
 from .demos import DemoLibrary
-from .guidance import GuidanceState, check_rule, suggest
-from .loop import GuidanceSettings, LearnerSettings, Update, assess, disagreement
+from .guidance import GuidanceState, suggest
+from .loop import GuidanceSettings, LearnerSettings, Update, assess, disagreement, rule_settings
 from .task import TaskSpec
 
-PROXY = "planner"  # the lookahead rule's proxy teacher
+PROXY = "planner"  # the source of the lookahead rule's proxy teacher (seed: ``loop.proxy_seed``)
+
+
+def proxy_key(guidance: GuidanceSettings) -> str:
+    """The ``libraries`` key of the lookahead proxy library for these settings."""
+    return f"proxy:{guidance.proxy}"
 
 
 @dataclass
@@ -40,6 +45,9 @@ class Trial:
     reached: bool
     points: list[int] = field(default_factory=list)
     efficacy_curve: list[float] = field(default_factory=list)
+    seed: int = 0
+    oracle: bool = False  # the rule's predictions came from the library it was scored on
+    k_curve: list[int] = field(default_factory=list)  # K chosen by BIC after each demo
 
 
 class Evaluator:
@@ -85,17 +93,23 @@ def run_trial(
 ) -> Trial:
     """One trial: teach from ``initial`` with ``rule`` and ``source`` demos."""
     rng = np.random.default_rng([seed, initial, sum(map(ord, rule)), sum(map(ord, source))])
+    guidance = rule_settings(rule, evaluator.guidance)
     points = [int(initial)]
     curve: list[float] = []
-    proxy_source = PROXY if PROXY in evaluator.libraries else source
+    ks: list[int] = []
+    proxy_source = proxy_key(guidance)
+    oracle = guidance.rule == "lookahead" and evaluator.libraries.get(proxy_source) is evaluator.libraries[source]
     while True:
         result = evaluator((source, i) for i in points)
         ev = result.evaluation
         curve.append(ev.efficacy)
+        ks.append(result.model.n_components)
         if ev.reached or len(points) >= max_demos:
             break
 
         def lookahead(i: int, _points: Sequence[int] = tuple(points)) -> object:
+            if proxy_source not in evaluator.libraries:
+                raise ValueError(f"the lookahead rule needs the proxy library {proxy_source!r}")
             return evaluator([(source, j) for j in _points] + [(proxy_source, i)]).evaluation
 
         def committee(_points: Sequence[int] = tuple(points), _full: Update = result) -> np.ndarray:
@@ -103,11 +117,13 @@ def run_trial(
             return disagreement(_full.evaluation.trajectories, members)
 
         state = GuidanceState(
-            evaluator.task, ev, result.entropy, list(points), rng, lookahead, committee  # type: ignore[arg-type]
+            evaluator.task, ev, result.entropy, list(points), rng, lookahead, committee, guidance.heuristic  # type: ignore[arg-type]
         )
-        points.append(suggest(rule, state))
+        points.append(suggest(guidance.rule, state))
     efficacy = curve[-1]
-    return Trial(rule, source, int(initial), len(points), efficacy, efficacy / len(points), efficacy >= 0.9, points, curve)
+    return Trial(
+        rule, source, int(initial), len(points), efficacy, efficacy / len(points), ev.reached, points, curve, seed, oracle, ks
+    )
 
 
 def initial_points(task: TaskSpec, n: int | None) -> list[int]:
@@ -142,7 +158,7 @@ def run_experiment(
         if s not in libraries:
             raise ValueError(f"no demo library for source {s!r}")
     for r in rules:
-        check_rule(r)
+        rule_settings(r, guidance)
     if max_demos < 1:
         raise ValueError(f"max_demos must be at least 1, got {max_demos}")
     work = [(rule, source, p) for rule in rules for source in sources for p in points]

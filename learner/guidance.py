@@ -8,16 +8,28 @@ then the lower grid index wins.
 
 * ``entropy``: the point of highest entropy (paper section III); the full map is the
   heatmap shown to the teacher, the point the single-point display.
-* ``heuristic``: Sena et al. (2020), paper section II: (i) one demo anywhere; (ii) within
-  4 cm of the first demo until the points within 4 cm of it all succeed; (iii) within
-  4 cm of successful points, in the area with the most failed points.
+* ``heuristic``: Sena et al. (2020), paper section II: (i) one demonstration anywhere;
+  (ii) "within 4 cm of the first demonstration, until the first demonstration is
+  surrounded by successful test points"; (iii) "within 4 cm of the successful test
+  points, in the area with the greatest number of failed test points". What "within
+  4 cm" and "surrounded" cover on our grid is a reading (``HEURISTIC_READINGS``):
+  ``ring`` (default): the 8 grid neighbours of a point, the ring that surrounds it;
+  ``radius``: the grid points within 4 cm. At the maze's spacing (3.2 cm x 3.75 cm)
+  the 4 cm disc holds only the 4 edge neighbours (the diagonals are 4.9 cm away), so
+  under ``radius`` a first demo whose 4 edge neighbours succeed counts as surrounded
+  although no point on its diagonals was checked, and rule (ii) almost never asks for
+  the local demos it describes. ``ring`` keeps the plain meaning of "surrounded" (on
+  every side) and so is the default; ``radius`` is the literal distance.
 * ``random``: a uniformly random point not yet demonstrated (seeded).
 * ``corners``: the strategy users adopted after training (paper IV-D): the grid's
   corners, farthest from the demos so far first; then the failing point farthest from
   every demo (spreading "points along the diagonals in between").
 * ``lookahead`` (ours): for each candidate point, predict the demonstration the teacher
-  would give there with a proxy teacher (the planner), refit, re-evaluate, and pick the
-  point that yields the most successful grid points (ties: the higher entropy).
+  would give there with a proxy teacher, refit, re-evaluate, and pick the point that
+  yields the most successful grid points (ties: the higher entropy). The proxy is a
+  model of the teacher (``learner.loop.PROXIES``): by default an RRT-Connect library of
+  its own seed, never the demos it is scored on; a proxy that *is* the scored library
+  is an oracle and is labelled so.
 * ``disagreement`` (ours, query by committee): refit the policy leaving out one demo at a
   time and pick the failing point where these models disagree most with the full model
   (mean distance between their reproductions). With one demo there is no committee and
@@ -37,6 +49,7 @@ from .task import TaskSpec
 
 RULES: tuple[str, ...] = ("entropy", "heuristic", "random", "corners", "lookahead", "disagreement")
 HEURISTIC_RADIUS = 0.04  # metres, Sena et al.
+HEURISTIC_READINGS: tuple[str, ...] = ("ring", "radius")
 
 # Predicts the evaluation after adding a demo at grid index i to the current demos.
 Lookahead = Callable[[int], Evaluation]
@@ -59,6 +72,7 @@ class GuidanceState:
     rng: np.random.Generator = field(default_factory=lambda: np.random.default_rng(0))
     lookahead: Lookahead | None = None
     disagreement: Callable[[], np.ndarray] | None = None
+    heuristic: str = "ring"  # the heuristic rule's reading of "within 4 cm" / "surrounded"
 
     def candidates(self) -> np.ndarray:
         """Grid indices not demonstrated yet (all indices once every point has a demo)."""
@@ -122,6 +136,31 @@ def suggest_corners(state: GuidanceState) -> int:
     return best(failing if failing.size else cand, far)
 
 
+def ring_neighbours(task: TaskSpec) -> list[np.ndarray]:
+    """For each grid point, the indices of its 8 grid neighbours (fewer at the edges)."""
+    rows, cols = task.grid_shape
+    out = []
+    for i in range(rows * cols):
+        r, c = divmod(i, cols)
+        out.append(
+            np.array(
+                [rr * cols + cc for rr in range(r - 1, r + 2) for cc in range(c - 1, c + 2)
+                 if 0 <= rr < rows and 0 <= cc < cols and (rr, cc) != (r, c)],
+                dtype=int,
+            )
+        )
+    return out
+
+
+def heuristic_neighbours(task: TaskSpec, reading: str) -> list[np.ndarray]:
+    """The neighbourhood the heuristic rule means by "within 4 cm", per reading."""
+    if reading == "ring":
+        return ring_neighbours(task)
+    if reading == "radius":
+        return neighbours(task, HEURISTIC_RADIUS)
+    raise ValueError(f"heuristic reading must be one of {HEURISTIC_READINGS}, got {reading!r}")
+
+
 def suggest_heuristic(state: GuidanceState) -> int:
     """Sena et al.'s three rules (see the module docstring)."""
     task = state.task
@@ -129,20 +168,20 @@ def suggest_heuristic(state: GuidanceState) -> int:
     pts = task.grid_points()
     cand = state.candidates()
     cand_set = set(cand.tolist())
-    near = neighbours(task, HEURISTIC_RADIUS)
+    near = heuristic_neighbours(task, state.heuristic)
     if not state.demonstrated:
         # (i) anywhere: the middle of the grid.
         return best(cand, -np.linalg.norm(pts - pts.mean(axis=0), axis=1))
     first = int(state.demonstrated[0])
     dist_first = np.linalg.norm(pts - pts[first], axis=1)
-    # (ii) within 4 cm of the first demo until everything within 4 cm of it succeeds.
+    # (ii) near the first demo until it is surrounded by successful points.
     ring = [j for j in near[first] if j in cand_set]
     surrounded = bool(np.all(success[near[first]])) and bool(success[first])
     if not surrounded:
         failing_ring = [j for j in ring if not success[j]]
         if failing_ring:
             return best(np.array(failing_ring), -dist_first)
-    # (iii) within 4 cm of successful points, in the area with the most failed points.
+    # (iii) near successful points, in the area with the most failed points.
     failed = np.flatnonzero(~success)
     if failed.size == 0:
         return best(cand, -dist_first)

@@ -16,11 +16,11 @@ from typing import Protocol
 import numpy as np
 
 from .collision import Engine, make_checker
-from .entropy import FORMULAS, EntropyWeights, Formula, entropy_map, failure_probability
-from .guidance import GuidanceState, check_rule, suggest
+from .entropy import FORMULAS, NORMALISATIONS, EntropyWeights, Formula, Normalisation, entropy_of, failure_probability
+from .guidance import HEURISTIC_READINGS, GuidanceState, check_rule, suggest
 from .scoring import Evaluation, frames_for, score_trajectories, situation_frames
 from .task import TaskSpec
-from .tpgmm import REPRO_METHODS, TPGMM, select_by_bic
+from .tpgmm import REPRO_METHODS, TPGMM, select_by_bic_growing
 
 
 class ProxyTeacher(Protocol):
@@ -31,13 +31,18 @@ class ProxyTeacher(Protocol):
 class LearnerSettings:
     """TP-GMM settings of the loop.
 
-    k_range : (first, last) K tried by BIC, inclusive. BIC tends to pick the top of the
-        range once there are two or more demos, so the range is a real setting.
+    k_range : (first, last) K tried by BIC, inclusive.
+    k_grow : while BIC picks the last K tried, try the next ``k_grow`` values too (up
+        to ``k_cap``), so the data and not the range chooses K; 0 keeps the range fixed
+        (what 0.1 did: there BIC picked K = 8, the top of 1..8, in nearly every fit after
+        the first, and efficacy fell more often when a demo was added).
     reg : covariance regularisation in m^2 (1e-6 m^2 = a 1 mm standard deviation);
         much larger values smooth the path through the maze away.
     """
 
     k_range: tuple[int, int] = (1, 8)
+    k_grow: int = 4
+    k_cap: int = 40
     reg: float = 1e-6
     tol: float = 1e-5
     max_iter: int = 99
@@ -49,6 +54,8 @@ class LearnerSettings:
         lo, hi = self.k_range
         if not (1 <= lo <= hi):
             raise ValueError(f"k_range must be (first, last) with 1 <= first <= last, got {self.k_range}")
+        if self.k_grow < 0 or self.k_cap < hi:
+            raise ValueError(f"k_grow must be >= 0 and k_cap >= the last K of k_range, got {self.k_grow}, {self.k_cap}")
         if not (np.isfinite(self.reg) and self.reg > 0):
             raise ValueError(f"reg must be a positive number of m^2, got {self.reg}")
         if self.init not in ("time_bins", "kmeans"):
@@ -59,21 +66,70 @@ class LearnerSettings:
             raise ValueError(f"engine must be 'fast' or 'fcl', got {self.engine!r}")
 
 
+# The lookahead rule's proxy teacher: what it assumes the teacher gives at a point.
+#   independent: an RRT-Connect library of its own seed (seed + PROXY_SEED_OFFSET), never
+#                the library a simulated teacher draws from: a model of the teacher.
+#   planner:     the RRT-Connect library of the session's seed (0.1's proxy). When the
+#                teacher is that same library, the proxy is an oracle.
+PROXIES: tuple[str, ...] = ("independent", "planner")
+PROXY_SEED_OFFSET = 1_000_003
+DISPLAYS: tuple[str, ...] = ("heatmap", "single", "none")
+
+
 @dataclass(frozen=True)
 class GuidanceSettings:
-    """Entropy and guidance settings: weights and formula of eq. 1-2, the rule, the display."""
+    """Entropy and guidance settings: weights, formula and normalisation of eq. 1-2, the
+    rule (and its reading and proxy), the display.
+
+    normalisation : "task" (fixed task scales, default) or "grid_max" (the paper's
+        per-fit maximum); see ``learner.entropy``.
+    heuristic : the heuristic rule's reading, "ring" (default) or "radius"; see
+        ``learner.guidance``.
+    proxy : the lookahead rule's proxy teacher, "independent" (default) or "planner".
+    """
 
     weights: EntropyWeights = EntropyWeights()
-    formula: Formula = "paper"
+    formula: Formula = "monotone"
     rule: str = "entropy"
     display: str = "heatmap"  # what the headset shows: "heatmap", "single" point, or "none"
+    normalisation: Normalisation = "task"
+    heuristic: str = "ring"
+    proxy: str = "independent"
 
     def __post_init__(self) -> None:
         if self.formula not in FORMULAS:
             raise ValueError(f"entropy formula must be one of {FORMULAS}, got {self.formula!r}")
         check_rule(self.rule)
-        if self.display not in ("heatmap", "single", "none"):
-            raise ValueError(f"display must be 'heatmap', 'single' or 'none', got {self.display!r}")
+        if self.display not in DISPLAYS:
+            raise ValueError(f"display must be one of {DISPLAYS}, got {self.display!r}")
+        if self.normalisation not in NORMALISATIONS:
+            raise ValueError(f"entropy normalisation must be one of {NORMALISATIONS}, got {self.normalisation!r}")
+        if self.heuristic not in HEURISTIC_READINGS:
+            raise ValueError(f"heuristic reading must be one of {HEURISTIC_READINGS}, got {self.heuristic!r}")
+        if self.proxy not in PROXIES:
+            raise ValueError(f"lookahead proxy must be one of {PROXIES}, got {self.proxy!r}")
+
+
+# Experiment labels for a rule with one of its readings (the rule name alone means the
+# settings' own reading): label -> (rule, GuidanceSettings fields to override).
+RULE_VARIANTS: dict[str, tuple[str, dict[str, str]]] = {
+    "heuristic-ring": ("heuristic", {"heuristic": "ring"}),
+    "heuristic-radius": ("heuristic", {"heuristic": "radius"}),
+    "lookahead-planner": ("lookahead", {"proxy": "planner"}),
+}
+
+
+def rule_settings(label: str, guidance: GuidanceSettings) -> GuidanceSettings:
+    """The guidance settings of a rule label: a rule name or a ``RULE_VARIANTS`` label."""
+    from dataclasses import replace
+
+    rule, overrides = RULE_VARIANTS.get(label, (label, {}))
+    return replace(guidance, rule=check_rule(rule), **overrides)
+
+
+def proxy_seed(guidance: GuidanceSettings, seed: int) -> int:
+    """The seed of the planner library the lookahead rule's proxy teacher draws from."""
+    return seed + PROXY_SEED_OFFSET if guidance.proxy == "independent" else seed
 
 
 @dataclass
@@ -97,9 +153,9 @@ def fit_policy(
 ) -> tuple[TPGMM, dict[int, float]]:
     """Fit on demos already on the time base, with frames at each demo's start and goal."""
     frames = [frames_for(s, g) for s, g in zip(starts, goals)]
-    lo, hi = settings.k_range
-    return select_by_bic(
-        demos, frames, range(lo, hi + 1), reg=settings.reg, init=settings.init, tol=settings.tol, max_iter=settings.max_iter
+    return select_by_bic_growing(
+        demos, frames, settings.k_range, settings.k_grow, settings.k_cap,
+        reg=settings.reg, init=settings.init, tol=settings.tol, max_iter=settings.max_iter,
     )
 
 
@@ -133,8 +189,8 @@ def assess(
     model, bic = fit_policy(demos, np.asarray(starts), np.asarray(goals), learner)
     t1 = time.perf_counter()
     evaluation = evaluate_policy(model, task, learner)
-    failure = failure_probability(evaluation, guidance.weights)
-    ent = entropy_map(evaluation, guidance.weights, guidance.formula, task.grid_shape)
+    failure = failure_probability(evaluation, guidance.weights, guidance.normalisation, task.entropy_scale())
+    ent = entropy_of(failure, guidance.formula, task.grid_shape)
     t2 = time.perf_counter()
     return Update(model, bic, evaluation, failure, ent, timings={"fit_s": t1 - t0, "evaluate_s": t2 - t1})
 
@@ -183,7 +239,7 @@ def update(
 
     state = GuidanceState(
         task, out.evaluation, out.entropy, list(demonstrated), rng or np.random.default_rng(0),
-        lookahead if proxy is not None else None, committee,
+        lookahead if proxy is not None else None, committee, guidance.heuristic,
     )
     out.suggestion = suggest(guidance.rule, state)
     out.timings["guidance_s"] = time.perf_counter() - t0

@@ -8,6 +8,12 @@ import sys
 from collections.abc import Sequence
 
 from . import __version__
+from learner.demos import EXPERT_STYLES, TIMINGS
+from learner.entropy import FORMULAS, NORMALISATIONS
+from learner.guidance import HEURISTIC_READINGS, RULES
+from learner.loop import PROXIES, RULE_VARIANTS
+from learner.task import TASKS
+
 from .cli_learner import _cmd_demo, _cmd_experiment, _cmd_teach, _k_range, _positive_int
 from .cli_session import add_session_commands
 from .errors import LfdlogError
@@ -34,28 +40,36 @@ def build_parser() -> argparse.ArgumentParser:
     teach.add_argument("--start", type=int, default=0, help="grid index of the first demo (default 0)")
     teach.add_argument("--max-demos", type=_positive_int, default=20)
     teach.add_argument("--weights", default="1,1,1", help="entropy weights alpha,beta,gamma")
-    teach.add_argument("--formula", default="paper", help="entropy formula: paper, binary, grid, neighbourhood")
+    teach.add_argument("--formula", default="monotone", choices=FORMULAS, help="entropy formula (default monotone)")
     teach.add_argument("--k-range", type=_k_range, default=(1, 8))
     teach.add_argument("--reg", type=float, default=1e-6)
     teach.add_argument("--seed", type=int, default=0)
     teach.add_argument("--cache", default=None, help="demo library cache folder")
     teach.set_defaults(func=_cmd_teach)
 
-    exp = sub.add_parser("experiment", help="the paper's simulation experiment: guidance rules x demo sources")
-    exp.add_argument("--task", default="maze", help="built-in task name (maze, maze-transfer) or a .json/.toml task file")
-    exp.add_argument("--rules", default="entropy,heuristic", help="comma-separated: entropy, heuristic, random, corners, lookahead, disagreement")
+    exp = sub.add_parser("experiment", help="the paper's simulation experiment: guidance rules x demo sources x seeds")
+    exp.add_argument("--task", default="maze", help="built-in task name or a .json/.toml task file")
+    exp.add_argument("--tasks", default=None, help=f"comma-separated tasks to run one after the other (built-in: {', '.join(TASKS)})")
+    exp.add_argument("--rules", default="entropy,heuristic,heuristic-radius",
+                     help=f"comma-separated: {', '.join(RULES)}, or a reading: {', '.join(RULE_VARIANTS)}")
     exp.add_argument("--sources", default="planner,expert", help="comma-separated demo sources: planner, expert")
+    exp.add_argument("--seeds", default="0,1,2", help="comma-separated seeds, each an independent pair of demo libraries (default 0,1,2)")
     exp.add_argument("--points", type=_positive_int, default=None, help="N initial points spread over the grid (default: all)")
     exp.add_argument("--max-demos", type=_positive_int, default=20, help="cap on demos per trial (default 20)")
     exp.add_argument("--weights", default="1,1,1", help="entropy weights alpha,beta,gamma (default 1,1,1)")
-    exp.add_argument("--formula", default="paper", help="entropy formula: paper, binary, grid, neighbourhood")
+    exp.add_argument("--formula", default="monotone", choices=FORMULAS, help="entropy formula (default monotone)")
+    exp.add_argument("--normalisation", default="task", choices=NORMALISATIONS, help="entropy feature scales (default task)")
+    exp.add_argument("--heuristic", default="ring", choices=HEURISTIC_READINGS, help="the heuristic rule's reading (default ring)")
+    exp.add_argument("--proxy", default="independent", choices=PROXIES, help="the lookahead rule's proxy teacher (default independent)")
+    exp.add_argument("--timing", default="trapezoid", choices=TIMINGS, help="planner demos' timing (default trapezoid)")
+    exp.add_argument("--expert-style", default="human", choices=sorted(EXPERT_STYLES), help="simulated expert (default human)")
     exp.add_argument("--k-range", type=_k_range, default=(1, 8), help="K tried by BIC, 'first,last' (default 1,8)")
+    exp.add_argument("--k-grow", type=int, default=4, help="grow the K range by this many while BIC picks its top (0: fixed)")
     exp.add_argument("--reg", type=float, default=1e-6, help="TP-GMM regularisation in m^2 (default 1e-6)")
-    exp.add_argument("--seed", type=int, default=0, help="seed of the demo libraries and the random rule")
     exp.add_argument("--jobs", type=_positive_int, default=2, help="worker processes (default 2)")
     exp.add_argument("--cache", default=None, help="demo library cache folder (default $LFDLOG_CACHE or ~/.cache/lfdlog)")
-    exp.add_argument("--json", default=None, help="write trials and summary as JSON here")
-    exp.add_argument("--plot", default=None, help="write a PNG of mean efficiency per rule and source here")
+    exp.add_argument("--json", default=None, help="write trials and the analysis as JSON here (a new file)")
+    exp.add_argument("--plot", default=None, help="write a PNG of the demos-to-90 % distributions here")
     exp.add_argument("--quiet", action="store_true", help="no progress bar")
     exp.set_defaults(func=_cmd_experiment)
 

@@ -7,6 +7,8 @@ import time
 
 import numpy as np
 
+from learner.entropy import FORMULA_MAX
+
 def _positive_int(text: str) -> int:
     try:
         value = int(text)
@@ -69,91 +71,169 @@ def _k_range(text: str) -> tuple[int, int]:
     return lo, hi
 
 
-def _libraries(task, sources, seed: int, cache: str | None, log=print):
-    from learner.demos import DemoLibrary, LibrarySettings
+def _library_settings(source: str, seed: int, args: argparse.Namespace):
+    from learner.demos import EXPERT_STYLES, LibrarySettings
 
-    libs = {}
+    return LibrarySettings(
+        source=source, seed=seed, timing=getattr(args, "timing", "trapezoid"),  # type: ignore[arg-type]
+        expert=EXPERT_STYLES[getattr(args, "expert_style", "human")],
+    )
+
+
+def _libraries(task, sources, seed: int, cache: str | None, args: argparse.Namespace, proxies=(), log=print):
+    """The demo libraries of one seed: one per source, and one per lookahead proxy (the
+    same object as a source's library when their settings are equal: then the proxy is
+    an oracle and the experiment says so)."""
+    from learner.demos import DemoLibrary
+    from learner.experiment import PROXY, proxy_key
+    from learner.loop import proxy_seed
+
+    libs: dict = {}
+    built: dict = {}
+
+    def build(settings):
+        if settings not in built:
+            t0 = time.perf_counter()
+            built[settings] = DemoLibrary.build(task, settings, cache_dir=cache)
+            log(f"demo library {settings.source} (seed {settings.seed}, {settings.timing if settings.source == 'planner' else 'expert'}): "
+                f"{task.n_points} demos ready in {time.perf_counter() - t0:.1f} s")
+        return built[settings]
+
     for source in sources:
-        t0 = time.perf_counter()
-        libs[source] = DemoLibrary.build(task, LibrarySettings(source=source, seed=seed), cache_dir=cache)
-        log(f"demo library {source}: {task.n_points} demos ready in {time.perf_counter() - t0:.1f} s")
+        libs[source] = build(_library_settings(source, seed, args))
+    for g in proxies:
+        libs[proxy_key(g)] = build(_library_settings(PROXY, proxy_seed(g, seed), args))
     return libs
 
 
 def _cmd_experiment(args: argparse.Namespace) -> int:
-    """The paper's simulation experiment: rules x sources x initial points."""
+    """The paper's simulation experiment: tasks x seeds x rules x sources x initial points."""
     import json
+    from dataclasses import asdict
 
     from tqdm import tqdm
 
+    from learner.analysis import analyse
     from learner.demos import SOURCES
     from learner.entropy import EntropyWeights
-    from learner.experiment import initial_points, run_experiment, summarise, trials_as_dicts
-    from learner.guidance import check_rule
-    from learner.loop import GuidanceSettings, LearnerSettings
+    from learner.experiment import initial_points, run_experiment, trials_as_dicts
+    from learner.loop import GuidanceSettings, LearnerSettings, rule_settings
 
-    task = _task(args.task)
-    rules = [check_rule(r) for r in args.rules.split(",")]
+    tasks = [_task(name) for name in args.tasks.split(",")] if args.tasks else [_task(args.task)]
     sources = args.sources.split(",")
     for s in sources:
         if s not in SOURCES:
             raise ValueError(f"unknown demo source {s!r}: choose from {', '.join(SOURCES)}")
-    learner = LearnerSettings(k_range=args.k_range, reg=args.reg)
-    guidance = GuidanceSettings(weights=EntropyWeights.parse(args.weights), formula=args.formula)
-    points = initial_points(task, args.points)
-    libs = _libraries(task, sources, args.seed, args.cache)
-    total = len(rules) * len(sources) * len(points)
-    t0 = time.perf_counter()
-    with tqdm(total=total, desc="trials", unit="trial", disable=args.quiet) as bar:
-        trials = run_experiment(
-            task, libs, rules, sources, points, learner, guidance, args.max_demos, args.seed,
-            progress=lambda _t: bar.update(1), jobs=args.jobs,
-        )
-    elapsed = time.perf_counter() - t0
-    summary = summarise(trials)
-    print(f"\n{total} trials on task {task.name!r} in {elapsed:.1f} s; {len(points)} initial points, cap {args.max_demos} demos")
-    print(f"weights alpha,beta,gamma = {args.weights}, formula {args.formula}, K in {args.k_range[0]}..{args.k_range[1]}, reg {args.reg:g} m^2")
-    print(f"{'rule':<12} {'source':<8} {'efficiency [95% CI]':<26} {'demos':>6} {'efficacy':>8} {'reached':>8}")
-    for g in summary["groups"]:
-        lo, hi = g["efficiency_ci95"]
-        print(
-            f"{g['rule']:<12} {g['source']:<8} {g['efficiency_mean']:.3f} [{lo:.3f}, {hi:.3f}]{'':<8} "
-            f"{g['n_demos_mean']:6.2f} {g['efficacy_mean']:8.3f} {g['reached_share']:8.0%}"
-        )
-    for source, ratio in summary["entropy_over_heuristic"].items():
-        print(f"entropy / heuristic efficiency, {source} demos: {ratio:.2f} ({(ratio - 1) * 100:+.0f} %; paper: about +210 %)")
-    for rule, drop in summary["planner_to_expert_drop_percent"].items():
-        print(f"{rule}: planner -> expert efficiency change (planner - expert) / expert = {drop:+.1f} %")
+    seeds = _seeds(args.seeds)
+    learner = LearnerSettings(k_range=args.k_range, reg=args.reg, k_grow=args.k_grow)
+    guidance = GuidanceSettings(
+        weights=EntropyWeights.parse(args.weights), formula=args.formula, normalisation=args.normalisation,
+        heuristic=args.heuristic, proxy=args.proxy,
+    )
+    rules = args.rules.split(",")
+    variants = [rule_settings(r, guidance) for r in rules]
+    proxies = [g for g in variants if g.rule == "lookahead"]
+    report: dict = {"settings": {
+        "tasks": [t.name for t in tasks], "rules": rules, "sources": sources, "seeds": seeds, "max_demos": args.max_demos,
+        "learner": asdict(learner), "guidance": {**asdict(guidance), "weights": list(guidance.weights.as_tuple())},
+        "timing": args.timing, "expert_style": args.expert_style,
+    }, "tasks": {}}
+    t_all = time.perf_counter()
+    for task in tasks:
+        points = initial_points(task, args.points)
+        rows: list[dict] = []
+        total = len(rules) * len(sources) * len(points) * len(seeds)
+        t0 = time.perf_counter()
+        with tqdm(total=total, desc=f"{task.name} trials", unit="trial", disable=args.quiet) as bar:
+            for seed in seeds:
+                libs = _libraries(task, sources, seed, args.cache, args, proxies, log=(lambda m: None) if args.quiet else bar.write)
+                trials = run_experiment(
+                    task, libs, rules, sources, points, learner, guidance, args.max_demos, seed,
+                    progress=lambda _t: bar.update(1), jobs=args.jobs,
+                )
+                rows += [{**row, "task": task.name} for row in trials_as_dicts(trials)]
+        result = analyse(rows, args.max_demos)
+        result["elapsed_s"] = time.perf_counter() - t0
+        result["points"] = points
+        report["tasks"][task.name] = {"trials": rows, "analysis": result}
+        _print_analysis(task, result, len(points), seeds, args)
+    report["elapsed_s"] = time.perf_counter() - t_all
     if args.json:
-        out = {
-            "task": task.name,
-            "settings": {
-                "rules": rules, "sources": sources, "points": points, "seed": args.seed, "max_demos": args.max_demos,
-                "weights": list(EntropyWeights.parse(args.weights).as_tuple()), "formula": args.formula,
-                "k_range": list(args.k_range), "reg": args.reg,
-            },
-            "elapsed_s": elapsed,
-            "trials": trials_as_dicts(trials),
-            "summary": summary,
-        }
-        with open(args.json, "w", encoding="utf-8") as fh:
-            json.dump(out, fh, indent=1)
+        _write_new(args.json, json.dumps(report, indent=1))
         print(f"wrote {args.json}")
     if args.plot:
-        from .plots import plot_experiment
+        from .plots import plot_demos_to_90
 
-        plot_experiment(summary, args.plot, title=f"{task.name}: mean efficiency, 95 % CI ({len(points)} initial points)")
+        plot_demos_to_90({name: r["analysis"] for name, r in report["tasks"].items()}, args.plot, args.max_demos)
         print(f"wrote {args.plot}")
     return 0
 
 
-def _grid_text(task, success, entropy, demonstrated, suggestion) -> list[str]:
+def _seeds(text: str) -> list[int]:
+    from learner.demos import MAX_SEED
+
+    try:
+        seeds = [int(x) for x in text.split(",")]
+    except ValueError:
+        raise ValueError(f"--seeds must be comma-separated whole numbers, got {text!r}") from None
+    bad = [s for s in seeds if not 0 <= s <= MAX_SEED]
+    if bad or len(set(seeds)) != len(seeds):
+        raise ValueError(f"--seeds must be distinct whole numbers 0..{MAX_SEED}, got {text!r}")
+    return seeds
+
+
+def _write_new(path: str, text: str) -> None:
+    """Write a new file (never an existing one) through a temporary file and a rename."""
+    import os
+    from pathlib import Path
+
+    target = Path(path)
+    if target.exists():
+        raise FileExistsError(f"{target} already exists: choose a new file")
+    tmp = target.with_name(f".{target.name}.tmp-{os.getpid()}")
+    tmp.write_text(text, encoding="utf-8")
+    try:
+        os.link(tmp, target)  # fails if the target appeared meanwhile: never overwrites
+    finally:
+        tmp.unlink()
+
+
+def _fmt_bf(x: float | None) -> str:
+    return "-" if x is None else f"{x:.3g}"
+
+
+def _print_analysis(task, result: dict, n_points: int, seeds: list[int], args: argparse.Namespace) -> None:
+    print(f"\n== task {task.name!r}: {n_points} initial points x {len(seeds)} seeds {seeds}, cap {args.max_demos} demos "
+          f"({result['elapsed_s']:.1f} s)")
+    print(f"{'rule':<18} {'source':<8} {'efficiency [95% CI]':<24} {'demos':>6} {'median':>6} {'cap hit':>8}  demos-to-90 % counts")
+    for c in result["cells"]:
+        lo, hi = c["efficiency_ci95"]
+        label = c["rule"] + (" (oracle)" if c["oracle"] else "")
+        counts = " ".join(f"{k}:{v}" for k, v in c["demos_to_90_counts"].items())
+        print(f"{label:<18} {c['source']:<8} {c['efficiency_mean']:.3f} [{lo:.3f}, {hi:.3f}]     "
+              f"{c['n_demos_mean']:6.2f} {c['demos_to_90_median'] or float('nan'):6.1f} {c['cap_hit_rate']:8.1%}  {counts}")
+    for key, r in result["entropy_over_heuristic"].items():
+        lo, hi = r["ratio_ci95"]
+        print(f"entropy / {key.split('/')[1]} efficiency, {key.split('/')[0]} demos: {r['ratio']:.2f} "
+              f"[paired 95% CI {lo:.2f}, {hi:.2f}], BF10 {_fmt_bf(r.get('bf10'))} ({r['pairs']} pairs; paper 3.1)")
+    for rule, drop in result["planner_to_expert_drop_percent"].items():
+        print(f"{rule}: planner -> expert efficiency change (planner - expert) / expert = {drop:+.1f} %"
+              + (f" (paper {result['paper_drop_percent'][rule]:+.1f} %)" if rule in result["paper_drop_percent"] else ""))
+    for a in result["bayes_anova"]:
+        bf = a["bf10"]
+        print(f"2x2 Bayesian ANOVA ({a['levels']['rule'][0]} vs {a['levels']['rule'][1]} x planner vs expert, {a['design']}): "
+              f"BF10 rule {bf['rule']:.3g}, source {bf['source']:.3g}, interaction {bf['interaction']:.3g} "
+              f"(paper 7.43e15, 2.82e13, 184)")
+
+
+def _grid_text(task, success, entropy, demonstrated, suggestion, formula: str = "monotone") -> list[str]:
     """The test grid as text, far row first (as the teacher sees the start zone):
     'o' success, 'x' failure, uppercase where a demo was given, '*' the suggestion;
-    and the entropy heatmap in shades of ' .:-=+#'."""
+    and the entropy heatmap in shades of ' .:-=+#' on the formula's absolute scale
+    (0 to its largest possible value), not relative to the map's own maximum."""
     rows, cols = task.grid_shape
     shades = " .:-=+#"
-    top = float(np.max(entropy)) or 1.0
+    top = FORMULA_MAX[formula]
     lines = []
     for r in reversed(range(rows)):
         cells, heat = [], []
@@ -173,7 +253,7 @@ def _grid_text(task, success, entropy, demonstrated, suggestion) -> list[str]:
 def _cmd_teach(args: argparse.Namespace) -> int:
     """A simulated teacher teaches a task, guided by a rule; every step is printed."""
     from learner.entropy import EntropyWeights
-    from learner.experiment import PROXY
+    from learner.experiment import proxy_key
     from learner.guidance import check_rule
     from learner.loop import GuidanceSettings, LearnerSettings, update
 
@@ -181,11 +261,10 @@ def _cmd_teach(args: argparse.Namespace) -> int:
     rule = check_rule(args.rule)
     if not 0 <= args.start < task.n_points:
         raise ValueError(f"--start must be a grid index 0..{task.n_points - 1}, got {args.start}")
-    sources = [args.source] + ([PROXY] if rule == "lookahead" and args.source != PROXY else [])
-    libs = _libraries(task, sources, args.seed, args.cache)
-    lib = libs[args.source]
     learner = LearnerSettings(k_range=args.k_range, reg=args.reg)
     guidance = GuidanceSettings(weights=EntropyWeights.parse(args.weights), formula=args.formula, rule=rule)
+    libs = _libraries(task, [args.source], args.seed, args.cache, args, [guidance] if rule == "lookahead" else [])
+    lib = libs[args.source]
     starts, goals = task.situations()
     rng = np.random.default_rng(args.seed)
     print(f"task {task.name!r}: {task.n_points} test points ({task.grid_shape[0]} x {task.grid_shape[1]}), "
@@ -194,7 +273,7 @@ def _cmd_teach(args: argparse.Namespace) -> int:
     while True:
         data = [lib.learning_data(i) for i in points]
 
-        proxy = libs[PROXY if PROXY in libs else args.source]
+        proxy = libs.get(proxy_key(guidance))
         u = update(task, data, starts[points], goals[points], points, learner, guidance, rng, proxy)
         ev = u.evaluation
         n = len(points)
@@ -202,7 +281,7 @@ def _cmd_teach(args: argparse.Namespace) -> int:
         print(f"\ndemo {n} from point {points[-1]}: K={u.model.n_components} by BIC, "
               f"efficacy {ev.efficacy:.2f} ({int(ev.success.sum())}/{task.n_points}), efficiency {ev.efficiency(n):.3f}, "
               f"max entropy {u.entropy.max():.3f}, update {sum(u.timings.values()) * 1e3:.0f} ms")
-        for line in _grid_text(task, ev.success, u.entropy, points, None if done else u.suggestion):
+        for line in _grid_text(task, ev.success, u.entropy, points, None if done else u.suggestion, guidance.formula):
             print(line)
         if done:
             break

@@ -54,12 +54,20 @@ class GuidanceConfig(BaseModel):
     formula: str = "paper"
     rule: str = "entropy"
     display: str = "heatmap"
+    # Added in 0.2. A header without them was recorded by 0.1, which normalised by the
+    # grid maximum, read the heuristic's "within 4 cm" as a radius and used the planner
+    # library of the session's seed as the lookahead proxy: absent means that.
+    normalisation: str = "grid_max"
+    heuristic: str = "radius"
+    proxy: str = "planner"
 
 
 class LearnerConfig(BaseModel):
     model_config = ConfigDict(frozen=True, extra="forbid")
 
     k_range: tuple[int, int] = (1, 8)
+    k_grow: int = 0  # sessions before 0.2 never grew the range: absent means 0
+    k_cap: int = 40
     reg: float = 1e-6
     tol: float = 1e-5
     max_iter: int = 99

@@ -8,38 +8,45 @@ from pathlib import Path
 import numpy as np
 
 
-def plot_experiment(summary: dict, path: str | Path, title: str = "") -> None:
-    """Mean efficiency with 95 % CI per rule and demo source, like the paper's Fig. 5."""
+def plot_demos_to_90(analyses: dict[str, dict], path: str | Path, cap: int) -> None:
+    """Per task, the distribution of demos to 90 % per rule and source (dots sized by
+    count; trials that hit the cap at ``cap`` + 1), and mean efficiency with 95 % CI."""
     import matplotlib
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    groups = summary["groups"]
-    rules = list(dict.fromkeys(g["rule"] for g in groups))
-    sources = list(dict.fromkeys(g["source"] for g in groups))
-    by = {(g["rule"], g["source"]): g for g in groups}
-    width = 0.8 / max(len(rules), 1)
-    fig, ax = plt.subplots(figsize=(1.8 + 1.4 * len(sources) * max(len(rules), 2) / 2, 4))
-    for k, rule in enumerate(rules):
-        xs, ys, err = [], [], [[], []]
-        for s, source in enumerate(sources):
-            g = by.get((rule, source))
-            if g is None:
-                continue
-            xs.append(s + (k - (len(rules) - 1) / 2) * width)
-            ys.append(g["efficiency_mean"])
-            lo, hi = g["efficiency_ci95"]
-            err[0].append(g["efficiency_mean"] - lo)
-            err[1].append(hi - g["efficiency_mean"])
-        ax.bar(xs, ys, width, yerr=np.array(err), capsize=3, label=rule)
-    ax.set_xticks(range(len(sources)), [f"{s} demos" for s in sources])
-    ax.set_ylabel("robot learning efficiency (efficacy / demos)")
-    ax.set_title(title or "Mean efficiency and 95 % CI per guidance rule")
-    ax.legend(fontsize=8)
-    ax.grid(axis="y", alpha=0.3)
+    names = list(analyses)
+    fig, axes = plt.subplots(2, len(names), figsize=(max(5.0, 4.2 * len(names)), 7.5), squeeze=False)
+    colours = {"planner": "tab:green", "expert": "tab:orange"}
+    for col, name in enumerate(names):
+        cells = analyses[name]["cells"]
+        rules = list(dict.fromkeys(c["rule"] for c in cells))
+        top, bottom = axes[0][col], axes[1][col]
+        for c in cells:
+            k = rules.index(c["rule"])
+            dx = -0.15 if c["source"] == "planner" else 0.15
+            counts = dict(c["demos_to_90_counts"])
+            capped = round(c["cap_hit_rate"] * c["trials"])
+            if capped:
+                counts[cap + 1] = capped
+            for n, m in counts.items():
+                top.scatter(k + dx, int(n), s=12 + 240 * m / c["trials"], color=colours.get(c["source"], "tab:purple"), alpha=0.7)
+            lo, hi = c["efficiency_ci95"]
+            m = c["efficiency_mean"]
+            bottom.errorbar(k + dx, m, yerr=[[m - lo], [hi - m]], fmt="o", capsize=3, color=colours.get(c["source"], "tab:purple"))
+        labels = [r + (" (oracle)" if any(c["oracle"] for c in cells if c["rule"] == r) else "") for r in rules]
+        for ax in (top, bottom):
+            ax.set_xticks(range(len(rules)), labels, rotation=30, ha="right", fontsize=8)
+            ax.grid(axis="y", alpha=0.3)
+        top.set_title(f"{name}: demos to 90 % (dot area: share of trials)")
+        top.set_ylabel(f"demos (cap {cap}; {cap + 1} = cap hit)")
+        bottom.set_ylabel("efficiency (efficacy / demos), mean and 95 % CI")
+    for source, colour in colours.items():
+        axes[0][0].scatter([], [], color=colour, label=f"{source} demos")
+    axes[0][0].legend(fontsize=8, loc="upper left")
     fig.tight_layout()
-    fig.savefig(path, dpi=120)
+    fig.savefig(path, dpi=110)
     plt.close(fig)
 
 
@@ -93,7 +100,10 @@ def plot_session_state(state, path: str | Path, demos: Sequence[tuple[str, np.nd
             if state.entropy is not None:
                 ent = np.array(state.entropy.entropy)
                 cmap = plt.get_cmap("viridis")
-                top = ent.max() if ent.max() > 0 else 1.0
+                from learner.entropy import FORMULA_MAX
+
+                # The formula's own top, not the map's: the same colour means the same entropy in every map.
+                top = FORMULA_MAX.get(state.entropy.formula, float(ent.max()) or 1.0)
                 for (x, y), e in zip(pts, ent):
                     ax.add_patch(Rectangle((x - 0.45 * dx, y - 0.45 * dy), 0.9 * dx, 0.9 * dy, color=cmap(e / top)))
                 sm = plt.cm.ScalarMappable(cmap=cmap, norm=plt.Normalize(0, top))

@@ -100,11 +100,12 @@ def rescore(
         raise InvalidInputError(f"{src}: does not start with a SessionStarted event")
     header: SessionStarted = events[0]
     g = header.guidance
-    new_guidance = GuidanceConfig(
-        weights=tuple(weights) if weights is not None else g.weights,  # type: ignore[arg-type]
-        formula=formula or g.formula,
-        rule=rule or g.rule,
-        display=g.display,
+    new_guidance = g.model_copy(
+        update={
+            "weights": tuple(weights) if weights is not None else g.weights,
+            "formula": formula or g.formula,
+            "rule": rule or g.rule,
+        }
     )
     new_learner = LearnerConfig(**{**header.learner.model_dump(), **(learner or {})})
     new_header = SessionStarted(

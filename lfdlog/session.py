@@ -21,7 +21,7 @@ import numpy as np
 from learner.demos import DemoLibrary, LibrarySettings, to_time_base
 from learner.entropy import EntropyWeights
 from learner.experiment import PROXY
-from learner.loop import GuidanceSettings, LearnerSettings, Update, assess, update
+from learner.loop import GuidanceSettings, LearnerSettings, Update, assess, proxy_seed, update
 from learner.task import TaskSpec, task_from_dict
 
 from . import __version__
@@ -59,7 +59,8 @@ def learner_settings(cfg: LearnerConfig) -> LearnerSettings:
 
 
 def guidance_settings(cfg: GuidanceConfig) -> GuidanceSettings:
-    return GuidanceSettings(weights=EntropyWeights(*cfg.weights), formula=cfg.formula, rule=cfg.rule, display=cfg.display)  # type: ignore[arg-type]
+    fields = cfg.model_dump()
+    return GuidanceSettings(**{**fields, "weights": EntropyWeights(*cfg.weights)})
 
 
 @dataclass
@@ -120,9 +121,7 @@ class TeachingSession:
             tool_version=__version__,
             task=task.model_dump(mode="json"),
             learner=LearnerConfig(**asdict(learner)),
-            guidance=GuidanceConfig(
-                weights=guidance.weights.as_tuple(), formula=guidance.formula, rule=guidance.rule, display=guidance.display
-            ),
+            guidance=GuidanceConfig(**{**asdict(guidance), "weights": guidance.weights.as_tuple()}),
             phase=phase,
             participant=participant,
             condition=condition,
@@ -272,7 +271,7 @@ class TeachingSession:
 
     def _proxy_teacher(self) -> DemoLibrary:
         if self._proxy is None:
-            self._proxy = DemoLibrary.build(self.task, LibrarySettings(source=PROXY, seed=self.seed))
+            self._proxy = DemoLibrary.build(self.task, LibrarySettings(source=PROXY, seed=proxy_seed(self.guidance, self.seed)))
         return self._proxy
 
     def _refit(self, time_ns: int | None) -> list[Envelope]:

@@ -28,13 +28,18 @@ def test_experiment_writes_json_and_plot(maze_libraries, tmp_path, capsys) -> No
     _, cache, _ = maze_libraries
     js, png = tmp_path / "out.json", tmp_path / "out.png"
     args = ["experiment", "--rules", "entropy,heuristic", "--sources", "expert", "--points", "2", "--max-demos", "4",
-            "--cache", str(cache), "--json", str(js), "--plot", str(png), "--quiet", "--jobs", "1"]
+            "--cache", str(cache), "--json", str(js), "--plot", str(png), "--quiet", "--jobs", "1", "--seeds", "0"]
     assert main(args) == 0
     data = json.loads(js.read_text())
-    assert {t["rule"] for t in data["trials"]} == {"entropy", "heuristic"}
-    assert set(data["trials"][0]) >= {"rule", "source", "initial_point", "n_demos", "efficacy", "efficiency", "reached"}
+    trials = data["tasks"]["maze"]["trials"]
+    assert {t["rule"] for t in trials} == {"entropy", "heuristic"}
+    assert set(trials[0]) >= {"rule", "source", "seed", "initial_point", "n_demos", "efficacy", "efficiency", "reached", "efficacy_curve"}
+    cells = data["tasks"]["maze"]["analysis"]["cells"]
+    assert {(c["rule"], c["source"]) for c in cells} == {("entropy", "expert"), ("heuristic", "expert")}
     assert png.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
     assert "entropy / heuristic" in capsys.readouterr().out
+    assert main(args) == 2  # the JSON file exists now: never overwritten
+    assert "already exists" in capsys.readouterr().err
 
 
 @pytest.mark.parametrize(

@@ -92,3 +92,92 @@ def test_live_update_with_the_committee(maze_libraries) -> None:
     b = a.copy()
     b[1] += [0.3, 0.4]
     np.testing.assert_allclose(disagreement(a, [b, a]), [0, 0.25, 0])
+
+
+class _Spy:
+    """A demo library that records which demos it was asked for."""
+
+    def __init__(self, lib) -> None:
+        self.lib, self.asked = lib, set()
+
+    def learning_data(self, i: int):
+        self.asked.add(int(i))
+        return self.lib.learning_data(i)
+
+
+def test_lookahead_never_asks_the_scored_library_for_its_predictions(maze_libraries) -> None:
+    from learner.demos import DemoLibrary, LibrarySettings
+    from learner.experiment import proxy_key
+    from learner.loop import proxy_seed
+
+    task, cache, libs = maze_libraries
+    g = GuidanceSettings()  # proxy "independent": a planner library of its own seed
+    proxy = DemoLibrary.build(task, LibrarySettings(source="planner", seed=proxy_seed(g, 0)), cache_dir=cache)
+    assert not np.allclose(proxy.demo(20)[:50], libs["planner"].demo(20)[:50])
+    scored, model = _Spy(libs["planner"]), _Spy(proxy)
+    (t,) = run_experiment(task, {"planner": scored, proxy_key(g): model}, ["lookahead"], ["planner"], [0], max_demos=4)  # type: ignore[dict-item]
+    assert scored.asked == set(t.points)  # only the demos the teacher gave
+    assert model.asked - set(t.points)  # the predictions came from the proxy
+    assert not t.oracle
+    # The planner-of-the-same-seed proxy on planner demos is the scored library: an oracle, and labelled so.
+    (o,) = run_experiment(task, {"planner": libs["planner"], "proxy:planner": libs["planner"]}, ["lookahead-planner"], ["planner"], [0], max_demos=4)
+    assert o.oracle and o.rule == "lookahead-planner"
+
+
+def test_bic_range_grows_until_k_is_inside(maze_libraries) -> None:
+    from learner.scoring import frames_for
+    from learner.tpgmm import select_by_bic, select_by_bic_growing
+
+    task, _, libs = maze_libraries
+    starts, goals = task.situations()
+    hit_top = 0
+    for idx in ([0, 13], [0, 13, 42], [0, 13, 42, 55, 20], [5, 30, 50]):
+        demos = [libs["planner"].learning_data(i) for i in idx]
+        frames = [frames_for(s, g) for s, g in zip(starts[idx], goals[idx])]
+        fixed, fixed_bic = select_by_bic(demos, frames, range(1, 9), reg=1e-6)
+        grown, bic = select_by_bic_growing(demos, frames, (1, 8), 4, 40, reg=1e-6)
+        assert all(bic[k] == fixed_bic[k] for k in fixed_bic)  # the same fits, more of them
+        assert bic[grown.n_components] == min(bic.values())
+        if fixed.n_components < 8:
+            assert grown.n_components == fixed.n_components and max(bic) == 8  # inside already: no growth
+        else:
+            hit_top += 1
+            assert 8 < grown.n_components < max(bic)  # the data, not the range, chose K
+        same, _ = select_by_bic_growing(demos, frames, (1, 8), 0, 40, reg=1e-6)
+        assert same.n_components == fixed.n_components
+    assert hit_top >= 2  # BIC wants more than 8 components for most of these demo sets
+
+
+def test_analysis_against_independent_computations() -> None:
+    from scipy import stats
+
+    from learner.analysis import bayes_anova, paired_comparison
+
+    rng = np.random.default_rng(3)
+    rows = []
+    for seed in (0, 1):
+        for p in range(20):
+            base = rng.normal(0.25, 0.03)
+            for rule, shift in (("entropy", 0.04), ("heuristic", 0.0)):
+                for source, s2 in (("planner", 0.02), ("expert", 0.0)):
+                    rows.append({"rule": rule, "source": source, "seed": seed, "initial_point": p, "n_demos": 4,
+                                 "efficacy": 0.9, "reached": True, "efficiency": base + shift + s2 + rng.normal(0, 0.01)})
+    c = paired_comparison(rows, ("entropy", "planner"), ("heuristic", "planner"))
+    x = np.array([r["efficiency"] for r in rows if (r["rule"], r["source"]) == ("entropy", "planner")])
+    y = np.array([r["efficiency"] for r in rows if (r["rule"], r["source"]) == ("heuristic", "planner")])
+    ci = stats.ttest_rel(x, y).confidence_interval()
+    assert c["pairs"] == 40 and c["diff_ci95"] == pytest.approx([ci.low, ci.high])
+    assert c["ratio"] == pytest.approx(x.mean() / y.mean()) and c["ratio_ci95"][0] < c["ratio"] < c["ratio_ci95"][1]
+    a = bayes_anova(rows, ("entropy", "heuristic"))
+    # BF10 of the rule by hand: least squares of efficiency on an intercept with and without the rule.
+    e = np.array([r["efficiency"] for r in rows])
+    X1 = np.column_stack([np.ones(len(rows)), [r["rule"] == "heuristic" for r in rows]])
+
+    def bic(X):
+        res = e - X @ np.linalg.lstsq(X, e, rcond=None)[0]
+        n = len(e)
+        ll = -n / 2 * (np.log(2 * np.pi * (res @ res) / n) + 1)
+        return -2 * ll + X.shape[1] * np.log(n)
+
+    assert a["log10_bf10"]["rule"] == pytest.approx((bic(np.ones((len(e), 1))) - bic(X1)) / 2 / np.log(10), rel=1e-9)
+    assert a["bf10"]["rule"] > 1e3 and a["bf10"]["source"] > 1 and a["bf10"]["interaction"] < 1

@@ -128,3 +128,31 @@ def test_disagreement_rule_prefers_failing_points() -> None:
 def test_unknown_rule() -> None:
     with pytest.raises(ValueError, match="unknown guidance rule"):
         suggest("oracle", make_state(np.zeros(G, bool)))
+
+
+def test_heuristic_readings_of_surrounded_on_a_hand_made_grid() -> None:
+    # The first demo's 4 edge neighbours (3.2 and 3.75 cm away) succeed, its 4 diagonal
+    # neighbours (4.9 cm) fail, and a large failed area lies at the right.
+    success = np.ones(G, bool)
+    first = idx(1, 5)
+    diagonals = [idx(0, 4), idx(0, 6), idx(2, 4), idx(2, 6)]
+    large = [idx(r, c) for r in range(4) for c in range(10, 14)]
+    success[diagonals + large] = False
+    radius = suggest("heuristic", make_state(success, demonstrated=[first], heuristic="radius"))
+    ring = suggest("heuristic", make_state(success, demonstrated=[first], heuristic="ring"))
+    # "Within 4 cm" as a radius: the edge neighbours are all there is, so the first demo
+    # counts as surrounded and rule (iii) goes to the largest failed area.
+    assert radius in large
+    # As the ring of 8 neighbours, the failing diagonals still have to be covered (rule ii).
+    assert ring in diagonals
+    with pytest.raises(ValueError, match="heuristic reading"):
+        suggest("heuristic", make_state(success, demonstrated=[first], heuristic="disc"))
+
+
+def test_ring_neighbours_at_edges_and_corners() -> None:
+    from learner.guidance import ring_neighbours
+
+    ring = ring_neighbours(TASK)
+    assert sorted(ring[idx(1, 5)].tolist()) == sorted([idx(r, c) for r in (0, 1, 2) for c in (4, 5, 6) if (r, c) != (1, 5)])
+    assert sorted(ring[idx(0, 0)].tolist()) == [idx(0, 1), idx(1, 0), idx(1, 1)]
+    assert len(ring[idx(3, 13)]) == 3 and len(ring[idx(0, 7)]) == 5

@@ -131,11 +131,11 @@ def test_rescore_keeps_the_original_and_names_it(recorded, tmp_path) -> None:
     new = list(SessionReader(same).events())
     assert new[0].derived_from.session_id == "sim00001" and new[0].derived_from.file_sha256 == file_sha256(path)
     other = tmp_path / "other.mcap"
-    summary = rescore(path, other, weights=(1.0, 0.0, 0.0), formula="binary", rule="corners")
+    summary = rescore(path, other, weights=(1.0, 0.0, 0.0), formula="binary", rule="heuristic")
     assert path.read_bytes() == before
     assert verify(other)[1] is None
     assert summary.efficacy_after == summary.efficacy_before  # same demos, same fits
-    assert summary.changed_suggestions  # corners suggests other points
+    assert summary.changed_suggestions  # the heuristic stays near the first demo
     assert audit(path, other)  # and the audit sees it
     with pytest.raises(InvalidInputError, match="must differ"):
         rescore(path, path)

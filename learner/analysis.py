@@ -1,0 +1,216 @@
+"""The simulation experiment's analysis (paper IV-C): summaries, paired comparisons and
+the 2 x 2 Bayesian ANOVA of efficiency on guidance rule x demonstration source.
+
+Input is a list of trial rows (dicts with at least ``rule``, ``source``, ``seed``,
+``initial_point``, ``n_demos``, ``efficiency``, ``reached``); every function is pure and
+returns JSON-ready dicts.
+
+Trials are *paired*: the same initial point (and seed) is taught under every rule and
+source, so rules are compared on the differences per initial point, not on two
+independent samples.
+
+Bayes factors. The paper reports a "2x2 Bayesian ANOVA" (BF10 rule 7.43e15, demo type
+2.82e13, interaction 184.11), most likely JASP's default (JZS priors). Python has no
+maintained JZS ANOVA, so we use the BIC approximation of Wagenmakers (2007) through
+statsmodels' OLS: BF10 = exp((BIC_0 - BIC_1) / 2) for a model 1 with the effect against
+a model 0 without it. It corresponds to a unit-information prior, wider than JZS's, so
+it is more conservative for small effects; magnitudes are comparable on a log scale,
+not digit for digit. The effects tested, as JASP's model table reports them:
+``rule`` (efficiency ~ rule vs ~ 1), ``source`` (~ source vs ~ 1) and ``interaction``
+(~ rule * source vs ~ rule + source). ``design="paired"`` adds the initial point x seed
+as a blocking factor to every model (the repeated-measures reading); ``independent``
+treats the trials as independent (what a between-subjects ANOVA in JASP does). Paired
+t-tests use pingouin (JZS Bayes factor, Rouder et al. 2009).
+"""
+
+from __future__ import annotations
+
+import math
+from collections import Counter
+from collections.abc import Sequence
+from typing import Any
+
+import numpy as np
+from scipy import stats
+
+PAPER_BF10 = {"rule": 7.43e15, "source": 2.82e13, "interaction": 184.11}
+PAPER_RATIO = 3.1  # entropy / heuristic efficiency ("improve ... by 210 %")
+PAPER_DROP_PERCENT = {"heuristic": 200.0, "entropy": 33.9}  # planner -> expert
+
+
+def mean_ci(values: Sequence[float], level: float = 0.95) -> tuple[float, float, float]:
+    """Mean and the two ends of its Student-t confidence interval."""
+    x = np.asarray(values, dtype=float)
+    m = float(x.mean())
+    if x.size < 2 or np.all(x == x[0]):
+        return m, m, m
+    half = float(stats.t.ppf(0.5 + level / 2, x.size - 1) * x.std(ddof=1) / math.sqrt(x.size))
+    return m, m - half, m + half
+
+
+def _groups(rows: Sequence[dict]) -> dict[tuple[str, str], list[dict]]:
+    out: dict[tuple[str, str], list[dict]] = {}
+    for r in rows:
+        out.setdefault((r["rule"], r["source"]), []).append(r)
+    return out
+
+
+def cell_summary(rows: Sequence[dict], cap: int) -> list[dict[str, Any]]:
+    """Per rule x source: mean efficiency (95 % CI), demos to 90 % (mean, median,
+    distribution over the trials that reached it), cap-hit rate."""
+    out = []
+    for (rule, source), ts in _groups(rows).items():
+        m, lo, hi = mean_ci([t["efficiency"] for t in ts])
+        reached = [t["n_demos"] for t in ts if t["reached"]]
+        out.append(
+            {
+                "rule": rule,
+                "source": source,
+                "trials": len(ts),
+                "seeds": sorted({t["seed"] for t in ts}),
+                "efficiency_mean": m,
+                "efficiency_ci95": [lo, hi],
+                "n_demos_mean": float(np.mean([t["n_demos"] for t in ts])),
+                "demos_to_90_median": float(np.median(reached)) if reached else None,
+                "demos_to_90_counts": dict(sorted(Counter(reached).items())),
+                "efficacy_mean": float(np.mean([t["efficacy"] for t in ts])),
+                "reached_share": len(reached) / len(ts),
+                "cap_hit_rate": float(np.mean([(not t["reached"]) and t["n_demos"] >= cap for t in ts])),
+                "oracle": any(t.get("oracle", False) for t in ts),
+            }
+        )
+    return out
+
+
+def _paired(rows: Sequence[dict], a: tuple[str, str], b: tuple[str, str]) -> tuple[np.ndarray, np.ndarray]:
+    """Efficiencies of cells a and b matched on (seed, initial point)."""
+    g = _groups(rows)
+    xa = {(t["seed"], t["initial_point"]): t["efficiency"] for t in g.get(a, [])}
+    xb = {(t["seed"], t["initial_point"]): t["efficiency"] for t in g.get(b, [])}
+    keys = sorted(set(xa) & set(xb))
+    return np.array([xa[k] for k in keys]), np.array([xb[k] for k in keys])
+
+
+def ratio_ci(x: np.ndarray, y: np.ndarray, level: float = 0.95, seed: int = 0) -> tuple[float, float, float]:
+    """mean(x) / mean(y) of paired samples with a paired bootstrap (BCa) CI."""
+    ratio = float(x.mean() / y.mean())
+    if x.size < 3 or np.all(x == x[0]) and np.all(y == y[0]):
+        return ratio, ratio, ratio
+    res = stats.bootstrap(
+        (x, y), lambda a, b, axis=-1: a.mean(axis=axis) / b.mean(axis=axis), paired=True, vectorized=True,
+        confidence_level=level, n_resamples=4000, method="BCa", random_state=np.random.default_rng(seed),
+    )
+    return ratio, float(res.confidence_interval.low), float(res.confidence_interval.high)
+
+
+def paired_comparison(rows: Sequence[dict], a: tuple[str, str], b: tuple[str, str]) -> dict[str, Any] | None:
+    """Cell a against cell b on the same initial points: the mean difference of
+    efficiency with its paired 95 % CI, the efficiency ratio with a paired bootstrap CI,
+    and pingouin's paired t-test (p, JZS BF10). None when they share no trial."""
+    x, y = _paired(rows, a, b)
+    if x.size == 0:
+        return None
+    d = x - y
+    m, lo, hi = mean_ci(d)
+    out: dict[str, Any] = {
+        "a": list(a), "b": list(b), "pairs": int(x.size),
+        "diff_mean": m, "diff_ci95": [lo, hi],
+        "a_better": int(np.sum(d > 0)), "b_better": int(np.sum(d < 0)), "ties": int(np.sum(d == 0)),
+    }
+    r, rlo, rhi = ratio_ci(x, y)
+    out.update(ratio=r, ratio_ci95=[rlo, rhi])
+    if x.size >= 3 and np.std(d) > 0:
+        import pingouin as pg
+
+        t = pg.ttest(x, y, paired=True)
+        out.update(t=float(t["T"].iloc[0]), p=float(t["p_val"].iloc[0] if "p_val" in t else t["p-val"].iloc[0]),
+                   bf10=float(t["BF10"].iloc[0]))
+    return out
+
+
+def _bic(formula: str, data: Any) -> float:
+    import statsmodels.formula.api as smf
+
+    return float(smf.ols(formula, data=data).fit().bic)
+
+
+def bayes_anova(rows: Sequence[dict], rules: tuple[str, str], sources: tuple[str, str] = ("planner", "expert"),
+                design: str = "independent") -> dict[str, Any] | None:
+    """The 2 x 2 Bayesian ANOVA of efficiency (BIC approximation; see the module
+    docstring). ``rules`` and ``sources`` pick the two levels of each factor."""
+    import pandas as pd
+
+    keep = [r for r in rows if r["rule"] in rules and r["source"] in sources]
+    if len({(r["rule"], r["source"]) for r in keep}) < 4:
+        return None
+    df = pd.DataFrame(
+        {"eff": [r["efficiency"] for r in keep], "rule": [r["rule"] for r in keep], "source": [r["source"] for r in keep],
+         "block": [f"{r['seed']}:{r['initial_point']}" for r in keep]}
+    )
+    if design not in ("independent", "paired"):
+        raise ValueError(f"design must be 'independent' or 'paired', got {design!r}")
+    extra = " + C(block)" if design == "paired" else ""
+    null = "eff ~ 1" if not extra else "eff ~ C(block)"
+    b0 = _bic(null, df)
+    b_rule = _bic("eff ~ C(rule)" + extra, df)
+    b_source = _bic("eff ~ C(source)" + extra, df)
+    b_add = _bic("eff ~ C(rule) + C(source)" + extra, df)
+    b_int = _bic("eff ~ C(rule) * C(source)" + extra, df)
+
+    def bf(b_without: float, b_with: float) -> float:
+        return math.exp(min(700.0, (b_without - b_with) / 2))
+
+    return {
+        "design": design, "method": "BIC approximation (Wagenmakers 2007), statsmodels OLS",
+        "levels": {"rule": list(rules), "source": list(sources)}, "n": len(df),
+        "bf10": {"rule": bf(b0, b_rule), "source": bf(b0, b_source), "interaction": bf(b_add, b_int)},
+        "log10_bf10": {"rule": (b0 - b_rule) / 2 / math.log(10), "source": (b0 - b_source) / 2 / math.log(10),
+                       "interaction": (b_add - b_int) / 2 / math.log(10)},
+        "paper_bf10": PAPER_BF10,
+    }
+
+
+def drop_percent(rows: Sequence[dict]) -> dict[str, float]:
+    """Per rule, the paper's "decrease from planner to expert": (planner - expert) / expert, in %."""
+    eff = {k: float(np.mean([t["efficiency"] for t in ts])) for k, ts in _groups(rows).items()}
+    out = {}
+    for rule in sorted({r for r, _ in eff}):
+        p, e = eff.get((rule, "planner")), eff.get((rule, "expert"))
+        if p is not None and e is not None and e > 0:
+            out[rule] = (p - e) / e * 100.0
+    return out
+
+
+def analyse(rows: Sequence[dict], cap: int) -> dict[str, Any]:
+    """Everything the experiment reports: cells, entropy/heuristic ratios per source and
+    heuristic reading, all paired rule comparisons per source, the Bayesian ANOVAs."""
+    cells = cell_summary(rows, cap)
+    rules = sorted({r["rule"] for r in rows})
+    sources = sorted({r["source"] for r in rows})
+    comparisons = []
+    for source in sources:
+        for i, a in enumerate(rules):
+            for b in rules[i + 1 :]:
+                c = paired_comparison(rows, (a, source), (b, source))
+                if c is not None:
+                    comparisons.append(c)
+    ratios = {}
+    heuristics = [r for r in rules if r.startswith("heuristic")]
+    for source in sources:
+        for h in heuristics:
+            c = paired_comparison(rows, ("entropy", source), (h, source))
+            if c is not None:
+                ratios[f"{source}/{h}"] = {"ratio": c["ratio"], "ratio_ci95": c["ratio_ci95"], "pairs": c["pairs"],
+                                           "bf10": c.get("bf10"), "paper": PAPER_RATIO}
+    anovas = []
+    if "entropy" in rules and {"planner", "expert"} <= set(sources):
+        for h in heuristics:
+            for design in ("independent", "paired"):
+                a = bayes_anova(rows, ("entropy", h), design=design)
+                if a is not None:
+                    anovas.append(a)
+    return {
+        "cells": cells, "comparisons": comparisons, "entropy_over_heuristic": ratios,
+        "planner_to_expert_drop_percent": drop_percent(rows), "paper_drop_percent": PAPER_DROP_PERCENT,
+        "bayes_anova": anovas,
+    }
