@@ -46,6 +46,7 @@ from .task import TaskSpec
 
 Source = Literal["planner", "expert"]
 SOURCES: tuple[str, ...] = ("planner", "expert")
+MAX_DEMO_SAMPLES = 60_000  # 10 minutes at 100 Hz: far beyond any demonstration of a task like the maze
 MAX_SEED = 2**31 - 2  # OMPL's seeds are positive 32-bit numbers; ours map to seed + 1
 LIBRARY_VERSION = 2  # 2: planner timing is a setting (default trapezoid), OMPL seeds offset by one
 
@@ -53,11 +54,14 @@ LIBRARY_VERSION = 2  # 2: planner timing is a setting (default trapezoid), OMPL 
 def to_time_base(demo: np.ndarray, n_samples: int) -> np.ndarray:
     """Resample a demo (N, 1 + D) onto the phase base: (n_samples, 1 + D), t in [0, 1].
 
-    Raises ``ValueError`` for fewer than 2 samples, non-increasing time or NaN/inf.
+    Raises ``ValueError`` for fewer than 2 or more than ``MAX_DEMO_SAMPLES`` samples,
+    non-increasing time or NaN/inf.
     """
     d = np.asarray(demo, dtype=float)
     if d.ndim != 2 or d.shape[0] < 2 or d.shape[1] < 2:
         raise ValueError(f"a demo needs shape (N >= 2, 1 + D), got {d.shape}")
+    if d.shape[0] > MAX_DEMO_SAMPLES:
+        raise ValueError(f"a demo has at most {MAX_DEMO_SAMPLES} samples (10 minutes at 100 Hz), got {d.shape[0]}")
     if not np.all(np.isfinite(d)):
         raise ValueError("demo contains NaN or inf")
     t = d[:, 0]

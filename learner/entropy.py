@@ -61,6 +61,7 @@ FORMULA_MAX: dict[str, float] = {
     "grid": 1 / math.e,
     "neighbourhood": math.log(2),
 }
+MAX_WEIGHT = 1e6  # weights are divided by their sum: only ratios matter, and 1e308 overflows
 Normalisation = Literal["task", "grid_max"]
 NORMALISATIONS: tuple[str, ...] = ("task", "grid_max")
 
@@ -79,6 +80,9 @@ class EntropyWeights:
             raise ValueError(f"entropy weights must be finite, got alpha={self.alpha}, beta={self.beta}, gamma={self.gamma}")
         if any(v < 0 for v in values):
             raise ValueError(f"entropy weights must be non-negative, got alpha={self.alpha}, beta={self.beta}, gamma={self.gamma}")
+        if any(v > MAX_WEIGHT for v in values):
+            raise ValueError(f"entropy weights must be at most {MAX_WEIGHT:g} (only their ratios matter), got "
+                             f"alpha={self.alpha}, beta={self.beta}, gamma={self.gamma}")
         if sum(values) == 0:
             raise ValueError("entropy weights must not all be zero")
 

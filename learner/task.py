@@ -24,7 +24,18 @@ from typing import TYPE_CHECKING
 
 from pydantic import BaseModel, ConfigDict, Field, ValidationError, model_validator
 
-Vector = tuple[float, ...]
+# Input contract of a task file: finite numbers within 1 km of the origin, at most 3
+# coordinates, 256 obstacles, 10 000 test points, 10 000 samples per trajectory, a name
+# of letters, digits and "._-" (it names cache files: no path separators).
+MAX_COORD = 1000.0
+MAX_OBSTACLES = 256
+MAX_GRID_POINTS = 10_000
+MAX_SAMPLES = 10_000
+TASK_NAME = r"^[A-Za-z0-9][A-Za-z0-9._-]{0,63}$"
+
+Coord = Annotated[float, Field(allow_inf_nan=False, ge=-MAX_COORD, le=MAX_COORD)]
+Length = Annotated[float, Field(allow_inf_nan=False, ge=0.0, le=MAX_COORD)]
+Vector = Annotated[tuple[Coord, ...], Field(min_length=1, max_length=3)]
 
 if TYPE_CHECKING:
     from .entropy import TaskScale
@@ -64,7 +75,7 @@ class Box(_Frozen):
     kind: Literal["box"] = "box"
     center: Vector
     size: Vector
-    yaw: float = 0.0
+    yaw: Annotated[float, Field(allow_inf_nan=False, ge=-10.0, le=10.0)] = 0.0
 
     @model_validator(mode="after")
     def _check(self) -> Box:
@@ -107,7 +118,7 @@ class Ball(_Frozen):
 
     kind: Literal["ball"] = "ball"
     center: Vector
-    radius: float
+    radius: Length
 
     @model_validator(mode="after")
     def _check(self) -> Ball:
@@ -158,13 +169,15 @@ class GridRegion(_Frozen):
     kind: Literal["grid"] = "grid"
     lower: Vector
     upper: Vector
-    rows: int = Field(gt=0)
-    cols: int = Field(gt=0)
+    rows: int = Field(gt=0, le=MAX_GRID_POINTS)
+    cols: int = Field(gt=0, le=MAX_GRID_POINTS)
 
     @model_validator(mode="after")
     def _check(self) -> GridRegion:
         if len(self.lower) != len(self.upper) or len(self.lower) not in (2, 3):
             raise ValueError(f"grid lower and upper must both have 2 or 3 coordinates, got {self.lower}, {self.upper}")
+        if self.rows * self.cols > MAX_GRID_POINTS:
+            raise ValueError(f"a test grid has at most {MAX_GRID_POINTS} points, got {self.rows} x {self.cols}")
         if self.upper[0] <= self.lower[0] or self.upper[1] <= self.lower[1]:
             raise ValueError(f"grid zone sizes must be positive, got {self.lower} .. {self.upper}")
         if len(self.lower) == 3 and self.upper[2] < self.lower[2]:
@@ -203,16 +216,16 @@ class TaskSpec(_Frozen):
     ``ee_radius``) touching an obstacle, and every sample lies inside the workspace.
     """
 
-    name: str
-    description: str = ""
+    name: str = Field(pattern=TASK_NAME)
+    description: str = Field(default="", max_length=4000)
     workspace: Rect
-    obstacles: tuple[Obstacle, ...] = ()
+    obstacles: tuple[Obstacle, ...] = Field(default=(), max_length=MAX_OBSTACLES)
     start: Region
     goal: Region
-    ee_radius: float = Field(ge=0.0)
-    goal_tolerance: float = Field(gt=0.0)
-    n_samples: int = Field(default=100, ge=2, description="samples of the common time base")
-    duration: float = Field(default=10.0, gt=0.0, description="nominal demonstration duration (s)")
+    ee_radius: Length
+    goal_tolerance: Annotated[float, Field(allow_inf_nan=False, gt=0.0, le=MAX_COORD)]
+    n_samples: int = Field(default=100, ge=2, le=MAX_SAMPLES, description="samples of the common time base")
+    duration: float = Field(default=10.0, gt=0.0, le=86_400.0, allow_inf_nan=False, description="nominal demonstration duration (s)")
 
     @model_validator(mode="after")
     def _check(self) -> TaskSpec:

@@ -100,3 +100,34 @@ def test_a_3d_task_is_admitted() -> None:
     task = task_from_dict(json.loads(json.dumps(data)))
     assert task.dim == 3 and task.grid_points().shape == (6, 3)
     assert isinstance(task.grid, GridRegion)
+
+
+@pytest.mark.parametrize(
+    "change, message",
+    [
+        (lambda d: d["obstacles"][0].__setitem__("center", [float("nan"), 0.2]), "finite number"),
+        (lambda d: d.__setitem__("goal_tolerance", float("inf")), "finite number"),
+        (lambda d: d.__setitem__("name", "x/../../evil"), "name: String should match pattern"),
+        (lambda d: d["start"].__setitem__("rows", 10**6), "less than or equal to 10000"),
+        (lambda d: d.__setitem__("obstacles", d["obstacles"] * 200), "at most 256"),
+        (lambda d: d["workspace"].__setitem__("upper", [1e9, 1.0]), "less than or equal to 1000"),
+    ],
+)
+def test_task_contract_refuses_bad_numbers_names_and_sizes(change, message) -> None:
+    import copy
+
+    data = copy.deepcopy(maze_task().model_dump(mode="json"))
+    change(data)
+    with pytest.raises(ValueError, match=message):
+        task_from_dict(data)
+
+
+def test_demo_and_weight_limits() -> None:
+    from learner.demos import MAX_DEMO_SAMPLES, to_time_base
+    from learner.entropy import EntropyWeights
+
+    t = np.arange(MAX_DEMO_SAMPLES + 1) * 0.01
+    with pytest.raises(ValueError, match="at most"):
+        to_time_base(np.column_stack([t, t, t]), 100)
+    with pytest.raises(ValueError, match="at most"):
+        EntropyWeights(1e308, 1, 1)
