@@ -20,10 +20,12 @@ import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
-from learner.demos import DemoLibrary, LibrarySettings  # noqa: E402
-from learner.experiment import initial_points, run_experiment  # noqa: E402
+from learner.demos import LibrarySettings  # noqa: E402
+from learner.experiment import initial_points  # noqa: E402
 from learner.loop import LearnerSettings, update  # noqa: E402
 from learner.task import maze_task  # noqa: E402
+from lfdlog.demo_cache import DemoCache, default_folder  # noqa: E402
+from lfdlog.experiment import run_experiment  # noqa: E402
 
 
 def main() -> int:
@@ -34,7 +36,7 @@ def main() -> int:
     parser.add_argument("--jobs", type=int, default=2)
     args = parser.parse_args()
     task = maze_task()
-    libs = {s: DemoLibrary.build(task, LibrarySettings(source=s), cache_dir=args.cache) for s in ("planner", "expert")}
+    libs = {s: DemoCache(args.cache or default_folder()).library(task, LibrarySettings(source=s)) for s in ("planner", "expert")}
     starts, goals = task.situations()
     print("one guidance update (fit with BIC over K = 1..8, 56 reproductions, scoring, entropy, next point), ms")
     print(f"{'source':<8} {'demos':>5} {'median':>7} {'fit':>6} {'eval':>6} {'rule':>6} {'K':>2}")

@@ -21,13 +21,14 @@ sys.path.insert(0, str(Path(__file__).resolve().parent))
 
 from _sessions import make_hour_session  # noqa: E402
 
-from learner.demos import DemoLibrary, LibrarySettings  # noqa: E402
+from learner.demos import LibrarySettings  # noqa: E402
 from learner.task import maze_task  # noqa: E402
 from lfdlog.events import PhaseChanged  # noqa: E402
 from lfdlog.replay import fold  # noqa: E402
 from lfdlog.rescore import rescore  # noqa: E402
 from lfdlog.session import TeachingSession  # noqa: E402
 from lfdlog.store import SessionReader, SessionWriter  # noqa: E402
+from lfdlog.demo_cache import DemoCache, default_folder  # noqa: E402
 
 
 def main() -> int:
@@ -37,7 +38,7 @@ def main() -> int:
     parser.add_argument("--cache", default=None)
     args = parser.parse_args()
     task = maze_task()
-    lib = DemoLibrary.build(task, LibrarySettings(source="expert"), cache_dir=args.cache)
+    lib = DemoCache(args.cache or default_folder()).library(task, LibrarySettings(source="expert"))
     tmp = Path(tempfile.mkdtemp())
 
     # Durable appends: every event flushed to the OS before append returns.

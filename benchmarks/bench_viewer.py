@@ -16,10 +16,11 @@ sys.path.insert(0, str(Path(__file__).resolve().parent))
 
 from _sessions import make_hour_session  # noqa: E402
 
-from learner.demos import DemoLibrary, LibrarySettings  # noqa: E402
+from learner.demos import LibrarySettings  # noqa: E402
 from learner.task import maze_task  # noqa: E402
 from lfdlog.store import SessionReader  # noqa: E402
 from lfdlog.viewer import save_rrd  # noqa: E402
+from lfdlog.demo_cache import DemoCache, default_folder  # noqa: E402
 
 
 def main() -> int:
@@ -29,7 +30,7 @@ def main() -> int:
     parser.add_argument("--cache", default=None)
     args = parser.parse_args()
     task = maze_task()
-    lib = DemoLibrary.build(task, LibrarySettings(source="expert"), cache_dir=args.cache)
+    lib = DemoCache(args.cache or default_folder()).library(task, LibrarySettings(source="expert"))
     tmp = Path(tempfile.mkdtemp())
     path = tmp / "hour.mcap"
     make_hour_session(path, task, lib, args.samples, args.demos)

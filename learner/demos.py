@@ -15,17 +15,14 @@ start of the demo, recorded at ``rate`` Hz like a joystick-driven robot. For lea
   that touches an obstacle or leaves the workspace is redone with new noise, as a
   teacher redoes a botched demo.
 
-``DemoLibrary`` holds one demo per test-grid point for a source, made once (seeded) and
-cached on disk, as in the paper ("generated from all points ... and saved").
+``DemoLibrary`` holds one demo per test-grid point for a source, made once (seeded), as
+in the paper ("generated from all points ... and saved"; the saving is
+``lfdlog.demo_cache``'s: this module does no file I/O).
 """
 
 from __future__ import annotations
 
-import hashlib
-import json
-import os
 from dataclasses import asdict, dataclass
-from pathlib import Path
 from typing import Literal
 
 import numpy as np
@@ -175,31 +172,13 @@ class DemoLibrary:
         """Demo ``index`` on the task's common time base (n_samples, 1 + D)."""
         return to_time_base(self.demos[index], self.task.n_samples)
 
-    @staticmethod
-    def cache_key(task: TaskSpec, settings: LibrarySettings) -> str:
-        blob = json.dumps(
-            {"v": LIBRARY_VERSION, "task": task.model_dump(mode="json"), "settings": asdict(settings)},
-            sort_keys=True,
-        )
-        return hashlib.sha256(blob.encode()).hexdigest()[:20]
-
     @classmethod
-    def build(cls, task: TaskSpec, settings: LibrarySettings, cache_dir: str | Path | None = None) -> DemoLibrary:
-        """Make the library, or load it from ``cache_dir`` (default ``$LFDLOG_CACHE`` or
-        ``~/.cache/lfdlog``) when the same task and settings were built before."""
+    def build(cls, task: TaskSpec, settings: LibrarySettings) -> DemoLibrary:
+        """Make the library (seeded: the same task and settings give the same demos).
+        A disk cache of libraries is the caller's (``lfdlog.demo_cache``)."""
         if settings.source not in SOURCES:
             raise ValueError(f"demo source must be one of {SOURCES}, got {settings.source!r}")
-        folder = Path(cache_dir or os.environ.get("LFDLOG_CACHE") or Path.home() / ".cache" / "lfdlog")
-        path = folder / f"demos-{task.name}-{settings.source}-{cls.cache_key(task, settings)}.npz"
-        if path.exists():
-            with np.load(path) as data:
-                return cls(task, settings, [data[f"demo{i}"] for i in range(task.n_points)])
-        demos = cls._make(task, settings)
-        folder.mkdir(parents=True, exist_ok=True)
-        tmp = path.with_suffix(".tmp.npz")
-        np.savez_compressed(tmp, **{f"demo{i}": d for i, d in enumerate(demos)})
-        os.replace(tmp, path)
-        return cls(task, settings, demos)
+        return cls(task, settings, cls._make(task, settings))
 
     @staticmethod
     def _make(task: TaskSpec, settings: LibrarySettings) -> list[np.ndarray]:

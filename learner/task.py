@@ -1,7 +1,7 @@
 """Task specifications: workspace, obstacles, start and goal regions, success tolerances.
 
-A task is data, not code: a frozen pydantic model that loads from and saves to JSON or
-TOML. Units are metres. Coordinates are D-dimensional (D = 2 for the maze; the shapes
+A task is data, not code: a frozen pydantic model, validated from plain data by
+``task_from_dict`` (the files are ``lfdlog.task_files``'). Units are metres. Coordinates are D-dimensional (D = 2 for the maze; the shapes
 admit D = 3 for a shelf task).
 
 Exactly one of ``start`` and ``goal`` is a grid: the *test grid*, whose points are the
@@ -12,11 +12,8 @@ variant the start is a point and the goal zone a 4 x 8 grid.
 
 from __future__ import annotations
 
-import json
 import math
-import tomllib
 from collections.abc import Sequence
-from pathlib import Path
 from typing import Annotated, Literal, Union
 
 import numpy as np
@@ -312,39 +309,6 @@ def task_from_dict(data: dict) -> TaskSpec:
             for err in exc.errors()
         )
         raise ValueError(f"invalid task spec: {problems}") from None
-
-
-def load_task(path: str | Path) -> TaskSpec:
-    """Load a task from a ``.json`` or ``.toml`` file."""
-    path = Path(path)
-    if path.suffix not in (".json", ".toml"):
-        raise ValueError(f"{path}: task files must end in .json or .toml")
-    text = path.read_text(encoding="utf-8")
-    if path.suffix == ".toml":
-        try:
-            data = tomllib.loads(text)
-        except tomllib.TOMLDecodeError as exc:
-            raise ValueError(f"{path}: not valid TOML: {exc}") from None
-    else:
-        try:
-            data = json.loads(text)
-        except json.JSONDecodeError as exc:
-            raise ValueError(f"{path}: not valid JSON: {exc}") from None
-    return task_from_dict(data)
-
-
-def save_task(task: TaskSpec, path: str | Path) -> None:
-    """Write a task as ``.json`` or ``.toml`` (by the file's suffix)."""
-    path = Path(path)
-    data = task.model_dump(mode="json")
-    if path.suffix == ".json":
-        path.write_text(json.dumps(data, indent=2) + "\n", encoding="utf-8")
-    elif path.suffix == ".toml":
-        import tomli_w
-
-        path.write_text(tomli_w.dumps(data), encoding="utf-8")
-    else:
-        raise ValueError(f"{path}: task files must end in .json or .toml")
 
 
 # ---------------------------------------------------------------------- the paper's maze

@@ -37,9 +37,10 @@ def load_case(name: str) -> dict:
 @pytest.fixture(scope="session")
 def maze_libraries(tmp_path_factory):
     """The default maze's planner and expert demo libraries (built once per test run)."""
-    from learner.demos import DemoLibrary, LibrarySettings
+    from learner.demos import LibrarySettings
     from learner.task import maze_task
+    from lfdlog.demo_cache import DemoCache
 
-    cache = tmp_path_factory.mktemp("demo-cache")
+    cache = DemoCache(tmp_path_factory.mktemp("demo-cache"))
     task = maze_task()
-    return task, cache, {s: DemoLibrary.build(task, LibrarySettings(source=s), cache_dir=cache) for s in ("planner", "expert")}
+    return task, cache, {s: cache.library(task, LibrarySettings(source=s)) for s in ("planner", "expert")}

@@ -8,6 +8,8 @@ import pytest
 from learner.collision import FclChecker
 from learner.demos import DemoLibrary, LibrarySettings, expert_demo, time_path, to_time_base
 from learner.planner import PlannerSettings, plan_paths_seeded
+from lfdlog.demo_cache import load_library
+from lfdlog.errors import InvalidInputError
 
 
 def path_length(xs: np.ndarray) -> float:
@@ -49,7 +51,8 @@ def test_expert_demos_are_human_like(maze_libraries) -> None:
 
 def test_library_is_seeded_and_cached(maze_libraries, tmp_path) -> None:
     task, cache, libs = maze_libraries
-    again = DemoLibrary.build(task, LibrarySettings(source="planner"), cache_dir=cache)  # from the cache
+    assert cache.path(task, LibrarySettings(source="planner")).exists()
+    again = cache.library(task, LibrarySettings(source="planner"))  # from the cache
     assert all(np.array_equal(a, b) for a, b in zip(again.demos, libs["planner"].demos))
     # A fresh plan with the same seed (in a new worker process) gives the same paths.
     starts, goals = task.situations()
@@ -82,4 +85,7 @@ def test_expert_gives_up_on_an_impossible_route(maze_libraries) -> None:
 def test_unknown_source(maze_libraries) -> None:
     task, cache, _ = maze_libraries
     with pytest.raises(ValueError, match="demo source"):
-        DemoLibrary.build(task, LibrarySettings(source="teleop"), cache_dir=cache)  # type: ignore[arg-type]
+        DemoLibrary.build(task, LibrarySettings(source="teleop"))  # type: ignore[arg-type]
+    with pytest.raises(InvalidInputError, match="demo source"):
+        load_library(task, LibrarySettings(source="teleop"), cache)  # type: ignore[arg-type]
+    assert not any(cache.folder.glob("demos-*-teleop-*"))

@@ -7,7 +7,8 @@ import json
 import numpy as np
 import pytest
 
-from learner.task import GridRegion, builtin_task, load_task, maze_task, save_task, task_from_dict
+from learner.task import GridRegion, builtin_task, maze_task, task_from_dict
+from lfdlog.task_files import load_task, save_task
 
 
 def test_maze_follows_the_paper() -> None:
