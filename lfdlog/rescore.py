@@ -99,13 +99,8 @@ def rescore(
     if not events or not isinstance(events[0], SessionStarted):
         raise InvalidInputError(f"{src}: does not start with a SessionStarted event")
     header: SessionStarted = events[0]
-    g = header.guidance
-    new_guidance = GuidanceConfig(
-        weights=tuple(weights) if weights is not None else g.weights,  # type: ignore[arg-type]
-        formula=formula or g.formula,
-        rule=rule or g.rule,
-        display=g.display,
-    )
+    changes = {"weights": tuple(weights) if weights is not None else None, "formula": formula, "rule": rule}
+    new_guidance = GuidanceConfig(**{**header.guidance.model_dump(), **{k: v for k, v in changes.items() if v}})
     new_learner = LearnerConfig(**{**header.learner.model_dump(), **(learner or {})})
     new_header = SessionStarted(
         time_ns=header.time_ns,

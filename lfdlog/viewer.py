@@ -32,9 +32,9 @@ import rerun.blueprint as rrb
 from learner.gaussians import product_of_gaussians
 from learner.scoring import situation_frames
 from learner.task import Ball, Box, TaskSpec, task_from_dict
-from learner.tpgmm import TPGMM
 
 from .codec import trajectories_digest
+from .mapping import tpgmm
 from .events import (
     DemonstrationDiscarded,
     DemonstrationRecorded,
@@ -183,14 +183,11 @@ class SessionLogger:
             return f": demo {event.demo_id} ({event.reason})"
         return ""
 
-    def _model(self, event: ModelFitted) -> TPGMM:
-        return TPGMM.from_parameters(np.array(event.priors), np.array(event.means), np.array(event.covariances), reg=event.reg)
-
     def _log_components(self, event: ModelFitted) -> None:
         task = self.task
         if task is None:
             return
-        model = self._model(event)
+        model = tpgmm(event)
         A, b = situation_frames(task)
         mid = int(np.argmin(np.linalg.norm(task.grid_points() - task.grid_points().mean(0), axis=1)))
         # Each component seen in the global frame of the middle situation: the product of
@@ -226,7 +223,7 @@ class SessionLogger:
         model = self.models.get(event.model_seq)
         if model is not None and self.show_reproductions:
             A, b = situation_frames(task)
-            mean, _ = self._model(model).reproduce_batch(task.time_base(), A, b, method=self.method)  # type: ignore[arg-type]
+            mean, _ = tpgmm(model).reproduce_batch(task.time_base(), A, b, method=self.method)  # type: ignore[arg-type]
             if trajectories_digest(mean) != event.trajectories_sha256:
                 self.warnings.append(f"seq {event.seq}: recomputed reproductions differ from the recorded digest")
             self.rec.log("grid/reproductions", rr.LineStrips2D(list(mean[..., :2]), colors=colours, radii=0.0008))

@@ -1,0 +1,147 @@
+"""The one mapping between the learner's objects and lfdlog's events, both ways.
+
+* settings <-> header: ``learner_config``/``learner_settings`` (``LearnerSettings`` <->
+  ``LearnerConfig``) and ``guidance_config``/``guidance_settings`` (``GuidanceSettings``
+  <-> ``GuidanceConfig``), field by name (``dataclasses.fields``/``model_dump``), so a
+  field added to both sides needs no change here; the entropy weights are stored as the
+  tuple (alpha, beta, gamma).
+* a learner ``Update`` -> ``ModelFitted``, ``PolicyEvaluated``, ``EntropyMapComputed``,
+  ``GuidanceSuggested`` (payloads; the log seals them and fills in seqs).
+* ``ModelFitted`` -> ``TPGMM`` (``tpgmm``) and ``PolicyEvaluated`` -> ``Evaluation``
+  (``evaluation``; the reproduced trajectories are stored only as a digest).
+
+Used by the session, rescore and the viewer. Numbers: metres, seconds, m^2.
+"""
+
+from __future__ import annotations
+
+from dataclasses import fields
+from typing import Any
+
+import numpy as np
+
+from learner.entropy import EntropyWeights
+from learner.loop import GuidanceSettings, LearnerSettings, Update
+from learner.scoring import Evaluation
+from learner.task import TaskSpec
+from learner.tpgmm import TPGMM
+
+from .codec import trajectories_digest
+from .events import (
+    EntropyMapComputed,
+    GuidanceConfig,
+    GuidanceSuggested,
+    LearnerConfig,
+    ModelFitted,
+    PolicyEvaluated,
+)
+
+
+def _shallow(settings: object) -> dict[str, Any]:
+    return {f.name: getattr(settings, f.name) for f in fields(settings)}  # type: ignore[arg-type]
+
+
+# ---------------------------------------------------------------------- settings <-> header
+
+
+def learner_config(settings: LearnerSettings) -> LearnerConfig:
+    """The stored (versioned) form of ``settings``: the same fields."""
+    return LearnerConfig(**_shallow(settings))
+
+
+def learner_settings(config: LearnerConfig) -> LearnerSettings:
+    """``LearnerSettings`` from the header; ``ValueError`` if the learner refuses them."""
+    return LearnerSettings(**config.model_dump())
+
+
+def guidance_config(settings: GuidanceSettings) -> GuidanceConfig:
+    return GuidanceConfig(**{**_shallow(settings), "weights": settings.weights.as_tuple()})
+
+
+def guidance_settings(config: GuidanceConfig) -> GuidanceSettings:
+    """``GuidanceSettings`` from the header; ``ValueError`` if the learner refuses them."""
+    data = config.model_dump()
+    return GuidanceSettings(**{**data, "weights": EntropyWeights(*data["weights"])})
+
+
+# ---------------------------------------------------------------------- learner -> events
+
+
+def _nested(a: np.ndarray) -> Any:
+    """An array as nested tuples (the events' frozen form)."""
+    return tuple(_nested(x) for x in a) if a.ndim > 1 else tuple(a.tolist())
+
+
+def model_fitted(update: Update, demo_ids: tuple[int, ...]) -> ModelFitted:
+    """The fitted TP-GMM of ``update`` (BIC per K tried; non-finite scores left out)."""
+    m = update.model
+    return ModelFitted(
+        demo_ids=demo_ids,
+        n_components=m.n_components,
+        bic={str(k): float(v) for k, v in update.bic.items() if np.isfinite(v)},
+        priors=tuple(m.priors_.tolist()),
+        means=_nested(np.asarray(m.means_)),
+        covariances=_nested(np.asarray(m.covariances_)),
+        n_iter=m.n_iter_,
+        converged=m.converged_,
+        log_likelihood=float(m.log_likelihood_),
+        reg=m.reg,
+        fit_s=update.timings.get("fit_s", 0.0),
+    )
+
+
+def policy_evaluated(update: Update, model_seq: int, n_demos: int) -> PolicyEvaluated:
+    """The grid scores of ``update`` (the fit at ``model_seq``, with ``n_demos`` demos)."""
+    ev = update.evaluation
+    return PolicyEvaluated(
+        model_seq=model_seq,
+        d_goal=tuple(ev.d_goal.tolist()),
+        n_collision=tuple(int(x) for x in ev.n_collision),
+        n_outside=tuple(int(x) for x in ev.n_outside),
+        success=tuple(bool(x) for x in ev.success),
+        efficacy=ev.efficacy,
+        efficiency=ev.efficiency(n_demos),
+        n_demos=n_demos,
+        trajectories_sha256=trajectories_digest(ev.trajectories),
+    )
+
+
+def entropy_map_computed(update: Update, evaluation_seq: int, guidance: GuidanceSettings) -> EntropyMapComputed:
+    return EntropyMapComputed(
+        evaluation_seq=evaluation_seq,
+        weights=guidance.weights.as_tuple(),
+        formula=guidance.formula,
+        failure=tuple(update.failure.tolist()),
+        entropy=tuple(update.entropy.tolist()),
+    )
+
+
+def guidance_suggested(index: int, entropy_seq: int, guidance: GuidanceSettings, task: TaskSpec) -> GuidanceSuggested:
+    """The rule's next grid point ``index``, as shown to the teacher."""
+    return GuidanceSuggested(
+        entropy_seq=entropy_seq,
+        rule=guidance.rule,
+        display=guidance.display,
+        suggested_index=int(index),
+        point=tuple(task.grid_points()[index].tolist()),
+    )
+
+
+# ---------------------------------------------------------------------- events -> learner
+
+
+def tpgmm(event: ModelFitted) -> TPGMM:
+    """The stored fit as a ``TPGMM`` (it reproduces what the live model reproduced)."""
+    return TPGMM.from_parameters(np.array(event.priors), np.array(event.means), np.array(event.covariances), reg=event.reg)
+
+
+def evaluation(event: PolicyEvaluated, task: TaskSpec) -> Evaluation:
+    """The stored grid scores as an ``Evaluation``; its ``trajectories`` are empty
+    (G, 0, D): only their digest is stored (``tpgmm(model).reproduce_batch`` recomputes them)."""
+    return Evaluation(
+        d_goal=np.array(event.d_goal, dtype=float),
+        n_collision=np.array(event.n_collision, dtype=int),
+        n_outside=np.array(event.n_outside, dtype=int),
+        success=np.array(event.success, dtype=bool),
+        trajectories=np.empty((len(event.success), 0, task.dim)),
+    )
