@@ -19,9 +19,9 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .collision import CollisionChecker, Engine, make_checker
+from .collision import CollisionChecker
 from .task import TaskSpec
-from .tpgmm import TPGMM, Frame
+from .tpgmm import Frame
 
 STOP_EFFICACY = 0.9  # the paper's stop criterion: >= 90 % of grid points successful
 
@@ -82,19 +82,6 @@ def score_trajectories(task: TaskSpec, trajectories: np.ndarray, checker: Collis
     n_outside = np.sum(~task.workspace.contains(traj), axis=1)
     success = (d_goal <= task.goal_tolerance) & (n_collision == 0) & (n_outside == 0)
     return Evaluation(d_goal, n_collision, n_outside, success, traj)
-
-
-def evaluate(
-    model: TPGMM,
-    task: TaskSpec,
-    checker: CollisionChecker | None = None,
-    engine: Engine = "fast",
-    method: str = "gmr_then_product",
-) -> Evaluation:
-    """Reproduce from every grid point (batched) and score the reproductions."""
-    A, b = situation_frames(task)
-    mean, _ = model.reproduce_batch(task.time_base(), A, b, method=method)  # type: ignore[arg-type]
-    return score_trajectories(task, mean, checker or make_checker(task, engine))
 
 
 def neighbours(task: TaskSpec, radius: float) -> list[np.ndarray]:

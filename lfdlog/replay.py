@@ -2,7 +2,8 @@
 
 ``fold(events)`` starts from the empty state and applies each event with ``apply``; both
 are pure (they return new frozen states and never touch their inputs), so
-``fold(a + b) == fold(b, start=fold(a))`` and a replayed recording gives exactly the
+``fold(a + b) == fold(b, start=fold(a))``. The live ``TeachingSession`` keeps no other
+state than ``apply`` of what it appended, so a replayed recording gives exactly the
 state the live session had. ``fold(..., until_seq=N)`` or ``until_time_ns=T`` stops
 there: "what did the participant see before demo 3".
 """
@@ -12,6 +13,8 @@ from __future__ import annotations
 from collections.abc import Iterable
 from dataclasses import dataclass, field, replace
 from typing import Any
+
+from learner.scoring import STOP_EFFICACY
 
 from .events import (
     DemonstrationDiscarded,
@@ -62,8 +65,25 @@ class SessionState:
     def active_demos(self) -> tuple[DemoSummary, ...]:
         return tuple(d for d in self.demos if d.active)
 
-    def count(self, kind: str) -> int:
-        return dict(self.counts).get(kind, 0)
+    @property
+    def demonstrated(self) -> tuple[int, ...]:
+        """Grid index of each active demonstration, in order."""
+        return tuple(d.grid_index for d in self.demos if d.active)
+
+    @property
+    def n_fits(self) -> int:
+        """How many ``ModelFitted`` events so far."""
+        return dict(self.counts).get("ModelFitted", 0)
+
+    @property
+    def reached(self) -> bool:
+        """The stop rule (``learner.scoring.STOP_EFFICACY``) on the last evaluation."""
+        return self.evaluation is not None and self.evaluation.efficacy >= STOP_EFFICACY
+
+    @property
+    def suggested_index(self) -> int | None:
+        """The grid index the teacher is shown now, if any."""
+        return None if self.suggestion is None else self.suggestion.suggested_index
 
     def summary(self) -> dict[str, Any]:
         """A JSON-ready digest (what ``lfdlog replay --json`` prints)."""
@@ -114,7 +134,8 @@ def apply(state: SessionState, event: Envelope) -> SessionState:
         demos = tuple(replace(d, active=False, discard_reason=event.reason) if d.demo_id == event.demo_id else d for d in s.demos)
         return replace(s, demos=demos)
     if isinstance(event, ModelFitted):
-        return replace(s, model=event)
+        # A new fit supersedes the guidance derived from the previous one.
+        return replace(s, model=event, suggestion=None)
     if isinstance(event, PolicyEvaluated):
         return replace(s, evaluation=event, efficacy_curve=s.efficacy_curve + ((event.n_demos, event.efficacy),))
     if isinstance(event, EntropyMapComputed):

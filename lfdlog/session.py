@@ -1,11 +1,18 @@
-"""The teaching session: the single writer of a session's events.
+"""The teaching session: a command handler over its own events.
 
-``TeachingSession`` takes what the teacher does (demonstrations, discards, phase changes)
-and appends it, then what the learner makes of it: after every change of the active
-demonstrations it fits the TP-GMM (``ModelFitted``), scores the grid
-(``PolicyEvaluated``), computes the entropy map (``EntropyMapComputed``) and, in the
-training phase, the guidance rule's next point (``GuidanceSuggested``). The simulator
-and the live service drive the same class.
+``TeachingSession`` takes what the teacher does (``record_demonstration``, ``discard``,
+``change_phase``, ``end``), validates it, asks the learner (``lfdlog.learning``), builds
+the events (``lfdlog.mapping``) and appends them through an ``EventLog`` (the MCAP
+``SessionWriter`` or a ``MemoryLog``). After every change of the active demonstrations
+it fits the TP-GMM (``ModelFitted``), scores the grid (``PolicyEvaluated``), computes
+the entropy map (``EntropyMapComputed``) and, in the training phase, the guidance
+rule's next point (``GuidanceSuggested``).
+
+Its state *is* ``replay.apply`` of what it appended (``session.state``, a
+``SessionState``); beside it the session keeps only the demos' arrays by id (the events
+hold the raw samples; the learner needs them on the time base). ``listeners`` are told
+each appended event with the state after it. ``teach``, ``simulate``, the experiment,
+rescore and the live service all drive this class.
 
 Bad input (NaN or too short a trajectory, a start outside the start zone, a demo id
 that does not exist) raises ``InvalidInputError`` before anything is appended.
@@ -14,18 +21,17 @@ that does not exist) raises ``InvalidInputError`` before anything is appended.
 from __future__ import annotations
 
 import uuid
-from dataclasses import asdict, dataclass
+from collections.abc import Callable
+from dataclasses import dataclass
 
 import numpy as np
 
 from learner.demos import DemoLibrary, LibrarySettings, to_time_base
-from learner.entropy import EntropyWeights
-from learner.experiment import PROXY
-from learner.loop import GuidanceSettings, LearnerSettings, Update, assess, update
+from learner.loop import GuidanceSettings, LearnerSettings
+from learner.scoring import grid_indices
 from learner.task import TaskSpec, task_from_dict
 
 from . import __version__
-from .codec import trajectories_digest
 from .errors import InvalidInputError
 from .events import (
     DEMO_SOURCES,
@@ -33,76 +39,88 @@ from .events import (
     DemonstrationDiscarded,
     DemonstrationRecorded,
     DerivedFrom,
-    EntropyMapComputed,
     Envelope,
-    GuidanceConfig,
-    GuidanceSuggested,
-    LearnerConfig,
-    ModelFitted,
     PhaseChanged,
-    PolicyEvaluated,
     SessionEnded,
     SessionStarted,
 )
-from .store import SessionWriter
+from .learning import PROXY, ActiveDemo, Assess, ProxyTeacher, assess_in_order, respond
+from .log import EventLog
+from .mapping import (
+    entropy_map_computed,
+    guidance_config,
+    guidance_settings,
+    guidance_suggested,
+    learner_config,
+    learner_settings,
+    model_fitted,
+    policy_evaluated,
+)
+from .replay import SessionState, apply
 
 GUIDED_PHASES = ("training",)  # the paper shows guidance only while training
+
+Listener = Callable[[Envelope, SessionState], None]
 
 
 def new_session_id() -> str:
     return uuid.uuid4().hex[:16]
 
 
-def learner_settings(cfg: LearnerConfig) -> LearnerSettings:
-    # LearnerConfig is the stored (versioned) form of LearnerSettings: the same fields.
-    return LearnerSettings(**cfg.model_dump())
-
-
-def guidance_settings(cfg: GuidanceConfig) -> GuidanceSettings:
-    return GuidanceSettings(weights=EntropyWeights(*cfg.weights), formula=cfg.formula, rule=cfg.rule, display=cfg.display)  # type: ignore[arg-type]
-
-
-@dataclass
-class _Demo:
-    demo_id: int
-    data: np.ndarray  # on the time base
-    start: np.ndarray
-    goal: np.ndarray
-    grid_index: int
+@dataclass(frozen=True)
+class _Arrays:
+    data: np.ndarray  # (n_samples, 1 + D) on the time base
+    start: np.ndarray  # (D,) m
+    goal: np.ndarray  # (D,) m
 
 
 class TeachingSession:
-    """One teaching session, writing through ``writer`` (which it starts with the header).
+    """One teaching session, appending to ``log`` (which it starts with ``header``).
 
-    ``header`` is a ``SessionStarted`` event (payload only; the writer seals it). Use
+    ``header`` is a ``SessionStarted`` event (payload only; the log seals it). Use
     ``TeachingSession.start`` to build one from settings.
+
+    assess : fit + evaluate + entropy of a set of demos (default ``assess_in_order``; the
+        experiment passes a memoised one).
+    proxy : gives the ``lookahead`` rule's proxy teacher (default: the task's planner
+        library, built in memory on first use).
+    rng : the guidance rule's random stream for the whole session (default: a fresh
+        ``default_rng([seed, n])`` for the n-th fit, so a re-scored session repeats it).
     """
 
-    def __init__(self, writer: SessionWriter, header: SessionStarted, proxy: DemoLibrary | None = None) -> None:
+    def __init__(
+        self,
+        log: EventLog,
+        header: SessionStarted,
+        *,
+        assess: Assess | None = None,
+        proxy: Callable[[], ProxyTeacher] | None = None,
+        rng: np.random.Generator | None = None,
+        listeners: tuple[Listener, ...] = (),
+    ) -> None:
         try:
             self.task: TaskSpec = task_from_dict(header.task)
-            self.learner = learner_settings(header.learner)
-            self.guidance = guidance_settings(header.guidance)
+            self.learner: LearnerSettings = learner_settings(header.learner)
+            self.guidance: GuidanceSettings = guidance_settings(header.guidance)
         except ValueError as exc:
             raise InvalidInputError(f"session settings refused: {exc}") from None
         if header.phase not in PHASES:
             raise InvalidInputError(f"phase must be one of {PHASES}, got {header.phase!r}")
-        self.writer = writer
+        self.log = log
         self.seed = header.seed
-        self.phase = header.phase
-        self._proxy = proxy
-        self._demos: list[_Demo] = []
-        self._next_id = 0
-        self._refits = 0
-        self.last: Update | None = None
-        self.last_suggestion: int | None = None
-        self.ended = False
-        self.header = writer.append(header)
+        self._assess = assess or assess_in_order(self.task, self.learner, self.guidance)
+        self._proxy_source = proxy
+        self._proxy: ProxyTeacher | None = None
+        self._rng = rng
+        self._arrays: dict[int, _Arrays] = {}
+        self.listeners: list[Listener] = list(listeners)
+        self.state = SessionState()
+        self.header: SessionStarted = self._append(header, None)  # type: ignore[assignment]
 
     @classmethod
     def start(
         cls,
-        writer: SessionWriter,
+        log: EventLog,
         task: TaskSpec,
         learner: LearnerSettings = LearnerSettings(),
         guidance: GuidanceSettings = GuidanceSettings(),
@@ -114,15 +132,15 @@ class TeachingSession:
         derived_from: DerivedFrom | None = None,
         notes: str = "",
         time_ns: int | None = None,
+        **options,
     ) -> TeachingSession:
+        """A new session with these settings; ``options`` as for the constructor."""
         header = SessionStarted(
             time_ns=time_ns or 0,
             tool_version=__version__,
             task=task.model_dump(mode="json"),
-            learner=LearnerConfig(**asdict(learner)),
-            guidance=GuidanceConfig(
-                weights=guidance.weights.as_tuple(), formula=guidance.formula, rule=guidance.rule, display=guidance.display
-            ),
+            learner=learner_config(learner),
+            guidance=guidance_config(guidance),
             phase=phase,
             participant=participant,
             condition=condition,
@@ -130,7 +148,43 @@ class TeachingSession:
             derived_from=derived_from,
             notes=notes,
         )
-        return cls(writer, header)
+        return cls(log, header, **options)
+
+    def _append(self, event: Envelope, time_ns: int | None) -> Envelope:
+        sealed = self.log.append(event, time_ns)
+        self.state = apply(self.state, sealed)
+        for listener in self.listeners:
+            listener(sealed, self.state)
+        return sealed
+
+    # ------------------------------------------------------------------ what the fold says
+
+    @property
+    def phase(self) -> str:
+        return self.state.phase
+
+    @property
+    def ended(self) -> bool:
+        return self.state.ended is not None
+
+    @property
+    def n_active(self) -> int:
+        return len(self.state.active_demos)
+
+    @property
+    def demonstrated(self) -> list[int]:
+        """Grid index of each active demonstration, in order."""
+        return list(self.state.demonstrated)
+
+    @property
+    def reached(self) -> bool:
+        """The stop rule on the last evaluation."""
+        return self.state.reached
+
+    @property
+    def last_suggestion(self) -> int | None:
+        """The grid index shown to the teacher now (None: no guidance shown)."""
+        return self.state.suggested_index
 
     # ------------------------------------------------------------------ teacher actions
 
@@ -143,7 +197,6 @@ class TeachingSession:
         task = self.task
         start, end = samples[0, 1:], samples[-1, 1:]
         starts, goals = task.situations()
-        pts = task.grid_points()
         if task.grid_varies == "start":
             zone = task.grid
             inside = all(lo - 1e-9 <= x <= hi + 1e-9 for x, lo, hi in zip(start[:2], zone.lower[:2], zone.upper[:2]))
@@ -152,14 +205,14 @@ class TeachingSession:
                     f"the demonstration starts at {np.round(start, 4).tolist()} m, outside the start zone "
                     f"{list(zone.lower)} .. {list(zone.upper)}"
                 )
-            idx = int(np.argmin(np.linalg.norm(pts - start, axis=1)))
+            idx = int(grid_indices(task, start, tolerance=np.inf)[0])
             return start, goals[idx], idx
         fixed = starts[0]
         if np.linalg.norm(start - fixed) > 2 * task.goal_tolerance:
             raise InvalidInputError(
                 f"the demonstration starts at {np.round(start, 4).tolist()} m, not at the task's start {np.round(fixed, 4).tolist()}"
             )
-        idx = int(np.argmin(np.linalg.norm(pts - end, axis=1)))
+        idx = int(grid_indices(task, end, tolerance=np.inf)[0])
         return start, goals[idx], idx
 
     def record_demonstration(
@@ -191,8 +244,8 @@ class TeachingSession:
         start, goal, idx = self._situation(arr)
         if suggested_index is not None and not 0 <= suggested_index < self.task.n_points:
             raise InvalidInputError(f"suggested_index must be a grid index 0..{self.task.n_points - 1}, got {suggested_index}")
-        demo_id = self._next_id
-        event = self.writer.append(
+        demo_id = len(self.state.demos)
+        event = self._append(
             DemonstrationRecorded(
                 demo_id=demo_id,
                 source=source,
@@ -205,26 +258,23 @@ class TeachingSession:
             ),
             time_ns,
         )
-        self._next_id += 1
-        self._demos.append(_Demo(demo_id, data, start, goal, idx))
+        self._arrays[demo_id] = _Arrays(data, start, goal)
         return [event] + self._refit(time_ns)
 
     def discard(self, demo_id: int, reason: str = "", time_ns: int | None = None) -> list[Envelope]:
         """Withdraw a demonstration (it stays in the log) and refit without it."""
         self._check_open()
-        if demo_id not in {d.demo_id for d in self._demos}:
-            known = [d.demo_id for d in self._demos]
-            raise InvalidInputError(f"no active demonstration {demo_id} (active: {known})")
-        event = self.writer.append(DemonstrationDiscarded(demo_id=demo_id, reason=reason), time_ns)
-        self._demos = [d for d in self._demos if d.demo_id != demo_id]
-        return [event] + (self._refit(time_ns) if self._demos else [])
+        active = [d.demo_id for d in self.state.active_demos]
+        if demo_id not in active:
+            raise InvalidInputError(f"no active demonstration {demo_id} (active: {active})")
+        event = self._append(DemonstrationDiscarded(demo_id=demo_id, reason=reason), time_ns)
+        return [event] + (self._refit(time_ns) if self.state.active_demos else [])
 
     def change_phase(self, phase: str, reason: str = "", time_ns: int | None = None) -> Envelope:
         self._check_open()
         if phase not in PHASES:
             raise InvalidInputError(f"phase must be one of {PHASES}, got {phase!r}")
-        self.phase = phase
-        return self.writer.append(PhaseChanged(phase=phase, reason=reason), time_ns)
+        return self._append(PhaseChanged(phase=phase, reason=reason), time_ns)
 
     def end(
         self,
@@ -234,123 +284,52 @@ class TeachingSession:
         dropped_messages: int = 0,
     ) -> Envelope:
         self._check_open()
-        ev = self.last.evaluation if self.last else None
-        n = len(self._demos)
-        event = self.writer.append(
+        ev = self.state.evaluation
+        n = self.n_active
+        return self._append(
             SessionEnded(
                 reason=reason,
                 n_demos=n,
                 efficacy=None if ev is None else ev.efficacy,
-                efficiency=None if ev is None or n == 0 else ev.efficiency(n),
-                reached=bool(ev is not None and ev.reached),
+                efficiency=None if ev is None or n == 0 else ev.efficacy / n,
+                reached=self.reached,
                 missed_samples=dict(missed_samples or {}),
                 dropped_messages=dropped_messages,
             ),
             time_ns,
         )
-        self.ended = True
-        return event
 
-    def set_proxy(self, proxy: DemoLibrary | None) -> None:
-        """The lookahead rule's proxy teacher (default: the task's planner library, built on demand)."""
+    def set_proxy(self, proxy: ProxyTeacher | None) -> None:
+        """The lookahead rule's proxy teacher (None: the task's planner library, built on demand)."""
         self._proxy = proxy
 
     # ------------------------------------------------------------------ learner response
 
-    @property
-    def n_active(self) -> int:
-        return len(self._demos)
-
-    @property
-    def demonstrated(self) -> list[int]:
-        """Grid index of each active demonstration, in order."""
-        return [d.grid_index for d in self._demos]
-
-    @property
-    def reached(self) -> bool:
-        return bool(self.last is not None and self.last.evaluation.reached)
-
-    def _proxy_teacher(self) -> DemoLibrary:
+    def _proxy_teacher(self) -> ProxyTeacher:
         if self._proxy is None:
-            self._proxy = DemoLibrary.build(self.task, LibrarySettings(source=PROXY, seed=self.seed))
+            if self._proxy_source is not None:
+                self._proxy = self._proxy_source()
+            else:
+                self._proxy = DemoLibrary.build(self.task, LibrarySettings(source=PROXY, seed=self.seed))
         return self._proxy
 
+    def active(self) -> list[ActiveDemo]:
+        """The active demonstrations with their arrays, in order."""
+        out = []
+        for d in self.state.active_demos:
+            a = self._arrays[d.demo_id]
+            out.append(ActiveDemo(d.demo_id, d.source, d.grid_index, a.data, a.start, a.goal))
+        return out
+
     def _refit(self, time_ns: int | None) -> list[Envelope]:
-        demos = self._demos
-        self._refits += 1
-        rng = np.random.default_rng([self.seed, self._refits])
+        demos = self.active()
         guided = self.phase in GUIDED_PHASES and self.guidance.display != "none"
-        proxy = self._proxy_teacher() if guided and self.guidance.rule == "lookahead" else None
-        args = (
-            self.task,
-            [d.data for d in demos],
-            np.array([d.start for d in demos]),
-            np.array([d.goal for d in demos]),
-        )
-        if guided:
-            u = update(*args, [d.grid_index for d in demos], self.learner, self.guidance, rng, proxy)
-        else:
-            u = assess(*args, self.learner, self.guidance)
-        self.last = u
-        m, ev = u.model, u.evaluation
-        out: list[Envelope] = []
-        fitted = self.writer.append(
-            ModelFitted(
-                demo_ids=tuple(d.demo_id for d in demos),
-                n_components=m.n_components,
-                bic={str(k): float(v) for k, v in u.bic.items() if np.isfinite(v)},
-                priors=tuple(m.priors_.tolist()),
-                means=tuple(tuple(tuple(r) for r in comp) for comp in m.means_.tolist()),
-                covariances=tuple(tuple(tuple(tuple(r) for r in fr) for fr in comp) for comp in m.covariances_.tolist()),
-                n_iter=m.n_iter_,
-                converged=m.converged_,
-                log_likelihood=float(m.log_likelihood_),
-                reg=m.reg,
-                fit_s=u.timings.get("fit_s", 0.0),
-            ),
-            time_ns,
-        )
-        out.append(fitted)
-        evaluated = self.writer.append(
-            PolicyEvaluated(
-                model_seq=fitted.seq,
-                d_goal=tuple(ev.d_goal.tolist()),
-                n_collision=tuple(int(x) for x in ev.n_collision),
-                n_outside=tuple(int(x) for x in ev.n_outside),
-                success=tuple(bool(x) for x in ev.success),
-                efficacy=ev.efficacy,
-                efficiency=ev.efficiency(len(demos)),
-                n_demos=len(demos),
-                trajectories_sha256=trajectories_digest(ev.trajectories),
-            ),
-            time_ns,
-        )
-        out.append(evaluated)
-        entropy = self.writer.append(
-            EntropyMapComputed(
-                evaluation_seq=evaluated.seq,
-                weights=self.guidance.weights.as_tuple(),
-                formula=self.guidance.formula,
-                failure=tuple(u.failure.tolist()),
-                entropy=tuple(u.entropy.tolist()),
-            ),
-            time_ns,
-        )
-        out.append(entropy)
-        self.last_suggestion = None
-        if guided and u.suggestion is not None and not ev.reached:
-            point = self.task.grid_points()[u.suggestion]
-            out.append(
-                self.writer.append(
-                    GuidanceSuggested(
-                        entropy_seq=entropy.seq,
-                        rule=self.guidance.rule,
-                        display=self.guidance.display,
-                        suggested_index=int(u.suggestion),
-                        point=tuple(point.tolist()),
-                    ),
-                    time_ns,
-                )
-            )
-            self.last_suggestion = int(u.suggestion)
+        rng = self._rng if self._rng is not None else np.random.default_rng([self.seed, self.state.n_fits + 1])
+        u = respond(self.task, self.guidance, self._assess, demos, guided, rng, self._proxy_teacher)
+        fitted = self._append(model_fitted(u, tuple(d.demo_id for d in demos)), time_ns)
+        evaluated = self._append(policy_evaluated(u, fitted.seq, len(demos)), time_ns)
+        entropy = self._append(entropy_map_computed(u, evaluated.seq, self.guidance), time_ns)
+        out = [fitted, evaluated, entropy]
+        if u.suggestion is not None:
+            out.append(self._append(guidance_suggested(u.suggestion, entropy.seq, self.guidance, self.task), time_ns))
         return out

@@ -12,7 +12,8 @@ from learner.loop import GuidanceSettings
 from learner.task import maze_task
 from lfdlog import codec
 from lfdlog.errors import InvalidInputError, NewerVersionError, UnknownKindError
-from lfdlog.events import PhaseChanged, SessionStarted
+from lfdlog.events import PhaseChanged, SessionStarted, payload
+from lfdlog.log import EventLog, MemoryLog
 from lfdlog.replay import SessionState, apply, fold
 from lfdlog.rescore import audit, rescore
 from lfdlog.session import TeachingSession
@@ -24,35 +25,48 @@ from .conftest import DATA
 
 @pytest.fixture(scope="module")
 def recorded(maze_libraries, tmp_path_factory):
-    """A simulated session, with the state the live session had after each event."""
+    """A simulated session, with the session's own state after each event it appended
+    (the state it hands to the service and the viewer)."""
     _, cache, _ = maze_libraries
     path = tmp_path_factory.mktemp("sessions") / "sim.mcap"
-    live: list[SessionState] = []
-    state = SessionState()
+    live: list[tuple[int, SessionState]] = []
 
-    def on_events(events):
-        nonlocal state
-        for e in events:
-            state = apply(state, e)
-            live.append(state)
-
-    simulate(path, maze_task(), "expert", seed=0, cache_dir=cache, session_id="sim00001", on_events=on_events)
-    return path, list(SessionReader(path).events()), live
+    session = simulate(
+        path, maze_task(), "expert", seed=0, cache=cache, session_id="sim00001",
+        listeners=(lambda event, state: live.append((event.seq, state)),),
+    )
+    return path, list(SessionReader(path).events()), live, session
 
 
 def test_replay_equals_the_live_session(recorded) -> None:
-    path, events, live = recorded
+    path, events, live, session = recorded
     assert verify(path)[1] is None
     assert [e.seq for e in events] == list(range(len(events)))
-    for k, state in enumerate(live):
-        assert fold(events, until_seq=k) == state
+    assert [seq for seq, _ in live] == [e.seq for e in events]  # every event, in order
+    for seq, state in live:
+        assert fold(events, until_seq=seq) == state, f"the session's state after seq {seq} differs from the replay"
     final = fold(events)
-    assert final.ended is not None and final.ended.reached
+    assert session.state == final
+    assert final.ended is not None and final.ended.reached and session.ended and session.reached
     assert final.evaluation.efficacy >= 0.9
+    assert session.n_active == len(final.active_demos) and session.last_suggestion is None
+
+
+def test_a_memory_log_seals_as_the_file_does(recorded) -> None:
+    _, events, _, _ = recorded
+    log = MemoryLog("sim00001")
+    assert isinstance(log, EventLog)
+    for e in events:
+        again = log.append(type(e).model_validate(payload(e)), e.time_ns)
+        assert again.hash == e.hash and again == e
+    with pytest.raises(InvalidInputError, match="comes first"):
+        log.append(events[0])
+    with pytest.raises(InvalidInputError, match="comes first"):
+        MemoryLog("x").append(events[1])
 
 
 def test_fold_properties(recorded) -> None:
-    _, events, _ = recorded
+    _, events, _, _ = recorded
     whole = fold(events)
     assert fold(events) == whole  # deterministic
     for k in range(len(events) + 1):
@@ -62,7 +76,7 @@ def test_fold_properties(recorded) -> None:
 
 
 def test_what_the_teacher_saw_before_each_demo(recorded) -> None:
-    _, events, _ = recorded
+    _, events, _, _ = recorded
     demos = [e for e in events if e.kind == "DemonstrationRecorded"]
     for demo in demos[1:]:
         before = fold(events, until_seq=demo.seq - 1)
@@ -121,7 +135,7 @@ def test_bad_settings_are_refused_before_the_header(tmp_path) -> None:
 
 
 def test_rescore_keeps_the_original_and_names_it(recorded, tmp_path) -> None:
-    path, events, _ = recorded
+    path, events, _, _ = recorded
     before = path.read_bytes()
     same = tmp_path / "same.mcap"
     summary = rescore(path, same, session_id="re000001")
@@ -173,14 +187,14 @@ def test_simulate_appends_as_it_goes(maze_libraries, tmp_path) -> None:
         on_disk = [item.stored["seq"] for item in SessionReader(path).stored()]
         seen.append(on_disk[-1] == events[-1].seq)
 
-    simulate(path, maze_task(), "planner", seed=0, max_demos=2, cache_dir=cache, on_events=on_events)
+    simulate(path, maze_task(), "planner", seed=0, max_demos=2, cache=cache, on_events=on_events)
     assert seen and all(seen)
 
 
 def test_unguided_display_shows_no_suggestions(maze_libraries, tmp_path) -> None:
     _, cache, _ = maze_libraries
     path = tmp_path / "none.mcap"
-    simulate(path, maze_task(), "expert", guidance=GuidanceSettings(display="none"), max_demos=3, cache_dir=cache)
+    simulate(path, maze_task(), "expert", guidance=GuidanceSettings(display="none"), max_demos=3, cache=cache)
     kinds = [e.kind for e in SessionReader(path).events()]
     assert "GuidanceSuggested" not in kinds and kinds.count("DemonstrationRecorded") >= 2
 
