@@ -23,6 +23,11 @@ from typing import Protocol
 import numpy as np
 import zenoh
 
+from lfdlog.codec import decode
+from lfdlog.errors import LfdlogError
+from lfdlog.replay import SessionState, apply
+from lfdlog.teaching import answered, finished, next_point
+
 from .keys import Keys
 from .net import payload_json
 
@@ -179,16 +184,18 @@ class JoystickHost:
 
 
 class SimulatedTeacher:
-    """Drives the robot along the expert demo of each suggested point (pure pursuit)."""
+    """Drives the robot along the expert demo of each point it chooses (pure pursuit).
+
+    It folds the session's events as they arrive (``state``) and chooses its next point
+    as ``lfdlog.simulate`` does (``lfdlog.teaching.next_point``): the suggestion shown,
+    or its own entropy-rule choice where none is shown.
+    """
 
     def __init__(self, joystick: JoystickHost, zs, keys: Keys, task, library, max_speed: float = 0.15) -> None:
         self.js, self.zs, self.keys, self.task, self.library = joystick, zs, keys, task, library
         self.max_speed = max_speed
         self.position: np.ndarray | None = None
-        self.suggestion: int | None = None
-        self.evaluations = 0
-        self.suggestions = 0
-        self.ended = False
+        self.state = SessionState()
         self.cv = threading.Condition()
         self.subs = [
             zs.declare_subscriber(keys.robot_state, self._on_state),
@@ -205,20 +212,21 @@ class SimulatedTeacher:
             self.cv.notify_all()
 
     def _on_event(self, sample) -> None:
-        kind = str(sample.key_expr).rsplit("/", 1)[-1]
         try:
-            data = payload_json(sample)
-        except ValueError:
+            event = decode(sample.payload.to_bytes())
+        except LfdlogError:
             return
         with self.cv:
-            if kind == "GuidanceSuggested":
-                self.suggestion = int(data["suggested_index"])
-                self.suggestions += 1
-            elif kind == "PolicyEvaluated":
-                self.evaluations += 1
-            elif kind == "SessionEnded":
-                self.ended = True
+            self.state = apply(self.state, event)
             self.cv.notify_all()
+
+    @property
+    def suggestion(self) -> int | None:
+        return self.state.suggested_index
+
+    @property
+    def ended(self) -> bool:
+        return self.state.ended is not None
 
     def demonstrate(self, index: int, timeout_s: float = 120.0) -> None:
         path = self.library.demo(index)[:, 1:3]
@@ -250,16 +258,16 @@ class SimulatedTeacher:
         index = first_index
         given = 0
         for _ in range(demos):
-            before = self.suggestions
             self.demonstrate(index, timeout_s)
             given += 1
             deadline = time.time() + timeout_s
-            # The learner answers with a new suggestion, or ends the session.
-            while self.suggestions == before and not self.ended and time.time() < deadline:
+            # The learner answers (evaluation, and a suggestion if one is due), or ends the session.
+            while not answered(self.state, given) and time.time() < deadline:
                 self.js.send((0.0, 0.0))  # idle stick while the learner works
-            if self.ended or self.suggestion is None:
+            state = self.state
+            if not answered(state, given) or finished(state, demos):
                 break
-            index = self.suggestion
+            index = next_point(state, self.task)
         return given
 
     def close(self) -> None:

@@ -24,7 +24,7 @@ from learner.task import TaskSpec
 from lfdlog.codec import encode
 from lfdlog.errors import InvalidInputError
 from lfdlog.events import Envelope
-from lfdlog.replay import SessionState, apply
+from lfdlog.replay import SessionState
 from lfdlog.session import TeachingSession
 from lfdlog.store import SessionWriter
 
@@ -49,7 +49,6 @@ class SessionService:
         self.max_demos = max_demos
         self.source = source
         self.inbox: queue.Queue = queue.Queue()
-        self.state = SessionState()
         self.state_lock = threading.Lock()
         self.dropped = 0
         self.missed: dict[str, int] = {"JoystickSampled": 0, "RobotStateSampled": 0}
@@ -75,13 +74,16 @@ class SessionService:
 
     def _publish(self, events: list[Envelope]) -> None:
         for e in events:
-            with self.state_lock:
-                self.state = apply(self.state, e)
             data = encode(e)
             self.history.append(data)
             # Reliable and never dropped under load: a headset must see every suggestion.
             self.zs.put(self.keys.event(e.kind), data, congestion_control=zenoh.CongestionControl.BLOCK)  # type: ignore[attr-defined]
             self.published += 1
+
+    @property
+    def state(self) -> SessionState:
+        """The session's own state (the fold of what it appended); no second copy here."""
+        return self.session.state
 
     def _on_query(self, query) -> None:
         with self.state_lock:

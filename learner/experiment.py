@@ -1,36 +1,27 @@
-"""The paper's preliminary simulation experiment (section IV-C), and more rules.
+"""The pure pieces of the simulation experiment (paper section IV-C): a trial's record,
+the initial points, and the statistics over trials.
 
-For each guidance rule x demo source x initial grid point: start with that point's
-demo, fit, score the grid, ask the rule for the next point, add that point's demo (from
-the source's library), until >= 90 % of the grid succeeds or ``max_demos`` is reached.
-Each trial records the number of demos, the final efficacy and efficiency, whether the
-stop criterion was reached, and the sequence of points.
-
-A fit depends only on the set of demos (they are fitted in grid order), so every
-(demo set -> evaluation) result is computed once per run and shared by all trials and
-by the lookahead rule's predictions.
+The trials themselves are teaching sessions, run by ``lfdlog.experiment``.
 """
 
 from __future__ import annotations
 
 import math
-import multiprocessing as mp
-from collections.abc import Callable, Iterable, Sequence
+from collections.abc import Sequence
 from dataclasses import asdict, dataclass, field
 
 import numpy as np
 from scipy import stats
 
-from .demos import DemoLibrary
-from .guidance import GuidanceState, check_rule, suggest
-from .loop import GuidanceSettings, LearnerSettings, Update, assess, disagreement
 from .task import TaskSpec
-
-PROXY = "planner"  # the lookahead rule's proxy teacher
 
 
 @dataclass
 class Trial:
+    """One trial: its rule, demo source and first grid point; the demos it took, its final
+    efficacy and efficiency, whether it met the stop rule, the points in order and the
+    efficacy after each demo."""
+
     rule: str
     source: str
     initial_point: int
@@ -42,74 +33,6 @@ class Trial:
     efficacy_curve: list[float] = field(default_factory=list)
 
 
-class Evaluator:
-    """Memoised loop updates for sets of (library, grid index) demos."""
-
-    def __init__(self, task: TaskSpec, libraries: dict[str, DemoLibrary], learner: LearnerSettings, guidance: GuidanceSettings) -> None:
-        self.task = task
-        self.libraries = libraries
-        self.learner = learner
-        self.guidance = guidance
-        self.memo: dict[tuple[tuple[str, int], ...], Update] = {}
-        self._data: dict[tuple[str, int], np.ndarray] = {}
-        self.starts, self.goals = task.situations()
-        self.hits = 0
-
-    def _demo(self, source: str, i: int) -> np.ndarray:
-        key = (source, i)
-        if key not in self._data:
-            self._data[key] = self.libraries[source].learning_data(i)
-        return self._data[key]
-
-    def __call__(self, demos: Iterable[tuple[str, int]]) -> Update:
-        key = tuple(sorted(set(demos)))
-        hit = self.memo.get(key)
-        if hit is not None:
-            self.hits += 1
-            return hit
-        idx = np.array([i for _, i in key])
-        result = assess(
-            self.task, [self._demo(s, i) for s, i in key], self.starts[idx], self.goals[idx], self.learner, self.guidance
-        )
-        self.memo[key] = result
-        return result
-
-
-def run_trial(
-    evaluator: Evaluator,
-    rule: str,
-    source: str,
-    initial: int,
-    max_demos: int,
-    seed: int = 0,
-) -> Trial:
-    """One trial: teach from ``initial`` with ``rule`` and ``source`` demos."""
-    rng = np.random.default_rng([seed, initial, sum(map(ord, rule)), sum(map(ord, source))])
-    points = [int(initial)]
-    curve: list[float] = []
-    proxy_source = PROXY if PROXY in evaluator.libraries else source
-    while True:
-        result = evaluator((source, i) for i in points)
-        ev = result.evaluation
-        curve.append(ev.efficacy)
-        if ev.reached or len(points) >= max_demos:
-            break
-
-        def lookahead(i: int, _points: Sequence[int] = tuple(points)) -> object:
-            return evaluator([(source, j) for j in _points] + [(proxy_source, i)]).evaluation
-
-        def committee(_points: Sequence[int] = tuple(points), _full: Update = result) -> np.ndarray:
-            members = [evaluator([(source, j) for j in _points if j != k]).evaluation.trajectories for k in _points]
-            return disagreement(_full.evaluation.trajectories, members)
-
-        state = GuidanceState(
-            evaluator.task, ev, result.entropy, list(points), rng, lookahead, committee  # type: ignore[arg-type]
-        )
-        points.append(suggest(rule, state))
-    efficacy = curve[-1]
-    return Trial(rule, source, int(initial), len(points), efficacy, efficacy / len(points), efficacy >= 0.9, points, curve)
-
-
 def initial_points(task: TaskSpec, n: int | None) -> list[int]:
     """``n`` initial grid points spread evenly over the grid (all points when ``n`` is None)."""
     G = task.n_points
@@ -118,80 +41,6 @@ def initial_points(task: TaskSpec, n: int | None) -> list[int]:
     if n < 1:
         raise ValueError(f"--points must be at least 1, got {n}")
     return sorted({int(round(x)) for x in np.linspace(0, G - 1, n)})
-
-
-def run_experiment(
-    task: TaskSpec,
-    libraries: dict[str, DemoLibrary],
-    rules: Sequence[str],
-    sources: Sequence[str],
-    points: Sequence[int],
-    learner: LearnerSettings = LearnerSettings(),
-    guidance: GuidanceSettings = GuidanceSettings(),
-    max_demos: int = 20,
-    seed: int = 0,
-    progress: Callable[[Trial], None] | None = None,
-    jobs: int = 1,
-) -> list[Trial]:
-    """All trials, in the order rule x source x initial point.
-
-    ``jobs`` > 1 runs the initial points in that many worker processes (fork); the
-    results do not depend on ``jobs``.
-    """
-    for s in sources:
-        if s not in libraries:
-            raise ValueError(f"no demo library for source {s!r}")
-    for r in rules:
-        check_rule(r)
-    if max_demos < 1:
-        raise ValueError(f"max_demos must be at least 1, got {max_demos}")
-    work = [(rule, source, p) for rule in rules for source in sources for p in points]
-    if jobs <= 1 or len(work) < 2:
-        evaluator = Evaluator(task, libraries, learner, guidance)
-        trials = []
-        for rule, source, p in work:
-            trials.append(run_trial(evaluator, rule, source, p, max_demos, seed))
-            if progress:
-                progress(trials[-1])
-        return trials
-    # Workers share nothing but the inputs; chunk by initial point so that trials that
-    # revisit the same demo sets land in the same worker's memo.
-    global _JOB
-    _JOB = (task, libraries, learner, guidance, max_demos, seed)
-    chunks = [[w for w in work if w[2] == p] for p in points]
-    results: dict[tuple[str, str, int], Trial] = {}
-    ctx = mp.get_context("fork")
-    with ctx.Pool(jobs, initializer=_one_blas_thread) as pool:
-        for chunk in pool.imap_unordered(_run_chunk, chunks):
-            for trial in chunk:
-                results[(trial.rule, trial.source, trial.initial_point)] = trial
-                if progress:
-                    progress(trial)
-    return [results[w] for w in work]
-
-
-def _one_blas_thread() -> None:
-    # Each worker process keeps BLAS to one thread: with the default (one thread per
-    # core) in every worker, the threads oversubscribe the cores and spin; measured on 2
-    # cores, the full experiment took 155 s instead of 26 s.
-    from threadpoolctl import threadpool_limits
-
-    global _LIMITS
-    _LIMITS = threadpool_limits(limits=1)
-
-
-_LIMITS: object | None = None
-_JOB: tuple | None = None
-_WORKER_EVALUATOR: Evaluator | None = None
-
-
-def _run_chunk(chunk: list[tuple[str, str, int]]) -> list[Trial]:
-    global _WORKER_EVALUATOR
-    assert _JOB is not None
-    task, libraries, learner, guidance, max_demos, seed = _JOB
-    if _WORKER_EVALUATOR is None:
-        _WORKER_EVALUATOR = Evaluator(task, libraries, learner, guidance)
-    return [run_trial(_WORKER_EVALUATOR, rule, source, p, max_demos, seed) for rule, source, p in chunk]
 
 
 # ---------------------------------------------------------------------- summary

@@ -1,9 +1,10 @@
-"""A simulated teacher runs a teaching session and records it.
+"""A simulated teacher runs a teaching session and records it in a session file.
 
-The teacher gives its first demonstration at ``start_index`` and then follows the
-session's suggestion each time; where the session shows no suggestion (a phase without
-guidance) it follows the rule's choice all the same. Its demos come from a demo library
-(``planner`` or ``expert``), as in the paper's simulation.
+The teacher (``lfdlog.teaching.teach``) gives its first demonstration at
+``start_index`` and then follows the session's suggestion each time; where the session
+shows no suggestion (a phase without guidance) it follows the entropy rule's choice all
+the same. Its demos come from a demo library (``planner`` or ``expert``), as in the
+paper's simulation.
 """
 
 from __future__ import annotations
@@ -11,25 +12,16 @@ from __future__ import annotations
 from collections.abc import Callable
 from pathlib import Path
 
-from learner.demos import DemoLibrary, LibrarySettings
+from learner.demos import LibrarySettings
 from learner.loop import GuidanceSettings, LearnerSettings
 from learner.task import TaskSpec
 
-from .errors import InvalidInputError
+from .demo_cache import DemoCache, load_library
 from .events import Envelope
-from .session import TeachingSession, new_session_id
+from .learning import PROXY
+from .session import Listener, TeachingSession, new_session_id
 from .store import SessionWriter
-
-
-def _own_choice(session: TeachingSession) -> int:
-    """Where the simulated teacher goes when the session shows no suggestion (a phase or
-    display without guidance): the entropy rule's point, as a trained teacher would."""
-    from learner.guidance import GuidanceState, suggest
-
-    last = session.last
-    assert last is not None
-    state = GuidanceState(session.task, last.evaluation, last.entropy, session.demonstrated)
-    return suggest("entropy", state)
+from .teaching import check_plan, end_reason, teach
 
 
 def simulate(
@@ -44,34 +36,29 @@ def simulate(
     start_index: int = 0,
     session_id: str | None = None,
     participant: str = "simulated",
-    cache_dir: str | Path | None = None,
+    cache: DemoCache | None = None,
     on_events: Callable[[list[Envelope]], None] | None = None,
+    listeners: tuple[Listener, ...] = (),
 ) -> TeachingSession:
-    """Teach ``task`` into a new session file at ``path``; returns the ended session."""
-    if not 0 <= start_index < task.n_points:
-        raise InvalidInputError(f"start index must be a grid index 0..{task.n_points - 1}, got {start_index}")
-    if max_demos < 1:
-        raise InvalidInputError(f"max_demos must be at least 1, got {max_demos}")
-    library = DemoLibrary.build(task, LibrarySettings(source=source, seed=seed), cache_dir=cache_dir)  # type: ignore[arg-type]
-    proxy = None
-    if guidance.rule == "lookahead":
-        proxy = library if source == "planner" else DemoLibrary.build(task, LibrarySettings(source="planner", seed=seed), cache_dir=cache_dir)
+    """Teach ``task`` into a new session file at ``path``; returns the ended session.
+
+    ``on_events`` gets each batch of appended events; ``listeners`` each event with the
+    session's state after it (``TeachingSession.listeners``)."""
+    check_plan(task, start_index, max_demos)
+    library = load_library(task, LibrarySettings(source=source, seed=seed), cache)  # type: ignore[arg-type]
+
+    def proxy():
+        return library if source == PROXY else load_library(task, LibrarySettings(source=PROXY, seed=seed), cache)
+
     with SessionWriter(path, session_id or new_session_id()) as writer:
-        session = TeachingSession.start(writer, task, learner, guidance, participant=participant, seed=seed, condition=f"simulated {source}")
-        session.set_proxy(proxy)
+        session = TeachingSession.start(
+            writer, task, learner, guidance, participant=participant, seed=seed, condition=f"simulated {source}", proxy=proxy,
+            listeners=listeners,
+        )
         if on_events:
             on_events([session.header])
-        index, suggested = start_index, None
-        while True:
-            events = session.record_demonstration(library.demo(index), source=source, suggested_index=suggested)
-            if on_events:
-                on_events(events)
-            if session.reached or session.n_active >= max_demos:
-                break
-            suggested = session.last_suggestion
-            index = suggested if suggested is not None else _own_choice(session)
-        reason = "reached 90 % of the grid" if session.reached else f"stopped at {max_demos} demonstrations"
-        ended = session.end(reason)
+        state = teach(session, library, start_index, max_demos, on_events=on_events)
+        ended = session.end(end_reason(state, max_demos))
         if on_events:
             on_events([ended])
     return session

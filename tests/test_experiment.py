@@ -5,9 +5,9 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from learner.experiment import initial_points, mean_ci, run_experiment, summarise
-from learner.loop import GuidanceSettings, LearnerSettings, assess, update
-from learner.scoring import evaluate
+from learner.experiment import initial_points, mean_ci, summarise
+from learner.loop import GuidanceSettings, LearnerSettings, assess, evaluate_policy, update
+from lfdlog.experiment import run_experiment
 
 
 @pytest.fixture(scope="module")
@@ -35,7 +35,7 @@ def test_trials_are_consistent(small_run) -> None:
     starts, goals = task.situations()
     fresh = assess(task, [lib.learning_data(i) for i in idx], starts[idx], goals[idx])
     assert fresh.evaluation.efficacy == t.efficacy
-    assert evaluate(fresh.model, task).efficacy == t.efficacy
+    assert evaluate_policy(fresh.model, task, LearnerSettings()).efficacy == t.efficacy
 
 
 def test_parallel_run_gives_the_same_trials(small_run) -> None:
