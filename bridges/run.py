@@ -34,9 +34,9 @@ def _common(p: argparse.ArgumentParser) -> None:
 
 
 def _task(name: str):
-    from learner.task import builtin_task, load_task
+    from lfdlog.task_files import task_by_name
 
-    return load_task(name) if name.endswith((".json", ".toml")) else builtin_task(name)
+    return task_by_name(name)
 
 
 def _stop_on_signals(stop) -> None:
@@ -102,10 +102,11 @@ def run_joystick(args: argparse.Namespace) -> int:
         n = js.play_script(args.script)
         print(f"joystick: replayed {n} samples from {args.script}", file=sys.stderr, flush=True)
     elif args.simulated:
-        from learner.demos import DemoLibrary, LibrarySettings
+        from learner.demos import LibrarySettings
+        from lfdlog.demo_cache import DemoCache, default_folder, load_library
 
         task = _task(args.task)
-        library = DemoLibrary.build(task, LibrarySettings(source="expert", seed=args.seed), cache_dir=args.cache)
+        library = load_library(task, LibrarySettings(source="expert", seed=args.seed), DemoCache(args.cache or default_folder()))
         teacher = SimulatedTeacher(js, zs, keys, task, library)
         n = teacher.teach(args.start, args.demos)
         print(f"joystick: simulated teacher gave {n} demonstrations", file=sys.stderr, flush=True)
@@ -201,6 +202,8 @@ def launch(
     rrd: str | None = None,
     state_out: str | None = None,
     rule: str = "entropy",
+    weights: str = "1,1,1",
+    formula: str = "paper",
     connect: list[str] | None = None,
     timeout_s: float = 600.0,
     cache: str | None = None,
@@ -223,7 +226,7 @@ def launch(
         return args
 
     extra = {
-        "service": ["--out", out, "--demos", str(demos), "--rule", rule, "--source", "simulated" if simulated else "human"],
+        "service": ["--out", out, "--demos", str(demos), "--rule", rule, "--weights", weights, "--formula", formula, "--source", "simulated" if simulated else "human"],
         "robot": [],
         "ar": (["--rrd", rrd] if rrd else []) + (["--state-out", state_out] if state_out else []),
         "joystick": (["--simulated", "--demos", str(demos), "--start", str(start)] if simulated else [])
@@ -252,6 +255,46 @@ def launch(
                 except subprocess.TimeoutExpired:
                     p.kill()
     return procs["service"].returncode if "service" in procs and procs["service"].returncode is not None else 1
+
+
+def register_live(sub: argparse._SubParsersAction) -> None:
+    """Add ``lfdlog live`` to lfdlog's command line (entry point group ``lfdlog.commands``)."""
+    from lfdlog.cli.options import add_cache, add_guidance, add_task, positive_int
+
+    live = sub.add_parser("live", help="the live system over Zenoh: service, robot host, AR client and joystick as processes")
+    live.add_argument("--out", default=None, help="session file (default sessions/<session_id>.mcap)")
+    live.add_argument("--demos", type=positive_int, default=3)
+    live.add_argument("--simulated", action="store_true", help="a simulated teacher drives the joystick")
+    live.add_argument("--script", default=None, help="replay a recorded joystick stream (JSON lines)")
+    add_task(live)
+    add_guidance(live)
+    live.add_argument("--start", type=int, default=0, help="grid index of the simulated teacher's first demo")
+    live.add_argument("--connect", action="append", default=[], help="also connect to this Zenoh endpoint (a router: tcp/HOST:7447)")
+    live.add_argument("--rrd", default=None, help="the AR client also renders the headset view into this .rrd")
+    live.add_argument("--time-scale", type=float, default=1.0, help="< 1 runs the simulated joystick faster than real time")
+    live.add_argument("--session-id", default=None)
+    add_cache(live)
+    live.set_defaults(func=_cmd_live)
+
+
+def _cmd_live(args: argparse.Namespace) -> int:
+    from lfdlog.cli.options import grid_index, settings_from_args
+    from lfdlog.session import new_session_id
+
+    settings = settings_from_args(args)  # refuse bad settings here, before any process starts
+    grid_index(settings.task, args.start, "--start")
+    session = args.session_id or new_session_id()
+    out = Path(args.out) if args.out else Path("sessions") / f"{session}.mcap"
+    out.parent.mkdir(parents=True, exist_ok=True)
+    if not args.simulated and not args.script:
+        print("lfdlog live: a real gamepad needs the joystick host on its machine; here use --simulated or --script FILE")
+    rc = launch(
+        str(out.resolve()), args.demos, session, task=args.task, simulated=args.simulated or not args.script,
+        script=args.script, start=args.start, time_scale=args.time_scale, rrd=args.rrd, rule=args.rule,
+        weights=args.weights, formula=args.formula, connect=args.connect, cache=args.cache,
+    )
+    print(f"live session {session} recorded in {out}" if rc == 0 else f"live session failed (service exit code {rc})")
+    return rc
 
 
 def main(argv: list[str] | None = None) -> int:

@@ -28,7 +28,7 @@ def free_port() -> int:
 def test_end_to_end_with_real_processes(maze_libraries, tmp_path) -> None:
     _, cache, _ = maze_libraries
     out, state_out = tmp_path / "live.mcap", tmp_path / "ar.json"
-    rc = launch(str(out), 2, "e2e00001", time_scale=0.1, state_out=str(state_out), cache=str(cache), timeout_s=240)
+    rc = launch(str(out), 2, "e2e00001", time_scale=0.1, state_out=str(state_out), cache=str(cache.folder), timeout_s=240)
     assert rc == 0
     n, problem, end = verify(out)
     assert problem is None and end.complete

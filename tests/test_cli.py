@@ -17,7 +17,7 @@ def test_demo_runs(capsys) -> None:
 
 def test_teach_prints_each_step(maze_libraries, capsys) -> None:
     _, cache, _ = maze_libraries
-    assert main(["teach", "--cache", str(cache), "--max-demos", "3", "--start", "5"]) == 0
+    assert main(["teach", "--cache", str(cache.folder), "--max-demos", "3", "--start", "5"]) == 0
     out = capsys.readouterr().out
     # One demo never covers the maze, so there are at least two steps.
     assert "demo 1 from point 5" in out and "demo 2 from point" in out
@@ -28,7 +28,7 @@ def test_experiment_writes_json_and_plot(maze_libraries, tmp_path, capsys) -> No
     _, cache, _ = maze_libraries
     js, png = tmp_path / "out.json", tmp_path / "out.png"
     args = ["experiment", "--rules", "entropy,heuristic", "--sources", "expert", "--points", "2", "--max-demos", "4",
-            "--cache", str(cache), "--json", str(js), "--plot", str(png), "--quiet", "--jobs", "1"]
+            "--cache", str(cache.folder), "--json", str(js), "--plot", str(png), "--quiet", "--jobs", "1"]
     assert main(args) == 0
     data = json.loads(js.read_text())
     assert {t["rule"] for t in data["trials"]} == {"entropy", "heuristic"}

@@ -1,0 +1,49 @@
+"""``lfdlog info``: header, counts per kind, metrics and integrity of a session."""
+
+from __future__ import annotations
+
+import argparse
+from collections import Counter
+
+
+def register(sub: argparse._SubParsersAction) -> None:
+    p = sub.add_parser("info", help="header, counts per kind, metrics and integrity of a session")
+    p.add_argument("file")
+    p.set_defaults(func=run)
+
+
+def run(args: argparse.Namespace) -> int:
+    from ..replay import fold
+    from ..store import SessionReader, verify
+
+    reader = SessionReader(args.file)
+    events = list(reader.events())
+    state = fold(events)
+    h = state.header
+    n_ok, problem, end = verify(args.file)
+    if h is None:
+        print(f"{args.file}: no session header")
+        return 1
+    task = h.task
+    print(f"session {h.session_id}  (tool {h.tool_version}, file format {reader.metadata.get('format_version', '?')})")
+    print(f"task {task.get('name')!r}; phase {state.phase}; participant {h.participant!r}; condition {h.condition!r}; seed {h.seed}")
+    g, lrn = h.guidance, h.learner
+    print(f"guidance: rule {g.rule}, display {g.display}, entropy formula {g.formula}, weights {tuple(g.weights)}")
+    print(f"learner: K {lrn.k_range[0]}..{lrn.k_range[1]}, reg {lrn.reg:g} m^2, init {lrn.init}, {lrn.method}")
+    if h.derived_from is not None:
+        print(f"derived from session {h.derived_from.session_id} (file sha256 {h.derived_from.file_sha256[:16]}...)")
+    print("events:")
+    for kind, n in sorted(Counter(e.kind for e in events).items()):  # type: ignore[attr-defined]
+        print(f"  {kind:<24} {n}")
+    demos = state.demos
+    print(f"demonstrations: {len(demos)} recorded, {len(state.active_demos)} active")
+    if state.evaluation is not None:
+        ev = state.evaluation
+        print(f"last evaluation: efficacy {ev.efficacy:.3f}, efficiency {ev.efficiency:.3f} with {ev.n_demos} demos")
+    if state.ended is not None:
+        print(f"ended: {state.ended.reason}")
+    else:
+        print("ended: no SessionEnded event (still recording, or cut off)")
+    print(f"file: {end.describe() if end else '?'}")
+    print(f"integrity: {'intact' if problem is None else 'BROKEN: ' + problem} ({n_ok} events checked)")
+    return 0 if problem is None else 1

@@ -1,0 +1,170 @@
+"""Option groups shared by the commands, declared once, and ``settings_from_args``.
+
+``add_task``, ``add_learner`` (``--k-range``, ``--reg``), ``add_guidance``
+(``--rule``, ``--weights``, ``--formula``, optionally ``--display``), ``add_seed`` and
+``add_cache`` add the options; ``settings_from_args`` turns them into the learner's
+settings, refusing bad values as ``InvalidInputError``. Closed sets of values are
+``choices``: rules from ``learner.guidance.RULES``, formulas from
+``learner.entropy.FORMULAS``, demo sources from ``learner.demos.SOURCES``, displays.
+``LFDLOG_CACHE`` is read here (``cache_from_args``), nowhere else.
+"""
+
+from __future__ import annotations
+
+import argparse
+from dataclasses import dataclass
+
+from learner.demos import SOURCES
+from learner.entropy import FORMULAS, EntropyWeights
+from learner.guidance import RULES
+from learner.loop import GuidanceSettings, LearnerSettings
+from learner.task import TaskSpec
+
+from ..demo_cache import DemoCache, default_folder
+from ..errors import InvalidInputError
+from ..task_files import task_by_name
+
+DISPLAYS = ("heatmap", "single", "none")
+
+
+# ---------------------------------------------------------------------- value types
+
+
+def positive_int(text: str) -> int:
+    try:
+        value = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected a whole number, got {text!r}") from None
+    if value < 1:
+        raise argparse.ArgumentTypeError(f"must be at least 1, got {value}")
+    return value
+
+
+def positive_float(text: str) -> float:
+    try:
+        value = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected a number, got {text!r}") from None
+    if not value > 0 or value == float("inf"):
+        raise argparse.ArgumentTypeError(f"must be a positive finite number, got {text}")
+    return value
+
+
+def non_negative_float(text: str) -> float:
+    try:
+        value = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected a number, got {text!r}") from None
+    if not 0 <= value < float("inf"):
+        raise argparse.ArgumentTypeError(f"must be a finite number >= 0, got {text}")
+    return value
+
+
+def k_range(text: str) -> tuple[int, int]:
+    try:
+        lo, hi = (int(x) for x in text.split(","))
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected 'first,last' (e.g. 1,8), got {text!r}") from None
+    if not 1 <= lo <= hi:
+        raise argparse.ArgumentTypeError(f"expected 1 <= first <= last, got {text!r}")
+    return lo, hi
+
+
+def one_of(allowed: tuple[str, ...], what: str):
+    """A comma-separated list of values from ``allowed`` (refused naming ``what``)."""
+
+    def parse(text: str) -> list[str]:
+        values = [v for v in text.split(",") if v]
+        for v in values:
+            if v not in allowed:
+                raise argparse.ArgumentTypeError(f"unknown {what} {v!r}: choose from {', '.join(allowed)}")
+        if not values:
+            raise argparse.ArgumentTypeError(f"name at least one {what}: {', '.join(allowed)}")
+        return list(dict.fromkeys(values))
+
+    return parse
+
+
+rules_list = one_of(RULES, "guidance rule")
+sources_list = one_of(SOURCES, "demo source")
+
+
+# ---------------------------------------------------------------------- option groups
+
+
+def add_task(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--task", default="maze", help="built-in task name (maze, maze-transfer) or a .json/.toml task file")
+
+
+def add_learner(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--k-range", type=k_range, default=(1, 8), help="K tried by BIC, 'first,last' (default 1,8)")
+    p.add_argument("--reg", type=positive_float, default=1e-6, help="TP-GMM covariance regularisation in m^2 (default 1e-6)")
+
+
+def add_guidance(p: argparse.ArgumentParser, *, rule: bool = True, display: bool = False, defaults: bool = True) -> None:
+    """``--rule`` (if ``rule``), ``--weights``, ``--formula`` and ``--display`` (if
+    ``display``); with ``defaults=False`` they default to None (keep what is there)."""
+    if rule:
+        p.add_argument("--rule", default="entropy" if defaults else None, choices=RULES, help="guidance rule")
+    p.add_argument("--weights", default="1,1,1" if defaults else None, help="entropy weights alpha,beta,gamma (default 1,1,1)")
+    p.add_argument("--formula", default="paper" if defaults else None, choices=FORMULAS, help="entropy formula")
+    if display:
+        p.add_argument("--display", default="heatmap", choices=DISPLAYS, help="what the teacher is shown")
+
+
+def add_source(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--source", default="expert", choices=SOURCES, help="demo source (default expert)")
+
+
+def add_seed(p: argparse.ArgumentParser, help: str = "random seed of the demo libraries and the random rule (default 0)") -> None:
+    p.add_argument("--seed", type=int, default=0, help=help)
+
+
+def add_cache(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--cache", default=None, help="demo library cache folder (default $LFDLOG_CACHE or ~/.cache/lfdlog)")
+
+
+# ---------------------------------------------------------------------- settings
+
+
+@dataclass(frozen=True)
+class Settings:
+    task: TaskSpec
+    learner: LearnerSettings
+    guidance: GuidanceSettings
+
+
+def weights_from(text: str) -> EntropyWeights:
+    try:
+        return EntropyWeights.parse(text)
+    except ValueError as exc:
+        raise InvalidInputError(f"--weights: {exc}") from None
+
+
+def settings_from_args(args: argparse.Namespace) -> Settings:
+    """Task, learner and guidance settings from the shared options (absent ones keep
+    the learner's defaults); refused values are ``InvalidInputError``."""
+    task = task_by_name(args.task)
+    try:
+        learner = LearnerSettings(k_range=args.k_range, reg=args.reg)
+        guidance = GuidanceSettings(
+            weights=weights_from(args.weights),
+            formula=args.formula,
+            **{k: getattr(args, k) for k in ("rule", "display") if getattr(args, k, None) is not None},
+        )
+    except InvalidInputError:
+        raise
+    except ValueError as exc:
+        raise InvalidInputError(str(exc)) from None
+    return Settings(task, learner, guidance)
+
+
+def cache_from_args(args: argparse.Namespace) -> DemoCache:
+    """The demo-library cache: ``--cache``, else ``$LFDLOG_CACHE``, else ``~/.cache/lfdlog``."""
+    return DemoCache(args.cache or default_folder())
+
+
+def grid_index(task: TaskSpec, index: int, option: str) -> int:
+    if not 0 <= index < task.n_points:
+        raise InvalidInputError(f"{option} must be a grid index 0..{task.n_points - 1}, got {index}")
+    return index

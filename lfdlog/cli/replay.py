@@ -1,0 +1,39 @@
+"""``lfdlog replay``: the session state after a given seq (or time), by ``replay.fold``."""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+
+
+def register(sub: argparse._SubParsersAction) -> None:
+    p = sub.add_parser("replay", help="the session state after a given seq (or time)")
+    p.add_argument("file")
+    p.add_argument("--until-seq", type=int, default=None)
+    p.add_argument("--until-time-ns", type=int, default=None)
+    p.add_argument("--json", action="store_true")
+    p.set_defaults(func=run)
+
+
+def run(args: argparse.Namespace) -> int:
+    from ..replay import fold
+    from ..store import SessionReader
+
+    state = fold(SessionReader(args.file).events(), until_seq=args.until_seq, until_time_ns=args.until_time_ns)
+    summary = state.summary()
+    if args.json:
+        json.dump(summary, sys.stdout, indent=1)
+        print()
+        return 0
+    print(f"session {state.session_id} up to seq {state.last_seq} (phase {state.phase})")
+    print(f"demonstrations: {[(d['demo_id'], d['grid_index']) for d in summary['demos'] if d['active']]} active")
+    if state.evaluation is not None:
+        ev = state.evaluation
+        print(f"evaluation (seq {ev.seq}): efficacy {ev.efficacy:.3f}, {sum(ev.success)}/{len(ev.success)} grid points successful")
+    if state.suggestion is not None:
+        s = state.suggestion
+        print(f"shown to the teacher (seq {s.seq}): {s.display} guidance, rule {s.rule}, next point {s.suggested_index} at {list(s.point)}")
+    else:
+        print("shown to the teacher: no suggestion")
+    return 0

@@ -1,0 +1,49 @@
+"""``lfdlog rescore``: re-run a session's demonstrations with other settings into a new
+file (``lfdlog.rescore``); with the original settings, audit that the derived events repeat."""
+
+from __future__ import annotations
+
+import argparse
+import sys
+
+from .options import add_guidance, weights_from
+
+
+def register(sub: argparse._SubParsersAction) -> None:
+    p = sub.add_parser("rescore", help="re-run a session's demonstrations with other settings into a new file")
+    p.add_argument("src")
+    p.add_argument("--out", required=True, help="the new session file (must not exist)")
+    add_guidance(p, defaults=False)
+    p.add_argument("--quiet", action="store_true", help="no progress bar")
+    p.set_defaults(func=run)
+
+
+def run(args: argparse.Namespace) -> int:
+    from tqdm import tqdm
+
+    from ..errors import LfdlogError
+    from ..rescore import audit, rescore
+    from ..store import file_sha256
+
+    weights = weights_from(args.weights).as_tuple() if args.weights else None
+    before = file_sha256(args.src)
+    with tqdm(desc="re-scoring", unit="event", file=sys.stderr, disable=args.quiet) as bar:
+        summary = rescore(args.src, args.out, weights, args.formula, args.rule, progress=bar.update)
+    if file_sha256(args.src) != before:  # the original is only read: this would be a bug
+        raise LfdlogError(f"{args.src} changed while it was re-scored: report this as a bug")
+    print(f"wrote {args.out}: session {summary.new_session}, re-scored from {summary.source_session} ({summary.n_demos} demos)")
+    print(f"{'update':>6} {'efficacy before':>16} {'after':>7} {'suggested before':>17} {'after':>6}")
+    for i in range(max(len(summary.efficacy_before), len(summary.efficacy_after))):
+        eb = summary.efficacy_before[i] if i < len(summary.efficacy_before) else float("nan")
+        ea = summary.efficacy_after[i] if i < len(summary.efficacy_after) else float("nan")
+        sb = summary.suggestions_before[i] if i < len(summary.suggestions_before) else None
+        sa = summary.suggestions_after[i] if i < len(summary.suggestions_after) else None
+        mark = "  *" if sb != sa else ""
+        print(f"{i + 1:>6} {eb:16.3f} {ea:7.3f} {str(sb):>17} {str(sa):>6}{mark}")
+    changed = summary.changed_suggestions
+    print(f"suggestions that differ: {len(changed)} of {len(summary.suggestions_before)}")
+    if not (args.weights or args.formula or args.rule):
+        problems = audit(args.src, args.out)
+        print("determinism audit: " + ("derived events identical to the original" if not problems else "; ".join(problems)))
+        return 0 if not problems else 1
+    return 0

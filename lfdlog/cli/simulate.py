@@ -1,0 +1,71 @@
+"""``lfdlog simulate``: a simulated teacher teaches a task; the session is recorded as it happens."""
+
+from __future__ import annotations
+
+import argparse
+import sys
+from pathlib import Path
+
+from .options import (
+    add_cache,
+    add_guidance,
+    add_learner,
+    add_seed,
+    add_source,
+    add_task,
+    cache_from_args,
+    grid_index,
+    positive_int,
+    settings_from_args,
+)
+
+
+def register(sub: argparse._SubParsersAction) -> None:
+    p = sub.add_parser("simulate", help="a simulated teacher teaches a task; the session is recorded as it happens")
+    p.add_argument("--out", default=None, help="session file to write, must not exist (default sessions/<session_id>.mcap)")
+    add_task(p)
+    add_guidance(p, display=True)
+    add_source(p)
+    p.add_argument("--start", type=int, default=0, help="grid index of the first demo")
+    p.add_argument("--max-demos", type=positive_int, default=20)
+    add_learner(p)
+    add_seed(p)
+    p.add_argument("--session-id", default=None)
+    add_cache(p)
+    p.add_argument("--quiet", action="store_true")
+    p.set_defaults(func=run)
+
+
+def run(args: argparse.Namespace) -> int:
+    from tqdm import tqdm
+
+    from ..events import Envelope
+    from ..session import new_session_id
+    from ..simulate import simulate
+
+    s = settings_from_args(args)
+    grid_index(s.task, args.start, "--start")
+    session_id = args.session_id or new_session_id()
+    out = Path(args.out) if args.out else Path("sessions") / f"{session_id}.mcap"
+    out.parent.mkdir(parents=True, exist_ok=True)
+    bar = tqdm(total=args.max_demos, desc="demos", unit="demo", disable=args.quiet, file=sys.stderr)
+
+    def on_events(events: list[Envelope]) -> None:
+        for e in events:
+            if e.kind == "PolicyEvaluated":  # type: ignore[attr-defined]
+                bar.update(1)
+                bar.set_postfix(efficacy=f"{e.efficacy:.2f}")  # type: ignore[attr-defined]
+
+    session = simulate(
+        out, s.task, args.source, s.learner, s.guidance, seed=args.seed, max_demos=args.max_demos,
+        start_index=args.start, session_id=session_id, cache=cache_from_args(args), on_events=on_events,
+    )
+    bar.close()
+    state = session.state
+    ev = state.evaluation
+    print(
+        f"wrote {out}: session {state.session_id}, {session.n_active} demos, "
+        f"efficacy {ev.efficacy:.2f}, efficiency {ev.efficiency:.3f}, "  # type: ignore[union-attr]
+        f"{'reached' if state.reached else 'did not reach'} 90 %"
+    )
+    return 0

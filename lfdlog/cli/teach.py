@@ -1,0 +1,97 @@
+"""``lfdlog teach``: a simulated teacher teaches a task, guided by a rule; every step is
+printed (the session runs over an in-memory log: nothing is recorded)."""
+
+from __future__ import annotations
+
+import argparse
+import time
+
+import numpy as np
+
+from .options import add_cache, add_guidance, add_learner, add_seed, add_source, add_task, cache_from_args, grid_index, positive_int, settings_from_args
+
+
+def register(sub: argparse._SubParsersAction) -> None:
+    p = sub.add_parser("teach", help="a simulated teacher teaches the maze, guided by a rule (printed step by step)")
+    add_task(p)
+    add_guidance(p)
+    add_source(p)
+    p.add_argument("--start", type=int, default=0, help="grid index of the first demo (default 0)")
+    p.add_argument("--max-demos", type=positive_int, default=20)
+    add_learner(p)
+    add_seed(p)
+    add_cache(p)
+    p.set_defaults(func=run)
+
+
+def grid_text(task, success, entropy, demonstrated, suggestion) -> list[str]:
+    """The test grid as text, far row first (as the teacher sees the start zone):
+    'o' success, 'x' failure, uppercase where a demo was given, '*' the suggestion;
+    and the entropy heatmap in shades of ' .:-=+#'."""
+    rows, cols = task.grid_shape
+    shades = " .:-=+#"
+    top = float(np.max(entropy)) or 1.0
+    lines = []
+    for r in reversed(range(rows)):
+        cells, heat = [], []
+        for c in range(cols):
+            i = r * cols + c
+            ch = "o" if success[i] else "x"
+            if i in demonstrated:
+                ch = ch.upper()
+            if i == suggestion:
+                ch = "*"
+            cells.append(ch)
+            heat.append(shades[min(len(shades) - 1, int(entropy[i] / top * (len(shades) - 1) + 0.5))])
+        lines.append(f"  {' '.join(cells)}    |{''.join(heat)}|")
+    return lines
+
+
+def run(args: argparse.Namespace) -> int:
+    from learner.demos import LibrarySettings
+
+    from ..demo_cache import load_library
+    from ..events import Envelope
+    from ..learning import PROXY
+    from ..log import MemoryLog
+    from ..session import TeachingSession, new_session_id
+    from ..teaching import teach
+
+    s = settings_from_args(args)
+    task = s.task
+    grid_index(task, args.start, "--start")
+    cache = cache_from_args(args)
+    t0 = time.perf_counter()
+    library = load_library(task, LibrarySettings(source=args.source, seed=args.seed), cache)
+    print(f"demo library {args.source}: {task.n_points} demos ready in {time.perf_counter() - t0:.1f} s")
+
+    def proxy():
+        return library if args.source == PROXY else load_library(task, LibrarySettings(source=PROXY, seed=args.seed), cache)
+
+    print(f"task {task.name!r}: {task.n_points} test points ({task.grid_shape[0]} x {task.grid_shape[1]}), "
+          f"{args.source} demos, rule {s.guidance.rule}, entropy formula {args.formula}, weights {args.weights}")
+    # One random stream for the whole run (the random rule), as a trial has.
+    session = TeachingSession.start(
+        MemoryLog(new_session_id()), task, s.learner, s.guidance, seed=args.seed, proxy=proxy, rng=np.random.default_rng(args.seed)
+    )
+    clock = [time.perf_counter()]
+
+    def show(_events: list[Envelope]) -> None:
+        state = session.state
+        ev, n = state.evaluation, len(state.active_demos)
+        elapsed, clock[0] = time.perf_counter() - clock[0], time.perf_counter()
+        done = state.reached or n >= args.max_demos
+        print(f"\ndemo {n} from point {state.demonstrated[-1]}: K={state.model.n_components} by BIC, "  # type: ignore[union-attr]
+              f"efficacy {ev.efficacy:.2f} ({sum(ev.success)}/{task.n_points}), efficiency {ev.efficiency:.3f}, "  # type: ignore[union-attr]
+              f"max entropy {max(state.entropy.entropy):.3f}, update {elapsed * 1e3:.0f} ms")  # type: ignore[union-attr]
+        for line in grid_text(task, ev.success, np.asarray(state.entropy.entropy), state.demonstrated, None if done else state.suggested_index):  # type: ignore[union-attr]
+            print(line)
+        if not done and state.suggestion is not None:
+            print(f"  next: point {state.suggested_index} at {np.round(state.suggestion.point, 3).tolist()} m")
+
+    state = teach(session, library, args.start, args.max_demos, on_events=show)
+    ev, n = state.evaluation, len(state.active_demos)
+    verdict = "reached" if state.reached else "did not reach"
+    print(f"\n{verdict} the stop criterion (>= 90 % of the grid) with {n} demos: efficacy {ev.efficacy:.2f}, "  # type: ignore[union-attr]
+          f"efficiency {ev.efficiency:.3f}; demos at {list(state.demonstrated)}")  # type: ignore[union-attr]
+    return 0
