@@ -45,6 +45,12 @@ def test_experiment_writes_json_and_plot(maze_libraries, tmp_path, capsys) -> No
         (["experiment", "--weights", "1,-1,1"], "non-negative"),
         (["teach", "--start", "99"], "grid index"),
         (["teach", "--task", "shelf"], "unknown task"),
+        (["teach", "--rule", "oracle"], "invalid choice"),
+        (["simulate", "--formula", "renyi"], "invalid choice"),
+        (["teach", "--k-range", "3,2"], "first <= last"),
+        (["demo", "--reg", "-1"], "finite number > 0"),
+        (["rescore", "missing.mcap", "--out", "new.mcap", "--weights", "1,1"], "three numbers"),
+        (["export", "missing.mcap", "--kinds", "TeleportHappened"], "unknown event kind"),
     ],
 )
 def test_bad_arguments_give_clear_errors(args, message, capsys) -> None:

@@ -40,24 +40,22 @@ def positive_int(text: str) -> int:
     return value
 
 
-def positive_float(text: str) -> float:
+def _finite_float(text: str, allow_zero: bool) -> float:
     try:
         value = float(text)
     except ValueError:
         raise argparse.ArgumentTypeError(f"expected a number, got {text!r}") from None
-    if not value > 0 or value == float("inf"):
-        raise argparse.ArgumentTypeError(f"must be a positive finite number, got {text}")
+    if not (0 <= value if allow_zero else 0 < value) or value == float("inf"):
+        raise argparse.ArgumentTypeError(f"must be a finite number {'>= 0' if allow_zero else '> 0'}, got {text}")
     return value
+
+
+def positive_float(text: str) -> float:
+    return _finite_float(text, allow_zero=False)
 
 
 def non_negative_float(text: str) -> float:
-    try:
-        value = float(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"expected a number, got {text!r}") from None
-    if not 0 <= value < float("inf"):
-        raise argparse.ArgumentTypeError(f"must be a finite number >= 0, got {text}")
-    return value
+    return _finite_float(text, allow_zero=True)
 
 
 def k_range(text: str) -> tuple[int, int]:
@@ -141,16 +139,20 @@ def weights_from(text: str) -> EntropyWeights:
         raise InvalidInputError(f"--weights: {exc}") from None
 
 
+def _given(args: argparse.Namespace, *names: str) -> dict:
+    """The options among ``names`` that the command has and were given (not None)."""
+    return {n: getattr(args, n) for n in names if getattr(args, n, None) is not None}
+
+
 def settings_from_args(args: argparse.Namespace) -> Settings:
     """Task, learner and guidance settings from the shared options (absent ones keep
     the learner's defaults); refused values are ``InvalidInputError``."""
     task = task_by_name(args.task)
     try:
-        learner = LearnerSettings(k_range=args.k_range, reg=args.reg)
+        learner = LearnerSettings(**_given(args, "k_range", "reg"))
         guidance = GuidanceSettings(
-            weights=weights_from(args.weights),
-            formula=args.formula,
-            **{k: getattr(args, k) for k in ("rule", "display") if getattr(args, k, None) is not None},
+            **({"weights": weights_from(args.weights)} if getattr(args, "weights", None) is not None else {}),
+            **_given(args, "formula", "rule", "display"),
         )
     except InvalidInputError:
         raise
