@@ -82,7 +82,7 @@ def run_trial(memo: MemoAssess, rule: str, source: str, initial: int, max_demos:
         proxy=lambda: libraries[PROXY],
         rng=rng,
     )
-    state = teach(session, libraries[source], initial, max_demos)
+    state = teach(session, libraries[source], initial, max_demos, guide_last=False)
     points = list(state.demonstrated)
     curve = [efficacy for _, efficacy in state.efficacy_curve]
     efficacy = curve[-1]

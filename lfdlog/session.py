@@ -221,10 +221,14 @@ class TeachingSession:
         source: str = "human",
         suggested_index: int | None = None,
         time_ns: int | None = None,
+        *,
+        guide: bool = True,
     ) -> list[Envelope]:
         """Append a demonstration (samples (N, 1 + D): t in s, x in m) and the learner's response.
 
-        Returns the appended events: ``DemonstrationRecorded`` then the derived ones.
+        ``guide=False`` leaves out the guidance for this once (a teacher that stops after
+        this demo needs none). Returns the appended events: ``DemonstrationRecorded``
+        then the derived ones.
         """
         self._check_open()
         if source not in DEMO_SOURCES:
@@ -259,7 +263,7 @@ class TeachingSession:
             time_ns,
         )
         self._arrays[demo_id] = _Arrays(data, start, goal)
-        return [event] + self._refit(time_ns)
+        return [event] + self._refit(time_ns, guide)
 
     def discard(self, demo_id: int, reason: str = "", time_ns: int | None = None) -> list[Envelope]:
         """Withdraw a demonstration (it stays in the log) and refit without it."""
@@ -321,9 +325,9 @@ class TeachingSession:
             out.append(ActiveDemo(d.demo_id, d.source, d.grid_index, a.data, a.start, a.goal))
         return out
 
-    def _refit(self, time_ns: int | None) -> list[Envelope]:
+    def _refit(self, time_ns: int | None, guide: bool = True) -> list[Envelope]:
         demos = self.active()
-        guided = self.phase in GUIDED_PHASES and self.guidance.display != "none"
+        guided = guide and self.phase in GUIDED_PHASES and self.guidance.display != "none"
         rng = self._rng if self._rng is not None else np.random.default_rng([self.seed, self.state.n_fits + 1])
         u = respond(self.task, self.guidance, self._assess, demos, guided, rng, self._proxy_teacher)
         fitted = self._append(model_fitted(u, tuple(d.demo_id for d in demos)), time_ns)

@@ -66,14 +66,19 @@ def teach(
     *,
     source: str | None = None,
     on_events: Callable[[list[Envelope]], None] | None = None,
+    guide_last: bool = True,
 ) -> SessionState:
     """Teach until ``finished``; returns the state after the last demo's response (the
     session stays open: the caller ends it). ``source`` is recorded on each demo
-    (default: the library's)."""
+    (default: the library's). ``guide_last=False`` asks for no guidance after the
+    ``max_demos``-th demo (nobody follows it; the experiment saves the rule's work)."""
     check_plan(session.task, start_index, max_demos)
     index, suggested = start_index, None
     while True:
-        events = session.record_demonstration(library.demo(index), source=source or library.source, suggested_index=suggested)
+        last = len(session.state.active_demos) + 1 >= max_demos
+        events = session.record_demonstration(
+            library.demo(index), source=source or library.source, suggested_index=suggested, guide=guide_last or not last
+        )
         if on_events:
             on_events(events)
         state = session.state
