@@ -23,11 +23,6 @@ from typing import Protocol
 import numpy as np
 import zenoh
 
-from lfdlog.codec import decode
-from lfdlog.errors import LfdlogError
-from lfdlog.replay import SessionState, apply
-from lfdlog.teaching import answered, finished, next_point
-
 from .keys import Keys
 from .net import payload_json
 
@@ -194,6 +189,8 @@ class SimulatedTeacher:
     def __init__(self, joystick: JoystickHost, zs, keys: Keys, task, library, max_speed: float = 0.15) -> None:
         self.js, self.zs, self.keys, self.task, self.library = joystick, zs, keys, task, library
         self.max_speed = max_speed
+        from lfdlog.replay import SessionState  # lfdlog only in the simulated teacher (the robot host starts fast)
+
         self.position: np.ndarray | None = None
         self.state = SessionState()
         self.cv = threading.Condition()
@@ -212,6 +209,10 @@ class SimulatedTeacher:
             self.cv.notify_all()
 
     def _on_event(self, sample) -> None:
+        from lfdlog.codec import decode
+        from lfdlog.errors import LfdlogError
+        from lfdlog.replay import apply
+
         try:
             event = decode(sample.payload.to_bytes())
         except LfdlogError:
@@ -255,6 +256,8 @@ class SimulatedTeacher:
 
     def teach(self, first_index: int, demos: int, timeout_s: float = 120.0) -> int:
         """Give up to ``demos`` demonstrations; returns how many were processed."""
+        from lfdlog.teaching import answered, finished, next_point  # the learner's stack: only here
+
         index = first_index
         given = 0
         for _ in range(demos):

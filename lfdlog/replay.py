@@ -14,8 +14,6 @@ from collections.abc import Iterable
 from dataclasses import dataclass, field, replace
 from typing import Any
 
-from learner.scoring import STOP_EFFICACY
-
 from .events import (
     DemonstrationDiscarded,
     DemonstrationRecorded,
@@ -78,6 +76,8 @@ class SessionState:
     @property
     def reached(self) -> bool:
         """The stop rule (``learner.scoring.STOP_EFFICACY``) on the last evaluation."""
+        from learner.scoring import STOP_EFFICACY  # here: the fold itself needs no numerics
+
         return self.evaluation is not None and self.evaluation.efficacy >= STOP_EFFICACY
 
     @property
