@@ -28,7 +28,7 @@ from learner.loop import GuidanceSettings, LearnerSettings, Update, assess
 from learner.task import TaskSpec
 
 from .errors import InvalidInputError
-from .learning import PROXY, ActiveDemo
+from .learning import PROXY, ActiveDemo, proxy_loader
 from .log import MemoryLog
 from .session import TeachingSession
 from .teaching import teach
@@ -79,7 +79,7 @@ def run_trial(memo: MemoAssess, rule: str, source: str, initial: int, max_demos:
         condition=f"experiment {source}",
         time_ns=1,
         assess=memo,
-        proxy=lambda: libraries[PROXY],
+        proxy=proxy_loader(memo.task, seed, libraries),
         rng=rng,
     )
     state = teach(session, libraries[source], initial, max_demos, guide_last=False)

@@ -13,16 +13,20 @@ go through the same ``Assess``, so a memo serves them too.
 
 from __future__ import annotations
 
-from collections.abc import Callable, Sequence
+from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass
-from typing import Protocol
+from typing import TYPE_CHECKING, Protocol
 
 import numpy as np
 
+from learner.demos import DemoLibrary, LibrarySettings
 from learner.guidance import GuidanceState, suggest
 from learner.loop import GuidanceSettings, LearnerSettings, Update, assess, disagreement
 from learner.scoring import Evaluation
 from learner.task import TaskSpec
+
+if TYPE_CHECKING:
+    from .demo_cache import DemoCache
 
 PROXY = "planner"  # the lookahead rule's proxy teacher: the planner's demo library
 
@@ -53,6 +57,22 @@ class ProxyTeacher(Protocol):
     def source(self) -> str: ...
 
     def learning_data(self, index: int) -> np.ndarray: ...
+
+
+def proxy_loader(
+    task: TaskSpec, seed: int, libraries: Mapping[str, DemoLibrary] | None = None, cache: DemoCache | None = None
+) -> Callable[[], DemoLibrary]:
+    """The lookahead rule's proxy teacher, the ``PROXY`` (planner) library: taken from
+    ``libraries`` when there, else made (through ``cache`` if given) on first use."""
+
+    def load() -> DemoLibrary:
+        if libraries and PROXY in libraries:
+            return libraries[PROXY]
+        from .demo_cache import load_library
+
+        return load_library(task, LibrarySettings(source=PROXY, seed=seed), cache)  # type: ignore[arg-type]
+
+    return load
 
 
 def assess_in_order(task: TaskSpec, learner: LearnerSettings, guidance: GuidanceSettings) -> Assess:

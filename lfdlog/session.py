@@ -26,7 +26,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from learner.demos import DemoLibrary, LibrarySettings, to_time_base
+from learner.demos import to_time_base
 from learner.loop import GuidanceSettings, LearnerSettings
 from learner.scoring import grid_indices
 from learner.task import TaskSpec, task_from_dict
@@ -44,7 +44,7 @@ from .events import (
     SessionEnded,
     SessionStarted,
 )
-from .learning import PROXY, ActiveDemo, Assess, ProxyTeacher, assess_in_order, respond
+from .learning import ActiveDemo, Assess, ProxyTeacher, assess_in_order, proxy_loader, respond
 from .log import EventLog
 from .mapping import (
     entropy_map_computed,
@@ -303,18 +303,11 @@ class TeachingSession:
             time_ns,
         )
 
-    def set_proxy(self, proxy: ProxyTeacher | None) -> None:
-        """The lookahead rule's proxy teacher (None: the task's planner library, built on demand)."""
-        self._proxy = proxy
-
     # ------------------------------------------------------------------ learner response
 
     def _proxy_teacher(self) -> ProxyTeacher:
         if self._proxy is None:
-            if self._proxy_source is not None:
-                self._proxy = self._proxy_source()
-            else:
-                self._proxy = DemoLibrary.build(self.task, LibrarySettings(source=PROXY, seed=self.seed))
+            self._proxy = (self._proxy_source or proxy_loader(self.task, self.seed))()
         return self._proxy
 
     def active(self) -> list[ActiveDemo]:

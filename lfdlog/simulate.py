@@ -18,7 +18,7 @@ from learner.task import TaskSpec
 
 from .demo_cache import DemoCache, load_library
 from .events import Envelope
-from .learning import PROXY
+from .learning import proxy_loader
 from .session import Listener, TeachingSession, new_session_id
 from .store import SessionWriter
 from .teaching import check_plan, end_reason, teach
@@ -47,13 +47,10 @@ def simulate(
     check_plan(task, start_index, max_demos)
     library = load_library(task, LibrarySettings(source=source, seed=seed), cache)  # type: ignore[arg-type]
 
-    def proxy():
-        return library if source == PROXY else load_library(task, LibrarySettings(source=PROXY, seed=seed), cache)
-
     with SessionWriter(path, session_id or new_session_id()) as writer:
         session = TeachingSession.start(
-            writer, task, learner, guidance, participant=participant, seed=seed, condition=f"simulated {source}", proxy=proxy,
-            listeners=listeners,
+            writer, task, learner, guidance, participant=participant, seed=seed, condition=f"simulated {source}",
+            proxy=proxy_loader(task, seed, {source: library}, cache), listeners=listeners,
         )
         if on_events:
             on_events([session.header])

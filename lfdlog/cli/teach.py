@@ -8,7 +8,18 @@ import time
 
 import numpy as np
 
-from .options import add_cache, add_guidance, add_learner, add_seed, add_source, add_task, cache_from_args, grid_index, positive_int, settings_from_args
+from .options import (
+    add_cache,
+    add_guidance,
+    add_learner,
+    add_seed,
+    add_source,
+    add_task,
+    cache_from_args,
+    grid_index,
+    positive_int,
+    settings_from_args,
+)
 
 
 def register(sub: argparse._SubParsersAction) -> None:
@@ -52,7 +63,7 @@ def run(args: argparse.Namespace) -> int:
 
     from ..demo_cache import load_library
     from ..events import Envelope
-    from ..learning import PROXY
+    from ..learning import proxy_loader
     from ..log import MemoryLog
     from ..session import TeachingSession, new_session_id
     from ..teaching import teach
@@ -65,14 +76,12 @@ def run(args: argparse.Namespace) -> int:
     library = load_library(task, LibrarySettings(source=args.source, seed=args.seed), cache)
     print(f"demo library {args.source}: {task.n_points} demos ready in {time.perf_counter() - t0:.1f} s")
 
-    def proxy():
-        return library if args.source == PROXY else load_library(task, LibrarySettings(source=PROXY, seed=args.seed), cache)
-
     print(f"task {task.name!r}: {task.n_points} test points ({task.grid_shape[0]} x {task.grid_shape[1]}), "
           f"{args.source} demos, rule {s.guidance.rule}, entropy formula {args.formula}, weights {args.weights}")
     # One random stream for the whole run (the random rule), as a trial has.
     session = TeachingSession.start(
-        MemoryLog(new_session_id()), task, s.learner, s.guidance, seed=args.seed, proxy=proxy, rng=np.random.default_rng(args.seed)
+        MemoryLog(new_session_id()), task, s.learner, s.guidance, seed=args.seed,
+        proxy=proxy_loader(task, args.seed, {args.source: library}, cache), rng=np.random.default_rng(args.seed),
     )
     clock = [time.perf_counter()]
 
