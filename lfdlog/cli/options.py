@@ -122,6 +122,19 @@ def add_cache(p: argparse.ArgumentParser) -> None:
     p.add_argument("--cache", default=None, help="demo library cache folder (default $LFDLOG_CACHE or ~/.cache/lfdlog)")
 
 
+def add_simulated_teacher(p: argparse.ArgumentParser, *, display: bool = False) -> None:
+    """What ``teach`` and ``simulate`` share: task, guidance, the teacher's demo source,
+    first point and demo budget, learner settings, seed and cache."""
+    add_task(p)
+    add_guidance(p, display=display)
+    add_source(p)
+    p.add_argument("--start", type=int, default=0, help="grid index of the first demo (default 0)")
+    p.add_argument("--max-demos", type=positive_int, default=20, help="stop after this many demos (default 20)")
+    add_learner(p)
+    add_seed(p)
+    add_cache(p)
+
+
 # ---------------------------------------------------------------------- settings
 
 

@@ -6,32 +6,14 @@ import argparse
 import sys
 from pathlib import Path
 
-from .options import (
-    add_cache,
-    add_guidance,
-    add_learner,
-    add_seed,
-    add_source,
-    add_task,
-    cache_from_args,
-    grid_index,
-    positive_int,
-    settings_from_args,
-)
+from .options import add_simulated_teacher, cache_from_args, grid_index, settings_from_args
 
 
 def register(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser("simulate", help="a simulated teacher teaches a task; the session is recorded as it happens")
     p.add_argument("--out", default=None, help="session file to write, must not exist (default sessions/<session_id>.mcap)")
-    add_task(p)
-    add_guidance(p, display=True)
-    add_source(p)
-    p.add_argument("--start", type=int, default=0, help="grid index of the first demo")
-    p.add_argument("--max-demos", type=positive_int, default=20)
-    add_learner(p)
-    add_seed(p)
+    add_simulated_teacher(p, display=True)
     p.add_argument("--session-id", default=None)
-    add_cache(p)
     p.add_argument("--quiet", action="store_true")
     p.set_defaults(func=run)
 

@@ -8,30 +8,12 @@ import time
 
 import numpy as np
 
-from .options import (
-    add_cache,
-    add_guidance,
-    add_learner,
-    add_seed,
-    add_source,
-    add_task,
-    cache_from_args,
-    grid_index,
-    positive_int,
-    settings_from_args,
-)
+from .options import add_simulated_teacher, cache_from_args, grid_index, settings_from_args
 
 
 def register(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser("teach", help="a simulated teacher teaches the maze, guided by a rule (printed step by step)")
-    add_task(p)
-    add_guidance(p)
-    add_source(p)
-    p.add_argument("--start", type=int, default=0, help="grid index of the first demo (default 0)")
-    p.add_argument("--max-demos", type=positive_int, default=20)
-    add_learner(p)
-    add_seed(p)
-    add_cache(p)
+    add_simulated_teacher(p)
     p.set_defaults(func=run)
 
 
