@@ -16,6 +16,7 @@ from typing import Protocol
 import numpy as np
 
 from learner.guidance import GuidanceState, suggest
+from learner.scoring import STOP_EFFICACY
 from learner.task import TaskSpec
 
 from .errors import InvalidInputError
@@ -88,8 +89,13 @@ def teach(
         index = next_point(state, session.task)
 
 
+def stop_rule_text() -> str:
+    """The stop rule in words, e.g. ``90 % of the grid`` (``learner.scoring.STOP_EFFICACY``)."""
+    return f"{STOP_EFFICACY * 100:.0f} % of the grid"
+
+
 def end_reason(state: SessionState, max_demos: int) -> str:
-    return "reached 90 % of the grid" if state.reached else f"stopped at {max_demos} demonstrations"
+    return f"reached {stop_rule_text()}" if state.reached else f"stopped at {max_demos} demonstrations"
 
 
 def answered(state: SessionState, n_demos: int) -> bool:

@@ -206,3 +206,20 @@ def test_ragged_samples_are_refused(maze_libraries, tmp_path) -> None:
         with pytest.raises(InvalidInputError, match="array of numbers"):
             session.record_demonstration([[0.0, 0.1, 0.02], [0.1, 0.2]])
         assert w.next_seq == 1
+
+
+def test_the_simulated_teacher_waits_for_the_answer_and_follows_it(recorded) -> None:
+    from lfdlog.teaching import answered, finished, next_point
+
+    _, events, _, _ = recorded
+    task = maze_task()
+    demos = [e for e in events if e.kind == "DemonstrationRecorded"]
+    for n, demo in enumerate(demos, start=1):
+        assert not answered(fold(events, until_seq=demo.seq), n)  # the learner has not answered yet
+        assert not answered(fold(events, until_seq=demo.seq + 2), n)  # fit and scores, no entropy map yet
+        if n < len(demos):
+            before_next = fold(events, until_seq=demos[n].seq - 1)
+            assert answered(before_next, n) and not finished(before_next, 20)
+            assert next_point(before_next, task) == demos[n].grid_index
+    final = fold(events)
+    assert answered(final, len(demos)) and finished(final, 20)

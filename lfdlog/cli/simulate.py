@@ -24,6 +24,7 @@ def run(args: argparse.Namespace) -> int:
     from ..events import Envelope
     from ..session import new_session_id
     from ..simulate import simulate
+    from ..teaching import stop_rule_text
 
     s = settings_from_args(args)
     grid_index(s.task, args.start, "--start")
@@ -48,6 +49,6 @@ def run(args: argparse.Namespace) -> int:
     print(
         f"wrote {out}: session {state.session_id}, {session.n_active} demos, "
         f"efficacy {ev.efficacy:.2f}, efficiency {ev.efficiency:.3f}, "  # type: ignore[union-attr]
-        f"{'reached' if state.reached else 'did not reach'} 90 %"
+        f"{'reached' if state.reached else 'did not reach'} {stop_rule_text().removesuffix(' of the grid')}"
     )
     return 0

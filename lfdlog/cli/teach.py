@@ -48,7 +48,7 @@ def run(args: argparse.Namespace) -> int:
     from ..learning import proxy_loader
     from ..log import MemoryLog
     from ..session import TeachingSession, new_session_id
-    from ..teaching import teach
+    from ..teaching import stop_rule_text, teach
 
     s = settings_from_args(args)
     task = s.task
@@ -83,6 +83,6 @@ def run(args: argparse.Namespace) -> int:
     state = teach(session, library, args.start, args.max_demos, on_events=show)
     ev, n = state.evaluation, len(state.active_demos)
     verdict = "reached" if state.reached else "did not reach"
-    print(f"\n{verdict} the stop criterion (>= 90 % of the grid) with {n} demos: efficacy {ev.efficacy:.2f}, "  # type: ignore[union-attr]
+    print(f"\n{verdict} the stop criterion (>= {stop_rule_text()}) with {n} demos: efficacy {ev.efficacy:.2f}, "  # type: ignore[union-attr]
           f"efficiency {ev.efficiency:.3f}; demos at {list(state.demonstrated)}")  # type: ignore[union-attr]
     return 0
