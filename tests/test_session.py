@@ -14,7 +14,7 @@ from lfdlog import codec
 from lfdlog.errors import InvalidInputError, NewerVersionError, UnknownKindError
 from lfdlog.events import PhaseChanged, SessionStarted, payload
 from lfdlog.log import EventLog, MemoryLog
-from lfdlog.replay import SessionState, apply, fold
+from lfdlog.replay import SessionState, fold
 from lfdlog.rescore import audit, rescore
 from lfdlog.session import TeachingSession
 from lfdlog.simulate import simulate
