@@ -90,6 +90,9 @@ class SessionStarted(Envelope):
     seed: int = 0
     derived_from: DerivedFrom | None = None
     notes: str = ""
+    # How a simulated teacher's demos were made (demo-library settings: source, seed,
+    # planner timing, expert style); None for a human teacher and for 0.1's sessions.
+    demo_source: dict[str, Any] | None = None
 
 
 class PhaseChanged(Envelope):

@@ -87,6 +87,7 @@ def rescore(
     formula: str | None = None,
     rule: str | None = None,
     learner: dict[str, Any] | None = None,
+    guidance: dict[str, Any] | None = None,
     session_id: str | None = None,
     progress: Callable[[int], object] | None = None,
 ) -> RescoreSummary:
@@ -99,14 +100,8 @@ def rescore(
     if not events or not isinstance(events[0], SessionStarted):
         raise InvalidInputError(f"{src}: does not start with a SessionStarted event")
     header: SessionStarted = events[0]
-    g = header.guidance
-    new_guidance = g.model_copy(
-        update={
-            "weights": tuple(weights) if weights is not None else g.weights,
-            "formula": formula or g.formula,
-            "rule": rule or g.rule,
-        }
-    )
+    changes = {"weights": tuple(weights) if weights is not None else None, "formula": formula, "rule": rule, **(guidance or {})}
+    new_guidance = GuidanceConfig(**{**header.guidance.model_dump(), **{k: v for k, v in changes.items() if v}})
     new_learner = LearnerConfig(**{**header.learner.model_dump(), **(learner or {})})
     new_header = SessionStarted(
         time_ns=header.time_ns,
@@ -120,6 +115,7 @@ def rescore(
         seed=header.seed,
         derived_from=DerivedFrom(file_sha256=file_sha256(src), session_id=header.session_id),
         notes=f"re-scored from {header.session_id}",
+        demo_source=header.demo_source,
     )
     new_id = session_id or new_session_id()
     out: list[Envelope] = []

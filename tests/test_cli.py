@@ -17,7 +17,7 @@ def test_demo_runs(capsys) -> None:
 
 def test_teach_prints_each_step(maze_libraries, capsys) -> None:
     _, cache, _ = maze_libraries
-    assert main(["teach", "--cache", str(cache), "--max-demos", "3", "--start", "5"]) == 0
+    assert main(["teach", "--cache", str(cache.folder), "--max-demos", "3", "--start", "5"]) == 0
     out = capsys.readouterr().out
     # One demo never covers the maze, so there are at least two steps.
     assert "demo 1 from point 5" in out and "demo 2 from point" in out
@@ -28,7 +28,7 @@ def test_experiment_writes_json_and_plot(maze_libraries, tmp_path, capsys) -> No
     _, cache, _ = maze_libraries
     js, png = tmp_path / "out.json", tmp_path / "out.png"
     args = ["experiment", "--rules", "entropy,heuristic", "--sources", "expert", "--points", "2", "--max-demos", "4",
-            "--cache", str(cache), "--json", str(js), "--plot", str(png), "--quiet", "--jobs", "1", "--seeds", "0"]
+            "--cache", str(cache.folder), "--json", str(js), "--plot", str(png), "--quiet", "--jobs", "1", "--seeds", "0"]
     assert main(args) == 0
     data = json.loads(js.read_text())
     trials = data["tasks"]["maze"]["trials"]
@@ -50,6 +50,12 @@ def test_experiment_writes_json_and_plot(maze_libraries, tmp_path, capsys) -> No
         (["experiment", "--weights", "1,-1,1"], "non-negative"),
         (["teach", "--start", "99"], "grid index"),
         (["teach", "--task", "shelf"], "unknown task"),
+        (["teach", "--rule", "oracle"], "invalid choice"),
+        (["simulate", "--formula", "renyi"], "invalid choice"),
+        (["teach", "--k-range", "3,2"], "first <= last"),
+        (["demo", "--reg", "-1"], "finite number > 0"),
+        (["rescore", "missing.mcap", "--out", "new.mcap", "--weights", "1,1"], "three numbers"),
+        (["export", "missing.mcap", "--kinds", "TeleportHappened"], "unknown event kind"),
     ],
 )
 def test_bad_arguments_give_clear_errors(args, message, capsys) -> None:

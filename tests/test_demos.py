@@ -49,7 +49,8 @@ def test_expert_demos_are_human_like(maze_libraries) -> None:
 
 def test_library_is_seeded_and_cached(maze_libraries, tmp_path) -> None:
     task, cache, libs = maze_libraries
-    again = DemoLibrary.build(task, LibrarySettings(source="planner"), cache_dir=cache)  # from the cache
+    assert cache.path(task, LibrarySettings(source="planner")).exists()
+    again = cache.library(task, LibrarySettings(source="planner"))  # from the cache
     assert all(np.array_equal(a, b) for a, b in zip(again.demos, libs["planner"].demos))
     # A fresh plan with the same seed (in a new worker process) gives the same paths.
     starts, goals = task.situations()
@@ -86,8 +87,9 @@ def test_expert_gives_up_on_an_impossible_route(maze_libraries) -> None:
 
 def test_unknown_source(maze_libraries) -> None:
     task, cache, _ = maze_libraries
-    with pytest.raises(ValueError, match="demo source"):
-        DemoLibrary.build(task, LibrarySettings(source="teleop"), cache_dir=cache)  # type: ignore[arg-type]
+    with pytest.raises(ValueError, match="demo source"):  # refused before any library or cache file exists
+        LibrarySettings(source="teleop")  # type: ignore[arg-type]
+    assert not any(cache.folder.glob("demos-*-teleop-*"))
 
 
 def test_every_seed_gives_its_own_planner_library(maze_libraries) -> None:

@@ -5,9 +5,9 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from learner.experiment import initial_points, mean_ci, run_experiment, summarise
-from learner.loop import GuidanceSettings, LearnerSettings, assess, update
-from learner.scoring import evaluate
+from learner.experiment import initial_points, mean_ci, summarise
+from learner.loop import GuidanceSettings, LearnerSettings, assess, evaluate_policy, update
+from lfdlog.experiment import run_experiment
 
 
 @pytest.fixture(scope="module")
@@ -35,7 +35,7 @@ def test_trials_are_consistent(small_run) -> None:
     starts, goals = task.situations()
     fresh = assess(task, [lib.learning_data(i) for i in idx], starts[idx], goals[idx])
     assert fresh.evaluation.efficacy == t.efficacy
-    assert evaluate(fresh.model, task).efficacy == t.efficacy
+    assert evaluate_policy(fresh.model, task, LearnerSettings()).efficacy == t.efficacy
 
 
 def test_parallel_run_gives_the_same_trials(small_run) -> None:
@@ -99,20 +99,23 @@ class _Spy:
 
     def __init__(self, lib) -> None:
         self.lib, self.asked = lib, set()
+        self.source = lib.source
+        self.demo = lib.demo  # what the teacher gives
 
-    def learning_data(self, i: int):
+    def learning_data(self, i: int):  # what the learner is fed
         self.asked.add(int(i))
         return self.lib.learning_data(i)
 
 
 def test_lookahead_never_asks_the_scored_library_for_its_predictions(maze_libraries) -> None:
-    from learner.demos import DemoLibrary, LibrarySettings
-    from learner.experiment import proxy_key
+    from learner.demos import LibrarySettings
     from learner.loop import proxy_seed
+    from lfdlog.demo_cache import load_library
+    from lfdlog.learning import proxy_key
 
     task, cache, libs = maze_libraries
     g = GuidanceSettings()  # proxy "independent": a planner library of its own seed
-    proxy = DemoLibrary.build(task, LibrarySettings(source="planner", seed=proxy_seed(g, 0)), cache_dir=cache)
+    proxy = load_library(task, LibrarySettings(source="planner", seed=proxy_seed(g, 0)), cache)
     assert not np.allclose(proxy.demo(20)[:50], libs["planner"].demo(20)[:50])
     scored, model = _Spy(libs["planner"]), _Spy(proxy)
     (t,) = run_experiment(task, {"planner": scored, proxy_key(g): model}, ["lookahead"], ["planner"], [0], max_demos=4)  # type: ignore[dict-item]

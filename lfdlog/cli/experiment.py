@@ -1,0 +1,147 @@
+"""``lfdlog experiment``: the paper's simulation experiment (``lfdlog.experiment``):
+tasks x seeds x guidance rules x demo sources x initial points, analysed by
+``learner.analysis`` (cells with CIs, paired comparisons, the 2 x 2 Bayesian ANOVA)."""
+
+from __future__ import annotations
+
+import argparse
+import json
+import time
+from dataclasses import asdict
+
+from .options import (
+    add_cache,
+    add_demo_source,
+    add_guidance,
+    add_learner,
+    cache_from_args,
+    library_settings,
+    positive_int,
+    rule_labels_list,
+    seeds_list,
+    settings_from_args,
+    sources_list,
+)
+from .output import refuse_existing, staged_new, write_new_text
+
+
+def register(sub: argparse._SubParsersAction) -> None:
+    from learner.task import TASKS
+
+    p = sub.add_parser("experiment", help="the paper's simulation experiment: guidance rules x demo sources x seeds")
+    p.add_argument("--task", default="maze", help=f"built-in task ({', '.join(TASKS)}) or a .json/.toml task file")
+    p.add_argument("--tasks", default=None, help="comma-separated tasks run one after the other (a difficulty sweep)")
+    p.add_argument("--rules", type=rule_labels_list, default=["entropy", "heuristic", "heuristic-radius"],
+                   help="comma-separated rules, or a rule with a reading: heuristic-ring, heuristic-radius, lookahead-planner "
+                        "(default entropy,heuristic,heuristic-radius)")
+    p.add_argument("--sources", type=sources_list, default=["planner", "expert"], help="comma-separated demo sources (default planner,expert)")
+    p.add_argument("--seeds", type=seeds_list, default=[0, 1, 2],
+                   help="comma-separated seeds, each an independent pair of demo libraries (default 0,1,2)")
+    p.add_argument("--points", type=positive_int, default=None, help="N initial points spread over the grid (default: all)")
+    p.add_argument("--max-demos", type=positive_int, default=20, help="cap on demos per trial (default 20)")
+    add_guidance(p, rule=False)
+    add_learner(p)
+    add_demo_source(p)
+    p.add_argument("--jobs", type=positive_int, default=2, help="worker processes (default 2)")
+    add_cache(p)
+    p.add_argument("--json", default=None, help="write the trials and the analysis as JSON here (a new file)")
+    p.add_argument("--plot", default=None, help="write a PNG of the demos-to-90 %% distributions and efficiencies here (a new file)")
+    p.add_argument("--quiet", action="store_true", help="no progress bar")
+    p.set_defaults(func=run)
+
+
+def run(args: argparse.Namespace) -> int:
+    from tqdm import tqdm
+
+    from learner.analysis import analyse
+    from learner.experiment import initial_points, trials_as_dicts
+
+    from ..demo_cache import load_library
+    from ..experiment import libraries_for, run_experiment
+    from ..task_files import task_by_name
+
+    s = settings_from_args(args)
+    tasks = [task_by_name(name) for name in args.tasks.split(",")] if args.tasks else [s.task]
+    cache = cache_from_args(args)
+    for out in (args.json, args.plot):
+        if out:
+            refuse_existing(out)  # before hours of work, not after
+    report: dict = {
+        "settings": {
+            "tasks": [t.name for t in tasks], "rules": args.rules, "sources": args.sources, "seeds": args.seeds,
+            "max_demos": args.max_demos, "points": args.points, "learner": asdict(s.learner),
+            "guidance": {**asdict(s.guidance), "weights": list(s.guidance.weights.as_tuple())},
+            "demo_source": {"timing": args.timing, "expert_style": args.expert_style},
+        },
+        "tasks": {},
+    }
+    t_all = time.perf_counter()
+    for task in tasks:
+        points = initial_points(task, args.points)
+        rows: list[dict] = []
+        total = len(args.rules) * len(args.sources) * len(points) * len(args.seeds)
+        t0 = time.perf_counter()
+        with tqdm(total=total, desc=f"{task.name} trials", unit="trial", disable=args.quiet) as bar:
+            say = (lambda _m: None) if args.quiet else bar.write
+
+            def load(task, settings, say=say):
+                t = time.perf_counter()
+                library = load_library(task, settings, cache)
+                say(f"demo library {settings.source} seed {settings.seed}: {task.n_points} demos in {time.perf_counter() - t:.1f} s")
+                return library
+
+            for seed in args.seeds:
+                libs = libraries_for(task, args.sources, args.rules, s.guidance, seed, load,
+                                     lambda source, sd: library_settings(args, source, sd))
+                trials = run_experiment(
+                    task, libs, args.rules, args.sources, points, s.learner, s.guidance, args.max_demos, seed,
+                    progress=lambda _t: bar.update(1), jobs=args.jobs,
+                )
+                rows += [{**row, "task": task.name} for row in trials_as_dicts(trials)]
+        result = analyse(rows, args.max_demos)
+        result.update(elapsed_s=time.perf_counter() - t0, points=points)
+        report["tasks"][task.name] = {"trials": rows, "analysis": result}
+        print_analysis(task.name, result, len(points), args.seeds, args.max_demos)
+    report["elapsed_s"] = time.perf_counter() - t_all
+    if args.json:
+        write_new_text(args.json, json.dumps(report, indent=1))
+        print(f"wrote {args.json}")
+    if args.plot:
+        from ..plots import plot_demos_to_90
+
+        with staged_new(args.plot) as tmp:
+            plot_demos_to_90({name: r["analysis"] for name, r in report["tasks"].items()}, tmp, args.max_demos)
+        print(f"wrote {args.plot}")
+    return 0
+
+
+def _bf(x: float | None) -> str:
+    return "-" if x is None else f"{x:.3g}"
+
+
+def print_analysis(task: str, result: dict, n_points: int, seeds: list[int], cap: int) -> None:
+    """The analysis of one task as text: a row per rule x source, the entropy/heuristic
+    ratios with paired CIs, the planner-to-expert changes, the Bayes factors."""
+    print(f"\n== task {task!r}: {n_points} initial points x {len(seeds)} seeds {seeds}, cap {cap} demos ({result['elapsed_s']:.1f} s)")
+    print(f"{'rule':<27} {'source':<8} {'efficiency [95% CI]':<24} {'demos':>6} {'median':>6} {'cap hit':>8}  demos-to-90 % counts")
+    for c in result["cells"]:
+        lo, hi = c["efficiency_ci95"]
+        label = c["rule"] + (" (oracle)" if c["oracle"] else "")
+        counts = " ".join(f"{k}:{v}" for k, v in c["demos_to_90_counts"].items())
+        median = c["demos_to_90_median"]
+        print(f"{label:<27} {c['source']:<8} {c['efficiency_mean']:.3f} [{lo:.3f}, {hi:.3f}]     "
+              f"{c['n_demos_mean']:6.2f} {median if median is not None else float('nan'):6.1f} {c['cap_hit_rate']:8.1%}  {counts}")
+    for key, r in result["entropy_over_heuristic"].items():
+        source, rule = key.split("/")
+        lo, hi = r["ratio_ci95"]
+        print(f"entropy / {rule} efficiency, {source} demos: {r['ratio']:.2f} [paired 95% CI {lo:.2f}, {hi:.2f}], "
+              f"BF10 {_bf(r.get('bf10'))} ({r['pairs']} pairs; paper 3.1)")
+    for rule, drop in result["planner_to_expert_drop_percent"].items():
+        paper = result["paper_drop_percent"].get(rule)
+        print(f"{rule}: planner -> expert efficiency change (planner - expert) / expert = {drop:+.1f} %"
+              + (f" (paper {paper:+.1f} %)" if paper is not None else ""))
+    for a in result["bayes_anova"]:
+        bf = a["bf10"]
+        print(f"2x2 Bayesian ANOVA ({a['levels']['rule'][0]} vs {a['levels']['rule'][1]} x planner vs expert, {a['design']}): "
+              f"BF10 rule {bf['rule']:.3g}, source {bf['source']:.3g}, interaction {bf['interaction']:.3g} "
+              f"(paper 7.43e15, 2.82e13, 184)")

@@ -1,0 +1,231 @@
+"""Option groups shared by the commands, declared once, and ``settings_from_args``.
+
+``add_task``, ``add_learner`` (``--k-range``, ``--reg``), ``add_guidance``
+(``--rule``, ``--weights``, ``--formula``, optionally ``--display``), ``add_seed`` and
+``add_cache`` add the options; ``settings_from_args`` turns them into the learner's
+settings, refusing bad values as ``InvalidInputError``. Closed sets of values are
+``choices``: rules from ``learner.guidance.RULES``, formulas from
+``learner.entropy.FORMULAS``, demo sources from ``learner.demos.SOURCES``, displays.
+``LFDLOG_CACHE`` is read here (``cache_from_args``), nowhere else.
+"""
+
+from __future__ import annotations
+
+import argparse
+from dataclasses import dataclass
+
+from learner.demos import EXPERT_STYLES, MAX_SEED, SOURCES, TIMINGS, LibrarySettings
+from learner.entropy import FORMULAS, NORMALISATIONS, EntropyWeights
+from learner.guidance import HEURISTIC_READINGS, RULES
+from learner.loop import DISPLAYS, PROXIES, RULE_VARIANTS, GuidanceSettings, LearnerSettings
+from learner.task import TASKS, TaskSpec
+
+from ..demo_cache import DemoCache, default_folder
+from ..errors import InvalidInputError
+from ..task_files import task_by_name
+
+_DEFAULT_GUIDANCE = GuidanceSettings()
+_DEFAULT_LEARNER = LearnerSettings()
+
+
+# ---------------------------------------------------------------------- value types
+
+
+def positive_int(text: str) -> int:
+    try:
+        value = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected a whole number, got {text!r}") from None
+    if value < 1:
+        raise argparse.ArgumentTypeError(f"must be at least 1, got {value}")
+    return value
+
+
+def _finite_float(text: str, allow_zero: bool) -> float:
+    try:
+        value = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected a number, got {text!r}") from None
+    if not (0 <= value if allow_zero else 0 < value) or value == float("inf"):
+        raise argparse.ArgumentTypeError(f"must be a finite number {'>= 0' if allow_zero else '> 0'}, got {text}")
+    return value
+
+
+def positive_float(text: str) -> float:
+    return _finite_float(text, allow_zero=False)
+
+
+def non_negative_float(text: str) -> float:
+    return _finite_float(text, allow_zero=True)
+
+
+def k_range(text: str) -> tuple[int, int]:
+    try:
+        lo, hi = (int(x) for x in text.split(","))
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected 'first,last' (e.g. 1,8), got {text!r}") from None
+    if not 1 <= lo <= hi:
+        raise argparse.ArgumentTypeError(f"expected 1 <= first <= last, got {text!r}")
+    return lo, hi
+
+
+def one_of(allowed: tuple[str, ...], what: str):
+    """A comma-separated list of values from ``allowed`` (refused naming ``what``)."""
+
+    def parse(text: str) -> list[str]:
+        values = [v for v in text.split(",") if v]
+        for v in values:
+            if v not in allowed:
+                raise argparse.ArgumentTypeError(f"unknown {what} {v!r}: choose from {', '.join(allowed)}")
+        if not values:
+            raise argparse.ArgumentTypeError(f"name at least one {what}: {', '.join(allowed)}")
+        return list(dict.fromkeys(values))
+
+    return parse
+
+
+rules_list = one_of(RULES, "guidance rule")
+rule_labels_list = one_of(RULES + tuple(RULE_VARIANTS), "guidance rule")  # a rule or a rule with a reading
+
+
+def seed(text: str) -> int:
+    try:
+        value = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected a whole number, got {text!r}") from None
+    if not 0 <= value <= MAX_SEED:
+        raise argparse.ArgumentTypeError(f"a seed is a whole number 0..{MAX_SEED}, got {value}")
+    return value
+
+
+def seeds_list(text: str) -> list[int]:
+    values = [seed(v) for v in text.split(",") if v]
+    if not values or len(set(values)) != len(values):
+        raise argparse.ArgumentTypeError(f"expected distinct comma-separated seeds, got {text!r}")
+    return values
+sources_list = one_of(SOURCES, "demo source")
+
+
+# ---------------------------------------------------------------------- option groups
+
+
+def add_task(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--task", default="maze", help=f"built-in task ({', '.join(TASKS)}) or a .json/.toml task file")
+
+
+def add_learner(p: argparse.ArgumentParser) -> None:
+    d = _DEFAULT_LEARNER
+    p.add_argument("--k-range", type=k_range, default=d.k_range, help="K tried by BIC, 'first,last' (default 1,8)")
+    p.add_argument("--k-grow", type=int, default=d.k_grow,
+                   help=f"while BIC picks the top K, try this many more (up to {d.k_cap}); 0 keeps the range (default {d.k_grow})")
+    p.add_argument("--reg", type=positive_float, default=d.reg, help="TP-GMM covariance regularisation in m^2 (default 1e-6)")
+
+
+def add_guidance(p: argparse.ArgumentParser, *, rule: bool = True, display: bool = False, defaults: bool = True) -> None:
+    """``--rule`` (if ``rule``), ``--weights``, ``--formula``, ``--normalisation``,
+    ``--heuristic``, ``--proxy`` and ``--display`` (if ``display``); with
+    ``defaults=False`` they default to None (keep what is there)."""
+    d = _DEFAULT_GUIDANCE
+    keep = lambda value: value if defaults else None  # noqa: E731
+    if rule:
+        p.add_argument("--rule", default=keep(d.rule), choices=RULES, help="guidance rule")
+    p.add_argument("--weights", default=keep("1,1,1"), help="entropy weights alpha,beta,gamma (default 1,1,1)")
+    p.add_argument("--formula", default=keep(d.formula), choices=FORMULAS, help=f"entropy formula (default {d.formula})")
+    p.add_argument("--normalisation", default=keep(d.normalisation), choices=NORMALISATIONS,
+                   help=f"entropy feature scales: fixed task scales or the paper's grid maximum (default {d.normalisation})")
+    p.add_argument("--heuristic", default=keep(d.heuristic), choices=HEURISTIC_READINGS,
+                   help=f"the heuristic rule's reading of 'within 4 cm' / 'surrounded' (default {d.heuristic})")
+    p.add_argument("--proxy", default=keep(d.proxy), choices=PROXIES,
+                   help=f"the lookahead rule's proxy teacher (default {d.proxy}; 'planner' on planner demos is an oracle)")
+    if display:
+        p.add_argument("--display", default=d.display, choices=DISPLAYS, help="what the teacher is shown")
+
+
+def add_demo_source(p: argparse.ArgumentParser) -> None:
+    """How the simulated demos are made: planner timing, expert style."""
+    p.add_argument("--timing", default="trapezoid", choices=TIMINGS, help="planner demos' timing profile (default trapezoid)")
+    p.add_argument("--expert-style", default="human", choices=sorted(EXPERT_STYLES), help="the simulated expert (default human)")
+
+
+def library_settings(args: argparse.Namespace, source: str, seed: int) -> LibrarySettings:
+    """The demo-library settings of ``source`` at ``seed`` from ``add_demo_source``'s options."""
+    return LibrarySettings(
+        source=source, seed=seed, timing=getattr(args, "timing", "trapezoid"),  # type: ignore[arg-type]
+        expert=EXPERT_STYLES[getattr(args, "expert_style", "human")],
+    )
+
+
+def add_source(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--source", default="expert", choices=SOURCES, help="demo source (default expert)")
+
+
+def add_seed(p: argparse.ArgumentParser, help: str = "random seed of the demo libraries and the random rule (default 0)") -> None:
+    p.add_argument("--seed", type=seed, default=0, help=help)
+
+
+def add_cache(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--cache", default=None, help="demo library cache folder (default $LFDLOG_CACHE or ~/.cache/lfdlog)")
+
+
+def add_simulated_teacher(p: argparse.ArgumentParser, *, display: bool = False) -> None:
+    """What ``teach`` and ``simulate`` share: task, guidance, the teacher's demo source,
+    first point and demo budget, learner settings, seed and cache."""
+    add_task(p)
+    add_guidance(p, display=display)
+    add_source(p)
+    add_demo_source(p)
+    p.add_argument("--start", type=int, default=0, help="grid index of the first demo (default 0)")
+    p.add_argument("--max-demos", type=positive_int, default=20, help="stop after this many demos (default 20)")
+    add_learner(p)
+    add_seed(p)
+    add_cache(p)
+
+
+# ---------------------------------------------------------------------- settings
+
+
+@dataclass(frozen=True)
+class Settings:
+    task: TaskSpec
+    learner: LearnerSettings
+    guidance: GuidanceSettings
+
+
+def weights_from(text: str) -> EntropyWeights:
+    try:
+        return EntropyWeights.parse(text)
+    except ValueError as exc:
+        raise InvalidInputError(f"--weights: {exc}") from None
+
+
+def _given(args: argparse.Namespace, *names: str) -> dict:
+    """The options among ``names`` that the command has and were given (not None)."""
+    return {n: getattr(args, n) for n in names if getattr(args, n, None) is not None}
+
+
+def settings_from_args(args: argparse.Namespace) -> Settings:
+    """Task, learner and guidance settings from the shared options (absent ones keep
+    the learner's defaults); refused values are ``InvalidInputError``."""
+    task = task_by_name(args.task)
+    try:
+        learner = LearnerSettings(**_given(args, "k_range", "k_grow", "reg"))
+        guidance = GuidanceSettings(
+            **({"weights": weights_from(args.weights)} if getattr(args, "weights", None) is not None else {}),
+            **_given(args, "formula", "rule", "display", "normalisation", "heuristic", "proxy"),
+        )
+    except InvalidInputError:
+        raise
+    except ValueError as exc:
+        raise InvalidInputError(str(exc)) from None
+    return Settings(task, learner, guidance)
+
+
+def cache_from_args(args: argparse.Namespace) -> DemoCache:
+    """The demo-library cache: ``--cache``, else ``$LFDLOG_CACHE``, else ``~/.cache/lfdlog``."""
+    return DemoCache(args.cache or default_folder())
+
+
+def grid_index(task: TaskSpec, index: int, option: str) -> int:
+    if not 0 <= index < task.n_points:
+        raise InvalidInputError(f"{option} must be a grid index 0..{task.n_points - 1}, got {index}")
+    return index
