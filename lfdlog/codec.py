@@ -1,8 +1,28 @@
-"""The one codec between events and bytes, for disk (MCAP) and wire (Zenoh) alike.
+r"""The one codec between events and bytes, for disk (MCAP) and wire (Zenoh) alike.
 
-An event is stored as compact JSON with sorted keys (its *canonical encoding*). Its
-``hash`` is the sha256 hex digest of the canonical encoding of the event without the
-``hash`` field; the chain links each event to the previous one by ``prev_hash``.
+An event is stored as its *canonical encoding*. Its ``hash`` is the sha256 hex digest of
+the canonical encoding of the event without the ``hash`` field; the chain links each
+event to the previous one by ``prev_hash``.
+
+Canonical rules (``SessionStarted.canonical_rule`` and the file's metadata say which
+one hashed a session; a header without the field is rule 1):
+
+* **Rule 2** (``CANONICAL_RULE``, every new session): RFC 8785, the JSON Canonicalization
+  Scheme, with one amendment for integers. Objects have their keys sorted by UTF-16 code
+  units, no whitespace; strings are escaped as ECMAScript ``JSON.stringify`` does
+  (``\" \\ \b \f \n \r \t``, other code points below U+0020 as ``\u00xx``,
+  everything else as UTF-8); numbers are written as ECMAScript ``Number.prototype.toString``
+  writes the double (``1.0`` -> ``1``, ``8.08e-05`` -> ``0.0000808``, ``1e21`` -> ``1e+21``);
+  NaN and infinities are refused. *Amendment*: an integer outside the exactly
+  representable range ``|n| <= 2**53 - 1`` (a ``time_ns`` is about 1.8e18) is written as a
+  JSON string of its decimal digits, ``"1765700000000000000"``, because RFC 8785 refuses such
+  integers and JSON readers outside Python round them. The stored bytes *are* this
+  form, so a verifier in any language parses them with its own JSON parser (big integers
+  arrive as exact strings), drops ``hash``, re-serialises with ``JSON.stringify`` and
+  sorted keys, and compares the sha256 (``tests/jcs_hash.mjs`` does it in Node.js).
+  Decoding turns such strings back into the integers of the typed fields.
+* **Rule 1** (files written before rule 2): Python ``json.dumps(sort_keys=True,
+  separators=(",", ":"), ensure_ascii=False)``; kept so old files keep verifying.
 
 Old stored data keeps decoding: each kind has a ``SCHEMA_VERSION``, and ``UPCASTERS``
 holds the steps ``(kind, n) -> function(dict) -> dict`` that turn a version-n payload into
@@ -20,7 +40,8 @@ from typing import Any
 from pydantic import ValidationError
 
 from .errors import CorruptEventError, NewerVersionError, UnknownKindError
-from .events import EVENT_TYPES, GENESIS_HASH, Envelope
+from .events import EVENT_TYPES, GENESIS_HASH, Envelope, Event
+from .jcs import CANONICAL_RULE, jcs, jcs_members, jcs_object
 
 Upcaster = Callable[[dict[str, Any]], dict[str, Any]]
 UPCASTERS: dict[tuple[str, int], Upcaster] = {}
@@ -47,21 +68,48 @@ def _check_floats(value: Any) -> None:
             _check_floats(v)
 
 
-def canonical(data: dict[str, Any]) -> bytes:
-    """Compact, key-sorted JSON (floats as their shortest round-trip repr)."""
+def _canonical_v1(data: Any) -> bytes:
     return json.dumps(data, sort_keys=True, separators=(",", ":"), ensure_ascii=False, allow_nan=False).encode("utf-8")
 
 
-def digest(data: dict[str, Any]) -> str:
-    """The sha256 of ``data`` without its ``hash`` field."""
+def canonical(data: Any, rule: int = CANONICAL_RULE) -> bytes:
+    """The canonical encoding of a JSON-ready value under ``rule`` (see the module docstring).
+
+    Raises ``InvalidInputError`` (rule 2) or ``ValueError`` (rule 1) for NaN, infinities, keys that are not strings, unpaired
+    surrogates or a rule this lfdlog does not know.
+    """
+    if rule == 2:
+        return jcs(data)
+    if rule == 1:
+        return _canonical_v1(data)
+    raise NewerVersionError(f"canonical rule {rule} is unknown to this lfdlog (it knows 1 and 2): upgrade lfdlog")
+
+
+def digest(data: dict[str, Any], rule: int = CANONICAL_RULE) -> str:
+    """The sha256 (hex) of the canonical encoding of ``data`` without its ``hash`` field."""
     body = {k: v for k, v in data.items() if k != "hash"}
-    return hashlib.sha256(canonical(body)).hexdigest()
+    return hashlib.sha256(canonical(body, rule)).hexdigest()
 
 
-def seal(event: Envelope, seq: int, session_id: str, time_ns: int, prev_hash: str) -> Envelope:
-    """The event with its envelope filled in and its hash computed."""
+def rule_of(header: dict[str, Any]) -> int:
+    """The canonical rule a session's stored ``SessionStarted`` dict declares (1 if none)."""
+    rule = header.get("canonical_rule", 1)
+    if isinstance(rule, bool) or not isinstance(rule, int):
+        raise CorruptEventError(f"canonical_rule must be an integer, got {rule!r}")
+    return rule
+
+
+def seal(event: Envelope, seq: int, session_id: str, time_ns: int, prev_hash: str, rule: int = CANONICAL_RULE) -> Envelope:
+    """The event with its envelope filled in and its hash computed under ``rule``
+    (a ``SessionStarted`` records the rule it was sealed with)."""
+    return seal_encoded(event, seq, session_id, time_ns, prev_hash, rule)[0]
+
+
+def seal_encoded(
+    event: Envelope, seq: int, session_id: str, time_ns: int, prev_hash: str, rule: int = CANONICAL_RULE
+) -> tuple[Envelope, bytes]:
+    """``seal`` and the sealed event's stored bytes (``encode``), serialising it once."""
     data = event.model_dump(mode="json")
-    _check_floats(data)
     data.update(
         seq=seq,
         session_id=session_id,
@@ -69,13 +117,24 @@ def seal(event: Envelope, seq: int, session_id: str, time_ns: int, prev_hash: st
         schema_version=type(event).SCHEMA_VERSION,
         prev_hash=prev_hash,
     )
-    data["hash"] = digest(data)
-    return type(event).model_validate(data)
+    if event.kind == "SessionStarted":
+        data["canonical_rule"] = rule
+    data.pop("hash", None)
+    if rule == 2:
+        members = jcs_members(data)  # refuses NaN and infinities
+        data["hash"] = hashlib.sha256(jcs_object(members)).hexdigest()
+        members.update(jcs_members({"hash": data["hash"]}))
+        stored = jcs_object(members)
+    else:
+        _check_floats(data)
+        data["hash"] = digest(data, rule)
+        stored = canonical(data, rule)
+    return type(event).model_validate(data), stored
 
 
-def encode(event: Envelope) -> bytes:
-    """The stored bytes of a sealed event."""
-    return canonical(event.model_dump(mode="json"))
+def encode(event: Envelope, rule: int = CANONICAL_RULE) -> bytes:
+    """The stored bytes of a sealed event (its canonical encoding under ``rule``)."""
+    return canonical(event.model_dump(mode="json"), rule)
 
 
 def raw(data: bytes) -> dict[str, Any]:
@@ -113,12 +172,12 @@ def upcast(data: dict[str, Any]) -> dict[str, Any]:
     return data
 
 
-def decode(data: bytes | dict[str, Any]) -> Envelope:
+def decode(data: bytes | dict[str, Any]) -> Event:
     """Bytes (or a stored dict) to the current event model, upcasting old versions."""
     stored = raw(data) if isinstance(data, (bytes, bytearray, memoryview)) else data
     current = upcast(stored)
     try:
-        return EVENT_TYPES[current["kind"]].model_validate(current)
+        return EVENT_TYPES[current["kind"]].model_validate(current)  # type: ignore[return-value]
     except ValidationError as exc:
         raise CorruptEventError(f"invalid {current['kind']} event (seq {stored.get('seq')}): {exc}") from None
 
@@ -131,18 +190,19 @@ def trajectories_digest(traj: Any) -> str:
     return hashlib.sha256(np.ascontiguousarray(traj, dtype=np.float64).tobytes()).hexdigest()
 
 
-def check_chain(stored: dict[str, Any], expected_seq: int, prev_hash: str) -> str | None:
-    """What is wrong with one stored event in the chain, or None."""
+def check_chain(stored: dict[str, Any], expected_seq: int, prev_hash: str, rule: int = CANONICAL_RULE) -> str | None:
+    """What is wrong with one stored event in the chain (hashed under ``rule``), or None."""
     if stored.get("seq") != expected_seq:
         return f"expected seq {expected_seq}, found seq {stored.get('seq')}"
     if stored.get("prev_hash") != prev_hash:
         return f"seq {expected_seq}: prev_hash does not match the hash of seq {expected_seq - 1}"
-    if stored.get("hash") != digest(stored):
+    if stored.get("hash") != digest(stored, rule):
         return f"seq {expected_seq}: hash does not match its content (the event was altered)"
     return None
 
 
 __all__ = [
+    "CANONICAL_RULE",
     "GENESIS_HASH",
     "UPCASTERS",
     "canonical",
@@ -152,7 +212,9 @@ __all__ = [
     "encode",
     "raw",
     "register_upcaster",
+    "rule_of",
     "seal",
+    "seal_encoded",
     "trajectories_digest",
     "upcast",
 ]

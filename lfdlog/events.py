@@ -30,6 +30,7 @@ class Envelope(BaseModel):
 
     SCHEMA_VERSION: ClassVar[int] = 1
 
+    kind: str = ""  # each event class narrows it to its own name (the union's discriminator)
     seq: int = Field(default=0, ge=0)
     session_id: str = ""
     time_ns: int = Field(default=0, ge=0)
@@ -82,6 +83,9 @@ class SessionStarted(Envelope):
     seed: int = 0
     derived_from: DerivedFrom | None = None
     notes: str = ""
+    # The rule that canonicalises every event of this session for its hash
+    # (``lfdlog.codec``); headers written before rule 2 existed lack it and mean rule 1.
+    canonical_rule: int = Field(default=1, ge=1)
 
 
 class PhaseChanged(Envelope):
@@ -170,7 +174,10 @@ class SessionEnded(Envelope):
     efficiency: float | None = None
     reached: bool = False
     missed_samples: dict[str, int] = {}  # device samples missing from their sequence numbers, per kind
-    dropped_messages: int = 0  # malformed live messages refused (never written)
+    dropped_messages: int = 0  # live messages refused (never written), all reasons together
+    # The refused live messages per reason (``lfdlog.wire.DropReason`` values, e.g.
+    # "too_large", "not_json", "invalid", "out_of_range"); files from before have none.
+    dropped_by_reason: dict[str, int] = {}
 
 
 class JoystickSampled(Envelope):
@@ -214,7 +221,7 @@ DEVICE_KINDS = frozenset({"JoystickSampled", "RobotStateSampled"})
 # Kinds whose payloads follow from the demonstrations and the settings (the audit's subject).
 DERIVED_KINDS = ("ModelFitted", "PolicyEvaluated", "EntropyMapComputed", "GuidanceSuggested")
 VOLATILE_FIELDS = frozenset({"fit_s"})
-ENVELOPE_FIELDS = frozenset(Envelope.model_fields)
+ENVELOPE_FIELDS = frozenset(Envelope.model_fields) - {"kind"}  # kind names the payload's type
 
 
 def payload(event: Envelope) -> dict[str, Any]:

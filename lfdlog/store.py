@@ -11,6 +11,15 @@ the disk), so a killed process loses nothing it appended. Device samples
 (``add_sample``) are gathered into one batch event per device kind and written at
 least every 100 ms.
 
+Time stamps (``time_ns``, sample ``t_ns``) are nanoseconds since the Unix epoch in
+``[0, MAX_TIME_NS]`` (2**63 - 1, the range MCAP's log time holds); anything else is
+refused with ``InvalidInputError`` before it reaches the file, so a bad stamp can never
+leave the writer half-way through a record.
+
+Every new file is hashed under canonical rule ``CANONICAL_RULE`` (``lfdlog.codec``); its
+header event and its metadata record (``canonical_rule``) say so. Files without it are
+rule 1 and keep verifying.
+
 ``SessionReader`` streams the records instead of using the summary, so it also reads a
 file whose writer was killed, up to its last complete record, and says where it ends.
 """
@@ -20,6 +29,7 @@ from __future__ import annotations
 import fcntl
 import hashlib
 import json
+import math
 import os
 import struct
 import threading
@@ -33,16 +43,40 @@ from mcap.exceptions import InvalidMagic, McapError
 from mcap.records import Channel, Footer, Message, Metadata
 from mcap.stream_reader import StreamReader
 from mcap.writer import CompressionType, Writer
+from zstandard import ZstdError  # mcap's chunk decompressor: a damaged chunk raises it
 
 from . import __version__
-from .codec import check_chain, decode, encode, raw, seal
+from .codec import CANONICAL_RULE, check_chain, decode, raw, rule_of, seal_encoded
 from .errors import InvalidInputError, NewerVersionError, NotASessionError, WriterBusyError
-from .events import DEVICE_KINDS, EVENT_TYPES, GENESIS_HASH, Envelope, SessionStarted
+from .events import DEVICE_KINDS, EVENT_TYPES, GENESIS_HASH, Envelope, Event, SessionStarted
 
 FORMAT_VERSION = 1
 PROFILE = "lfdlog"
 TOPIC_PREFIX = "/lfdlog/"
 SAMPLE_FLUSH_S = 0.1
+MAX_TIME_NS = 2**63 - 1  # ns since the epoch; MCAP log times are unsigned 64-bit
+
+
+def check_time_ns(value: object, what: str = "time_ns") -> int:
+    """``value`` as a time stamp in ns since the epoch, or ``InvalidInputError``."""
+    if isinstance(value, bool) or not isinstance(value, int):
+        raise InvalidInputError(f"{what} must be an integer number of ns since the epoch, got {value!r}")
+    if not 0 <= value <= MAX_TIME_NS:
+        raise InvalidInputError(f"{what} {value} is outside [0, {MAX_TIME_NS}] ns since the epoch")
+    return value
+
+
+def _check_values(kind: str, values: dict[str, Any]) -> dict[str, tuple[float, ...]]:
+    out: dict[str, tuple[float, ...]] = {}
+    for name, v in values.items():
+        try:
+            row = tuple(map(float, v))
+        except (TypeError, ValueError):
+            raise InvalidInputError(f"{kind} {name} must be a sequence of numbers, got {v!r}") from None
+        if not all(map(math.isfinite, row)):
+            raise InvalidInputError(f"{kind} {name} must be finite, got {row}")
+        out[name] = row
+    return out
 
 
 def file_sha256(path: str | Path) -> str:
@@ -86,6 +120,7 @@ class SessionWriter:
         self._lock = threading.RLock()
         self._seq = 0
         self._prev = GENESIS_HASH
+        self.rule = CANONICAL_RULE
         self._pending = 0
         self._samples: dict[str, dict[str, Any]] = {}
         self._last_flush = time.monotonic()
@@ -122,14 +157,18 @@ class SessionWriter:
             raise InvalidInputError("the first event of a session must be SessionStarted")
         if self._seq > 0 and isinstance(event, SessionStarted):
             raise InvalidInputError("a session has one SessionStarted event, at seq 0")
-        stamp = time.time_ns() if time_ns is None else int(time_ns)
-        sealed = seal(event, self._seq, self.session_id, stamp, self._prev)
-        data = encode(sealed)
-        self._writer.add_message(self._channel(event.kind), log_time=stamp, data=data, publish_time=stamp, sequence=self._seq)  # type: ignore[attr-defined]
+        stamp = time.time_ns() if time_ns is None else check_time_ns(time_ns)
+        sealed, data = seal_encoded(event, self._seq, self.session_id, stamp, self._prev, self.rule)
+        self._writer.add_message(self._channel(event.kind), log_time=stamp, data=data, publish_time=stamp, sequence=self._seq)
         if self._seq == 0:
             self._writer.add_metadata(
                 "lfdlog",
-                {"format_version": str(FORMAT_VERSION), "session_id": self.session_id, "header": data.decode()},
+                {
+                    "format_version": str(FORMAT_VERSION),
+                    "session_id": self.session_id,
+                    "canonical_rule": str(self.rule),
+                    "header": data.decode(),
+                },
             )
         self._seq += 1
         self._prev = sealed.hash
@@ -153,13 +192,19 @@ class SessionWriter:
         ``velocity``) and reach the disk at most 100 ms after they were added."""
         if kind not in DEVICE_KINDS:
             raise InvalidInputError(f"device samples are {sorted(DEVICE_KINDS)}, got {kind!r}")
+        # Checked here, not when the batch is written: a bad sample must not take the
+        # batch (or the flusher thread) down with it.
+        t_ns = check_time_ns(t_ns, f"{kind} t_ns")
+        if sample_number is not None and (isinstance(sample_number, bool) or not isinstance(sample_number, int) or sample_number < 0):
+            raise InvalidInputError(f"{kind} sample_number must be a non-negative integer, got {sample_number!r}")
+        values = _check_values(kind, values)
         with self._lock:
             buf = self._samples.setdefault(kind, {"t_ns": [], "first_sample": sample_number, **{k: [] for k in values}})
             if set(values) | {"t_ns", "first_sample"} != set(buf):
                 raise InvalidInputError(f"{kind} samples need the same fields, got {sorted(values)}")
-            buf["t_ns"].append(int(t_ns))
+            buf["t_ns"].append(t_ns)
             for k, v in values.items():
-                buf[k].append(tuple(v))
+                buf[k].append(v)
             self._pending += 1
             if time.monotonic() - self._last_flush >= SAMPLE_FLUSH_S:
                 self._write_samples()
@@ -294,6 +339,8 @@ class SessionReader:
                 raise
             except InvalidMagic as exc:
                 raise NotASessionError(f"{self.path}: not an lfdlog session (not an MCAP file: {exc})") from None
+            except ZstdError as exc:
+                self.end = FileEnd(False, offset, size, f"a damaged compressed chunk ({exc})")
             except (McapError, struct.error, EOFError, ValueError) as exc:
                 self.end = FileEnd(False, offset, size, f"{type(exc).__name__} {exc}".strip())
 
@@ -309,14 +356,14 @@ class SessionReader:
         kinds: Iterable[str] | None = None,
         seq: tuple[int | None, int | None] = (None, None),
         time_ns: tuple[int | None, int | None] = (None, None),
-    ) -> Iterator[Envelope]:
+    ) -> Iterator[Event]:
         """Decoded events, optionally only of ``kinds``, with seq and time in the inclusive ranges."""
         want = set(kinds) if kinds is not None else None
         lo, hi = seq
         tlo, thi = time_ns
         for item in self.stored():
             s = item.stored.get("seq", -1)
-            t = item.stored.get("time_ns", 0)
+            t = int(item.stored.get("time_ns", 0))  # rule 2 stores big integers as strings
             if want is not None and item.kind not in want:
                 continue
             if (lo is not None and s < lo) or (tlo is not None and t < tlo):
@@ -331,7 +378,7 @@ class SessionReader:
         for item in self.stored():
             event = decode(item.stored)
             if not isinstance(event, SessionStarted):
-                raise NotASessionError(f"{self.path}: the first event is {event.kind}, not SessionStarted")  # type: ignore[attr-defined]
+                raise NotASessionError(f"{self.path}: the first event is {event.kind}, not SessionStarted")
             return event
         raise NotASessionError(f"{self.path}: holds no events")
 
@@ -342,10 +389,15 @@ def verify(path: str | Path) -> tuple[int, str | None, FileEnd | None]:
     Returns (number of intact events, the first problem or None, where the file ended).
     """
     reader = SessionReader(path)
-    prev, n = GENESIS_HASH, 0
+    prev, n, rule = GENESIS_HASH, 0, 1
     try:
         for item in reader.stored():
-            problem = check_chain(item.stored, n, prev)
+            if n == 0:
+                rule = rule_of(item.stored)
+                meta_rule = reader.metadata.get("canonical_rule")
+                if meta_rule is not None and meta_rule != str(rule):
+                    return n, f"seq 0: the metadata says canonical rule {meta_rule}, the header {rule}", reader.end
+            problem = check_chain(item.stored, n, prev, rule)
             if problem is None and item.stored.get("kind") != item.kind:
                 problem = f"seq {n}: a {item.stored.get('kind')} event on the {item.kind} channel"
             if problem is None:
