@@ -23,8 +23,11 @@ from typing import Protocol
 import numpy as np
 import zenoh
 
+from lfdlog.events import Event
+from lfdlog.wire import DemoMessage, DropReason, DiscardMessage, JoystickSample, RobotCommand, RobotState, WireError, decode_message, encode_message
+
+from .follow import EventFollower
 from .keys import Keys
-from .net import payload_json
 
 START, STOP, DISCARD = 0, 1, 2  # button indices
 
@@ -73,25 +76,23 @@ class RobotHost:
         self.subs = [
             zs.declare_subscriber(keys.joystick, self._on_joystick),
             zs.declare_subscriber(keys.robot_command, self._on_command),
-            zs.declare_subscriber(keys.event("GuidanceSuggested"), self._on_suggestion),
         ]
+        # Suggestions only from events the service published (see bridges.follow).
+        self.events = EventFollower(zs, keys, self._on_event, log, name="robot")
+        self.events.start_catch_up()
         self.token = zs.liveliness().declare_token(keys.alive("robot"))
 
-    def _on_suggestion(self, sample) -> None:
-        try:
-            self.suggested = int(payload_json(sample)["suggested_index"])
-        except (ValueError, KeyError, TypeError) as exc:
-            self.log(f"robot: dropped a malformed suggestion: {exc}")
+    def _on_event(self, event: Event) -> None:
+        if event.kind == "GuidanceSuggested":
+            self.suggested = event.suggested_index
 
     def _on_command(self, sample) -> None:
         try:
-            cmd = payload_json(sample)
-            pos = np.asarray(cmd["reset"], float)
-            if pos.shape != (2,) or not np.all(np.isfinite(pos)):
-                raise ValueError(f"reset needs [x, y], got {cmd['reset']!r}")
-        except (ValueError, KeyError, TypeError) as exc:
-            self.log(f"robot: dropped a malformed command: {exc}")
+            cmd = decode_message(sample.payload.to_bytes(), RobotCommand)
+        except WireError as exc:
+            self.log(f"robot: dropped a command ({exc.reason.value}): {exc}")
             return
+        pos = np.asarray(cmd.reset, float)
         with self.lock:
             if self.recording:
                 self.log("robot: reset refused while recording a demonstration")
@@ -101,17 +102,15 @@ class RobotHost:
 
     def _on_joystick(self, sample) -> None:
         try:
-            msg = payload_json(sample)
-            t_ns = int(msg["t_ns"])
-            int(msg["n"])  # required: the service counts gaps in it
-            axes = np.asarray(msg["axes"], float)[:2]
-            buttons = tuple(int(b) for b in msg.get("buttons", (0, 0, 0)))[:3]
-            buttons = buttons + (0,) * (3 - len(buttons))
-            if axes.shape != (2,) or not np.all(np.isfinite(axes)):
-                raise ValueError(f"axes must be two finite numbers, got {msg['axes']!r}")
-        except (ValueError, KeyError, TypeError) as exc:
-            self.log(f"robot: dropped a malformed joystick sample: {exc}")
+            msg = decode_message(sample.payload.to_bytes(), JoystickSample)
+            if len(msg.axes) < 2:
+                raise WireError(DropReason.INVALID, "the robot needs two axes")
+        except WireError as exc:
+            self.log(f"robot: dropped a joystick sample ({exc.reason.value}): {exc}")
             return
+        t_ns = msg.t_ns
+        axes = np.asarray(msg.axes[:2], float)
+        buttons = tuple(msg.buttons[:3]) + (0,) * (3 - len(msg.buttons[:3]))
         with self.lock:
             dt = 0.01 if self.last_t_ns is None else max(0.0, (t_ns - self.last_t_ns) * 1e-9)
             self.last_t_ns = t_ns
@@ -127,18 +126,19 @@ class RobotHost:
             demo = None
             if pressed[STOP] and self.recording:
                 self.recording = False
-                demo = {"samples": self.samples, "suggested_index": self.suggested}
+                demo = DemoMessage(samples=tuple(tuple(r) for r in self.samples), suggested_index=self.suggested)
             discard = pressed[DISCARD]
             self.n += 1
-            state = {"t_ns": t_ns, "n": self.n, "position": pos.tolist(), "velocity": self.velocity.tolist(), "recording": self.recording}
-        self.state_pub.put(json.dumps(state).encode())
+            state = RobotState(t_ns=t_ns, n=self.n, position=tuple(pos.tolist()), velocity=tuple(self.velocity.tolist()), recording=self.recording)
+        self.state_pub.put(encode_message(state))
         if demo is not None:
-            self.zs.put(self.keys.robot_demo, json.dumps(demo).encode(), congestion_control=zenoh.CongestionControl.BLOCK)
+            self.zs.put(self.keys.robot_demo, encode_message(demo), congestion_control=zenoh.CongestionControl.BLOCK)
         if discard:
-            self.zs.put(self.keys.robot_discard, json.dumps({"demo_id": None, "reason": "discard button"}).encode())
+            self.zs.put(self.keys.robot_discard, encode_message(DiscardMessage(reason="discard button")))
 
     def close(self) -> None:
         self.token.undeclare()
+        self.events.close()
         for s in self.subs:
             s.undeclare()
 
@@ -159,8 +159,8 @@ class JoystickHost:
     def send(self, axes, buttons=(0, 0, 0)) -> None:
         self.t_ns += self.period_ns
         self.n += 1
-        msg = {"t_ns": self.t_ns, "n": self.n, "axes": [float(a) for a in axes], "buttons": [int(b) for b in buttons]}
-        self.pub.put(json.dumps(msg).encode())
+        msg = JoystickSample(t_ns=self.t_ns, n=self.n, axes=tuple(float(np.clip(a, -1.0, 1.0)) for a in axes), buttons=tuple(int(bool(b)) for b in buttons))
+        self.pub.put(encode_message(msg))
         time.sleep(self.period_ns * 1e-9 * self.time_scale)
 
     def play_script(self, path: str) -> int:
@@ -190,39 +190,34 @@ class SimulatedTeacher:
         self.suggestions = 0
         self.ended = False
         self.cv = threading.Condition()
-        self.subs = [
-            zs.declare_subscriber(keys.robot_state, self._on_state),
-            zs.declare_subscriber(keys.events, self._on_event),
-        ]
+        self.subs = [zs.declare_subscriber(keys.robot_state, self._on_state)]
+        # Suggestions only from events the service published (see bridges.follow).
+        self.events = EventFollower(zs, keys, self._on_event, name="teacher")
+        self.events.start_catch_up()
 
     def _on_state(self, sample) -> None:
         try:
-            pos = np.asarray(payload_json(sample)["position"], float)
-        except (ValueError, KeyError, TypeError):
+            pos = np.asarray(decode_message(sample.payload.to_bytes(), RobotState).position, float)
+        except WireError:
             return
         with self.cv:
             self.position = pos
             self.cv.notify_all()
 
-    def _on_event(self, sample) -> None:
-        kind = str(sample.key_expr).rsplit("/", 1)[-1]
-        try:
-            data = payload_json(sample)
-        except ValueError:
-            return
+    def _on_event(self, event: Event) -> None:
         with self.cv:
-            if kind == "GuidanceSuggested":
-                self.suggestion = int(data["suggested_index"])
+            if event.kind == "GuidanceSuggested":
+                self.suggestion = event.suggested_index
                 self.suggestions += 1
-            elif kind == "PolicyEvaluated":
+            elif event.kind == "PolicyEvaluated":
                 self.evaluations += 1
-            elif kind == "SessionEnded":
+            elif event.kind == "SessionEnded":
                 self.ended = True
             self.cv.notify_all()
 
     def demonstrate(self, index: int, timeout_s: float = 120.0) -> None:
         path = self.library.demo(index)[:, 1:3]
-        self.zs.put(self.keys.robot_command, json.dumps({"reset": path[0].tolist()}).encode())
+        self.zs.put(self.keys.robot_command, encode_message(RobotCommand(reset=(float(path[0][0]), float(path[0][1])))))
         deadline = time.time() + timeout_s
         # Wait until the robot reports the start position (zero-axes samples keep it publishing).
         while (self.position is None or np.linalg.norm(self.position - path[0]) > 1e-6) and time.time() < deadline:
@@ -263,5 +258,6 @@ class SimulatedTeacher:
         return given
 
     def close(self) -> None:
+        self.events.close()
         for s in self.subs:
             s.undeclare()

@@ -2,31 +2,43 @@
 
 | key | from -> to | payload |
 | --- | --- | --- |
-| ``lfd/<session>/joystick`` | joystick host -> robot host, service | ``{"t_ns", "n", "axes": [x, y], "buttons": [start, stop, discard]}`` |
-| ``lfd/<session>/robot/state`` | robot host -> service, AR client | ``{"t_ns", "n", "position": [x, y], "velocity": [vx, vy], "recording": bool}`` |
-| ``lfd/<session>/robot/command`` | experimenter / simulated teacher -> robot host | ``{"reset": [x, y]}`` (place the end effector) |
-| ``lfd/<session>/robot/demo`` | robot host -> service | ``{"samples": [[t, x, y], ...], "suggested_index": int or null}`` |
-| ``lfd/<session>/robot/discard`` | robot host -> service | ``{"demo_id": int or null, "reason": str}`` (null: the last demo) |
-| ``lfd/<session>/event/<Kind>`` | service -> everyone | one event, in the store's codec (canonical JSON) |
-| ``lfd/<session>/state`` | queryable on the service | the replayed session state (``lfdlog replay --json``) |
-| ``lfd/<session>/history`` | queryable on the service | every event published so far, as a JSON list of encoded events (late joiners) |
+| ``lfd/<session>/joystick`` | joystick host -> robot host, service | ``JoystickSample`` ``{"v", "t_ns", "n", "axes": [x, y], "buttons": [start, stop, discard]}`` |
+| ``lfd/<session>/robot/state`` | robot host -> service, AR client | ``RobotState`` ``{"v", "t_ns", "n", "position": [x, y], "velocity": [vx, vy], "recording": bool}`` |
+| ``lfd/<session>/robot/command`` | experimenter / simulated teacher -> robot host | ``RobotCommand`` ``{"v", "reset": [x, y]}`` (place the end effector) |
+| ``lfd/<session>/robot/demo`` | robot host -> service | ``DemoMessage`` ``{"v", "samples": [[t, x, y], ...], "suggested_index": int or null}`` |
+| ``lfd/<session>/robot/discard`` | robot host -> service | ``DiscardMessage`` ``{"v", "demo_id": int or null, "reason": str}`` (null: the last demo) |
+| ``lfd/<session>/event/<Kind>`` | service -> everyone | one event, its stored bytes; attachment: the previous published event's hash |
+| ``lfd/<session>/state`` | queryable on the service | ``StateReply``: the replayed state (``lfdlog replay --json``) and the head hash |
+| ``lfd/<session>/history`` | queryable on the service | ``HistoryReply``: every event published so far, as stored (late joiners) |
 | ``lfd/<session>/alive/<host>`` | liveliness token per host | |
 
-Events are published only after they are on disk. Device sample batches are recorded
-but not republished (the devices publish their own samples).
+Messages are the typed models of ``lfdlog.wire`` (their contracts and limits are
+documented there), in the one codec's canonical JSON. Events are published only after
+they are on disk. Device sample batches are recorded but not republished (the devices
+publish their own samples). Session ids are 1-64 characters of ``A-Z a-z 0-9 _ -``.
 """
 
 from __future__ import annotations
 
+import re
 from dataclasses import dataclass
 
+from lfdlog.errors import InvalidInputError
+
 PREFIX = "lfd"
+_ID = re.compile(r"[A-Za-z0-9_-]{1,64}")
 
 
 @dataclass(frozen=True)
 class Keys:
     session: str
     prefix: str = PREFIX
+
+    def __post_init__(self) -> None:
+        # Ids become key-expression chunks: no '/', '*', '$' or '?' may slip in.
+        for what, value in (("session id", self.session), ("key prefix", self.prefix)):
+            if not isinstance(value, str) or not _ID.fullmatch(value):
+                raise InvalidInputError(f"{what} must be 1-64 characters of A-Z a-z 0-9 _ -, got {value!r}")
 
     def _k(self, *parts: str) -> str:
         return "/".join((self.prefix, self.session) + parts)

@@ -31,11 +31,3 @@ def make_config(
 
 def open_session(listen: Sequence[str] = (), connect: Sequence[str] = (), config_file: str | None = None, mode: str = "peer") -> zenoh.Session:
     return zenoh.open(make_config(listen, connect, config_file, mode))
-
-
-def payload_json(sample: zenoh.Sample) -> dict:
-    """A sample's JSON object payload; ``ValueError`` for anything else."""
-    data = json.loads(sample.payload.to_bytes())
-    if not isinstance(data, dict):
-        raise ValueError(f"expected a JSON object, got {type(data).__name__}")
-    return data

@@ -2,34 +2,82 @@
 
 It subscribes to the joystick and the robot host, appends device samples and the
 teacher's demonstrations to the MCAP file through ``TeachingSession``, and publishes
-every event on ``<prefix>/<session>/event/<Kind>`` only after it is on disk. A queryable
-``<prefix>/<session>/state`` answers late joiners with the replayed state. A malformed
-message on any key is reported and dropped, never written; gaps in the devices' sample
-numbers are counted and reported when the session ends.
+every event on ``<prefix>/<session>/event/<Kind>`` only after it is on disk (exactly the
+stored bytes, with the previous published event's hash as the attachment, see
+``bridges.follow``). A queryable ``<prefix>/<session>/state`` answers late joiners with
+the replayed state (``StateReply``), ``<prefix>/<session>/history`` with every event
+published so far (``HistoryReply``).
+
+Every inbound message is checked against its contract (``lfdlog.wire``) before anything
+is appended; a refused one is logged, counted by reason and never written. A learner
+failure after ``DemonstrationRecorded`` was appended is not a refusal: the recorded
+events are published and the failure is counted as such. Gaps in the devices' sample
+numbers (of accepted samples only) are counted. ``SessionEnded`` reports both.
 """
 
 from __future__ import annotations
 
-import json
 import queue
 import threading
+import traceback
+from collections import Counter
 from collections.abc import Callable
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 import zenoh
 
 from learner.loop import GuidanceSettings, LearnerSettings
 from learner.task import TaskSpec
-from lfdlog.codec import encode
+from lfdlog.codec import GENESIS_HASH
 from lfdlog.errors import InvalidInputError
-from lfdlog.events import Envelope
+from lfdlog.events import DEVICE_KINDS, Envelope, SessionEnded
 from lfdlog.replay import SessionState, apply
 from lfdlog.session import TeachingSession
 from lfdlog.store import SessionWriter
+from lfdlog.wire import (
+    DemoMessage,
+    DiscardMessage,
+    DropReason,
+    JoystickSample,
+    RobotState,
+    StateReply,
+    WireError,
+    WireMessage,
+    decode_message,
+    encode_history,
+    encode_message,
+)
 
 from .keys import Keys
-from .net import payload_json
+
+# The inbox's tags and the message type each key carries.
+MESSAGES: dict[str, type[WireMessage]] = {"joystick": JoystickSample, "robot": RobotState, "demo": DemoMessage, "discard": DiscardMessage}
+
+
+class PublishingLog:
+    """The session's event log in the service: appends through the writer and keeps
+    what was appended (stored bytes included) until the service publishes it, so events
+    appended before a failure are published too. ``SessionEnded`` gets the service's
+    counts (``end_fields()``: drops by reason, learner failures), which the teaching
+    session does not know."""
+
+    def __init__(self, writer: SessionWriter) -> None:
+        self.writer = writer
+        self.pending: list[tuple[Envelope, bytes]] = []
+        self.end_fields: Callable[[], dict[str, Any]] = dict
+
+    def append(self, event: Envelope, time_ns: int | None = None) -> Envelope:
+        if isinstance(event, SessionEnded):
+            event = event.model_copy(update=self.end_fields())
+        sealed, data = self.writer.append_encoded(event, time_ns)
+        self.pending.append((sealed, data))
+        return sealed
+
+    def take(self) -> list[tuple[Envelope, bytes]]:
+        out, self.pending = self.pending, []
+        return out
 
 
 class SessionService:
@@ -51,14 +99,21 @@ class SessionService:
         self.inbox: queue.Queue = queue.Queue()
         self.state = SessionState()
         self.state_lock = threading.Lock()
-        self.dropped = 0
+        self.dropped_by_reason: Counter[str] = Counter()
+        self.learner_failures = 0
         self.missed: dict[str, int] = {"JoystickSampled": 0, "RobotStateSampled": 0}
         self._last_n: dict[str, int] = {}
         self.published = 0
         self.history: list[bytes] = []
+        self._head = GENESIS_HASH  # hash of the last published event (the attachment)
         self.writer = SessionWriter(out, keys.session)
-        self.session = TeachingSession.start(self.writer, task, learner, guidance, participant="live", condition=f"live {source}")
-        self._publish([self.session.header])
+        self.events = PublishingLog(self.writer)
+        self.events.end_fields = lambda: {
+            "dropped_by_reason": dict(sorted(self.dropped_by_reason.items())),
+            "learner_failures": self.learner_failures,
+        }
+        self.session = TeachingSession.start(self.events, task, learner, guidance, participant="live", condition=f"live {source}")  # type: ignore[arg-type]
+        self._publish_pending()
         self.subs = [
             zs.declare_subscriber(keys.joystick, lambda s: self.inbox.put(("joystick", s))),
             zs.declare_subscriber(keys.robot_state, lambda s: self.inbox.put(("robot", s))),
@@ -71,27 +126,35 @@ class SessionService:
         self.token = zs.liveliness().declare_token(keys.alive("service"))
         self.stop_requested = threading.Event()
 
+    @property
+    def dropped(self) -> int:
+        """Inbound messages refused (never written), all reasons together."""
+        return sum(self.dropped_by_reason.values())
+
     # ------------------------------------------------------------------ wire
 
-    def _publish(self, events: list[Envelope]) -> None:
-        for e in events:
+    def _publish_pending(self) -> None:
+        """Publish what was appended since the last call (never device batches), in order."""
+        for e, data in self.events.take():
             with self.state_lock:
                 self.state = apply(self.state, e)
-            data = encode(e)
-            self.history.append(data)
+                if e.kind in DEVICE_KINDS:
+                    continue
+                self.history.append(data)
+                link, self._head = self._head, e.hash
             # Reliable and never dropped under load: a headset must see every suggestion.
-            self.zs.put(self.keys.event(e.kind), data, congestion_control=zenoh.CongestionControl.BLOCK)  # type: ignore[attr-defined]
+            self.zs.put(self.keys.event(e.kind), data, attachment=link.encode(), congestion_control=zenoh.CongestionControl.BLOCK)
             self.published += 1
 
     def _on_query(self, query) -> None:
         with self.state_lock:
-            summary = self.state.summary()
-        query.reply(self.keys.state, json.dumps(summary).encode())
+            reply = StateReply(session_id=self.keys.session, head_hash=self._head, state=self.state.summary())
+        query.reply(self.keys.state, encode_message(reply))
 
     def _on_history(self, query) -> None:
         with self.state_lock:
             items = list(self.history)
-        query.reply(self.keys.history, b"[" + b",".join(items) + b"]")
+        query.reply(self.keys.history, encode_history(self.keys.session, items))
 
     def _on_liveliness(self, sample) -> None:
         host = str(sample.key_expr).rsplit("/", 1)[-1]
@@ -99,48 +162,65 @@ class SessionService:
 
     # ------------------------------------------------------------------ work
 
-    def _sample(self, kind: str, msg: dict) -> None:
-        t_ns, n = int(msg["t_ns"]), int(msg["n"])
-        last = self._last_n.get(kind)
-        if last is not None and n > last + 1:
-            self.missed[kind] += n - last - 1
-        self._last_n[kind] = n
-        if kind == "JoystickSampled":
-            axes = [float(a) for a in msg["axes"]]
-            buttons = [int(b) for b in msg.get("buttons", [])]
-            if not all(np.isfinite(axes)):
-                raise ValueError("axes must be finite")
-            self.writer.add_sample(kind, t_ns, sample_number=n, axes=axes, buttons=buttons)
+    def _drop(self, what: str, reason: DropReason, exc: Exception) -> None:
+        self.dropped_by_reason[reason.value] += 1
+        self.log(f"service: dropped a {what} message ({reason.value}): {exc}")
+
+    def _sample(self, kind: str, msg: JoystickSample | RobotState) -> None:
+        if isinstance(msg, JoystickSample):
+            self.writer.add_sample(kind, msg.t_ns, sample_number=msg.n, axes=msg.axes, buttons=msg.buttons)
         else:
-            pos = [float(x) for x in msg["position"]]
-            vel = [float(x) for x in msg.get("velocity", [])]
-            if not all(np.isfinite(pos + vel)):
-                raise ValueError("position and velocity must be finite")
-            self.writer.add_sample(kind, t_ns, sample_number=n, position=pos, velocity=vel)
+            self.writer.add_sample(kind, msg.t_ns, sample_number=msg.n, position=msg.position, velocity=msg.velocity)
+        # Only accepted samples count for the gaps (a refused one never moves the count).
+        last = self._last_n.get(kind)
+        if last is not None and msg.n > last + 1:
+            self.missed[kind] += msg.n - last - 1
+        self._last_n[kind] = msg.n
+
+    def _apply(self, msg: WireMessage) -> None:
+        if isinstance(msg, JoystickSample):
+            self._sample("JoystickSampled", msg)
+        elif isinstance(msg, RobotState):
+            self._sample("RobotStateSampled", msg)
+        elif isinstance(msg, DemoMessage):
+            self.session.record_demonstration(np.asarray(msg.samples, float), self.source, msg.suggested_index)
+        elif isinstance(msg, DiscardMessage):
+            demo_id = msg.demo_id
+            if demo_id is None:
+                with self.state_lock:
+                    active = self.state.active_demos
+                if not active:
+                    raise InvalidInputError("nothing to discard")
+                demo_id = active[-1].demo_id
+            self.session.discard(demo_id, msg.reason)
 
     def handle(self, what: str, sample) -> None:
-        """Process one inbound message; malformed ones are reported and dropped."""
+        """Process one inbound message: check its contract, then apply it. Nothing
+        raises out of here; refusals are counted by reason."""
         try:
-            msg = payload_json(sample)
-            if what == "joystick":
-                self._sample("JoystickSampled", msg)
-            elif what == "robot":
-                self._sample("RobotStateSampled", msg)
-            elif what == "demo":
-                samples = np.asarray(msg["samples"], float)
-                suggested = msg.get("suggested_index")
-                self._publish(self.session.record_demonstration(samples, self.source, suggested))
-            elif what == "discard":
-                demo_id = msg.get("demo_id")
-                if demo_id is None:
-                    active = self.state.active_demos
-                    if not active:
-                        raise InvalidInputError("nothing to discard")
-                    demo_id = active[-1].demo_id
-                self._publish(self.session.discard(int(demo_id), str(msg.get("reason", ""))))
-        except (ValueError, KeyError, TypeError, InvalidInputError) as exc:
-            self.dropped += 1
-            self.log(f"service: dropped a malformed {what} message: {exc}")
+            msg = decode_message(sample.payload.to_bytes(), MESSAGES[what])
+        except WireError as exc:
+            self._drop(what, exc.reason, exc)
+            return
+        except Exception as exc:  # noqa: BLE001 - a peer's bytes must never stop the service
+            self._drop(what, DropReason.INTERNAL_ERROR, exc)
+            return
+        try:
+            self._apply(msg)
+        except Exception as exc:  # noqa: BLE001
+            recorded = [e for e, _ in self.events.pending]
+            if recorded:
+                # The message was good and is on disk; what failed came after it.
+                self.learner_failures += 1
+                kinds = ", ".join(f"{e.kind} seq {e.seq}" for e in recorded)
+                self.log(f"service: recorded {kinds}, then failed: {type(exc).__name__}: {exc}")
+            elif isinstance(exc, InvalidInputError):
+                self._drop(what, DropReason.REFUSED, exc)
+            else:
+                self._drop(what, DropReason.INTERNAL_ERROR, exc)
+                self.log(traceback.format_exc())
+        finally:
+            self._publish_pending()
 
     @property
     def done(self) -> bool:
@@ -172,7 +252,8 @@ class SessionService:
         self.stop_requested.set()
 
     def close(self, reason: str | None = None) -> None:
-        """End the session (reporting missed samples), publish the end, finalize the file."""
+        """End the session (reporting missed samples and refused messages by reason),
+        publish the end, finalize the file."""
         if not self.session.ended:
             if reason is None:
                 reason = "reached 90 % of the grid" if self.session.reached else (
@@ -181,7 +262,14 @@ class SessionService:
             missed = sum(self.missed.values())
             if missed or self.dropped:
                 reason += f"; {missed} device samples missed, {self.dropped} malformed messages dropped"
-            self._publish([self.session.end(reason, missed_samples=self.missed, dropped_messages=self.dropped)])
+            if self.dropped:
+                reason += " (" + ", ".join(f"{k} {v}" for k, v in sorted(self.dropped_by_reason.items())) + ")"
+            if self.learner_failures:
+                reason += f"; the learner failed after {self.learner_failures} recorded messages"
+            try:
+                self.session.end(reason, missed_samples=self.missed, dropped_messages=self.dropped)
+            finally:
+                self._publish_pending()
         self.writer.close()
         self.token.undeclare()
         self.queryable.undeclare()

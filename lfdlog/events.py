@@ -178,6 +178,7 @@ class SessionEnded(Envelope):
     # The refused live messages per reason (``lfdlog.wire.DropReason`` values, e.g.
     # "too_large", "not_json", "invalid", "out_of_range"); files from before have none.
     dropped_by_reason: dict[str, int] = {}
+    learner_failures: int = 0  # live messages recorded whose learner step then failed
 
 
 class JoystickSampled(Envelope):

@@ -150,7 +150,7 @@ class SessionWriter:
             self._channels[kind] = ch
         return ch
 
-    def _write(self, event: Envelope, time_ns: int | None) -> Envelope:
+    def _write(self, event: Envelope, time_ns: int | None) -> tuple[Envelope, bytes]:
         if self._closed:
             raise InvalidInputError(f"{self.path}: the writer is closed")
         if self._seq == 0 and not isinstance(event, SessionStarted):
@@ -172,19 +172,23 @@ class SessionWriter:
             )
         self._seq += 1
         self._prev = sealed.hash
-        return sealed
+        return sealed, data
 
     def append(self, event: Envelope, time_ns: int | None = None) -> Envelope:
         """Seal and write ``event``; returns the sealed event once it is on disk.
 
         Device samples buffered before it are written first, so the log keeps their order.
         """
+        return self.append_encoded(event, time_ns)[0]
+
+    def append_encoded(self, event: Envelope, time_ns: int | None = None) -> tuple[Envelope, bytes]:
+        """``append``, also returning the exact bytes stored (what the service publishes)."""
         with self._lock:
             if self._samples:
                 self._write_samples()
-            sealed = self._write(event, time_ns)
+            sealed, data = self._write(event, time_ns)
             self._flush_locked()
-            return sealed
+            return sealed, data
 
     def add_sample(self, kind: str, t_ns: int, sample_number: int | None = None, **values: Any) -> None:
         """Buffer one device sample; samples are written as batch events of their kind

@@ -169,6 +169,12 @@ def test_robot_host_killed_and_restarted(maze_libraries, tmp_path) -> None:
             time.sleep(0.05)
         return False
 
+    def wait_linked() -> None:
+        # The joystick dials the robot on Zenoh's back-off (1, 2, 4 s): wait for that link.
+        deadline = time.time() + 20
+        while time.time() < deadline and len(list(joystick.info.peers_zid())) < 2:
+            time.sleep(0.05)
+
     def drive(n: int, start: int) -> None:
         for i in range(n):
             msg = {"t_ns": 10**9 + (start + i) * 10**7, "n": start + i, "axes": [0.1, 0.0], "buttons": [0, 0, 0]}
@@ -180,6 +186,7 @@ def test_robot_host_killed_and_restarted(maze_libraries, tmp_path) -> None:
         assert wait_for("host joystick joined")
         robot = subprocess.Popen(robot_cmd, cwd=root)
         assert wait_for("host robot joined")
+        wait_linked()
         time.sleep(0.5)
         drive(50, 1)
         os.kill(robot.pid, signal.SIGKILL)
@@ -188,6 +195,7 @@ def test_robot_host_killed_and_restarted(maze_libraries, tmp_path) -> None:
         drive(20, 51)  # the service carries on without the robot
         robot = subprocess.Popen(robot_cmd, cwd=root)
         assert wait_for("host robot joined", count=2)
+        wait_linked()
         time.sleep(1.0)
         drive(50, 71)
         time.sleep(0.5)
