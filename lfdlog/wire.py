@@ -32,7 +32,8 @@ from enum import StrEnum
 from itertools import accumulate
 from typing import Annotated, Any, ClassVar, TypeVar
 
-from pydantic import BaseModel, ConfigDict, Field, ValidationError, model_validator
+from pydantic_core import PydanticCustomError
+from pydantic import BaseModel, BeforeValidator, ConfigDict, Field, ValidationError, model_validator
 
 from .codec import canonical
 from .errors import InvalidInputError
@@ -70,13 +71,23 @@ class WireError(InvalidInputError):
         self.reason = reason
 
 
-TimeNs = Annotated[int, Field(ge=0, le=MAX_T_NS)]
-SampleNumber = Annotated[int, Field(ge=0, le=MAX_EXACT_INT)]
-Axis = Annotated[float, Field(ge=-1.0, le=1.0, allow_inf_nan=False)]
-Metres = Annotated[float, Field(ge=-MAX_ABS_M, le=MAX_ABS_M, allow_inf_nan=False)]
-Button = Annotated[int, Field(ge=0, le=1)]
-Index = Annotated[int, Field(ge=0, le=MAX_INDEX)]
-DemoRow = Annotated[tuple[Metres, ...], Field(min_length=2, max_length=7)]
+def _not_bool(value: Any) -> Any:
+    if isinstance(value, bool):
+        raise ValueError("a number is needed, not true/false")
+    return value
+
+
+# Numbers: JSON numbers (integers also as decimal strings, how the codec writes those
+# beyond 2**53); true/false are refused, though pydantic would take them as 1/0.
+NoBool = BeforeValidator(_not_bool)
+TimeNs = Annotated[int, NoBool, Field(ge=0, le=MAX_T_NS)]
+SampleNumber = Annotated[int, NoBool, Field(ge=0, le=MAX_EXACT_INT)]
+Axis = Annotated[float, NoBool, Field(ge=-1.0, le=1.0, allow_inf_nan=False)]
+Metres = Annotated[float, NoBool, Field(ge=-MAX_ABS_M, le=MAX_ABS_M, allow_inf_nan=False)]
+Button = Annotated[int, NoBool, Field(ge=0, le=1)]
+Index = Annotated[int, NoBool, Field(ge=0, le=MAX_INDEX)]
+DemoValue = Annotated[float, NoBool, Field(ge=-MAX_DEMO_S, le=MAX_DEMO_S, allow_inf_nan=False)]
+DemoRow = Annotated[tuple[DemoValue, ...], Field(min_length=2, max_length=7)]
 
 
 class WireMessage(BaseModel):
@@ -123,8 +134,10 @@ class DemoMessage(WireMessage):
     @model_validator(mode="after")
     def _times_in_range(self) -> DemoMessage:
         for row in self.samples:
-            if not 0.0 <= row[0] <= MAX_DEMO_S:
-                raise ValueError(f"sample times must be in [0, {MAX_DEMO_S}] s, got {row[0]}")
+            if row[0] < 0.0:
+                raise PydanticCustomError("out_of_range", "sample times must be in [0, {limit}] s, got {t}", {"limit": MAX_DEMO_S, "t": row[0]})
+            if max(abs(x) for x in row[1:]) > MAX_ABS_M:
+                raise PydanticCustomError("out_of_range", "positions must be within {limit} m", {"limit": MAX_ABS_M})
         return self
 
 
@@ -166,7 +179,7 @@ MAX_MESSAGE_BYTES: dict[type[WireMessage], int] = {
 # Nesting allowed per message type (arrays and objects, the outer object counted).
 MAX_DEPTH_OF: dict[type[WireMessage], int] = {StateReply: 8, HistoryReply: 12}
 _RANGE_ERRORS = frozenset(
-    {"greater_than", "greater_than_equal", "less_than", "less_than_equal", "too_long", "too_short", "finite_number", "value_error"}
+    {"greater_than", "greater_than_equal", "less_than", "less_than_equal", "too_long", "too_short", "string_too_long", "finite_number", "out_of_range"}
 )
 _STRINGS = re.compile(rb'"(?:[^"\\]|\\.)*"')
 _DEPTH = bytes.maketrans(b"[{]}", b"\x01\x01\xff\xff")
