@@ -51,6 +51,7 @@ from .errors import InvalidInputError, NewerVersionError, NotASessionError, Writ
 from .events import DEVICE_KINDS, EVENT_TYPES, GENESIS_HASH, Envelope, Event, SessionStarted
 
 FORMAT_VERSION = 1
+MCAP_MAGIC = b"\x89MCAP0\r\n"
 PROFILE = "lfdlog"
 TOPIC_PREFIX = "/lfdlog/"
 SAMPLE_FLUSH_S = 0.1
@@ -285,7 +286,7 @@ class FileEnd:
 
     def describe(self) -> str:
         if self.complete:
-            return f"complete ({self.size} bytes)"
+            return f"complete ({self.size} bytes)" + (f", but {self.reason}" if self.reason else "")
         return f"cut off: whole records up to byte {self.offset} of {self.size} ({self.reason})"
 
 
@@ -335,7 +336,12 @@ class SessionReader:
                             raise NotASessionError(f"{self.path}: message on an unknown channel {record.channel_id}")
                         yield StoredEvent(kind, bytes(record.data), raw(bytes(record.data)), record.log_time)
                     elif isinstance(record, Footer):
-                        self.end = FileEnd(True, size, size)
+                        # The footer is followed by the 8-byte closing magic and nothing else.
+                        after = fh.tell() + len(MCAP_MAGIC)
+                        if after != size or fh.read(len(MCAP_MAGIC)) != MCAP_MAGIC:
+                            self.end = FileEnd(True, after, size, f"{size - after} bytes after the footer" if after < size else "no closing magic")
+                        else:
+                            self.end = FileEnd(True, size, size)
                         return
                     offset = fh.tell()
                 self.end = FileEnd(False, size, size, "no footer: the writer did not finish")
@@ -387,15 +393,40 @@ class SessionReader:
         raise NotASessionError(f"{self.path}: holds no events")
 
 
+def _check_session(item: StoredEvent, n: int, metadata: dict[str, str], ended: bool) -> str | None:
+    """What is wrong with event ``n`` as part of a whole session, or None: one
+    ``SessionStarted`` first, matching the metadata record; nothing after ``SessionEnded``."""
+    if n == 0:
+        if item.kind != "SessionStarted":
+            return f"seq 0: the first event is {item.kind}, not SessionStarted"
+        if metadata and metadata.get("header") is not None and metadata["header"].encode() != item.data:
+            return "seq 0: the metadata record's header differs from the first event"
+        if metadata and metadata.get("session_id") not in (None, item.stored.get("session_id")):
+            return f"seq 0: the metadata names session {metadata.get('session_id')!r}, the header {item.stored.get('session_id')!r}"
+    elif item.kind == "SessionStarted":
+        return f"seq {n}: a second SessionStarted"
+    if ended:
+        return f"seq {n}: a {item.kind} event after SessionEnded"
+    if item.stored.get("session_id") != (metadata.get("session_id") if metadata else item.stored.get("session_id")):
+        return f"seq {n}: belongs to session {item.stored.get('session_id')!r}"
+    return None
+
+
 def verify(path: str | Path) -> tuple[int, str | None, FileEnd | None]:
-    """Check seq, the hash chain and every event's schema.
+    """Check the whole session: seq, the hash chain and every event's schema; one
+    ``SessionStarted`` first that matches the metadata record; nothing after
+    ``SessionEnded``; nothing after the footer.
 
     Returns (number of intact events, the first problem or None, where the file ended).
+    A file cut off at a record boundary has no problem but ``end.complete`` is false.
     """
     reader = SessionReader(path)
-    prev, n, rule = GENESIS_HASH, 0, 1
+    prev, n, rule, ended = GENESIS_HASH, 0, 1, False
     try:
         for item in reader.stored():
+            problem = _check_session(item, n, reader.metadata, ended)
+            if problem is not None:
+                return n, problem, reader.end
             if n == 0:
                 rule = rule_of(item.stored)
                 meta_rule = reader.metadata.get("canonical_rule")
@@ -412,12 +443,15 @@ def verify(path: str | Path) -> tuple[int, str | None, FileEnd | None]:
             if problem is not None:
                 return n, problem, reader.end
             prev = item.stored["hash"]
+            ended = ended or item.kind == "SessionEnded"
             n += 1
     except (NotASessionError, NewerVersionError):
         raise
     except ValueError as exc:
         return n, f"seq {n}: unreadable ({exc})", reader.end
     end = reader.end
+    if end is not None and end.complete and end.reason:
+        return n, f"after seq {n - 1}: {end.reason}", end
     if end is not None and not end.complete and end.offset < end.size:
         return n, f"seq {n}: unreadable, the file is damaged or cut off here ({end.describe()})", end
     return n, None, end

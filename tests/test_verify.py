@@ -1,0 +1,98 @@
+"""``verify`` checks the whole session, not only the chain: forgeries that re-hash the
+chain, trailing bytes and damaged chunks (issue 14 item 3)."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+from lfdlog.codec import GENESIS_HASH, digest
+from lfdlog.events import PhaseChanged, SessionEnded, SessionStarted
+from lfdlog.store import SessionReader, SessionWriter, verify
+
+from .test_canonical import write_raw
+
+NOW = 1_765_700_000_000_000_000
+
+
+def session(path: Path) -> list[dict]:
+    with SessionWriter(path, "s1") as w:
+        w.append(SessionStarted(tool_version="t", task={"name": "t"}), time_ns=NOW)
+        for i in range(3):
+            w.append(PhaseChanged(phase="training", reason=f"step {i}"), time_ns=NOW + i)
+        w.append(SessionEnded(reason="done", n_demos=0), time_ns=NOW + 9)
+    return [item.stored for item in SessionReader(path).stored()]
+
+
+def rechain(events: list[dict]) -> list[dict]:
+    """What a forger does: renumber and re-hash the whole chain (rule 2)."""
+    out, prev = [], GENESIS_HASH
+    for i, e in enumerate(events):
+        e = {**e, "seq": i, "prev_hash": prev}
+        e["hash"] = prev = digest(e, 2)
+        out.append(e)
+    return out
+
+
+def meta(header: dict, **extra: str) -> dict[str, str]:
+    from lfdlog.codec import canonical
+
+    return {"format_version": "1", "session_id": "s1", "canonical_rule": "2", "header": canonical(header).decode(), **extra}
+
+
+def test_a_rehashed_forgery_fails(tmp_path) -> None:
+    events = session(tmp_path / "s.mcap")
+    cases = {
+        "second SessionStarted": rechain(events[:2] + [events[0]] + events[2:]),
+        "after SessionEnded": rechain(events + [events[1]]),
+        "first event is PhaseChanged": rechain(events[1:]),
+        "belongs to session": rechain(events[:2] + [{**events[2], "session_id": "s2"}] + events[3:]),
+    }
+    for expected, forged in cases.items():
+        path = tmp_path / f"{len(expected)}.mcap"
+        write_raw(path, forged, meta(forged[0]), rule=2)
+        n, problem, _ = verify(path)
+        assert problem is not None and expected in problem, (expected, problem)
+    # The metadata record edited (or the header edited and re-hashed, the metadata not).
+    edited = rechain([{**events[0], "participant": "someone else"}] + events[1:])
+    path = tmp_path / "meta.mcap"
+    write_raw(path, edited, meta(events[0]), rule=2)
+    assert "metadata record's header differs" in (verify(path)[1] or "")
+    path = tmp_path / "meta2.mcap"
+    write_raw(path, events, meta(events[0], session_id="other"), rule=2)
+    assert "the metadata names session 'other'" in (verify(path)[1] or "")
+    path = tmp_path / "same.mcap"  # the control: the same events, rewritten, pass
+    write_raw(path, events, meta(events[0]), rule=2)
+    assert verify(path)[1] is None
+
+
+def test_bytes_after_the_footer_are_damage(tmp_path) -> None:
+    src = tmp_path / "s.mcap"
+    session(src)
+    assert verify(src)[1] is None
+    bad = tmp_path / "trailing.mcap"
+    bad.write_bytes(src.read_bytes() + b"appended")
+    n, problem, end = verify(bad)
+    assert problem is not None and "8 bytes after the footer" in problem and n == 5
+
+
+def test_a_byte_flip_in_a_compressed_chunk_is_a_message_not_a_traceback(tmp_path) -> None:
+    src = tmp_path / "s.mcap"
+    with SessionWriter(src, "s1", chunk_size=256) as w:
+        w.append(SessionStarted(tool_version="t", task={"name": "t"}), time_ns=NOW)
+        for i in range(40):
+            w.append(PhaseChanged(phase="training", reason=f"a longer reason so that chunks compress {i}" * 3), time_ns=NOW + i)
+    blob = bytearray(src.read_bytes())
+    found = 0
+    for at in range(len(blob) // 4, len(blob) // 2, 97):
+        flipped = bytearray(blob)
+        flipped[at] ^= 0x5A
+        path = tmp_path / f"flip{at}.mcap"
+        path.write_bytes(bytes(flipped))
+        n, problem, end = verify(path)  # never raises (a flip in an index may go unseen)
+        reader = SessionReader(path)
+        events = list(reader.events())  # never raises either
+        assert reader.end is not None
+        if "damaged compressed chunk" in reader.end.reason:
+            found += 1
+            assert problem is not None and "damaged compressed chunk" in problem and n < 41 and len(events) == n
+    assert found > 0  # some flips hit zstd data, and every reader says so
