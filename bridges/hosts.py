@@ -68,7 +68,7 @@ class RobotHost:
         self.samples: list[list[float]] = []
         self.t0_ns: int | None = None
         self.last_t_ns: int | None = None
-        self.last_buttons = (0, 0, 0)
+        self.last_buttons: tuple[int, ...] = (0, 0, 0)
         self.velocity = np.zeros(2)
         self.n = 0
         self.suggested: int | None = None
@@ -108,9 +108,16 @@ class RobotHost:
         except WireError as exc:
             self.log(f"robot: dropped a joystick sample ({exc.reason.value}): {exc}")
             return
+        try:
+            self._step(msg)
+        except Exception as exc:  # noqa: BLE001 - nothing may raise out of a Zenoh callback
+            self.log(f"robot: failed on joystick sample {msg.n}: {type(exc).__name__}: {exc}")
+
+    def _step(self, msg: JoystickSample) -> None:
+        """Move the end effector by one joystick sample; publish state, demo, discard."""
         t_ns = msg.t_ns
         axes = np.asarray(msg.axes[:2], float)
-        buttons = tuple(msg.buttons[:3]) + (0,) * (3 - len(msg.buttons[:3]))
+        buttons: tuple[int, ...] = tuple(msg.buttons[:3]) + (0,) * (3 - len(msg.buttons[:3]))
         with self.lock:
             dt = 0.01 if self.last_t_ns is None else max(0.0, (t_ns - self.last_t_ns) * 1e-9)
             self.last_t_ns = t_ns
@@ -181,8 +188,8 @@ class JoystickHost:
 class SimulatedTeacher:
     """Drives the robot along the expert demo of each suggested point (pure pursuit)."""
 
-    def __init__(self, joystick: JoystickHost, zs, keys: Keys, task, library, max_speed: float = 0.15) -> None:
-        self.js, self.zs, self.keys, self.task, self.library = joystick, zs, keys, task, library
+    def __init__(self, joystick: JoystickHost, zs, keys: Keys, task, library, max_speed: float = 0.15, log: Callable[[str], None] = print) -> None:
+        self.js, self.zs, self.keys, self.task, self.library, self.log = joystick, zs, keys, task, library, log
         self.max_speed = max_speed
         self.position: np.ndarray | None = None
         self.suggestion: int | None = None
@@ -192,7 +199,7 @@ class SimulatedTeacher:
         self.cv = threading.Condition()
         self.subs = [zs.declare_subscriber(keys.robot_state, self._on_state)]
         # Suggestions only from events the service published (see bridges.follow).
-        self.events = EventFollower(zs, keys, self._on_event, name="teacher")
+        self.events = EventFollower(zs, keys, self._on_event, log, name="teacher")
         self.events.start_catch_up()
 
     def _on_state(self, sample) -> None:
@@ -217,11 +224,18 @@ class SimulatedTeacher:
 
     def demonstrate(self, index: int, timeout_s: float = 120.0) -> None:
         path = self.library.demo(index)[:, 1:3]
-        self.zs.put(self.keys.robot_command, encode_message(RobotCommand(reset=(float(path[0][0]), float(path[0][1])))))
+        reset = encode_message(RobotCommand(reset=(float(path[0][0]), float(path[0][1]))))
         deadline = time.time() + timeout_s
-        # Wait until the robot reports the start position (zero-axes samples keep it publishing).
+        # Wait until the robot reports the start position (zero-axes samples keep it
+        # publishing); the reset is repeated, as a robot still linking up misses it.
+        last_reset = 0.0
         while (self.position is None or np.linalg.norm(self.position - path[0]) > 1e-6) and time.time() < deadline:
+            if time.time() - last_reset > 0.5:
+                self.zs.put(self.keys.robot_command, reset)
+                last_reset = time.time()
             self.js.send((0.0, 0.0))
+        if time.time() >= deadline:
+            self.log(f"teacher: the robot never reported the start position {path[0].tolist()} (last: {self.position})")
         self.js.send((0.0, 0.0), (1, 0, 0))  # start
         k = 0
         goal = path[-1]
@@ -237,6 +251,8 @@ class SimulatedTeacher:
             dist = float(np.linalg.norm(aim))
             speed = min(1.0, 0.1 / self.max_speed) if dist > 0.01 else max(0.05, dist / 0.01 * 0.3)
             self.js.send(aim / max(dist, 1e-9) * speed)
+        if time.time() >= deadline:
+            self.log(f"teacher: demonstration {index} timed out at {self.position} (goal {goal.tolist()})")
         self.js.send((0.0, 0.0), (0, 1, 0))  # stop
         self.js.send((0.0, 0.0))
 

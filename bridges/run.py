@@ -106,7 +106,7 @@ def run_joystick(args: argparse.Namespace) -> int:
 
         task = _task(args.task)
         library = DemoLibrary.build(task, LibrarySettings(source="expert", seed=args.seed), cache_dir=args.cache)
-        teacher = SimulatedTeacher(js, zs, keys, task, library)
+        teacher = SimulatedTeacher(js, zs, keys, task, library, log=lambda m: print(m, file=sys.stderr, flush=True))
         n = teacher.teach(args.start, args.demos)
         print(f"joystick: simulated teacher gave {n} demonstrations", file=sys.stderr, flush=True)
         teacher.close()

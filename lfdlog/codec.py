@@ -163,7 +163,7 @@ def upcast(data: dict[str, Any]) -> dict[str, Any]:
             f"{kind} schema version {version} is newer than this lfdlog reads ({cls.SCHEMA_VERSION}): upgrade lfdlog"
         )
     while version < cls.SCHEMA_VERSION:
-        step = UPCASTERS.get((kind, version))
+        step = UPCASTERS.get((str(kind), version))
         if step is None:
             raise CorruptEventError(f"no upcaster for {kind} from schema version {version}")
         data = step(dict(data))

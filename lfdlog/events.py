@@ -216,8 +216,24 @@ EVENT_CLASSES = (
     JoystickSampled,
     RobotStateSampled,
 )
-Event = Annotated[Union[EVENT_CLASSES], Field(discriminator="kind")]  # type: ignore[valid-type]
-EVENT_TYPES: dict[str, type[Envelope]] = {cls.model_fields["kind"].default: cls for cls in EVENT_CLASSES}  # type: ignore[misc]
+# Spelled out (not Union[EVENT_CLASSES]) so type checkers narrow an event by its kind.
+Event = Annotated[
+    Union[
+        SessionStarted,
+        PhaseChanged,
+        DemonstrationRecorded,
+        DemonstrationDiscarded,
+        ModelFitted,
+        PolicyEvaluated,
+        EntropyMapComputed,
+        GuidanceSuggested,
+        SessionEnded,
+        JoystickSampled,
+        RobotStateSampled,
+    ],
+    Field(discriminator="kind"),
+]
+EVENT_TYPES: dict[str, type[Envelope]] = {cls.model_fields["kind"].default: cls for cls in EVENT_CLASSES}
 DEVICE_KINDS = frozenset({"JoystickSampled", "RobotStateSampled"})
 # Kinds whose payloads follow from the demonstrations and the settings (the audit's subject).
 DERIVED_KINDS = ("ModelFitted", "PolicyEvaluated", "EntropyMapComputed", "GuidanceSuggested")

@@ -11,7 +11,7 @@ from __future__ import annotations
 
 import math
 from json.encoder import encode_basestring  # C-accelerated; escapes exactly as JCS
-from typing import Any
+from typing import Any, cast
 
 from .errors import InvalidInputError
 
@@ -103,11 +103,8 @@ def _write(value: Any, out: list[str]) -> None:
     elif value is False:
         out.append("false")
     elif isinstance(value, (str, int, float, list, tuple, dict)):  # subclasses: as their base
-        for base in (str, bool, int, float, list, dict):
-            if isinstance(value, base):
-                _write(base(value), out)
-                return
-        _write(list(value), out)
+        base: Any = next(b for b in (str, bool, int, float, list, tuple, dict) if isinstance(value, b))
+        _write(base(value) if base is not tuple else list(cast(tuple, value)), out)
     else:
         raise InvalidInputError(f"{type(value).__name__} has no canonical JSON form")
 

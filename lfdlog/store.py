@@ -225,7 +225,7 @@ class SessionWriter:
         for kind in list(self._samples if kinds is None else kinds):
             buf = self._samples.pop(kind)
             fields = {k: tuple(v) for k, v in buf.items() if k != "first_sample"}
-            event = EVENT_TYPES[kind](first_sample=buf["first_sample"] or 0, **fields)
+            event = EVENT_TYPES[kind].model_validate({"first_sample": buf["first_sample"] or 0, **fields})
             self._write(event, buf["t_ns"][0])
 
     def _flush_loop(self) -> None:
