@@ -58,7 +58,7 @@ def main() -> int:
 
     def on_state(sample) -> None:
         now = time.time_ns()
-        t_ns = json.loads(sample.payload.to_bytes())["t_ns"]
+        t_ns = int(json.loads(sample.payload.to_bytes())["t_ns"])  # beyond 2**53: a decimal string (lfdlog.wire)
         with lock:
             latencies.append((now - t_ns) * 1e-6)
 

@@ -41,7 +41,7 @@ from pydantic import ValidationError
 
 from .errors import CorruptEventError, NewerVersionError, UnknownKindError
 from .events import EVENT_TYPES, GENESIS_HASH, Envelope, Event
-from .jcs import CANONICAL_RULE, jcs, jcs_members, jcs_object
+from .jcs import CANONICAL_RULE, jcs, jcs_with
 
 Upcaster = Callable[[dict[str, Any]], dict[str, Any]]
 UPCASTERS: dict[tuple[str, int], Upcaster] = {}
@@ -121,10 +121,9 @@ def seal_encoded(
         data["canonical_rule"] = rule
     data.pop("hash", None)
     if rule == 2:
-        members = jcs_members(data)  # refuses NaN and infinities
-        data["hash"] = hashlib.sha256(jcs_object(members)).hexdigest()
-        members.update(jcs_members({"hash": data["hash"]}))
-        stored = jcs_object(members)
+        body, with_hash = jcs_with(data, "hash")  # refuses NaN and infinities
+        data["hash"] = hashlib.sha256(body).hexdigest()
+        stored = with_hash(data["hash"])
     else:
         _check_floats(data)
         data["hash"] = digest(data, rule)

@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import math
 from json.encoder import encode_basestring  # C-accelerated; escapes exactly as JCS
+from collections.abc import Callable
 from typing import Any, cast
 
 from .errors import InvalidInputError
@@ -54,11 +55,12 @@ def _key(k: str) -> bytes:
 
 
 def _sorted_keys(keys: list[Any]) -> list[str]:
-    for k in keys:
-        if type(k) is not str:
-            raise InvalidInputError(f"object keys must be strings, got {k!r}")
+    try:
+        ascii_only = all(map(str.isascii, keys))
+    except TypeError:
+        raise InvalidInputError(f"object keys must be strings, got {[k for k in keys if type(k) is not str][:1]}") from None
     # UTF-16 code-unit order; equal to code-point order unless a key leaves the BMP.
-    keys.sort(key=_key if not all(k.isascii() for k in keys) else None)
+    keys.sort(key=None if ascii_only else _key)
     return keys
 
 
@@ -116,20 +118,25 @@ def _utf8(text: str) -> bytes:
         raise InvalidInputError("a string holds an unpaired surrogate: it has no UTF-8 form") from None
 
 
-def jcs_members(data: dict[str, Any]) -> dict[str, bytes]:
-    """The canonical bytes of each member value of an object, by key (see ``jcs_object``)."""
-    out: dict[str, bytes] = {}
-    for k in _sorted_keys(list(data)):
-        parts: list[str] = []
-        _write(data[k], parts)
-        out[k] = _utf8(encode_basestring(k) + ":" + "".join(parts))
-    return out
+def jcs_with(data: dict[str, Any], key: str) -> tuple[bytes, Callable[[Any], bytes]]:
+    """The canonical bytes of the object ``data`` (without ``key``), and a function
+    giving those of ``data`` with ``key`` set to a value, serialising ``data`` once: an
+    event is hashed without its ``hash`` and stored with it."""
+    keys = _sorted_keys([k for k in data if k != key])
+    members: list[str] = []
+    for k in keys:
+        out: list[str] = [encode_basestring(k), ":"]
+        _write(data[k], out)
+        members.append("".join(out))
+    body = _utf8("{" + ",".join(members) + "}")
+    at = _sorted_keys(keys + [key]).index(key)
 
+    def with_value(value: Any) -> bytes:
+        out: list[str] = [encode_basestring(key), ":"]
+        _write(value, out)
+        return _utf8("{" + ",".join(members[:at] + ["".join(out)] + members[at:]) + "}")
 
-def jcs_object(members: dict[str, bytes]) -> bytes:
-    """An object's canonical bytes from ``jcs_members`` output (members may be added or
-    left out, so an event is serialised once for both its hash and its stored form)."""
-    return b"{" + b",".join(members[k] for k in _sorted_keys(list(members))) + b"}"
+    return body, with_value
 
 
 def jcs(value: Any) -> bytes:

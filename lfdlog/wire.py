@@ -37,7 +37,7 @@ from pydantic import BaseModel, BeforeValidator, ConfigDict, Field, ValidationEr
 
 from .codec import canonical
 from .errors import InvalidInputError
-from .jcs import CANONICAL_RULE, MAX_EXACT_INT, jcs_members, jcs_object
+from .jcs import CANONICAL_RULE, MAX_EXACT_INT, jcs
 
 MAX_T_NS = 4_102_444_800 * 10**9  # 2100-01-01T00:00:00Z in ns since the epoch
 MAX_ABS_M = 1_000.0  # m (positions) and m/s (velocities)
@@ -257,9 +257,10 @@ def encode_history(session_id: str, events: list[bytes], rule: int = CANONICAL_R
     itself canonical, without parsing the events again."""
     if rule != CANONICAL_RULE:
         raise InvalidInputError(f"live sessions use canonical rule {CANONICAL_RULE}, got {rule}")
-    members = jcs_members({"canonical_rule": rule, "session_id": session_id, "v": HistoryReply.VERSION})
-    members["events"] = b'"events":[' + b",".join(events) + b"]"
-    return jcs_object(members)
+    # Keys in canonical order: canonical_rule, events, session_id, v.
+    head = jcs({"canonical_rule": rule})[:-1]
+    tail = jcs({"session_id": session_id, "v": HistoryReply.VERSION})[1:]
+    return head + b',"events":[' + b",".join(events) + b"]," + tail
 
 
 __all__ = [
