@@ -72,6 +72,7 @@ class RobotHost:
         self.velocity = np.zeros(2)
         self.n = 0
         self.suggested: int | None = None
+        self.failures = 0
         self.state_pub = zs.declare_publisher(keys.robot_state, congestion_control=zenoh.CongestionControl.BLOCK)
         self.subs = [
             zs.declare_subscriber(keys.joystick, self._on_joystick),
@@ -111,7 +112,9 @@ class RobotHost:
         try:
             self._step(msg)
         except Exception as exc:  # noqa: BLE001 - nothing may raise out of a Zenoh callback
-            self.log(f"robot: failed on joystick sample {msg.n}: {type(exc).__name__}: {exc}")
+            self.failures += 1
+            if self.failures <= 3 or self.failures % 1000 == 0:  # e.g. every sample while the session closes
+                self.log(f"robot: failed on joystick sample {msg.n} ({self.failures} so far): {type(exc).__name__}: {exc}")
 
     def _step(self, msg: JoystickSample) -> None:
         """Move the end effector by one joystick sample; publish state, demo, discard."""
