@@ -23,8 +23,11 @@ from typing import Protocol
 import numpy as np
 import zenoh
 
+from lfdlog.events import Event
+from lfdlog.wire import DemoMessage, DropReason, DiscardMessage, JoystickSample, RobotCommand, RobotState, WireError, decode_message, encode_message
+
+from .follow import EventFollower
 from .keys import Keys
-from .net import payload_json
 
 START, STOP, DISCARD = 0, 1, 2  # button indices
 
@@ -65,33 +68,32 @@ class RobotHost:
         self.samples: list[list[float]] = []
         self.t0_ns: int | None = None
         self.last_t_ns: int | None = None
-        self.last_buttons = (0, 0, 0)
+        self.last_buttons: tuple[int, ...] = (0, 0, 0)
         self.velocity = np.zeros(2)
         self.n = 0
         self.suggested: int | None = None
+        self.failures = 0
         self.state_pub = zs.declare_publisher(keys.robot_state, congestion_control=zenoh.CongestionControl.BLOCK)
         self.subs = [
             zs.declare_subscriber(keys.joystick, self._on_joystick),
             zs.declare_subscriber(keys.robot_command, self._on_command),
-            zs.declare_subscriber(keys.event("GuidanceSuggested"), self._on_suggestion),
         ]
+        # Suggestions only from events the service published (see bridges.follow).
+        self.events = EventFollower(zs, keys, self._on_event, log, name="robot")
+        self.events.start_catch_up()
         self.token = zs.liveliness().declare_token(keys.alive("robot"))
 
-    def _on_suggestion(self, sample) -> None:
-        try:
-            self.suggested = int(payload_json(sample)["suggested_index"])
-        except (ValueError, KeyError, TypeError) as exc:
-            self.log(f"robot: dropped a malformed suggestion: {exc}")
+    def _on_event(self, event: Event) -> None:
+        if event.kind == "GuidanceSuggested":
+            self.suggested = event.suggested_index
 
     def _on_command(self, sample) -> None:
         try:
-            cmd = payload_json(sample)
-            pos = np.asarray(cmd["reset"], float)
-            if pos.shape != (2,) or not np.all(np.isfinite(pos)):
-                raise ValueError(f"reset needs [x, y], got {cmd['reset']!r}")
-        except (ValueError, KeyError, TypeError) as exc:
-            self.log(f"robot: dropped a malformed command: {exc}")
+            cmd = decode_message(sample.payload.to_bytes(), RobotCommand)
+        except WireError as exc:
+            self.log(f"robot: dropped a command ({exc.reason.value}): {exc}")
             return
+        pos = np.asarray(cmd.reset, float)
         with self.lock:
             if self.recording:
                 self.log("robot: reset refused while recording a demonstration")
@@ -101,17 +103,24 @@ class RobotHost:
 
     def _on_joystick(self, sample) -> None:
         try:
-            msg = payload_json(sample)
-            t_ns = int(msg["t_ns"])
-            int(msg["n"])  # required: the service counts gaps in it
-            axes = np.asarray(msg["axes"], float)[:2]
-            buttons = tuple(int(b) for b in msg.get("buttons", (0, 0, 0)))[:3]
-            buttons = buttons + (0,) * (3 - len(buttons))
-            if axes.shape != (2,) or not np.all(np.isfinite(axes)):
-                raise ValueError(f"axes must be two finite numbers, got {msg['axes']!r}")
-        except (ValueError, KeyError, TypeError) as exc:
-            self.log(f"robot: dropped a malformed joystick sample: {exc}")
+            msg = decode_message(sample.payload.to_bytes(), JoystickSample)
+            if len(msg.axes) < 2:
+                raise WireError(DropReason.INVALID, "the robot needs two axes")
+        except WireError as exc:
+            self.log(f"robot: dropped a joystick sample ({exc.reason.value}): {exc}")
             return
+        try:
+            self._step(msg)
+        except Exception as exc:  # noqa: BLE001 - nothing may raise out of a Zenoh callback
+            self.failures += 1
+            if self.failures <= 3 or self.failures % 1000 == 0:  # e.g. every sample while the session closes
+                self.log(f"robot: failed on joystick sample {msg.n} ({self.failures} so far): {type(exc).__name__}: {exc}")
+
+    def _step(self, msg: JoystickSample) -> None:
+        """Move the end effector by one joystick sample; publish state, demo, discard."""
+        t_ns = msg.t_ns
+        axes = np.asarray(msg.axes[:2], float)
+        buttons: tuple[int, ...] = tuple(msg.buttons[:3]) + (0,) * (3 - len(msg.buttons[:3]))
         with self.lock:
             dt = 0.01 if self.last_t_ns is None else max(0.0, (t_ns - self.last_t_ns) * 1e-9)
             self.last_t_ns = t_ns
@@ -127,18 +136,19 @@ class RobotHost:
             demo = None
             if pressed[STOP] and self.recording:
                 self.recording = False
-                demo = {"samples": self.samples, "suggested_index": self.suggested}
+                demo = DemoMessage(samples=tuple(tuple(r) for r in self.samples), suggested_index=self.suggested)
             discard = pressed[DISCARD]
             self.n += 1
-            state = {"t_ns": t_ns, "n": self.n, "position": pos.tolist(), "velocity": self.velocity.tolist(), "recording": self.recording}
-        self.state_pub.put(json.dumps(state).encode())
+            state = RobotState(t_ns=t_ns, n=self.n, position=tuple(pos.tolist()), velocity=tuple(self.velocity.tolist()), recording=self.recording)
+        self.state_pub.put(encode_message(state))
         if demo is not None:
-            self.zs.put(self.keys.robot_demo, json.dumps(demo).encode(), congestion_control=zenoh.CongestionControl.BLOCK)
+            self.zs.put(self.keys.robot_demo, encode_message(demo), congestion_control=zenoh.CongestionControl.BLOCK)
         if discard:
-            self.zs.put(self.keys.robot_discard, json.dumps({"demo_id": None, "reason": "discard button"}).encode())
+            self.zs.put(self.keys.robot_discard, encode_message(DiscardMessage(reason="discard button")))
 
     def close(self) -> None:
         self.token.undeclare()
+        self.events.close()
         for s in self.subs:
             s.undeclare()
 
@@ -159,8 +169,8 @@ class JoystickHost:
     def send(self, axes, buttons=(0, 0, 0)) -> None:
         self.t_ns += self.period_ns
         self.n += 1
-        msg = {"t_ns": self.t_ns, "n": self.n, "axes": [float(a) for a in axes], "buttons": [int(b) for b in buttons]}
-        self.pub.put(json.dumps(msg).encode())
+        msg = JoystickSample(t_ns=self.t_ns, n=self.n, axes=tuple(float(np.clip(a, -1.0, 1.0)) for a in axes), buttons=tuple(int(bool(b)) for b in buttons))
+        self.pub.put(encode_message(msg))
         time.sleep(self.period_ns * 1e-9 * self.time_scale)
 
     def play_script(self, path: str) -> int:
@@ -186,37 +196,31 @@ class SimulatedTeacher:
     or its own entropy-rule choice where none is shown.
     """
 
-    def __init__(self, joystick: JoystickHost, zs, keys: Keys, task, library, max_speed: float = 0.15) -> None:
-        self.js, self.zs, self.keys, self.task, self.library = joystick, zs, keys, task, library
+    def __init__(self, joystick: JoystickHost, zs, keys: Keys, task, library, max_speed: float = 0.15, log: Callable[[str], None] = print) -> None:
+        self.js, self.zs, self.keys, self.task, self.library, self.log = joystick, zs, keys, task, library, log
         self.max_speed = max_speed
         from lfdlog.replay import SessionState  # lfdlog only in the simulated teacher (the robot host starts fast)
 
         self.position: np.ndarray | None = None
         self.state = SessionState()
         self.cv = threading.Condition()
-        self.subs = [
-            zs.declare_subscriber(keys.robot_state, self._on_state),
-            zs.declare_subscriber(keys.events, self._on_event),
-        ]
+        self.subs = [zs.declare_subscriber(keys.robot_state, self._on_state)]
+        # Suggestions only from events the service published (see bridges.follow).
+        self.events = EventFollower(zs, keys, self._on_event, log, name="teacher")
+        self.events.start_catch_up()
 
     def _on_state(self, sample) -> None:
         try:
-            pos = np.asarray(payload_json(sample)["position"], float)
-        except (ValueError, KeyError, TypeError):
+            pos = np.asarray(decode_message(sample.payload.to_bytes(), RobotState).position, float)
+        except WireError:
             return
         with self.cv:
             self.position = pos
             self.cv.notify_all()
 
-    def _on_event(self, sample) -> None:
-        from lfdlog.codec import decode
-        from lfdlog.errors import LfdlogError
+    def _on_event(self, event: Event) -> None:
         from lfdlog.replay import apply
 
-        try:
-            event = decode(sample.payload.to_bytes())
-        except LfdlogError:
-            return
         with self.cv:
             self.state = apply(self.state, event)
             self.cv.notify_all()
@@ -231,11 +235,18 @@ class SimulatedTeacher:
 
     def demonstrate(self, index: int, timeout_s: float = 120.0) -> None:
         path = self.library.demo(index)[:, 1:3]
-        self.zs.put(self.keys.robot_command, json.dumps({"reset": path[0].tolist()}).encode())
+        reset = encode_message(RobotCommand(reset=(float(path[0][0]), float(path[0][1]))))
         deadline = time.time() + timeout_s
-        # Wait until the robot reports the start position (zero-axes samples keep it publishing).
+        # Wait until the robot reports the start position (zero-axes samples keep it
+        # publishing); the reset is repeated, as a robot still linking up misses it.
+        last_reset = 0.0
         while (self.position is None or np.linalg.norm(self.position - path[0]) > 1e-6) and time.time() < deadline:
+            if time.time() - last_reset > 0.5:
+                self.zs.put(self.keys.robot_command, reset)
+                last_reset = time.time()
             self.js.send((0.0, 0.0))
+        if time.time() >= deadline:
+            self.log(f"teacher: the robot never reported the start position {path[0].tolist()} (last: {self.position})")
         self.js.send((0.0, 0.0), (1, 0, 0))  # start
         k = 0
         goal = path[-1]
@@ -251,6 +262,8 @@ class SimulatedTeacher:
             dist = float(np.linalg.norm(aim))
             speed = min(1.0, 0.1 / self.max_speed) if dist > 0.01 else max(0.05, dist / 0.01 * 0.3)
             self.js.send(aim / max(dist, 1e-9) * speed)
+        if time.time() >= deadline:
+            self.log(f"teacher: demonstration {index} timed out at {self.position} (goal {goal.tolist()})")
         self.js.send((0.0, 0.0), (0, 1, 0))  # stop
         self.js.send((0.0, 0.0))
 
@@ -274,5 +287,6 @@ class SimulatedTeacher:
         return given
 
     def close(self) -> None:
+        self.events.close()
         for s in self.subs:
             s.undeclare()

@@ -107,7 +107,7 @@ def run_joystick(args: argparse.Namespace) -> int:
 
         task = _task(args.task)
         library = load_library(task, LibrarySettings(source="expert", seed=args.seed), DemoCache(args.cache or default_folder()))
-        teacher = SimulatedTeacher(js, zs, keys, task, library)
+        teacher = SimulatedTeacher(js, zs, keys, task, library, log=lambda m: print(m, file=sys.stderr, flush=True))
         n = teacher.teach(args.start, args.demos)
         print(f"joystick: simulated teacher gave {n} demonstrations", file=sys.stderr, flush=True)
         teacher.close()

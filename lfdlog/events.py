@@ -30,6 +30,7 @@ class Envelope(BaseModel):
 
     SCHEMA_VERSION: ClassVar[int] = 1
 
+    kind: str = ""  # each event class narrows it to its own name (the union's discriminator)
     seq: int = Field(default=0, ge=0)
     session_id: str = ""
     time_ns: int = Field(default=0, ge=0)
@@ -93,6 +94,9 @@ class SessionStarted(Envelope):
     # How a simulated teacher's demos were made (demo-library settings: source, seed,
     # planner timing, expert style); None for a human teacher and for 0.1's sessions.
     demo_source: dict[str, Any] | None = None
+    # The rule that canonicalises every event of this session for its hash
+    # (``lfdlog.codec``); headers written before rule 2 existed lack it and mean rule 1.
+    canonical_rule: int = Field(default=1, ge=1)
 
 
 class PhaseChanged(Envelope):
@@ -181,7 +185,11 @@ class SessionEnded(Envelope):
     efficiency: float | None = None
     reached: bool = False
     missed_samples: dict[str, int] = {}  # device samples missing from their sequence numbers, per kind
-    dropped_messages: int = 0  # malformed live messages refused (never written)
+    dropped_messages: int = 0  # live messages refused (never written), all reasons together
+    # The refused live messages per reason (``lfdlog.wire.DropReason`` values, e.g.
+    # "too_large", "not_json", "invalid", "out_of_range"); files from before have none.
+    dropped_by_reason: dict[str, int] = {}
+    learner_failures: int = 0  # live messages recorded whose learner step then failed
 
 
 class JoystickSampled(Envelope):
@@ -219,13 +227,29 @@ EVENT_CLASSES = (
     JoystickSampled,
     RobotStateSampled,
 )
-Event = Annotated[Union[EVENT_CLASSES], Field(discriminator="kind")]  # type: ignore[valid-type]
-EVENT_TYPES: dict[str, type[Envelope]] = {cls.model_fields["kind"].default: cls for cls in EVENT_CLASSES}  # type: ignore[misc]
+# Spelled out (not Union[EVENT_CLASSES]) so type checkers narrow an event by its kind.
+Event = Annotated[
+    Union[
+        SessionStarted,
+        PhaseChanged,
+        DemonstrationRecorded,
+        DemonstrationDiscarded,
+        ModelFitted,
+        PolicyEvaluated,
+        EntropyMapComputed,
+        GuidanceSuggested,
+        SessionEnded,
+        JoystickSampled,
+        RobotStateSampled,
+    ],
+    Field(discriminator="kind"),
+]
+EVENT_TYPES: dict[str, type[Envelope]] = {cls.model_fields["kind"].default: cls for cls in EVENT_CLASSES}
 DEVICE_KINDS = frozenset({"JoystickSampled", "RobotStateSampled"})
 # Kinds whose payloads follow from the demonstrations and the settings (the audit's subject).
 DERIVED_KINDS = ("ModelFitted", "PolicyEvaluated", "EntropyMapComputed", "GuidanceSuggested")
 VOLATILE_FIELDS = frozenset({"fit_s"})
-ENVELOPE_FIELDS = frozenset(Envelope.model_fields)
+ENVELOPE_FIELDS = frozenset(Envelope.model_fields) - {"kind"}  # kind names the payload's type
 
 
 def payload(event: Envelope) -> dict[str, Any]:
