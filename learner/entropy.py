@@ -12,6 +12,9 @@ are chosen by the *normalisation*:
     possible miss), S_c = S_o = the number of samples of a trajectory; each feature is
     then in [0, 1] and p_i means the same in every fit. A successful point scores close
     to 0 even when every point succeeds.
+``tolerance``: S_d is the goal tolerance (clipped: a miss of one tolerance or more
+    scores 1), counts as for ``task``. Failures show brighter than under ``task``, but a
+    success just inside the tolerance scores almost as much as a miss.
 ``grid_max`` (the paper's words: "each feature is normalized by its maximum value"):
     S is the feature's maximum over the grid (a feature whose maximum is 0 contributes
     0). The scale moves with every fit: when every point succeeds, the successful point
@@ -62,8 +65,8 @@ FORMULA_MAX: dict[str, float] = {
     "neighbourhood": math.log(2),
 }
 MAX_WEIGHT = 1e6  # weights are divided by their sum: only ratios matter, and 1e308 overflows
-Normalisation = Literal["task", "grid_max"]
-NORMALISATIONS: tuple[str, ...] = ("task", "grid_max")
+Normalisation = Literal["task", "tolerance", "grid_max"]
+NORMALISATIONS: tuple[str, ...] = ("task", "tolerance", "grid_max")
 
 
 @dataclass(frozen=True)
@@ -109,15 +112,17 @@ def _normalised(x: np.ndarray) -> np.ndarray:
 
 @dataclass(frozen=True)
 class TaskScale:
-    """The fixed scales of the ``task`` normalisation: the workspace diagonal (m) for
-    ``d_goal`` and the samples per trajectory for the two counts."""
+    """The fixed scales of the ``task`` and ``tolerance`` normalisations: the workspace
+    diagonal and the goal tolerance (m) for ``d_goal``, the samples per trajectory for the
+    two counts."""
 
     distance: float
     samples: int
+    tolerance: float = math.inf
 
     def __post_init__(self) -> None:
-        if not (math.isfinite(self.distance) and self.distance > 0 and self.samples >= 1):
-            raise ValueError(f"task scales must be positive, got distance {self.distance} m, {self.samples} samples")
+        if not (math.isfinite(self.distance) and self.distance > 0 and self.samples >= 1 and self.tolerance > 0):
+            raise ValueError(f"task scales must be positive, got distance {self.distance} m, {self.samples} samples, tolerance {self.tolerance} m")
 
 
 def _scaled(x: np.ndarray, scale: float) -> np.ndarray:
@@ -136,10 +141,10 @@ def failure_probability(
     """
     if normalisation == "grid_max":
         d, c, o = (_normalised(x) for x in (evaluation.d_goal, evaluation.n_collision, evaluation.n_outside))
-    elif normalisation == "task":
+    elif normalisation in ("task", "tolerance"):
         if scale is None:
-            raise ValueError("the task normalisation needs the task's scales (TaskSpec.entropy_scale())")
-        d = _scaled(evaluation.d_goal, scale.distance)
+            raise ValueError(f"the {normalisation} normalisation needs the task's scales (TaskSpec.entropy_scale())")
+        d = _scaled(evaluation.d_goal, scale.distance if normalisation == "task" else scale.tolerance)
         c = _scaled(evaluation.n_collision, scale.samples)
         o = _scaled(evaluation.n_outside, scale.samples)
     else:

@@ -286,12 +286,13 @@ class TaskSpec(_Frozen):
         return np.array(starts), np.array(goals)
 
     def entropy_scale(self) -> TaskScale:
-        """The fixed feature scales of the ``task`` entropy normalisation: the workspace
-        diagonal for the goal distance, ``n_samples`` for the sample counts."""
+        """The fixed feature scales of the ``task`` and ``tolerance`` entropy
+        normalisations: the workspace diagonal and the goal tolerance for the goal
+        distance, ``n_samples`` for the sample counts."""
         from .entropy import TaskScale
 
         ws = self.workspace
-        return TaskScale(float(np.linalg.norm(np.subtract(ws.upper, ws.lower))), self.n_samples)
+        return TaskScale(float(np.linalg.norm(np.subtract(ws.upper, ws.lower))), self.n_samples, self.goal_tolerance)
 
     def time_base(self) -> np.ndarray:
         """The common time base of demos and reproductions: phase in [0, 1], ``n_samples`` points."""

@@ -100,7 +100,7 @@ def test_node_cannot_rehash_rule_1_files_and_the_rule_is_recorded(simulated) -> 
 
 
 def test_rule_1_files_keep_verifying() -> None:
-    for path in (DATA / "golden_session.mcap", ROOT / "sessions" / "example.mcap"):
+    for path in (DATA / "golden_session.mcap", DATA / "example_v01.mcap"):  # sessions written by 0.1
         if not path.exists():
             continue
         n, problem, end = verify(path)

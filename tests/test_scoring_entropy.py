@@ -153,6 +153,9 @@ def test_task_normalisation_is_absolute() -> None:
     assert by_task.max() == pytest.approx(0.019 / scale.distance / 3) and by_task.max() < 0.01
     bad = evaluation([0.3], [50], [100])
     np.testing.assert_allclose(failure_probability(bad, EntropyWeights(), "task", scale), (0.3 / scale.distance + 0.5 + 1.0) / 3)
+    by_tol = failure_probability(bad, EntropyWeights(), "tolerance", scale)
+    np.testing.assert_allclose(by_tol, (1.0 + 0.5 + 1.0) / 3)  # a 30 cm miss is past one tolerance: 1
+    np.testing.assert_allclose(failure_probability(ok, EntropyWeights(), "tolerance", scale), np.array([0.05, 0.95, 0.25]) / 3)
     with pytest.raises(ValueError, match="needs the task"):
         failure_probability(ok, EntropyWeights(), "task")
     with pytest.raises(ValueError, match="normalisation"):
