@@ -38,24 +38,26 @@ def main() -> int:
     task = maze_task()
     libs = {s: DemoCache(args.cache or default_folder()).library(task, LibrarySettings(source=s)) for s in ("planner", "expert")}
     starts, goals = task.situations()
-    print("one guidance update (fit with BIC over K = 1..8, 56 reproductions, scoring, entropy, next point), ms")
-    print(f"{'source':<8} {'demos':>5} {'median':>7} {'fit':>6} {'eval':>6} {'rule':>6} {'K':>2}")
+    print("one guidance update (BIC fit, 56 reproductions, scoring, entropy, next point), ms;")
+    print("K range 1..8 fixed (0.1) and growing by 4 while BIC picks its top (the default)")
+    print(f"{'source':<8} {'demos':>5} {'K range':<8} {'median':>7} {'fit':>6} {'eval':>6} {'rule':>6} {'K':>3} {'tried':>5}")
     for source, lib in libs.items():
         for n in (1, 5, 10):
             idx = [int(i) for i in np.round(np.linspace(0, task.n_points - 1, n))]
             demos = [lib.learning_data(i) for i in idx]
-            update(task, demos, starts[idx], goals[idx], idx)  # warm-up
-            times, parts = [], []
-            for _ in range(args.repeats):
-                t0 = time.perf_counter()
-                u = update(task, demos, starts[idx], goals[idx], idx, LearnerSettings())
-                times.append(time.perf_counter() - t0)
-                parts.append(u.timings)
-            med = {k: statistics.median(p[k] for p in parts) * 1e3 for k in parts[0]}
-            print(
-                f"{source:<8} {n:>5} {statistics.median(times) * 1e3:7.1f} {med['fit_s']:6.1f} "
-                f"{med['evaluate_s']:6.1f} {med['guidance_s']:6.1f} {u.model.n_components:>2}"
-            )
+            for label, learner in (("fixed", LearnerSettings(k_grow=0)), ("growing", LearnerSettings())):
+                update(task, demos, starts[idx], goals[idx], idx, learner)  # warm-up
+                times, parts = [], []
+                for _ in range(args.repeats):
+                    t0 = time.perf_counter()
+                    u = update(task, demos, starts[idx], goals[idx], idx, learner)
+                    times.append(time.perf_counter() - t0)
+                    parts.append(u.timings)
+                med = {k: statistics.median(p[k] for p in parts) * 1e3 for k in parts[0]}
+                print(
+                    f"{source:<8} {n:>5} {label:<8} {statistics.median(times) * 1e3:7.1f} {med['fit_s']:6.1f} "
+                    f"{med['evaluate_s']:6.1f} {med['guidance_s']:6.1f} {u.model.n_components:>3} {max(u.bic):>5}"
+                )
     print("target: < 20 ms median at 5 demos")
     if args.skip_experiment:
         return 0

@@ -184,3 +184,15 @@ def test_analysis_against_independent_computations() -> None:
 
     assert a["log10_bf10"]["rule"] == pytest.approx((bic(np.ones((len(e), 1))) - bic(X1)) / 2 / np.log(10), rel=1e-9)
     assert a["bf10"]["rule"] > 1e3 and a["bf10"]["source"] > 1 and a["bf10"]["interaction"] < 1
+
+
+def test_planner_demos_are_the_better_ones_for_the_heuristic(maze_libraries) -> None:
+    # The paper (IV-C): "a slight decrease in the demonstration's quality (from planner to
+    # expert demonstrations)" costs the heuristic rule much efficiency. Measured here on
+    # the same initial points: the heuristic needs fewer demos with planner demos. (For
+    # the entropy rule it does not hold in our simulation: see the README.)
+    task, _, libs = maze_libraries
+    points = [0, 6, 13, 20, 27, 34, 41, 48, 55]
+    trials = run_experiment(task, libs, ["heuristic"], ["planner", "expert"], points, max_demos=12, jobs=2)
+    demos = {s: np.mean([t.n_demos for t in trials if t.source == s]) for s in ("planner", "expert")}
+    assert demos["planner"] < demos["expert"] - 0.3, demos

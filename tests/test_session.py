@@ -223,3 +223,33 @@ def test_the_simulated_teacher_waits_for_the_answer_and_follows_it(recorded) -> 
             assert next_point(before_next, task) == demos[n].grid_index
     final = fold(events)
     assert answered(final, len(demos)) and finished(final, 20)
+
+
+def test_every_reading_is_in_the_header_and_rescorable(recorded, tmp_path) -> None:
+    path, events, *_ = recorded
+    header = events[0]
+    assert (header.guidance.normalisation, header.guidance.heuristic, header.guidance.proxy) == ("task", "ring", "independent")
+    assert header.learner.k_grow == 4 and header.demo_source["timing"] == "trapezoid"
+    other = tmp_path / "paper-reading.mcap"
+    summary = rescore(path, other, formula="paper", guidance={"normalisation": "grid_max", "heuristic": "radius"})
+    new = list(SessionReader(other).events())
+    assert (new[0].guidance.formula, new[0].guidance.normalisation, new[0].guidance.heuristic) == ("paper", "grid_max", "radius")
+    assert new[0].demo_source == header.demo_source
+    before = [e.entropy for e in events if e.kind == "EntropyMapComputed"]
+    after = [e.entropy for e in new if e.kind == "EntropyMapComputed"]
+    assert len(before) == len(after) and before != after
+    assert summary.efficacy_after == summary.efficacy_before  # the same demos, the same fits
+
+
+def test_a_0_1_session_rescores_to_its_own_events(tmp_path) -> None:
+    # 0.1's headers lack this version's readings; absent means what 0.1 did (grid maximum,
+    # the radius reading, the same-seed planner proxy, a fixed K range), so the
+    # determinism audit of an old session still finds its own derived events.
+    from tests.conftest import DATA
+
+    old = DATA / "example_v01.mcap"
+    header = SessionReader(old).header()
+    assert (header.guidance.normalisation, header.guidance.heuristic, header.learner.k_grow) == ("grid_max", "radius", 0)
+    again = tmp_path / "again.mcap"
+    rescore(old, again)
+    assert audit(old, again) == []
