@@ -1,17 +1,15 @@
 """The pure pieces of the simulation experiment (paper section IV-C): a trial's record,
-the initial points, and the statistics over trials.
+the initial points, and the trials as rows for ``learner.analysis``.
 
 The trials themselves are teaching sessions, run by ``lfdlog.experiment``.
 """
 
 from __future__ import annotations
 
-import math
 from collections.abc import Sequence
 from dataclasses import asdict, dataclass, field
 
 import numpy as np
-from scipy import stats
 
 from .task import TaskSpec
 
@@ -46,52 +44,6 @@ def initial_points(task: TaskSpec, n: int | None) -> list[int]:
     return sorted({int(round(x)) for x in np.linspace(0, G - 1, n)})
 
 
-# ---------------------------------------------------------------------- summary
-
-
-def mean_ci(values: Sequence[float], level: float = 0.95) -> tuple[float, float, float]:
-    """Mean and the two ends of its Student-t confidence interval."""
-    x = np.asarray(values, dtype=float)
-    m = float(x.mean())
-    if x.size < 2 or np.all(x == x[0]):
-        return m, m, m
-    half = float(stats.t.ppf(0.5 + level / 2, x.size - 1) * x.std(ddof=1) / math.sqrt(x.size))
-    return m, m - half, m + half
-
-
-def summarise(trials: Sequence[Trial]) -> dict:
-    """Per rule x source: mean efficiency (95 % CI), mean demos, efficacy, share reached;
-    and the entropy/heuristic efficiency ratio per source."""
-    groups: dict[tuple[str, str], list[Trial]] = {}
-    for t in trials:
-        groups.setdefault((t.rule, t.source), []).append(t)
-    rows = []
-    for (rule, source), ts in groups.items():
-        m, lo, hi = mean_ci([t.efficiency for t in ts])
-        rows.append(
-            {
-                "rule": rule,
-                "source": source,
-                "trials": len(ts),
-                "efficiency_mean": m,
-                "efficiency_ci95": [lo, hi],
-                "n_demos_mean": float(np.mean([t.n_demos for t in ts])),
-                "efficacy_mean": float(np.mean([t.efficacy for t in ts])),
-                "reached_share": float(np.mean([t.reached for t in ts])),
-            }
-        )
-    eff = {(r["rule"], r["source"]): r["efficiency_mean"] for r in rows}
-    ratios = {}
-    for source in sorted({s for _, s in eff}):
-        if ("entropy", source) in eff and ("heuristic", source) in eff and eff[("heuristic", source)] > 0:
-            ratios[source] = eff[("entropy", source)] / eff[("heuristic", source)]
-    drops = {}
-    for rule in sorted({r for r, _ in eff}):
-        if (rule, "planner") in eff and (rule, "expert") in eff and eff[(rule, "expert")] > 0:
-            # The paper's "decrease by X %" from planner to expert: (planner - expert) / expert.
-            drops[rule] = (eff[(rule, "planner")] - eff[(rule, "expert")]) / eff[(rule, "expert")] * 100.0
-    return {"groups": rows, "entropy_over_heuristic": ratios, "planner_to_expert_drop_percent": drops}
-
-
 def trials_as_dicts(trials: Sequence[Trial]) -> list[dict]:
+    """The trials as plain rows (the input of ``learner.analysis``)."""
     return [asdict(t) for t in trials]

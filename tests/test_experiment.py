@@ -5,7 +5,8 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from learner.experiment import initial_points, mean_ci, summarise
+from learner.analysis import cell_summary, mean_ci
+from learner.experiment import initial_points, trials_as_dicts
 from learner.loop import GuidanceSettings, LearnerSettings, assess, evaluate_policy, update
 from lfdlog.experiment import run_experiment
 
@@ -46,14 +47,14 @@ def test_parallel_run_gives_the_same_trials(small_run) -> None:
 
 def test_summary(small_run) -> None:
     *_, trials = small_run
-    s = summarise(trials)
-    assert len(s["groups"]) == 6
-    for g in s["groups"]:
-        lo, hi = g["efficiency_ci95"]
-        assert lo <= g["efficiency_mean"] <= hi
-    eff = {(g["rule"], g["source"]): g["efficiency_mean"] for g in s["groups"]}
-    for source, ratio in s["entropy_over_heuristic"].items():
-        assert ratio == pytest.approx(eff[("entropy", source)] / eff[("heuristic", source)])
+    cells = cell_summary(trials_as_dicts(trials), cap=5)
+    assert len(cells) == 6
+    for c in cells:
+        lo, hi = c["efficiency_ci95"]
+        assert lo <= c["efficiency_mean"] <= hi
+        ts = [t for t in trials if (t.rule, t.source) == (c["rule"], c["source"])]
+        assert c["efficiency_mean"] == pytest.approx(np.mean([t.efficiency for t in ts]))
+        assert c["cap_hit_rate"] == pytest.approx(np.mean([not t.reached and t.n_demos == 5 for t in ts]))
 
 
 def test_mean_ci_known_answer() -> None:
