@@ -74,14 +74,20 @@ def plan_path(task: TaskSpec, start: np.ndarray, goal: np.ndarray, settings: Pla
             raise PlanningError(f"{what} {np.round(p, 4).tolist()} is in collision")
 
     space = ob.RealVectorStateSpace(D)
+    # Paths keep the end effector's radius from the workspace's edge and the margin from
+    # obstacles; a start or goal may sit closer than that (a dense grid's edge points, grid
+    # points near an obstacle), so states within 1 cm of them need only the task's own
+    # rules: the centre inside the workspace, the disc off the obstacles. The sampling
+    # bounds are the box the radius leaves, widened only as far as an end needs (so a
+    # task whose ends lie inside it plans exactly as before).
+    lo = [ws.lower[i] + r for i in range(D)]
+    hi = [ws.upper[i] - r for i in range(D)]
     bounds = ob.RealVectorBounds(D)
     for i in range(D):
-        bounds.setLow(i, ws.lower[i] + r)
-        bounds.setHigh(i, ws.upper[i] - r)
+        bounds.setLow(i, min(lo[i], float(start[i]), float(goal[i])))
+        bounds.setHigh(i, max(hi[i], float(start[i]), float(goal[i])))
     space.setBounds(bounds)
     ss = og.SimpleSetup(space)
-    # Start or goal may sit closer to a wall than the margin (grid points near an
-    # obstacle); states within 1 cm of them need only the bare radius.
     bare = FastChecker(task)
     ends = [tuple(map(float, start)), tuple(map(float, goal))]
 
@@ -89,6 +95,8 @@ def plan_path(task: TaskSpec, start: np.ndarray, goal: np.ndarray, settings: Pla
         q = [state[i] for i in range(D)]
         if min(math.dist(q, e) for e in ends) < 0.01:
             return not bare.point_collides(q)
+        if any(x < a or x > b for x, a, b in zip(q, lo, hi)):
+            return False
         return not checker.point_collides(q)
 
     ss.setStateValidityChecker(valid)
