@@ -118,3 +118,15 @@ def test_human_expert_hesitates_and_varies_its_route(maze_libraries) -> None:
     # Different demos along one route pass the corners on different lines.
     mid = [d[np.argmin(np.abs(d[:, 2] - 0.34)), 1] for d in human]
     assert np.ptp(mid) > 0.005
+
+
+def test_planner_starts_closer_to_the_edge_than_the_radius() -> None:
+    from learner.task import builtin_task
+
+    task = builtin_task("maze-dense")  # 8 x 28 grid: its edge points are 0.8 cm from the workspace's edge
+    starts, goals = task.situations()
+    (path,) = plan_paths_seeded(task, [(starts[0], goals[0])], seed=0)
+    np.testing.assert_allclose(path[0], starts[0])
+    inner = path[1:-1]
+    assert np.all(task.workspace.contains(path))
+    assert np.all(task.workspace.contains(inner, margin=task.ee_radius - 1e-9))  # away from the start, the radius is kept
