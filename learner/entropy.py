@@ -53,6 +53,7 @@ from typing import Literal
 import numpy as np
 
 from .scoring import Evaluation
+from .task import TaskScale
 
 Formula = Literal["monotone", "paper", "binary", "grid", "neighbourhood"]
 FORMULAS: tuple[str, ...] = ("monotone", "paper", "binary", "grid", "neighbourhood")
@@ -108,21 +109,6 @@ class EntropyWeights:
 def _normalised(x: np.ndarray) -> np.ndarray:
     top = float(np.max(x)) if x.size else 0.0
     return np.asarray(x, float) / top if top > 0 else np.zeros(x.shape)
-
-
-@dataclass(frozen=True)
-class TaskScale:
-    """The fixed scales of the ``task`` and ``tolerance`` normalisations: the workspace
-    diagonal and the goal tolerance (m) for ``d_goal``, the samples per trajectory for the
-    two counts."""
-
-    distance: float
-    samples: int
-    tolerance: float = math.inf
-
-    def __post_init__(self) -> None:
-        if not (math.isfinite(self.distance) and self.distance > 0 and self.samples >= 1 and self.tolerance > 0):
-            raise ValueError(f"task scales must be positive, got distance {self.distance} m, {self.samples} samples, tolerance {self.tolerance} m")
 
 
 def _scaled(x: np.ndarray, scale: float) -> np.ndarray:

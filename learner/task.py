@@ -14,11 +14,10 @@ from __future__ import annotations
 
 import math
 from collections.abc import Sequence
+from dataclasses import dataclass
 from typing import Annotated, Literal, Union
 
 import numpy as np
-from typing import TYPE_CHECKING
-
 from pydantic import BaseModel, ConfigDict, Field, ValidationError, model_validator
 
 # Input contract of a task file: finite numbers within 1 km of the origin, at most 3
@@ -34,8 +33,6 @@ Coord = Annotated[float, Field(allow_inf_nan=False, ge=-MAX_COORD, le=MAX_COORD)
 Length = Annotated[float, Field(allow_inf_nan=False, ge=0.0, le=MAX_COORD)]
 Vector = Annotated[tuple[Coord, ...], Field(min_length=1, max_length=3)]
 
-if TYPE_CHECKING:
-    from .entropy import TaskScale
 
 
 class _Frozen(BaseModel):
@@ -205,6 +202,21 @@ class GridRegion(_Frozen):
 Region = Annotated[Union[PointRegion, GridRegion], Field(discriminator="kind")]
 
 
+@dataclass(frozen=True)
+class TaskScale:
+    """The fixed scales of the ``task`` and ``tolerance`` normalisations: the workspace
+    diagonal and the goal tolerance (m) for ``d_goal``, the samples per trajectory for the
+    two counts."""
+
+    distance: float
+    samples: int
+    tolerance: float = math.inf
+
+    def __post_init__(self) -> None:
+        if not (math.isfinite(self.distance) and self.distance > 0 and self.samples >= 1 and self.tolerance > 0):
+            raise ValueError(f"task scales must be positive, got distance {self.distance} m, {self.samples} samples, tolerance {self.tolerance} m")
+
+
 class TaskSpec(_Frozen):
     """A reaching task in a bounded workspace with obstacles (units: metres).
 
@@ -289,8 +301,6 @@ class TaskSpec(_Frozen):
         """The fixed feature scales of the ``task`` and ``tolerance`` entropy
         normalisations: the workspace diagonal and the goal tolerance for the goal
         distance, ``n_samples`` for the sample counts."""
-        from .entropy import TaskScale
-
         ws = self.workspace
         return TaskScale(float(np.linalg.norm(np.subtract(ws.upper, ws.lower))), self.n_samples, self.goal_tolerance)
 
