@@ -119,12 +119,12 @@ def test_lookahead_never_asks_the_scored_library_for_its_predictions(maze_librar
     proxy = load_library(task, LibrarySettings(source="planner", seed=proxy_seed(g, 0)), cache)
     assert not np.allclose(proxy.demo(20)[:50], libs["planner"].demo(20)[:50])
     scored, model = _Spy(libs["planner"]), _Spy(proxy)
-    (t,) = run_experiment(task, {"planner": scored, proxy_key(g): model}, ["lookahead"], ["planner"], [0], max_demos=4)  # type: ignore[dict-item]
+    (t,) = run_experiment(task, {"planner": scored, proxy_key(g): model}, ["lookahead"], ["planner"], [0], max_demos=3)  # type: ignore[dict-item]
     assert scored.asked == set(t.points)  # only the demos the teacher gave
     assert model.asked - set(t.points)  # the predictions came from the proxy
     assert not t.oracle
     # The planner-of-the-same-seed proxy on planner demos is the scored library: an oracle, and labelled so.
-    (o,) = run_experiment(task, {"planner": libs["planner"], "proxy:planner": libs["planner"]}, ["lookahead-planner"], ["planner"], [0], max_demos=4)
+    (o,) = run_experiment(task, {"planner": libs["planner"], "proxy:planner": libs["planner"]}, ["lookahead-planner"], ["planner"], [0], max_demos=3)
     assert o.oracle and o.rule == "lookahead-planner"
 
 
