@@ -57,7 +57,13 @@ def run_service(args: argparse.Namespace) -> int:
 
     zs = open_session(args.listen, args.connect, args.config, args.mode)
     guidance = GuidanceSettings(weights=EntropyWeights.parse(args.weights), formula=args.formula, rule=args.rule, display=args.display)
-    service = SessionService(zs, Keys(args.session), args.out, _task(args.task), guidance=guidance, max_demos=args.demos, source=args.source, log=lambda m: print(m, file=sys.stderr, flush=True))
+    signer = None
+    if args.key:
+        from lfdlog.signing import load_key_file
+
+        signer = load_key_file(args.key)
+    service = SessionService(zs, Keys(args.session), args.out, _task(args.task), guidance=guidance, max_demos=args.demos,
+                             source=args.source, log=lambda m: print(m, file=sys.stderr, flush=True), signer=signer)
     _stop_on_signals(service.stop)
     print(f"service: recording session {args.session} to {args.out}", file=sys.stderr, flush=True)
     try:
@@ -207,6 +213,7 @@ def launch(
     connect: list[str] | None = None,
     timeout_s: float = 600.0,
     cache: str | None = None,
+    key: str | None = None,
 ) -> int:
     """Start service, robot host, AR client and joystick host; wait for the session to end."""
     ports = {h: _free_port() for h in HOSTS}
@@ -226,7 +233,8 @@ def launch(
         return args
 
     extra = {
-        "service": ["--out", out, "--demos", str(demos), "--rule", rule, "--weights", weights, "--formula", formula, "--source", "simulated" if simulated else "human"],
+        "service": ["--out", out, "--demos", str(demos), "--rule", rule, "--weights", weights, "--formula", formula, "--source", "simulated" if simulated else "human"]
+        + (["--key", key] if key else []),
         "robot": [],
         "ar": (["--rrd", rrd] if rrd else []) + (["--state-out", state_out] if state_out else []),
         "joystick": (["--simulated", "--demos", str(demos), "--start", str(start)] if simulated else [])
@@ -259,7 +267,7 @@ def launch(
 
 def register_live(sub: argparse._SubParsersAction) -> None:
     """Add ``lfdlog live`` to lfdlog's command line (entry point group ``lfdlog.commands``)."""
-    from lfdlog.cli.options import add_cache, add_guidance, add_task, positive_int
+    from lfdlog.cli.options import add_cache, add_guidance, add_key, add_task, positive_int, session_id
 
     live = sub.add_parser("live", help="the live system over Zenoh: service, robot host, AR client and joystick as processes")
     live.add_argument("--out", default=None, help="session file (default sessions/<session_id>.mcap)")
@@ -272,17 +280,20 @@ def register_live(sub: argparse._SubParsersAction) -> None:
     live.add_argument("--connect", action="append", default=[], help="also connect to this Zenoh endpoint (a router: tcp/HOST:7447)")
     live.add_argument("--rrd", default=None, help="the AR client also renders the headset view into this .rrd")
     live.add_argument("--time-scale", type=float, default=1.0, help="< 1 runs the simulated joystick faster than real time")
-    live.add_argument("--session-id", default=None)
+    live.add_argument("--session-id", type=session_id, default=None)
+    add_key(live)
     add_cache(live)
     live.set_defaults(func=_cmd_live)
 
 
 def _cmd_live(args: argparse.Namespace) -> int:
-    from lfdlog.cli.options import grid_index, settings_from_args
+    from lfdlog.cli.options import grid_index, key_path_from_args, signer_from_args, settings_from_args
     from lfdlog.session import new_session_id
 
     settings = settings_from_args(args)  # refuse bad settings here, before any process starts
     grid_index(settings.task, args.start, "--start")
+    key = key_path_from_args(args)
+    signer_from_args(args)  # a bad key file is refused here, before any process starts
     session = args.session_id or new_session_id()
     out = Path(args.out) if args.out else Path("sessions") / f"{session}.mcap"
     out.parent.mkdir(parents=True, exist_ok=True)
@@ -292,6 +303,7 @@ def _cmd_live(args: argparse.Namespace) -> int:
         str(out.resolve()), args.demos, session, task=args.task, simulated=args.simulated or not args.script,
         script=args.script, start=args.start, time_scale=args.time_scale, rrd=args.rrd, rule=args.rule,
         weights=args.weights, formula=args.formula, connect=args.connect, cache=args.cache,
+        key=str(key.resolve()) if key else None,
     )
     print(f"live session {session} recorded in {out}" if rc == 0 else f"live session failed (service exit code {rc})")
     return rc
@@ -309,6 +321,7 @@ def main(argv: list[str] | None = None) -> int:
     s.add_argument("--formula", default="paper")
     s.add_argument("--display", default="heatmap")
     s.add_argument("--source", default="human")
+    s.add_argument("--key", default=None, help="host key file that signs the session (default: unsigned)")
     s.set_defaults(func=run_service)
     r = sub.add_parser("robot")
     _common(r)

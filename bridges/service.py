@@ -35,6 +35,7 @@ from lfdlog.errors import InvalidInputError
 from lfdlog.events import DEVICE_KINDS, Envelope, SessionEnded
 from lfdlog.replay import SessionState
 from lfdlog.session import TeachingSession
+from lfdlog.signing import HostKey
 from lfdlog.store import SessionWriter
 from lfdlog.wire import (
     DemoMessage,
@@ -75,6 +76,9 @@ class PublishingLog:
         self.pending.append((sealed, data))
         return sealed
 
+    def sign_head(self) -> Envelope | None:
+        return self.writer.sign_head()  # recorded, not published (consumers link by the attachment)
+
     def take(self) -> list[tuple[Envelope, bytes]]:
         out, self.pending = self.pending, []
         return out
@@ -92,6 +96,7 @@ class SessionService:
         max_demos: int = 20,
         source: str = "human",
         log: Callable[[str], None] = print,
+        signer: HostKey | None = None,
     ) -> None:
         self.zs, self.keys, self.log = zs, keys, log
         self.max_demos = max_demos
@@ -105,7 +110,7 @@ class SessionService:
         self.published = 0
         self.history: list[bytes] = []
         self._head = GENESIS_HASH  # hash of the last published event (the attachment)
-        self.writer = SessionWriter(out, keys.session)
+        self.writer = SessionWriter(out, keys.session, signer=signer)
         self.events = PublishingLog(self.writer)
         self.events.end_fields = lambda: {
             "dropped_by_reason": dict(sorted(self.dropped_by_reason.items())),

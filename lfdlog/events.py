@@ -214,6 +214,21 @@ class RobotStateSampled(Envelope):
     first_sample: int = 0
 
 
+class ChainSigned(Envelope):
+    """A recording host's ed25519 signature over the chain head: the event just before
+    this one (``signed_seq`` = seq - 1, ``signed_hash`` = its hash = ``prev_hash``). The
+    hash chain makes it cover every event up to there; ``lfdlog.signing`` says what bytes
+    are signed. Written by the session writer only (after the header, after each
+    teacher action and the learner's answer to it, and at the end)."""
+
+    kind: Literal["ChainSigned"] = "ChainSigned"
+    signed_seq: int = Field(ge=0)
+    signed_hash: str
+    algorithm: str = "ed25519"
+    public_key: str  # 64 hex digits: the raw ed25519 public key
+    signature: str  # 128 hex digits
+
+
 EVENT_CLASSES = (
     SessionStarted,
     PhaseChanged,
@@ -226,6 +241,7 @@ EVENT_CLASSES = (
     SessionEnded,
     JoystickSampled,
     RobotStateSampled,
+    ChainSigned,
 )
 # Spelled out (not Union[EVENT_CLASSES]) so type checkers narrow an event by its kind.
 Event = Annotated[
@@ -241,6 +257,7 @@ Event = Annotated[
         SessionEnded,
         JoystickSampled,
         RobotStateSampled,
+        ChainSigned,
     ],
     Field(discriminator="kind"),
 ]

@@ -28,6 +28,11 @@ class EventLog(Protocol):
         returns the sealed event."""
         ...
 
+    def sign_head(self) -> Envelope | None:
+        """Sign the chain head with the host's key if the log has one (``ChainSigned``);
+        the session calls it after each teacher action and the learner's answer."""
+        ...
+
 
 class MemoryLog:
     """An ``EventLog`` held in a list (``events``); nothing is written anywhere."""
@@ -40,6 +45,9 @@ class MemoryLog:
     @property
     def next_seq(self) -> int:
         return len(self.events)
+
+    def sign_head(self) -> Envelope | None:
+        return None  # nothing recorded, nothing to sign
 
     def append(self, event: Envelope, time_ns: int | None = None) -> Envelope:
         first = not self.events

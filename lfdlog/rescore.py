@@ -8,11 +8,17 @@ is only read, never written.
 
 With the original settings the new derived events equal the original ones field for
 field (wall times excepted): ``audit`` checks exactly that.
+
+A damaged source (``store.check_session``) is refused unless ``allow_damaged``; a
+cut-off one is re-scored as far as it goes. The new file is recorded beside its place
+and linked in when complete, so a failure leaves no half-written session; with
+``signer`` it is signed by the re-scoring host.
 """
 
 from __future__ import annotations
 
 from collections.abc import Callable
+import os
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -34,7 +40,8 @@ from .events import (
     payload,
 )
 from .session import TeachingSession, new_session_id
-from .store import SessionReader, SessionWriter, file_sha256
+from .signing import HostKey
+from .store import DAMAGED, SessionReader, SessionWriter, check_session, file_sha256
 
 
 @dataclass
@@ -90,12 +97,20 @@ def rescore(
     guidance: dict[str, Any] | None = None,
     session_id: str | None = None,
     progress: Callable[[int], object] | None = None,
+    allow_damaged: bool = False,
+    signer: HostKey | None = None,
 ) -> RescoreSummary:
     """Write a re-scored copy of ``src`` to ``dst`` (a new file) and summarise the change."""
     src, dst = Path(src), Path(dst)
     if src.resolve() == dst.resolve():
         raise InvalidInputError("rescore writes a new session: --out must differ from the source file")
-    reader = SessionReader(src)
+    if dst.exists() or dst.is_symlink():
+        raise InvalidInputError(f"{dst} already exists: sessions are never rewritten, choose a new file")
+    verdict = check_session(src)
+    if verdict.status == DAMAGED and not allow_damaged:
+        raise InvalidInputError(f"{src} is {verdict.describe()}: re-scoring it would carry the damage on "
+                                "(allow_damaged / --allow-damaged re-scores what can be read)")
+    reader = SessionReader(src, warn=False)
     events = list(reader.events())
     if not events or not isinstance(events[0], SessionStarted):
         raise InvalidInputError(f"{src}: does not start with a SessionStarted event")
@@ -119,7 +134,32 @@ def rescore(
     )
     new_id = session_id or new_session_id()
     out: list[Envelope] = []
-    with SessionWriter(dst, new_id) as writer:
+    tmp = dst.with_name(f".{dst.name}.partial-{os.getpid()}")
+    try:
+        _replay_into(tmp, new_id, new_header, events, out, progress, signer)
+        try:
+            os.link(tmp, dst)
+        except FileExistsError:
+            raise InvalidInputError(f"{dst} appeared while it was being written: left it alone") from None
+    finally:
+        tmp.unlink(missing_ok=True)
+    before = _per_update(events)
+    after = _per_update(out)
+    n_demos = sum(isinstance(e, DemonstrationRecorded) for e in events)
+    return RescoreSummary(header.session_id, new_id, n_demos, before[0], after[0], before[1], after[1])
+
+
+def _replay_into(
+    path: Path,
+    new_id: str,
+    new_header: SessionStarted,
+    events: list[Any],
+    out: list[Envelope],
+    progress: Callable[[int], object] | None,
+    signer: HostKey | None,
+) -> None:
+    """Drive a new session at ``path`` with the teacher's actions among ``events``."""
+    with SessionWriter(path, new_id, signer=signer) as writer:
         session = TeachingSession(writer, new_header)
         out.append(session.header)
         for e in events[1:]:
@@ -136,10 +176,6 @@ def rescore(
                 out.append(writer.append(type(e).model_validate(payload(e)), time_ns=t))
             if progress is not None:
                 progress(1)
-    before = _per_update(events)
-    after = _per_update(out)
-    n_demos = sum(isinstance(e, DemonstrationRecorded) for e in events)
-    return RescoreSummary(header.session_id, new_id, n_demos, before[0], after[0], before[1], after[1])
 
 
 def audit(original: str | Path, rescored: str | Path) -> list[str]:
@@ -149,11 +185,21 @@ def audit(original: str | Path, rescored: str | Path) -> list[str]:
     """
     def derived(path: str | Path) -> list[dict[str, Any]]:
         rows = []
-        for e in SessionReader(path).events(kinds=DERIVED_KINDS):
+        # Cross-references are seqs within each file; signatures (one file may be signed,
+        # the other not) shift seqs, so they are compared as positions among the rest.
+        position: dict[int, int] = {}
+        for e in SessionReader(path, warn=False).events():
+            if e.kind == "ChainSigned":
+                continue
+            position[e.seq] = len(position)
+            if e.kind not in DERIVED_KINDS:
+                continue
             p = payload(e)
             for f in VOLATILE_FIELDS:
                 p.pop(f, None)
-            # Cross-references are seqs within each file; both files share the order.
+            for ref in ("model_seq", "evaluation_seq", "entropy_seq"):
+                if ref in p:
+                    p[ref] = position.get(p[ref], -1)
             rows.append(p)
         return rows
 

@@ -116,6 +116,7 @@ class TeachingSession:
         self.listeners: list[Listener] = list(listeners)
         self.state = SessionState()
         self.header: SessionStarted = self._append(header, None)  # type: ignore[assignment]
+        self.log.sign_head()
 
     @classmethod
     def start(
@@ -267,7 +268,9 @@ class TeachingSession:
             time_ns,
         )
         self._arrays[demo_id] = _Arrays(data, start, goal)
-        return [event] + self._refit(time_ns, guide)
+        out = [event] + self._refit(time_ns, guide)
+        self.log.sign_head()  # the demo and the learner's answer to it
+        return out
 
     def discard(self, demo_id: int, reason: str = "", time_ns: int | None = None) -> list[Envelope]:
         """Withdraw a demonstration (it stays in the log) and refit without it."""
@@ -276,13 +279,17 @@ class TeachingSession:
         if demo_id not in active:
             raise InvalidInputError(f"no active demonstration {demo_id} (active: {active})")
         event = self._append(DemonstrationDiscarded(demo_id=demo_id, reason=reason), time_ns)
-        return [event] + (self._refit(time_ns) if self.state.active_demos else [])
+        out = [event] + (self._refit(time_ns) if self.state.active_demos else [])
+        self.log.sign_head()
+        return out
 
     def change_phase(self, phase: str, reason: str = "", time_ns: int | None = None) -> Envelope:
         self._check_open()
         if phase not in PHASES:
             raise InvalidInputError(f"phase must be one of {PHASES}, got {phase!r}")
-        return self._append(PhaseChanged(phase=phase, reason=reason), time_ns)
+        event = self._append(PhaseChanged(phase=phase, reason=reason), time_ns)
+        self.log.sign_head()
+        return event
 
     def end(
         self,
@@ -294,7 +301,7 @@ class TeachingSession:
         self._check_open()
         ev = self.state.evaluation
         n = self.n_active
-        return self._append(
+        ended = self._append(
             SessionEnded(
                 reason=reason,
                 n_demos=n,
@@ -306,6 +313,8 @@ class TeachingSession:
             ),
             time_ns,
         )
+        self.log.sign_head()
+        return ended
 
     # ------------------------------------------------------------------ learner response
 

@@ -21,6 +21,7 @@ from .errors import InvalidInputError
 from .mapping import library_record
 from .events import Envelope
 from .learning import proxy_loader
+from .signing import HostKey
 from .session import Listener, TeachingSession, new_session_id
 from .store import SessionWriter
 from .teaching import check_plan, end_reason, teach
@@ -42,20 +43,22 @@ def simulate(
     on_events: Callable[[list[Envelope]], None] | None = None,
     listeners: tuple[Listener, ...] = (),
     library_settings: LibrarySettings | None = None,
+    signer: HostKey | None = None,
 ) -> TeachingSession:
     """Teach ``task`` into a new session file at ``path``; returns the ended session.
 
     ``library_settings`` says how the teacher's demos are made (default: ``source`` at
     ``seed`` with the default timing and expert style); the header records them
     (``SessionStarted.demo_source``). ``on_events`` gets each batch of appended events;
-    ``listeners`` each event with the session's state after it."""
+    ``listeners`` each event with the session's state after it. With ``signer`` the
+    session is signed as it is recorded (``store.SessionWriter``)."""
     check_plan(task, start_index, max_demos)
     settings = library_settings or LibrarySettings(source=source, seed=seed)  # type: ignore[arg-type]
     if settings.source != source or settings.seed != seed:
         raise InvalidInputError(f"library settings are for {settings.source} seed {settings.seed}, not {source} seed {seed}")
     library = load_library(task, settings, cache)
 
-    with SessionWriter(path, session_id or new_session_id()) as writer:
+    with SessionWriter(path, session_id or new_session_id(), signer=signer) as writer:
         session = TeachingSession.start(
             writer, task, learner, guidance, participant=participant, seed=seed, condition=f"simulated {source}",
             proxy=proxy_loader(task, seed, guidance, cache=cache), listeners=listeners,

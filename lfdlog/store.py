@@ -20,8 +20,15 @@ Every new file is hashed under canonical rule ``CANONICAL_RULE`` (``lfdlog.codec
 header event and its metadata record (``canonical_rule``) say so. Files without it are
 rule 1 and keep verifying.
 
+Signing: a writer given a host key (``lfdlog.signing.HostKey``) appends a ``ChainSigned``
+event whenever ``sign_head()`` is called (the teaching session calls it after the header
+and after each teacher action with the learner's answer) and when it closes, so a
+complete signed session ends with ``SessionEnded`` and a signature over it.
+
 ``SessionReader`` streams the records instead of using the summary, so it also reads a
-file whose writer was killed, up to its last complete record, and says where it ends.
+file whose writer was killed, up to its last complete record, and says where it ends
+(and warns, ``IncompleteSessionWarning``, when a pass ends before the footer).
+``check_session`` is the whole-session audit behind ``lfdlog verify``.
 """
 
 from __future__ import annotations
@@ -31,9 +38,11 @@ import hashlib
 import json
 import math
 import os
+import re
 import struct
 import threading
 import time
+import warnings
 from collections.abc import Iterable, Iterator
 from dataclasses import dataclass
 from pathlib import Path
@@ -48,7 +57,8 @@ from zstandard import ZstdError  # mcap's chunk decompressor: a damaged chunk ra
 from . import __version__
 from .codec import CANONICAL_RULE, check_chain, decode, raw, rule_of, seal_encoded
 from .errors import InvalidInputError, NewerVersionError, NotASessionError, WriterBusyError
-from .events import DEVICE_KINDS, EVENT_TYPES, GENESIS_HASH, Envelope, Event, SessionStarted
+from .events import DEVICE_KINDS, EVENT_TYPES, GENESIS_HASH, ChainSigned, Envelope, Event, SessionStarted
+from .signing import ALGORITHM, HostKey, check_signature, head_message
 
 FORMAT_VERSION = 1
 MCAP_MAGIC = b"\x89MCAP0\r\n"
@@ -56,6 +66,18 @@ PROFILE = "lfdlog"
 TOPIC_PREFIX = "/lfdlog/"
 SAMPLE_FLUSH_S = 0.1
 MAX_TIME_NS = 2**63 - 1  # ns since the epoch; MCAP log times are unsigned 64-bit
+SESSION_ID = re.compile(r"[A-Za-z0-9_-]{1,64}")  # also a file name: no path can hide in it
+
+
+class IncompleteSessionWarning(UserWarning):
+    """A read of a session file ended before its footer (cut off or damaged)."""
+
+
+def check_session_id(value: object) -> str:
+    """``value`` as a session id (``[A-Za-z0-9_-]{1,64}``), or ``InvalidInputError``."""
+    if not isinstance(value, str) or not SESSION_ID.fullmatch(value):
+        raise InvalidInputError(f"a session id is 1 to 64 letters, digits, '_' or '-', got {value!r}")
+    return value
 
 
 def check_time_ns(value: object, what: str = "time_ns") -> int:
@@ -99,12 +121,23 @@ class SessionWriter:
 
     The file must not exist: sessions are never rewritten. A second writer for the same
     file is refused. ``append`` seals the event (seq, session id, time, hash chain) and
-    returns the sealed event once it is on disk.
+    returns the sealed event once it is on disk. With ``signer`` the chain head is signed
+    by ``sign_head()`` and on ``close()`` (``ChainSigned`` events).
     """
 
-    def __init__(self, path: str | Path, session_id: str, *, fsync: bool = False, chunk_size: int = 1 << 20) -> None:
+    def __init__(
+        self,
+        path: str | Path,
+        session_id: str,
+        *,
+        fsync: bool = False,
+        chunk_size: int = 1 << 20,
+        signer: HostKey | None = None,
+    ) -> None:
         self.path = Path(path)
-        self.session_id = session_id
+        self.session_id = check_session_id(session_id)
+        self.signer = signer
+        self._head_signed = True  # nothing to sign before the first event
         self.fsync = fsync
         try:
             self._file = open(self.path, "xb")
@@ -173,7 +206,27 @@ class SessionWriter:
             )
         self._seq += 1
         self._prev = sealed.hash
+        self._head_signed = isinstance(event, ChainSigned)
         return sealed, data
+
+    def sign_head(self) -> Envelope | None:
+        """Sign the chain head (device samples buffered are written first, so the
+        signature covers them); returns the ``ChainSigned`` event once it is on disk, or
+        None without a signer or when the head is signed already."""
+        with self._lock:
+            if self._samples:
+                self._write_samples()
+            sealed = self._sign_locked()
+            self._flush_locked()
+            return sealed
+
+    def _sign_locked(self) -> Envelope | None:
+        if self.signer is None or self._head_signed or self._closed:
+            return None
+        seq = self._seq - 1
+        signature = self.signer.sign(head_message(self.session_id, seq, self._prev))
+        event = ChainSigned(signed_seq=seq, signed_hash=self._prev, algorithm=ALGORITHM, public_key=self.signer.public_key, signature=signature)
+        return self._write(event, None)[0]
 
     def append(self, event: Envelope, time_ns: int | None = None) -> Envelope:
         """Seal and write ``event``; returns the sealed event once it is on disk.
@@ -184,6 +237,8 @@ class SessionWriter:
 
     def append_encoded(self, event: Envelope, time_ns: int | None = None) -> tuple[Envelope, bytes]:
         """``append``, also returning the exact bytes stored (what the service publishes)."""
+        if isinstance(event, ChainSigned):
+            raise InvalidInputError("ChainSigned events are written by the session writer's own key (sign_head), not appended")
         with self._lock:
             if self._samples:
                 self._write_samples()
@@ -258,6 +313,7 @@ class SessionWriter:
             self._stop.set()
             if self._samples:
                 self._write_samples()
+            self._sign_locked()
             self._pending = 0
             self._writer.finish()
             self._file.flush()
@@ -300,6 +356,17 @@ class StoredEvent:
     log_time: int
 
 
+def _record_end(fh: Any, offset: int, size: int) -> int | None:
+    """The end of the record that starts at ``offset`` (opcode, 8-byte length, content),
+    if its length fits the file; None when the damage is in the record's own header."""
+    fh.seek(offset)
+    head = fh.read(9)
+    if len(head) != 9:
+        return None
+    end = offset + 9 + struct.unpack("<Q", head[1:])[0]
+    return end if end < size else None
+
+
 class _Bounded:
     """A read-only file that refuses to read past its end: a damaged record length
     (say 386 GB in a 30 kB file) ends the read as damage instead of a huge allocation."""
@@ -319,62 +386,97 @@ class _Bounded:
         return self._fh.seek(*args)
 
 
+@dataclass
+class LostRecords:
+    """A damaged record skipped by a read with ``skip_damaged``: its byte range and why."""
+
+    start: int
+    stop: int
+    reason: str
+    after_seq: int  # the seq of the last event read before it (-1: none)
+
+
 class SessionReader:
     """Reads a session file in order, also when it was cut off.
 
     ``events()`` yields decoded (upcast) events with optional filters; ``stored()``
     the raw stored messages; ``end`` says where the file ended after a full pass.
+    A pass that ends before the footer warns (``IncompleteSessionWarning``) unless
+    ``warn=False``. With ``skip_damaged`` a damaged compressed chunk is skipped and the
+    read goes on after it (``lost`` lists what was skipped); by default the read stops there.
     """
 
-    def __init__(self, path: str | Path) -> None:
+    def __init__(self, path: str | Path, *, warn: bool = True, skip_damaged: bool = False) -> None:
         self.path = Path(path)
         if not self.path.exists():
             raise InvalidInputError(f"{self.path}: no such session file")
         self.end: FileEnd | None = None
         self.metadata: dict[str, str] = {}
         self.profile = ""
+        self.warn = warn
+        self.skip_damaged = skip_damaged
+        self.lost: list[LostRecords] = []
 
     def stored(self) -> Iterator[StoredEvent]:
+        self.lost = []
+        yield from self._stored()
+        if self.warn and self.end is not None and not self.end.complete:
+            warnings.warn(f"{self.path} is {self.end.describe()}", IncompleteSessionWarning, stacklevel=2)
+
+    def _stored(self) -> Iterator[StoredEvent]:
         size = self.path.stat().st_size
         channels: dict[int, str] = {}
+        last_seq = -1
         with open(self.path, "rb") as raw_fh:
             fh = _Bounded(raw_fh, size)
             reader = StreamReader(fh, validate_crcs=True)  # type: ignore[arg-type]
             offset = 0
-            try:
-                for record in reader.records:
-                    if isinstance(record, Channel):
-                        if not record.topic.startswith(TOPIC_PREFIX):
-                            raise NotASessionError(f"{self.path}: channel {record.topic!r} is not an lfdlog channel")
-                        channels[record.id] = record.topic[len(TOPIC_PREFIX) :]
-                    elif isinstance(record, Metadata) and record.name == "lfdlog":
-                        self.metadata = dict(record.metadata)
-                        self._check_format()
-                    elif isinstance(record, Message):
-                        kind = channels.get(record.channel_id)
-                        if kind is None:
-                            raise NotASessionError(f"{self.path}: message on an unknown channel {record.channel_id}")
-                        yield StoredEvent(kind, bytes(record.data), raw(bytes(record.data)), record.log_time)
-                    elif isinstance(record, Footer):
-                        # The footer is followed by the 8-byte closing magic and nothing else.
-                        after = fh.tell() + len(MCAP_MAGIC)
-                        if after != size or fh.read(len(MCAP_MAGIC)) != MCAP_MAGIC:
-                            self.end = FileEnd(True, after, size, f"{size - after} bytes after the footer" if after < size else "no closing magic")
-                        else:
-                            self.end = FileEnd(True, size, size)
-                        return
-                    offset = fh.tell()
-                self.end = FileEnd(False, size, size, "no footer: the writer did not finish")
-            except (NotASessionError, NewerVersionError):
-                raise
-            except InvalidMagic as exc:
-                raise NotASessionError(f"{self.path}: not an lfdlog session (not an MCAP file: {exc})") from None
-            except ZstdError as exc:
-                self.end = FileEnd(False, offset, size, f"a damaged compressed chunk ({exc})")
-            except MemoryError:  # a damaged chunk header that claims an impossible uncompressed size
-                self.end = FileEnd(False, offset, size, "a damaged chunk header (an impossible record size)")
-            except (McapError, struct.error, EOFError, ValueError) as exc:
-                self.end = FileEnd(False, offset, size, f"{type(exc).__name__} {exc}".strip())
+            while True:
+                try:
+                    for record in reader.records:
+                        if isinstance(record, Channel):
+                            if not record.topic.startswith(TOPIC_PREFIX):
+                                raise NotASessionError(f"{self.path}: channel {record.topic!r} is not an lfdlog channel")
+                            channels[record.id] = record.topic[len(TOPIC_PREFIX) :]
+                        elif isinstance(record, Metadata) and record.name == "lfdlog":
+                            self.metadata = dict(record.metadata)
+                            self._check_format()
+                        elif isinstance(record, Message):
+                            kind = channels.get(record.channel_id)
+                            if kind is None:
+                                raise NotASessionError(f"{self.path}: message on an unknown channel {record.channel_id}")
+                            item = StoredEvent(kind, bytes(record.data), raw(bytes(record.data)), record.log_time)
+                            last_seq = item.stored.get("seq", last_seq) if isinstance(item.stored.get("seq"), int) else last_seq
+                            yield item
+                        elif isinstance(record, Footer):
+                            # The footer is followed by the 8-byte closing magic and nothing else.
+                            after = fh.tell() + len(MCAP_MAGIC)
+                            if after != size or fh.read(len(MCAP_MAGIC)) != MCAP_MAGIC:
+                                self.end = FileEnd(True, after, size, f"{size - after} bytes after the footer" if after < size else "no closing magic")
+                            else:
+                                self.end = FileEnd(True, size, size)
+                            return
+                        offset = fh.tell()
+                    self.end = FileEnd(False, size, size, "no footer: the writer did not finish")
+                    return
+                except (NotASessionError, NewerVersionError):
+                    raise
+                except InvalidMagic as exc:
+                    raise NotASessionError(f"{self.path}: not an lfdlog session (not an MCAP file: {exc})") from None
+                except ZstdError as exc:
+                    reason = f"a damaged compressed chunk ({exc})"
+                except MemoryError:  # a damaged chunk header that claims an impossible uncompressed size
+                    reason = "a damaged chunk header (an impossible record size)"
+                except (McapError, struct.error, EOFError, ValueError) as exc:
+                    reason = f"{type(exc).__name__} {exc}".strip()
+                after = _record_end(raw_fh, offset, size) if self.skip_damaged else None
+                if after is None:
+                    self.end = FileEnd(False, offset, size, reason)
+                    return
+                self.lost.append(LostRecords(offset, after, reason, last_seq))
+                fh.seek(after)
+                offset = after
+                reader = StreamReader(fh, skip_magic=True, validate_crcs=True)  # type: ignore[arg-type]
 
     def _check_format(self) -> None:
         version = int(self.metadata.get("format_version", "0"))
@@ -417,7 +519,8 @@ class SessionReader:
 
 def _check_session(item: StoredEvent, n: int, metadata: dict[str, str], ended: bool) -> str | None:
     """What is wrong with event ``n`` as part of a whole session, or None: one
-    ``SessionStarted`` first, matching the metadata record; nothing after ``SessionEnded``."""
+    ``SessionStarted`` first, matching the metadata record; nothing after ``SessionEnded``
+    but the signature over it."""
     if n == 0:
         if item.kind != "SessionStarted":
             return f"seq 0: the first event is {item.kind}, not SessionStarted"
@@ -427,34 +530,110 @@ def _check_session(item: StoredEvent, n: int, metadata: dict[str, str], ended: b
             return f"seq 0: the metadata names session {metadata.get('session_id')!r}, the header {item.stored.get('session_id')!r}"
     elif item.kind == "SessionStarted":
         return f"seq {n}: a second SessionStarted"
-    if ended:
+    if ended and item.kind != "ChainSigned":
         return f"seq {n}: a {item.kind} event after SessionEnded"
     if item.stored.get("session_id") != (metadata.get("session_id") if metadata else item.stored.get("session_id")):
         return f"seq {n}: belongs to session {item.stored.get('session_id')!r}"
     return None
 
 
-def verify(path: str | Path) -> tuple[int, str | None, FileEnd | None]:
+def _check_signature(stored: dict[str, Any], n: int, prev: str, session_id: str, key: str | None) -> str | None:
+    """What is wrong with the ``ChainSigned`` event ``n``, or None: it signs the event
+    before it, with the file's one key, and the signature verifies."""
+    if stored.get("signed_seq") != n - 1 or stored.get("signed_hash") != prev:
+        return f"seq {n}: the signature names seq {stored.get('signed_seq')}, not the event before it"
+    if stored.get("algorithm") != ALGORITHM:
+        return f"seq {n}: signature algorithm {stored.get('algorithm')!r} is not {ALGORITHM}"
+    if key is not None and stored.get("public_key") != key:
+        return f"seq {n}: signed by another key ({str(stored.get('public_key'))[:16]}...) than the earlier signatures ({key[:16]}...)"
+    if not check_signature(str(stored.get("public_key")), head_message(session_id, n - 1, prev), str(stored.get("signature"))):
+        return f"seq {n}: the signature does not verify: events up to seq {n - 1} were altered after they were signed"
+    return None
+
+
+INTACT, CUT_OFF, DAMAGED = "intact", "cut off", "damaged"
+
+
+@dataclass
+class Verdict:
+    """What ``check_session`` found. ``n``: events intact from seq 0; ``problem``: the
+    first damage, or None; ``end``: where the file ended; ``ended``: a ``SessionEnded``
+    was read; ``public_key``: the key that signed (None: unsigned); ``signed_through``:
+    the last seq a signature covers (-1: none); ``recovered``: a copy made by ``recover``."""
+
+    n: int
+    problem: str | None
+    end: FileEnd | None
+    ended: bool = False
+    public_key: str | None = None
+    signed_through: int = -1
+    n_signatures: int = 0
+    recovered: bool = False
+
+    @property
+    def status(self) -> str:
+        """``intact`` (complete and consistent), ``cut off`` (consistent but ends early:
+        no footer, no ``SessionEnded``, or a signed session's last events unsigned) or ``damaged``."""
+        if self.problem is not None:
+            return DAMAGED
+        if self.end is None or not self.end.complete or not self.ended:
+            return CUT_OFF
+        if self.public_key is not None and self.signed_through != self.n - 2:
+            return CUT_OFF  # only a recovered copy gets here (see check_session)
+        return INTACT
+
+    def signed_by(self, key: str) -> bool:
+        """Whether every event up to ``signed_through`` was signed by ``key`` (hex)."""
+        return self.problem is None and self.public_key is not None and self.public_key == key.lower()
+
+    def describe_signature(self) -> str:
+        if self.public_key is None:
+            return "unsigned"
+        tail = self.n - 1 - self.signed_through
+        return (f"signed by ed25519 key {self.public_key} ({self.n_signatures} signatures, through seq {self.signed_through}"
+                + (f"; the {tail} events after it are not signed)" if tail > 1 else ")"))
+
+    def describe(self) -> str:
+        """One line: the status, with why, and the signature."""
+        if self.problem is not None:
+            return f"DAMAGED at {self.problem}; {self.n} events intact before it"
+        span = f"{self.n} events, seq 0..{self.n - 1}"
+        if self.status == INTACT:
+            return f"intact and complete, {span}, hash chain and schemas valid; {self.describe_signature()}"
+        if self.end is not None and not self.end.complete:
+            why = self.end.describe()
+        elif not self.ended:
+            why = "finalized, but the session has no SessionEnded" + (" (a recovered copy)" if self.recovered else "")
+        else:
+            why = "a recovered copy whose last events are not signed"
+        return f"CUT OFF but consistent: {span} valid; {why}; {self.describe_signature()}"
+
+
+def check_session(path: str | Path) -> Verdict:
     """Check the whole session: seq, the hash chain and every event's schema; one
     ``SessionStarted`` first that matches the metadata record; nothing after
-    ``SessionEnded``; nothing after the footer.
+    ``SessionEnded`` but its signature; every ``ChainSigned`` signature, all by one key;
+    in a finalized signed session, every event signed; nothing after the footer.
 
-    Returns (number of intact events, the first problem or None, where the file ended).
-    A file cut off at a record boundary has no problem but ``end.complete`` is false.
+    A signed, finalized file with events after its last signature was extended after it
+    was sealed (damaged), unless ``recover`` made it from a cut-off file (cut off).
     """
-    reader = SessionReader(path)
-    prev, n, rule, ended = GENESIS_HASH, 0, 1, False
+    reader = SessionReader(path, warn=False)
+    v = Verdict(0, None, None)
+    prev, rule = GENESIS_HASH, 1
+    session_id = ""
     try:
         for item in reader.stored():
-            problem = _check_session(item, n, reader.metadata, ended)
-            if problem is not None:
-                return n, problem, reader.end
-            if n == 0:
+            n = v.n
+            problem = _check_session(item, n, reader.metadata, v.ended)
+            if problem is None and n == 0:
                 rule = rule_of(item.stored)
+                session_id = str(item.stored.get("session_id"))
                 meta_rule = reader.metadata.get("canonical_rule")
                 if meta_rule is not None and meta_rule != str(rule):
-                    return n, f"seq 0: the metadata says canonical rule {meta_rule}, the header {rule}", reader.end
-            problem = check_chain(item.stored, n, prev, rule)
+                    problem = f"seq 0: the metadata says canonical rule {meta_rule}, the header {rule}"
+            if problem is None:
+                problem = check_chain(item.stored, n, prev, rule)
             if problem is None and item.stored.get("kind") != item.kind:
                 problem = f"seq {n}: a {item.stored.get('kind')} event on the {item.kind} channel"
             if problem is None:
@@ -462,46 +641,85 @@ def verify(path: str | Path) -> tuple[int, str | None, FileEnd | None]:
                     decode(item.stored)
                 except ValueError as exc:
                     problem = f"seq {n}: {exc}"
+            if problem is None and item.kind == "ChainSigned":
+                problem = _check_signature(item.stored, n, prev, session_id, v.public_key)
+                if problem is None:
+                    v.public_key, v.signed_through = str(item.stored["public_key"]), n - 1
+                    v.n_signatures += 1
             if problem is not None:
-                return n, problem, reader.end
+                v.problem = problem
+                break
             prev = item.stored["hash"]
-            ended = ended or item.kind == "SessionEnded"
-            n += 1
+            v.ended = v.ended or item.kind == "SessionEnded"
+            v.n += 1
     except (NotASessionError, NewerVersionError):
         raise
     except ValueError as exc:
-        return n, f"seq {n}: unreadable ({exc})", reader.end
-    end = reader.end
+        v.problem = f"seq {v.n}: unreadable ({exc})"
+    v.end = reader.end
+    v.recovered = "recovered_from" in reader.metadata
+    end = v.end
+    if v.problem is not None:
+        return v
     if end is not None and end.complete and end.reason:
-        return n, f"after seq {n - 1}: {end.reason}", end
-    if end is not None and not end.complete and end.offset < end.size:
-        return n, f"seq {n}: unreadable, the file is damaged or cut off here ({end.describe()})", end
-    return n, None, end
+        v.problem = f"after seq {v.n - 1}: {end.reason}"
+    elif end is not None and not end.complete and end.offset < end.size:
+        v.problem = f"seq {v.n}: unreadable, the file is damaged or cut off here ({end.describe()})"
+    elif end is not None and end.complete and v.public_key is not None and v.signed_through != v.n - 2 and not v.recovered:
+        v.problem = (f"seq {v.signed_through + 2}: events after the last signature (seq {v.signed_through + 1}) in a "
+                     "finalized session: the file was extended after it was sealed")
+    return v
 
 
-def recover(src: str | Path, dst: str | Path) -> tuple[int, FileEnd | None]:
-    """Write a finalized copy of a (cut-off) session: the same events, byte for byte, up
-    to the last whole record; returns (events copied, where the source ended)."""
-    reader = SessionReader(src)
+def verify(path: str | Path) -> tuple[int, str | None, FileEnd | None]:
+    """``check_session`` as (number of intact events, the first problem or None, where
+    the file ended). A file cut off at a record boundary has no problem but
+    ``end.complete`` is false."""
+    v = check_session(path)
+    return v.n, v.problem, v.end
+
+
+def recover(src: str | Path, dst: str | Path) -> tuple[int, FileEnd | None, list[LostRecords]]:
+    """Write a finalized copy of a (cut-off or damaged) session into the new file ``dst``:
+    the same events, byte for byte, up to the last whole record; a damaged compressed
+    chunk is skipped (its events are lost, and the copy's chain shows the gap). Returns
+    (events copied, where the source ended, what was skipped). ``dst`` is written as a
+    temporary file beside it and linked into place when complete: never over a file."""
+    src, dst = Path(src), Path(dst)
+    if dst.exists() or dst.is_symlink():
+        raise InvalidInputError(f"{dst} already exists: recover writes a new file")
+    reader = SessionReader(src, warn=False, skip_damaged=True)
     items = list(reader.stored())
     if not items:
         raise NotASessionError(f"{src}: holds no readable events to recover")
     session_id = str(items[0].stored.get("session_id", ""))
-    if Path(dst).exists():
-        raise InvalidInputError(f"{dst} already exists: recover writes a new file")
-    with open(dst, "xb") as fh:
-        w = Writer(fh, compression=CompressionType.ZSTD)
-        w.start(profile=PROFILE, library=f"lfdlog {__version__}")
-        chans: dict[str, int] = {}
-        for i, item in enumerate(items):
-            if item.kind not in chans:
-                sid = w.register_schema(name=item.kind, encoding="jsonschema", data=_schema_bytes(item.kind))
-                chans[item.kind] = w.register_channel(topic=TOPIC_PREFIX + item.kind, message_encoding="json", schema_id=sid)
-            w.add_message(chans[item.kind], log_time=item.log_time, data=item.data, publish_time=item.log_time, sequence=int(item.stored.get("seq", i)))
-            if i == 0:
-                meta = dict(reader.metadata) or {"format_version": str(FORMAT_VERSION), "session_id": session_id, "header": item.data.decode()}
-                meta["recovered_from"] = str(src)
-                meta["recovered_end"] = reader.end.describe() if reader.end else ""
-                w.add_metadata("lfdlog", meta)
-        w.finish()
-    return len(items), reader.end
+    tmp = dst.with_name(f".{dst.name}.partial-{os.getpid()}")
+    try:
+        with open(tmp, "xb") as fh:
+            w = Writer(fh, compression=CompressionType.ZSTD)
+            w.start(profile=PROFILE, library=f"lfdlog {__version__}")
+            chans: dict[str, int] = {}
+            for i, item in enumerate(items):
+                if item.kind not in chans:
+                    sid = w.register_schema(name=item.kind, encoding="jsonschema", data=_schema_bytes(item.kind))
+                    chans[item.kind] = w.register_channel(topic=TOPIC_PREFIX + item.kind, message_encoding="json", schema_id=sid)
+                seq = item.stored.get("seq", i)
+                w.add_message(chans[item.kind], log_time=item.log_time, data=item.data, publish_time=item.log_time,
+                              sequence=seq if isinstance(seq, int) and 0 <= seq < 2**32 else i)
+                if i == 0:
+                    meta = dict(reader.metadata) or {"format_version": str(FORMAT_VERSION), "session_id": session_id, "header": item.data.decode()}
+                    meta["recovered_from"] = str(src)
+                    meta["recovered_end"] = reader.end.describe() if reader.end else ""
+                    if reader.lost:
+                        meta["recovered_lost"] = "; ".join(f"bytes {x.start}..{x.stop} after seq {x.after_seq} ({x.reason})" for x in reader.lost)
+                    w.add_metadata("lfdlog", meta)
+            w.finish()
+            fh.flush()
+            os.fsync(fh.fileno())
+        try:
+            os.link(tmp, dst)
+        except FileExistsError:
+            raise InvalidInputError(f"{dst} appeared while it was being written: left it alone") from None
+    finally:
+        tmp.unlink(missing_ok=True)
+    return len(items), reader.end, reader.lost

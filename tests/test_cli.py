@@ -79,11 +79,11 @@ def test_session_commands(tmp_path, capsys) -> None:
     bad = tmp_path / "bad.mcap"
     bad.write_bytes(bytes(blob))
     assert main(["verify", str(bad)]) == 1
-    assert "BROKEN at seq" in capsys.readouterr().out
+    assert "DAMAGED at seq" in capsys.readouterr().out
     cut = tmp_path / "cut.mcap"
     cut.write_bytes(golden.read_bytes()[: len(blob) // 2])
-    assert main(["recover", str(cut), str(tmp_path / "fixed.mcap")]) == 0
-    assert "intact" in capsys.readouterr().out
+    assert main(["recover", str(cut), str(tmp_path / "fixed.mcap")]) == 3  # consistent, but the session never ended
+    assert "CUT OFF but consistent" in capsys.readouterr().out
     assert main(["rescore", str(golden), "--out", str(tmp_path / "re.mcap")]) == 0
     assert "derived events identical" in capsys.readouterr().out
     assert main(["rescore", str(golden), "--weights", "1,0,0", "--rule", "corners", "--out", str(tmp_path / "re2.mcap")]) == 0

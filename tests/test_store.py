@@ -157,7 +157,7 @@ def test_killed_writer_loses_nothing_it_appended(tmp_path) -> None:
     n, problem, _ = verify(path)
     assert n >= len(appended)
     fixed = tmp_path / "fixed.mcap"
-    copied, _ = recover(path, fixed)
+    copied, _, _ = recover(path, fixed)
     assert copied == len(seqs)
     assert verify(fixed)[1] is None
     with open(fixed, "rb") as fh:  # the plain reader opens the recovered file

@@ -1,60 +1,91 @@
-"""``lfdlog export``: a session's events as JSON lines, or one CSV per kind (new files only)."""
+"""``lfdlog export``: a session's events as JSON lines, or one CSV per kind, into new files.
+
+JSON lines (default) hold each event as the current schema decodes it, so integers are
+JSON integers (canonical rule 2 stores those beyond 2**53, e.g. ``time_ns``, as decimal
+strings); ``--stored`` writes the exact stored bytes instead (what the hashes cover).
+CSV writes one file per kind into a new folder. Nothing is written over a file, nor
+onto the source: the output is staged beside its place and linked in when complete.
+"""
 
 from __future__ import annotations
 
 import argparse
 import csv
 import json
+import os
 import sys
 from collections import Counter
 from pathlib import Path
+from typing import Any, TextIO
 
 from ..events import EVENT_TYPES
 from .options import one_of
 
 
 def register(sub: argparse._SubParsersAction) -> None:
-    p = sub.add_parser("export", help="events as JSON lines, or one CSV per kind")
+    p = sub.add_parser("export", help="events as JSON lines, or one CSV per kind (new files only)")
     p.add_argument("file")
     p.add_argument("--format", choices=["jsonl", "csv"], default="jsonl")
-    p.add_argument("--out", default=None, help="file (jsonl; default stdout) or folder (csv)")
+    p.add_argument("--out", default=None, help="a new file (jsonl; default stdout) or a new folder (csv; required)")
     p.add_argument("--kinds", type=one_of(tuple(EVENT_TYPES), "event kind"), default=None, help="comma-separated event kinds")
+    p.add_argument("--stored", action="store_true", help="jsonl: the exact stored bytes (big integers as strings under rule 2)")
     p.set_defaults(func=run)
 
 
-def run(args: argparse.Namespace) -> int:
-    from ..store import SessionReader
+def _rows(reader: Any, kinds: list[str] | None, stored: bool) -> Any:
+    from ..codec import decode
 
-    kinds = args.kinds
-    reader = SessionReader(args.file)
-    if args.format == "jsonl":
-        out = open(args.out, "x", encoding="utf-8") if args.out else sys.stdout
-        n = 0
-        for item in reader.stored():
-            if kinds and item.kind not in kinds:
-                continue
-            out.write(item.data.decode() + "\n")
-            n += 1
-        if args.out:
-            out.close()
-            print(f"wrote {n} events to {args.out}")
-        return 0
-    folder = Path(args.out or ".")
-    folder.mkdir(parents=True, exist_ok=True)
-    writers: dict[str, tuple[object, csv.DictWriter]] = {}
-    counts: Counter[str] = Counter()
     for item in reader.stored():
         if kinds and item.kind not in kinds:
             continue
-        row = {k: (json.dumps(v) if isinstance(v, (list, dict)) else v) for k, v in item.stored.items()}
-        if item.kind not in writers:
-            fh = open(folder / f"{item.kind}.csv", "x", newline="", encoding="utf-8")
-            w = csv.DictWriter(fh, fieldnames=list(row))
-            w.writeheader()
-            writers[item.kind] = (fh, w)
-        writers[item.kind][1].writerow(row)
-        counts[item.kind] += 1
-    for fh, _ in writers.values():
-        fh.close()  # type: ignore[attr-defined]
-    print(f"wrote {', '.join(f'{k}.csv ({n})' for k, n in sorted(counts.items()))} to {folder}")
+        yield item.kind, item.data, (item.stored if stored else decode(item.stored).model_dump(mode="json"))
+
+
+def run(args: argparse.Namespace) -> int:
+    from ..errors import InvalidInputError
+    from ..store import SessionReader
+    from .integrity import warn_unless_intact
+    from .output import refuse_existing, refuse_source, staged_new, staged_new_folder
+
+    if args.format == "csv" and not args.out:
+        raise InvalidInputError("--format csv needs --out FOLDER (a new folder for one CSV per kind)")
+    if args.out:
+        refuse_source(args.out, args.file)
+        refuse_existing(args.out)
+    warn_unless_intact(args.file, "export")
+    reader = SessionReader(args.file, warn=False)
+    if args.format == "jsonl":
+        if not args.out:
+            n = _write_jsonl(reader, args, sys.stdout)
+            return 0
+        with staged_new(args.out) as tmp, open(tmp, "x", encoding="utf-8") as out:
+            n = _write_jsonl(reader, args, out)
+        print(f"wrote {n} events to {args.out}", file=sys.stderr)
+        return 0
+    counts: Counter[str] = Counter()
+    with staged_new_folder(args.out) as folder:
+        files: dict[str, tuple[TextIO, csv.DictWriter]] = {}
+        try:
+            for kind, _data, row in _rows(reader, args.kinds, args.stored):
+                flat = {k: (json.dumps(v) if isinstance(v, (list, dict)) else v) for k, v in row.items()}
+                if kind not in files:
+                    fh = open(Path(folder) / f"{kind}.csv", "x", newline="", encoding="utf-8")
+                    files[kind] = (fh, csv.DictWriter(fh, fieldnames=list(flat)))
+                    files[kind][1].writeheader()
+                files[kind][1].writerow(flat)
+                counts[kind] += 1
+        finally:
+            for fh, _ in files.values():
+                fh.flush()
+                os.fsync(fh.fileno())
+                fh.close()
+    print(f"wrote {', '.join(f'{k}.csv ({n})' for k, n in sorted(counts.items()))} to {args.out}", file=sys.stderr)
     return 0
+
+
+def _write_jsonl(reader: Any, args: argparse.Namespace, out: TextIO) -> int:
+    n = 0
+    for _kind, data, row in _rows(reader, args.kinds, args.stored):
+        out.write((data.decode() if args.stored else json.dumps(row, separators=(",", ":"), allow_nan=False)) + "\n")
+        n += 1
+    return n

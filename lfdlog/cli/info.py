@@ -14,13 +14,15 @@ def register(sub: argparse._SubParsersAction) -> None:
 
 def run(args: argparse.Namespace) -> int:
     from ..replay import fold
-    from ..store import SessionReader, verify
+    from ..store import SessionReader
+    from .integrity import warn_unless_intact
+    from .verify import exit_code
 
-    reader = SessionReader(args.file)
+    v = warn_unless_intact(args.file, "info")
+    reader = SessionReader(args.file, warn=False)
     events = list(reader.events())
     state = fold(events)
     h = state.header
-    n_ok, problem, end = verify(args.file)
     if h is None:
         print(f"{args.file}: no session header")
         return 1
@@ -44,6 +46,7 @@ def run(args: argparse.Namespace) -> int:
         print(f"ended: {state.ended.reason}")
     else:
         print("ended: no SessionEnded event (still recording, or cut off)")
-    print(f"file: {end.describe() if end else '?'}")
-    print(f"integrity: {'intact' if problem is None else 'BROKEN: ' + problem} ({n_ok} events checked)")
-    return 0 if problem is None else 1
+    print(f"file: {v.end.describe() if v.end else '?'}")
+    print(f"integrity: {v.describe()}")
+    print(f"signature: {v.describe_signature()}")
+    return exit_code(v.status)

@@ -6,13 +6,18 @@
 settings, refusing bad values as ``InvalidInputError``. Closed sets of values are
 ``choices``: rules from ``learner.guidance.RULES``, formulas from
 ``learner.entropy.FORMULAS``, demo sources from ``learner.demos.SOURCES``, displays.
-``LFDLOG_CACHE`` is read here (``cache_from_args``), nowhere else.
+``LFDLOG_CACHE`` is read here (``cache_from_args``), nowhere else; so are the host
+key's ``--key`` / ``$LFDLOG_KEY`` / ``~/.config/lfdlog/host.key`` (``signer_from_args``).
 """
 
 from __future__ import annotations
 
 import argparse
+import os
+import sys
 from dataclasses import dataclass
+from pathlib import Path
+from typing import TYPE_CHECKING
 
 from learner.demos import EXPERT_STYLES, MAX_SEED, SOURCES, TIMINGS, LibrarySettings
 from learner.entropy import FORMULAS, NORMALISATIONS, EntropyWeights
@@ -22,7 +27,14 @@ from learner.task import TASKS, TaskSpec
 
 from ..demo_cache import DemoCache, default_folder
 from ..errors import InvalidInputError
+from ..store import SESSION_ID
+
+if TYPE_CHECKING:
+    from ..signing import HostKey
 from ..task_files import task_by_name
+
+KEY_ENV = "LFDLOG_KEY"
+DEFAULT_KEY = Path("~/.config/lfdlog/host.key")
 
 _DEFAULT_GUIDANCE = GuidanceSettings()
 _DEFAULT_LEARNER = LearnerSettings()
@@ -106,6 +118,13 @@ def seeds_list(text: str) -> list[int]:
 sources_list = one_of(SOURCES, "demo source")
 
 
+def session_id(text: str) -> str:
+    """A session id: 1 to 64 of ``[A-Za-z0-9_-]`` (it names a file under ``sessions/``)."""
+    if not SESSION_ID.fullmatch(text):
+        raise argparse.ArgumentTypeError(f"a session id is 1 to 64 letters, digits, '_' or '-', got {text!r}")
+    return text
+
+
 # ---------------------------------------------------------------------- option groups
 
 
@@ -165,6 +184,42 @@ def add_seed(p: argparse.ArgumentParser, help: str = "random seed of the demo li
 
 def add_cache(p: argparse.ArgumentParser) -> None:
     p.add_argument("--cache", default=None, help="demo library cache folder (default $LFDLOG_CACHE or ~/.cache/lfdlog)")
+
+
+def add_key(p: argparse.ArgumentParser) -> None:
+    """``--key`` and ``--unsigned``: the host key that signs the session."""
+    p.add_argument("--key", default=None,
+                   help=f"host key that signs the session (default ${KEY_ENV}, else {DEFAULT_KEY} if it exists; make one with 'lfdlog key new')")
+    p.add_argument("--unsigned", action="store_true", help="record without signing, even if a host key is found")
+
+
+def key_path_from_args(args: argparse.Namespace) -> Path | None:
+    """The host key file: ``--key``, else ``$LFDLOG_KEY``, else ``~/.config/lfdlog/host.key``
+    if it exists, else None (``--unsigned``: None)."""
+    if getattr(args, "unsigned", False):
+        if getattr(args, "key", None):
+            raise InvalidInputError("--key and --unsigned contradict each other: give one")
+        return None
+    if getattr(args, "key", None):
+        return Path(args.key)
+    if os.environ.get(KEY_ENV):
+        return Path(os.environ[KEY_ENV])
+    default = DEFAULT_KEY.expanduser()
+    return default if default.exists() else None
+
+
+def signer_from_args(args: argparse.Namespace) -> HostKey | None:
+    """The loaded host key (see ``key_path_from_args``), or None: the session is unsigned
+    (said on stderr unless ``--unsigned`` asked for it)."""
+    path = key_path_from_args(args)
+    if path is None:
+        if not getattr(args, "unsigned", False):
+            print(f"note: no host key ({KEY_ENV} unset, no {DEFAULT_KEY}): the session is recorded unsigned "
+                  "(make a key with 'lfdlog key new PATH')", file=sys.stderr)
+        return None
+    from ..signing import load_key_file
+
+    return load_key_file(path)
 
 
 def add_simulated_teacher(p: argparse.ArgumentParser, *, display: bool = False) -> None:

@@ -1,14 +1,18 @@
-"""Writing a command's output files: never over an existing file, never half-written.
+"""Writing a command's output files: never over an existing file, never half-written,
+never onto the file a command reads.
 
 ``staged_new(path)`` gives a temporary path beside ``path``; when the block ends without
 an error the file is linked into place (``os.link`` fails if ``path`` appeared
 meanwhile: nothing is overwritten, even by a racing writer) and the temporary name is
 removed; on an error, or a full disk, only the temporary file existed and it is removed.
+``staged_new_folder`` does the same for a folder of files (renamed into place).
+``refuse_source`` refuses an output that is (or links to) an input.
 """
 
 from __future__ import annotations
 
 import os
+import shutil
 from collections.abc import Iterator
 from contextlib import contextmanager
 from pathlib import Path
@@ -24,11 +28,28 @@ def refuse_existing(path: str | Path) -> Path:
     return target
 
 
+def refuse_source(out: str | Path, *sources: str | Path) -> None:
+    """``InvalidInputError`` if ``out`` names one of ``sources`` (the same path, or the
+    same file through a link)."""
+    o = Path(out)
+    for src in sources:
+        s = Path(src)
+        same = o.resolve() == s.resolve()
+        if not same and o.exists() and s.exists():
+            same = os.path.samefile(o, s)
+        if same:
+            raise InvalidInputError(f"{out} is the file being read ({src}): lfdlog never writes onto its source")
+
+
+def _partial(target: Path) -> Path:
+    return target.with_name(f".{target.name}.partial-{os.getpid()}{target.suffix}")
+
+
 @contextmanager
 def staged_new(path: str | Path) -> Iterator[Path]:
     """A temporary file beside ``path`` that becomes ``path`` when the block succeeds."""
     target = refuse_existing(path)
-    tmp = target.with_name(f".{target.name}.partial-{os.getpid()}{target.suffix}")
+    tmp = _partial(target)
     try:
         yield tmp
         try:
@@ -37,6 +58,24 @@ def staged_new(path: str | Path) -> Iterator[Path]:
             raise InvalidInputError(f"{target} appeared while it was being written: left it alone") from None
     finally:
         tmp.unlink(missing_ok=True)
+
+
+@contextmanager
+def staged_new_folder(path: str | Path) -> Iterator[Path]:
+    """A temporary folder beside ``path`` that is renamed to ``path`` when the block
+    succeeds (removed, with what it holds, when it fails)."""
+    target = refuse_existing(path)
+    target.parent.mkdir(parents=True, exist_ok=True)
+    tmp = _partial(target)
+    tmp.mkdir()
+    try:
+        yield tmp
+        if target.exists() or target.is_symlink():  # rename would replace an empty folder
+            raise InvalidInputError(f"{target} appeared while it was being written: left it alone")
+        os.rename(tmp, target)
+    finally:
+        if tmp.exists():
+            shutil.rmtree(tmp)
 
 
 def write_new_text(path: str | Path, text: str) -> None:

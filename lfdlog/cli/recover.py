@@ -1,22 +1,35 @@
-"""``lfdlog recover``: a finalized copy of a cut-off session file."""
+"""``lfdlog recover``: a finalized copy of a cut-off or damaged session file (a new file).
+
+A damaged compressed chunk is skipped and what was lost is named; the copy keeps the
+events byte for byte, so its chain shows any gap (``verify`` then calls it damaged).
+Exit status as ``verify``'s for the copy (0, 3 cut off, 1 damaged).
+"""
 
 from __future__ import annotations
 
 import argparse
+import sys
 
 
 def register(sub: argparse._SubParsersAction) -> None:
-    p = sub.add_parser("recover", help="a finalized copy of a cut-off session file")
+    p = sub.add_parser("recover", help="a finalized copy of a cut-off or damaged session file (a new file)")
     p.add_argument("src")
-    p.add_argument("dst")
+    p.add_argument("dst", help="the new file (must not exist)")
     p.set_defaults(func=run)
 
 
 def run(args: argparse.Namespace) -> int:
-    from ..store import recover, verify
+    from ..store import check_session, recover
+    from .output import refuse_existing, refuse_source
+    from .verify import exit_code
 
-    n, end = recover(args.src, args.dst)
+    refuse_source(args.dst, args.src)
+    refuse_existing(args.dst)
+    n, end, lost = recover(args.src, args.dst)
     print(f"recovered {n} events from {args.src} ({end.describe() if end else '?'}) into {args.dst}")
-    _, problem, _ = verify(args.dst)
-    print(f"{args.dst}: {'intact' if problem is None else 'BROKEN: ' + problem}")
-    return 0 if problem is None else 1
+    for x in lost:
+        print(f"lfdlog recover: warning: lost the events after seq {x.after_seq} in bytes {x.start}..{x.stop} "
+              f"of {args.src} ({x.reason})", file=sys.stderr)
+    v = check_session(args.dst)
+    print(f"{args.dst}: {v.describe()}")
+    return exit_code(v.status)

@@ -19,8 +19,10 @@ def register(sub: argparse._SubParsersAction) -> None:
 def run(args: argparse.Namespace) -> int:
     from ..replay import fold
     from ..store import SessionReader
+    from .integrity import warn_unless_intact
 
-    state = fold(SessionReader(args.file).events(), until_seq=args.until_seq, until_time_ns=args.until_time_ns)
+    warn_unless_intact(args.file, "replay")
+    state = fold(SessionReader(args.file, warn=False).events(), until_seq=args.until_seq, until_time_ns=args.until_time_ns)
     summary = state.summary()
     if args.json:
         json.dump(summary, sys.stdout, indent=1)

@@ -6,7 +6,7 @@ from __future__ import annotations
 import argparse
 import sys
 
-from .options import add_guidance, weights_from
+from .options import add_guidance, add_key, signer_from_args, weights_from
 
 
 def register(sub: argparse._SubParsersAction) -> None:
@@ -14,6 +14,8 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("src")
     p.add_argument("--out", required=True, help="the new session file (must not exist)")
     add_guidance(p, defaults=False)
+    p.add_argument("--allow-damaged", action="store_true", help="re-score a damaged source as far as it can be read")
+    add_key(p)
     p.add_argument("--quiet", action="store_true", help="no progress bar")
     p.set_defaults(func=run)
 
@@ -23,15 +25,24 @@ def run(args: argparse.Namespace) -> int:
 
     from ..errors import InvalidInputError, LfdlogError
     from ..rescore import audit, rescore
-    from ..store import file_sha256
+    from ..store import DAMAGED, file_sha256
+    from .integrity import warn_unless_intact
+    from .output import refuse_existing, refuse_source
 
     if args.weights is not None and not args.weights.strip():
         raise InvalidInputError("--weights is empty: give alpha,beta,gamma (or leave the option out to audit)")
     weights = weights_from(args.weights).as_tuple() if args.weights is not None else None
     readings = {k: getattr(args, k) for k in ("normalisation", "heuristic", "proxy") if getattr(args, k) is not None}
+    refuse_source(args.out, args.src)
+    refuse_existing(args.out)
+    verdict = warn_unless_intact(args.src, "rescore")
+    if verdict.status == DAMAGED and not args.allow_damaged:
+        raise InvalidInputError(f"{args.src} is damaged: not re-scored (--allow-damaged re-scores what can be read)")
+    signer = signer_from_args(args)
     before = file_sha256(args.src)
     with tqdm(desc="re-scoring", unit="event", file=sys.stderr, disable=args.quiet) as bar:
-        summary = rescore(args.src, args.out, weights, args.formula, args.rule, guidance=readings, progress=bar.update)
+        summary = rescore(args.src, args.out, weights, args.formula, args.rule, guidance=readings, progress=bar.update,
+                          allow_damaged=args.allow_damaged, signer=signer)
     if file_sha256(args.src) != before:  # the original is only read: this would be a bug
         raise LfdlogError(f"{args.src} changed while it was re-scored: report this as a bug")
     print(f"wrote {args.out}: session {summary.new_session}, re-scored from {summary.source_session} ({summary.n_demos} demos)")

@@ -6,14 +6,25 @@ import argparse
 import sys
 from pathlib import Path
 
-from .options import add_simulated_teacher, cache_from_args, grid_index, library_settings, settings_from_args
+from .options import (
+    add_key,
+    add_simulated_teacher,
+    cache_from_args,
+    grid_index,
+    library_settings,
+    session_id,
+    settings_from_args,
+    signer_from_args,
+)
+from .output import refuse_existing
 
 
 def register(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser("simulate", help="a simulated teacher teaches a task; the session is recorded as it happens")
     p.add_argument("--out", default=None, help="session file to write, must not exist (default sessions/<session_id>.mcap)")
     add_simulated_teacher(p, display=True)
-    p.add_argument("--session-id", default=None)
+    p.add_argument("--session-id", type=session_id, default=None, help="1 to 64 of A-Z a-z 0-9 _ - (default: a new uuid)")
+    add_key(p)
     p.add_argument("--quiet", action="store_true")
     p.set_defaults(func=run)
 
@@ -30,6 +41,8 @@ def run(args: argparse.Namespace) -> int:
     grid_index(s.task, args.start, "--start")
     session_id = args.session_id or new_session_id()
     out = Path(args.out) if args.out else Path("sessions") / f"{session_id}.mcap"
+    refuse_existing(out)  # before the demo library is built, not after
+    signer = signer_from_args(args)
     out.parent.mkdir(parents=True, exist_ok=True)
     bar = tqdm(total=args.max_demos, desc="demos", unit="demo", disable=args.quiet, file=sys.stderr)
 
@@ -42,7 +55,7 @@ def run(args: argparse.Namespace) -> int:
     session = simulate(
         out, s.task, args.source, s.learner, s.guidance, seed=args.seed, max_demos=args.max_demos,
         start_index=args.start, session_id=session_id, cache=cache_from_args(args), on_events=on_events,
-        library_settings=library_settings(args, args.source, args.seed),
+        library_settings=library_settings(args, args.source, args.seed), signer=signer,
     )
     bar.close()
     state = session.state
@@ -50,6 +63,7 @@ def run(args: argparse.Namespace) -> int:
     print(
         f"wrote {out}: session {state.session_id}, {session.n_active} demos, "
         f"efficacy {ev.efficacy:.2f}, efficiency {ev.efficiency:.3f}, "  # type: ignore[union-attr]
-        f"{'reached' if state.reached else 'did not reach'} {stop_rule_text().removesuffix(' of the grid')}"
+        f"{'reached' if state.reached else 'did not reach'} {stop_rule_text().removesuffix(' of the grid')}; "
+        + (f"signed by {signer.public_key}" if signer else "unsigned")
     )
     return 0

@@ -1,22 +1,49 @@
-"""``lfdlog verify``: check seq, hash chain and schemas; exit 1 naming the first bad seq."""
+"""``lfdlog verify``: check the whole session (``store.check_session``) and, with
+``--key``, that the host with that key recorded it.
+
+Exit status: 0 intact and complete (and, with ``--key``, signed throughout by that key);
+3 cut off but consistent (no footer, no ``SessionEnded``, or a signed session whose last
+events are unsigned); 4 intact but not signed by ``--key`` (unsigned, or another key);
+1 damaged (an edit, a broken chain or signature, an insertion, bytes after the footer).
+"""
 
 from __future__ import annotations
 
 import argparse
 
+EXIT_INTACT, EXIT_DAMAGED, EXIT_CUT_OFF, EXIT_NOT_SIGNED_BY_KEY = 0, 1, 3, 4
+
 
 def register(sub: argparse._SubParsersAction) -> None:
-    p = sub.add_parser("verify", help="check seq, hash chain and schemas; exit 1 naming the first bad seq")
+    p = sub.add_parser(
+        "verify", help="check the whole session: exit 0 intact, 3 cut off, 4 not signed by --key, 1 damaged",
+        description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter,
+    )
     p.add_argument("file")
+    p.add_argument("--key", default=None, help="the recording host's public key: 64 hex digits or a key file (.pub or private)")
     p.set_defaults(func=run)
 
 
-def run(args: argparse.Namespace) -> int:
-    from ..store import verify
+def exit_code(status: str) -> int:
+    """The exit status of a ``Verdict.status``."""
+    from ..store import CUT_OFF, INTACT
 
-    n, problem, end = verify(args.file)
-    if problem is None:
-        print(f"{args.file}: intact, {n} events, seq 0..{n - 1}, hash chain and schemas valid; {end.describe() if end else ''}")
-        return 0
-    print(f"{args.file}: BROKEN at {problem}; {n} events intact before it")
-    return 1
+    return EXIT_INTACT if status == INTACT else EXIT_CUT_OFF if status == CUT_OFF else EXIT_DAMAGED
+
+
+def run(args: argparse.Namespace) -> int:
+    from ..signing import public_key_from
+    from ..store import DAMAGED, check_session
+
+    key = public_key_from(args.key) if args.key else None
+    v = check_session(args.file)
+    print(f"{args.file}: {v.describe()}")
+    if v.status == DAMAGED:
+        return EXIT_DAMAGED
+    if key is not None and not v.signed_by(key):
+        who = "is unsigned" if v.public_key is None else f"is signed by another key ({v.public_key})"
+        print(f"{args.file}: NOT recorded by the host with key {key}: the file {who}")
+        return EXIT_NOT_SIGNED_BY_KEY
+    if key is not None:
+        print(f"{args.file}: recorded by the host with key {key} (every event through seq {v.signed_through} signed)")
+    return exit_code(v.status)
