@@ -96,3 +96,48 @@ def test_a_byte_flip_in_a_compressed_chunk_is_a_message_not_a_traceback(tmp_path
             found += 1
             assert problem is not None and "damaged compressed chunk" in problem and n < 41 and len(events) == n
     assert found > 0  # some flips hit zstd data, and every reader says so
+
+
+def test_a_clean_cut_at_a_record_boundary_is_cut_off_not_intact(tmp_path, capsys) -> None:
+    from lfdlog.cli import main
+
+    src = tmp_path / "s.mcap"
+    sizes = []
+    with SessionWriter(src, "s1") as w:
+        w.append(SessionStarted(tool_version="t", task={"name": "t"}), time_ns=NOW)
+        for i in range(3):
+            w.append(PhaseChanged(phase="training", reason=f"step {i}"), time_ns=NOW + i)
+            sizes.append(src.stat().st_size)  # each append closes its chunk: a record boundary
+        w.append(SessionEnded(reason="done", n_demos=0), time_ns=NOW + 9)
+    assert main(["verify", str(src)]) == 0
+    assert "intact and complete" in capsys.readouterr().out
+    for size in sizes:
+        cut = tmp_path / f"cut{size}.mcap"
+        cut.write_bytes(src.read_bytes()[:size])
+        assert verify(cut)[1] is None  # consistent: nothing in it is wrong ...
+        assert main(["verify", str(cut)]) == 3  # ... but it is not the whole session
+        assert "CUT OFF" in capsys.readouterr().out
+    # Finalized without SessionEnded (the writer closed early): cut off too.
+    early = tmp_path / "early.mcap"
+    with SessionWriter(early, "s2") as w:
+        w.append(SessionStarted(tool_version="t", task={"name": "t"}), time_ns=NOW)
+    assert main(["verify", str(early)]) == 3
+    assert "no SessionEnded" in capsys.readouterr().out
+
+
+def test_every_forgery_exits_1(tmp_path, capsys) -> None:
+    from lfdlog.cli import main
+
+    events = session(tmp_path / "s.mcap")
+    cases = {
+        "edited": [events[0], {**events[1], "reason": "edited"}] + events[2:],  # not re-hashed
+        "second SessionStarted": rechain(events[:2] + [events[0]] + events[2:]),
+    }
+    for name, forged in cases.items():
+        path = tmp_path / f"{name}.mcap"
+        write_raw(path, forged, meta(forged[0]), rule=2)
+        assert main(["verify", str(path)]) == 1, name
+        assert "DAMAGED" in capsys.readouterr().out
+    path = tmp_path / "meta.mcap"
+    write_raw(path, events, meta({**events[0], "participant": "x"}), rule=2)
+    assert main(["verify", str(path)]) == 1

@@ -1,0 +1,190 @@
+"""Commands and files (issue 14 items 3 and 4): nothing overwritten, nothing written onto
+its source, no half-written output, warnings on cut-off and damaged files, ids and
+seeds refused clearly. Real session files throughout."""
+
+from __future__ import annotations
+
+import json
+import shutil
+from pathlib import Path
+
+import pytest
+
+from lfdlog.cli import main
+from lfdlog.events import PhaseChanged, SessionEnded, SessionStarted
+from lfdlog.store import SessionWriter, file_sha256
+
+from .conftest import DATA
+from .test_canonical import write_raw
+
+NOW = 1_765_700_000_000_000_000  # beyond 2**53: rule 2 stores it as a decimal string
+GOLDEN = DATA / "golden_session.mcap"
+
+
+@pytest.fixture(autouse=True)
+def no_host_key(monkeypatch, tmp_path) -> None:
+    """No host key from the developer's home: the commands record unsigned here."""
+    monkeypatch.setenv("HOME", str(tmp_path / "home"))
+    monkeypatch.delenv("LFDLOG_KEY", raising=False)
+
+
+def small_session(path: Path, samples: bool = False) -> list[int]:
+    """A rule-2 session; returns the file size after each append (record boundaries)."""
+    sizes = []
+    with SessionWriter(path, "files01") as w:
+        w.append(SessionStarted(tool_version="t", task={"name": "t"}), time_ns=NOW)
+        for i in range(3):
+            if samples:
+                for k in range(3):
+                    w.add_sample("JoystickSampled", NOW + i * 1000 + k, sample_number=i * 3 + k, axes=[0.1, 0.2], buttons=[0])
+            w.append(PhaseChanged(phase="training", reason=f"step {i}"), time_ns=NOW + i * 1000 + 10)
+            sizes.append(path.stat().st_size)
+        w.append(SessionEnded(reason="done", n_demos=0), time_ns=NOW + 9999)
+    return sizes
+
+
+def damaged_golden(tmp_path: Path) -> Path:
+    blob = bytearray(GOLDEN.read_bytes())
+    blob[len(blob) // 2] ^= 0x55  # inside a compressed chunk: its CRC fails
+    bad = tmp_path / "damaged.mcap"
+    bad.write_bytes(bytes(blob))
+    return bad
+
+
+def leftovers(folder: Path) -> list[str]:
+    return sorted(p.name for p in folder.iterdir() if ".partial" in p.name)
+
+
+def test_export_never_writes_onto_its_source_nor_over_a_file(tmp_path, capsys) -> None:
+    src = tmp_path / "o.mcap"
+    shutil.copy(GOLDEN, src)
+    digest = file_sha256(src)
+    assert main(["export", str(src), "--out", str(src)]) == 2
+    assert "never" in capsys.readouterr().err
+    assert file_sha256(src) == digest  # was truncated to 0 bytes
+    (tmp_path / "link.jsonl").symlink_to(src)
+    assert main(["export", str(src), "--out", str(tmp_path / "link.jsonl")]) == 2
+    assert file_sha256(src) == digest
+    existing = tmp_path / "old.jsonl"
+    existing.write_text("keep me")
+    assert main(["export", str(src), "--out", str(existing)]) == 2
+    assert existing.read_text() == "keep me"
+    (tmp_path / "csv").mkdir()
+    (tmp_path / "csv" / "PolicyEvaluated.csv").write_text("keep me")
+    assert main(["export", str(src), "--format", "csv", "--out", str(tmp_path / "csv")]) == 2
+    assert (tmp_path / "csv" / "PolicyEvaluated.csv").read_text() == "keep me"
+    assert main(["export", str(src), "--format", "csv"]) == 2  # wrote into the working folder before
+    assert "needs --out" in capsys.readouterr().err
+    assert main(["export", str(src), "--format", "csv", "--out", str(tmp_path / "new")]) == 0
+    assert sorted(p.name for p in (tmp_path / "new").iterdir())[0].endswith(".csv")
+    assert leftovers(tmp_path) == []
+
+
+def test_a_failed_export_leaves_nothing_behind(tmp_path) -> None:
+    from lfdlog.codec import GENESIS_HASH, digest
+
+    events, prev = [], GENESIS_HASH
+    rows = [{"kind": "SessionStarted", "tool_version": "t", "task": {"name": "t"}, "canonical_rule": 2},
+            {"kind": "PhaseChanged", "phase": "training", "reason": ""},
+            {"kind": "PhaseChanged", "phase": 5, "reason": ""}]  # not a valid event: decoding it fails
+    for i, row in enumerate(rows):
+        e = {**row, "seq": i, "session_id": "s1", "time_ns": NOW + i, "schema_version": 1, "prev_hash": prev}
+        e["hash"] = prev = digest(e, 2)
+        events.append(e)
+    src = tmp_path / "bad.mcap"
+    write_raw(src, events, None, rule=2)
+    for fmt, out in (("jsonl", tmp_path / "out.jsonl"), ("csv", tmp_path / "out-csv")):
+        assert main(["export", str(src), "--format", fmt, "--out", str(out)]) == 2
+        assert not out.exists(), fmt
+    assert leftovers(tmp_path) == []
+
+
+def test_export_gives_big_integers_as_integers(tmp_path) -> None:
+    src = tmp_path / "s.mcap"
+    small_session(src, samples=True)
+    out = tmp_path / "ev.jsonl"
+    assert main(["export", str(src), "--out", str(out)]) == 0
+    rows = [json.loads(line) for line in out.read_text().splitlines()]
+    assert rows[0]["time_ns"] == NOW and isinstance(rows[0]["time_ns"], int)
+    joy = next(r for r in rows if r["kind"] == "JoystickSampled")
+    assert joy["t_ns"] == [NOW, NOW + 1, NOW + 2]
+    stored = tmp_path / "stored.jsonl"
+    assert main(["export", str(src), "--stored", "--out", str(stored)]) == 0
+    assert json.loads(stored.read_text().splitlines()[0])["time_ns"] == str(NOW)  # the bytes the hash covers
+    assert main(["export", str(src), "--format", "csv", "--out", str(tmp_path / "csv"), "--kinds", "JoystickSampled"]) == 0
+    import csv
+
+    with open(tmp_path / "csv" / "JoystickSampled.csv", newline="") as fh:
+        first = next(csv.DictReader(fh))
+    assert json.loads(first["t_ns"]) == [NOW, NOW + 1, NOW + 2]
+
+
+def test_recover_refuses_its_source_and_existing_files_and_skips_a_damaged_chunk(tmp_path, capsys) -> None:
+    src = tmp_path / "s.mcap"
+    shutil.copy(GOLDEN, src)
+    digest = file_sha256(src)
+    assert main(["recover", str(src), str(src)]) == 2
+    existing = tmp_path / "x.mcap"
+    existing.write_text("keep me")
+    assert main(["recover", str(src), str(existing)]) == 2
+    assert file_sha256(src) == digest and existing.read_text() == "keep me"
+    capsys.readouterr()
+    bad = damaged_golden(tmp_path)
+    fixed = tmp_path / "fixed.mcap"
+    assert main(["recover", str(bad), str(fixed)]) == 1  # the copy's chain shows the gap
+    captured = capsys.readouterr()
+    assert "lost the events after seq" in captured.err and "Traceback" not in captured.err
+    from lfdlog.store import SessionReader
+
+    seqs = [e.seq for e in SessionReader(fixed, warn=False).events()]
+    assert seqs[-1] == 20 and len(seqs) < 21  # the events after the damaged chunk are kept
+    assert leftovers(tmp_path) == []
+
+
+def test_simulate_refuses_a_path_in_the_id_a_negative_seed_and_an_existing_file(tmp_path, monkeypatch, capsys) -> None:
+    work = tmp_path / "a" / "b"
+    work.mkdir(parents=True)
+    monkeypatch.chdir(work)
+    assert main(["simulate", "--session-id", "../../evil", "--max-demos", "1", "--quiet"]) == 2
+    assert "session id" in capsys.readouterr().err
+    assert not (tmp_path / "evil.mcap").exists() and not (work / "sessions").exists()
+    assert main(["simulate", "--seed", "-1", "--quiet"]) == 2
+    assert "a seed is a whole number" in capsys.readouterr().err
+    existing = work / "s.mcap"
+    existing.write_text("keep me")
+    assert main(["simulate", "--out", str(existing), "--quiet"]) == 2
+    assert "already exists" in capsys.readouterr().err and existing.read_text() == "keep me"
+    with pytest.raises(ValueError, match="session id"):
+        SessionWriter(work / "x.mcap", "../../evil")
+
+
+def test_readers_warn_on_a_cut_off_file(tmp_path, capsys) -> None:
+    src = tmp_path / "s.mcap"
+    sizes = small_session(src)
+    cut = tmp_path / "cut.mcap"
+    cut.write_bytes(src.read_bytes()[: sizes[1]])
+    capsys.readouterr()
+    for argv in (["replay", str(cut)], ["export", str(cut)], ["export", str(cut), "--out", str(tmp_path / "c.jsonl")]):
+        assert main(argv) == 0
+        err = capsys.readouterr().err
+        assert "warning" in err and "CUT OFF" in err and "ends at seq 2" in err, argv
+    assert main(["info", str(cut)]) == 3
+    assert "CUT OFF" in capsys.readouterr().err
+    assert main(["replay", str(src)]) == 0
+    assert capsys.readouterr().err == ""  # an intact file: not a word
+
+
+def test_readers_warn_on_a_damaged_file_and_rescore_refuses_it(tmp_path, capsys) -> None:
+    bad = damaged_golden(tmp_path)
+    capsys.readouterr()
+    for argv in (["replay", str(bad)], ["export", str(bad)]):
+        assert main(argv) == 0
+        assert "DAMAGED" in capsys.readouterr().err, argv
+    assert main(["info", str(bad)]) == 1
+    out = tmp_path / "re.mcap"
+    assert main(["rescore", str(bad), "--out", str(out), "--quiet"]) == 2
+    assert "damaged" in capsys.readouterr().err and not out.exists()
+    assert main(["rescore", str(bad), "--out", str(out), "--quiet", "--allow-damaged"]) in (0, 1)
+    assert out.exists() and leftovers(tmp_path) == []
+    assert main(["rescore", str(GOLDEN), "--out", str(out), "--quiet"]) == 2  # never over a file
+    assert main(["rescore", str(out), "--out", str(out), "--quiet"]) == 2  # nor onto its source
