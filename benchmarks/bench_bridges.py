@@ -41,6 +41,7 @@ def free_port() -> int:
 def main() -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--seconds", type=float, default=10.0)
+    parser.add_argument("--key", default=None, help="the service signs the session with this host key file (lfdlog key new)")
     args = parser.parse_args()
     session = "bench001"
     keys = Keys(session)
@@ -48,7 +49,8 @@ def main() -> int:
     out = Path(tempfile.mkdtemp()) / "bench.mcap"
     env = {**os.environ, "PYTHONPATH": str(ROOT)}
     py = [sys.executable, "-m", "bridges.run"]
-    service = subprocess.Popen(py + ["service", "--session", session, "--listen", f"tcp/127.0.0.1:{p_service}", "--out", str(out), "--demos", "1000"], env=env, cwd=ROOT)
+    service = subprocess.Popen(py + ["service", "--session", session, "--listen", f"tcp/127.0.0.1:{p_service}", "--out", str(out), "--demos", "1000"]
+                               + (["--key", str(Path(args.key).resolve())] if args.key else []), env=env, cwd=ROOT)
     time.sleep(1.5)
     robot = subprocess.Popen(py + ["robot", "--session", session, "--listen", f"tcp/127.0.0.1:{p_robot}", "--connect", f"tcp/127.0.0.1:{p_service}"], env=env, cwd=ROOT)
     time.sleep(1.5)
@@ -97,6 +99,10 @@ def main() -> int:
         for p in (robot, service):
             p.send_signal(signal.SIGTERM)
             p.wait(timeout=20)
+    from lfdlog.store import check_session
+
+    v = check_session(out)
+    print(f"recorded: {v.describe()}")
     return 0
 
 

@@ -1,7 +1,13 @@
-"""Event-log speed: append throughput (events, device samples), replay of a one-hour
-session (50 demos + 360 000 device samples at 100 Hz), and re-scoring cost per demo.
+"""Event-log speed: append throughput (events, device samples), the cost of signing the
+chain head (ed25519), replay of a one-hour session (50 demos + 360 000 device samples at
+100 Hz), and re-scoring cost per demo.
 
-Run: ``.venv/bin/python benchmarks/bench_store.py [--samples 360000]``
+Run: ``.venv/bin/python benchmarks/bench_store.py [--samples 360000] [--append-only]``
+
+Signing: a session signs its head after the header, after each teacher action with the
+learner's answer and at the end, so plain appends cost the same signed or not; the bench
+shows that, the cost of one ``sign_head`` (sign + a durable ``ChainSigned`` append), and
+the worst case of signing after every event.
 
 Anchors on this machine kind: the mcap package writes ~150 k small JSON messages/s and
 reads ~100 k/s. Targets: replay of the one-hour session under 5 s.
@@ -27,7 +33,8 @@ from lfdlog.events import PhaseChanged  # noqa: E402
 from lfdlog.replay import fold  # noqa: E402
 from lfdlog.rescore import rescore  # noqa: E402
 from lfdlog.session import TeachingSession  # noqa: E402
-from lfdlog.store import SessionReader, SessionWriter  # noqa: E402
+from lfdlog.signing import HostKey  # noqa: E402
+from lfdlog.store import SessionReader, SessionWriter, check_session  # noqa: E402
 from lfdlog.demo_cache import DemoCache, default_folder  # noqa: E402
 
 
@@ -36,21 +43,48 @@ def main() -> int:
     parser.add_argument("--samples", type=int, default=360_000)
     parser.add_argument("--demos", type=int, default=50)
     parser.add_argument("--cache", default=None)
+    parser.add_argument("--append-only", action="store_true", help="only the append and signing figures")
     args = parser.parse_args()
     task = maze_task()
-    lib = DemoCache(args.cache or default_folder()).library(task, LibrarySettings(source="expert"))
     tmp = Path(tempfile.mkdtemp())
+    key = HostKey.generate()
 
     # Durable appends: every event flushed to the OS before append returns.
-    path = tmp / "events.mcap"
-    with SessionWriter(path, "bench-events") as w:
+    n = 4000
+    for label, signer, sign_each in (("unsigned", None, False), ("signed session", key, False), ("signed after every event", key, True)):
+        path = tmp / f"events-{label.replace(' ', '-')}.mcap"
+        with SessionWriter(path, "bench-events", signer=signer) as w:
+            TeachingSession.start(w, task)
+            t0 = time.perf_counter()
+            for i in range(n):
+                w.append(PhaseChanged(phase="training", reason=f"r{i}"))
+                if sign_each:
+                    w.sign_head()
+            dt = time.perf_counter() - t0
+        per = "events" if not sign_each else "events (+ as many signatures)"
+        print(f"append (durable, flushed each), {label}: {n / dt:,.0f} {per}/s ({dt / n * 1e6:.0f} us each)")
+    path = tmp / "sign.mcap"
+    with SessionWriter(path, "bench-sign", signer=key) as w:
         TeachingSession.start(w, task)
-        n = 2000
-        t0 = time.perf_counter()
-        for i in range(n):
+        costs = []
+        for i in range(500):
             w.append(PhaseChanged(phase="training", reason=f"r{i}"))
-        dt = time.perf_counter() - t0
-    print(f"append (durable, flushed each): {n / dt:,.0f} events/s ({dt / n * 1e6:.0f} us each)")
+            t0 = time.perf_counter()
+            w.sign_head()
+            costs.append(time.perf_counter() - t0)
+    costs.sort()
+    t0 = time.perf_counter()
+    for _ in range(2000):
+        key.sign(b"x" * 90)
+    sign_us = (time.perf_counter() - t0) / 2000 * 1e6
+    print(f"sign_head (ed25519 sign + durable ChainSigned append): median {costs[250] * 1e6:.0f} us, "
+          f"p99 {costs[494] * 1e6:.0f} us; the ed25519 signature alone {sign_us:.0f} us")
+    t0 = time.perf_counter()
+    v = check_session(path)
+    print(f"check_session of {v.n} events with {v.n_signatures} signatures: {time.perf_counter() - t0:.2f} s ({v.status})")
+    if args.append_only:
+        return 0
+    lib = DemoCache(args.cache or default_folder()).library(task, LibrarySettings(source="expert"))
 
     # One hour of teaching: device samples at 100 Hz interleaved with demos and refits.
     path = tmp / "hour.mcap"

@@ -211,3 +211,31 @@ def test_only_the_writer_signs(host, tmp_path) -> None:
         with pytest.raises(InvalidInputError, match="ChainSigned"):
             w.append(ChainSigned(signed_seq=0, signed_hash="0" * 64, public_key="0" * 64, signature="0" * 128))
         assert w.sign_head() is not None and w.sign_head() is None  # a signed head is not signed twice
+
+
+def test_the_live_service_signs_each_demo_it_records(maze_libraries, host, tmp_path) -> None:
+    """A real service on Zenoh (127.0.0.1) with the host key: the demo, the learner's
+    answer and the end are signed; consumers still link the published events."""
+    import json
+    import time
+
+    from lfdlog.wire import DemoMessage, encode_message
+
+    from .test_wire import Live, joystick
+
+    task, _, libs = maze_libraries
+    live = Live(tmp_path, task, "signedlive1", signer=host[0])
+    try:
+        for n in range(1, 4):
+            live.put(live.keys.joystick, joystick(n))
+        live.put(live.keys.robot_demo, encode_message(DemoMessage(samples=tuple(map(tuple, libs["expert"].demo(0).tolist())))))
+        assert live.wait(lambda: live.service.session.n_active == 1)
+        time.sleep(0.3)
+    finally:
+        live.close()
+    v = check_session(live.out)
+    assert v.status == INTACT and v.public_key == host[0].public_key and v.signed_through == v.n - 2
+    kinds = [e["kind"] for e in stored(live.out)]
+    d = kinds.index("DemonstrationRecorded")
+    assert "ChainSigned" in kinds[d:kinds.index("SessionEnded")]
+    assert all(json.loads(h)["kind"] != "ChainSigned" for h in live.service.history)  # recorded, not published
