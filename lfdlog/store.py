@@ -343,6 +343,8 @@ class FileEnd:
     def describe(self) -> str:
         if self.complete:
             return f"complete ({self.size} bytes)" + (f", but {self.reason}" if self.reason else "")
+        if self.offset < self.size:  # the read stopped inside the file: damage, or a cut inside a record
+            return f"unreadable from byte {self.offset} of {self.size} (damaged, or cut inside a record: {self.reason})"
         return f"cut off: whole records up to byte {self.offset} of {self.size} ({self.reason})"
 
 

@@ -188,3 +188,16 @@ def test_readers_warn_on_a_damaged_file_and_rescore_refuses_it(tmp_path, capsys)
     assert out.exists() and leftovers(tmp_path) == []
     assert main(["rescore", str(GOLDEN), "--out", str(out), "--quiet"]) == 2  # never over a file
     assert main(["rescore", str(out), "--out", str(out), "--quiet"]) == 2  # nor onto its source
+
+
+def test_plot_of_a_damaged_file_warns(tmp_path, capsys) -> None:
+    """``plot`` reads through ``SessionReader``, which warns when the read stops early."""
+    import warnings
+
+    bad = damaged_golden(tmp_path)
+    capsys.readouterr()
+    with warnings.catch_warnings():
+        warnings.simplefilter("always")
+        assert main(["plot", str(bad), "--png", str(tmp_path / "p.png")]) == 0
+    err = capsys.readouterr().err
+    assert "lfdlog plot: warning:" in err and "unreadable from byte" in err

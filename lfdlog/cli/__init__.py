@@ -5,7 +5,9 @@ Each command lives in its own module of this package and registers itself
 ``options``. Commands from other packages register through the entry point group
 ``lfdlog.commands`` (``bridges`` adds ``live`` so; lfdlog never imports it). Every
 command returns an exit code; lfdlog's own errors (``LfdlogError``) and ``OSError`` are
-caught once, here at the edge, and exit with code 2.
+caught once, here at the edge, and exit with code 2. A session read that ends before
+its footer (``store.IncompleteSessionWarning``) is said on stderr as
+``lfdlog <command>: warning: ...``, whichever command read it.
 """
 
 from __future__ import annotations
@@ -13,6 +15,7 @@ from __future__ import annotations
 import argparse
 import importlib
 import sys
+import warnings
 from collections.abc import Sequence
 from importlib.metadata import entry_points
 
@@ -40,8 +43,19 @@ def main(argv: Sequence[str] | None = None) -> int:
         args = parser.parse_args(argv)
     except SystemExit as exc:  # argparse refused the arguments (it printed why) or --help
         return int(exc.code or 0) if not isinstance(exc.code, str) else 2
+    previous = warnings.showwarning
+
+    def show(message, category, filename, lineno, file=None, line=None) -> None:  # noqa: ANN001
+        if category.__name__ == "IncompleteSessionWarning":
+            print(f"lfdlog {args.command}: warning: {message}", file=sys.stderr)
+        else:
+            previous(message, category, filename, lineno, file, line)
+
+    warnings.showwarning = show
     try:
         return int(args.func(args))
     except (LfdlogError, OSError) as exc:
         print(f"lfdlog {args.command}: error: {exc}", file=sys.stderr)
         return 2
+    finally:
+        warnings.showwarning = previous
