@@ -101,6 +101,10 @@ def test_verify_names_the_host(signed, host, tmp_path, capsys) -> None:
     assert main(["verify", str(signed), "--key", pub]) == 0
     assert "recorded by the host" in capsys.readouterr().out
     assert main(["verify", str(signed), "--key", host[0].public_key]) == 0
+    assert main(["verify", str(signed), "--key", str(host[1])]) == 0  # the private key file names its public key
+    capsys.readouterr()
+    assert main(["key", "show", str(host[1])]) == 0 and capsys.readouterr().out.strip() == host[0].public_key
+    assert main(["verify", str(signed), "--key", "not-a-key"]) == 2
     other = new_key_file(tmp_path / "other.key")
     assert main(["verify", str(signed), "--key", other.public_key]) == 4
     assert "signed by another key" in capsys.readouterr().out

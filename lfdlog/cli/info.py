@@ -48,5 +48,4 @@ def run(args: argparse.Namespace) -> int:
         print("ended: no SessionEnded event (still recording, or cut off)")
     print(f"file: {v.end.describe() if v.end else '?'}")
     print(f"integrity: {v.describe()}")
-    print(f"signature: {v.describe_signature()}")
     return exit_code(v.status)
