@@ -396,6 +396,13 @@ class LostRecords:
     stop: int
     reason: str
     after_seq: int  # the seq of the last event read before it (-1: none)
+    next_seq: int | None = None  # the seq of the first event read after it (None: none)
+
+    def describe(self) -> str:
+        first, last = self.after_seq + 1, (self.next_seq or 0) - 1
+        lost = (f"the events after seq {self.after_seq}" if self.next_seq is None or last < first
+                else f"seq {first}" if first == last else f"seq {first}..{last}")
+        return f"lost {lost} in bytes {self.start}..{self.stop} ({self.reason})"
 
 
 class SessionReader:
@@ -448,7 +455,11 @@ class SessionReader:
                             if kind is None:
                                 raise NotASessionError(f"{self.path}: message on an unknown channel {record.channel_id}")
                             item = StoredEvent(kind, bytes(record.data), raw(bytes(record.data)), record.log_time)
-                            last_seq = item.stored.get("seq", last_seq) if isinstance(item.stored.get("seq"), int) else last_seq
+                            seq = item.stored.get("seq")
+                            if isinstance(seq, int):
+                                if self.lost and self.lost[-1].next_seq is None:
+                                    self.lost[-1].next_seq = seq
+                                last_seq = seq
                             yield item
                         elif isinstance(record, Footer):
                             # The footer is followed by the 8-byte closing magic and nothing else.
@@ -713,7 +724,7 @@ def recover(src: str | Path, dst: str | Path) -> tuple[int, FileEnd | None, list
                     meta["recovered_from"] = str(src)
                     meta["recovered_end"] = reader.end.describe() if reader.end else ""
                     if reader.lost:
-                        meta["recovered_lost"] = "; ".join(f"bytes {x.start}..{x.stop} after seq {x.after_seq} ({x.reason})" for x in reader.lost)
+                        meta["recovered_lost"] = "; ".join(x.describe() for x in reader.lost)
                     w.add_metadata("lfdlog", meta)
             w.finish()
             fh.flush()

@@ -133,7 +133,7 @@ def test_recover_refuses_its_source_and_existing_files_and_skips_a_damaged_chunk
     fixed = tmp_path / "fixed.mcap"
     assert main(["recover", str(bad), str(fixed)]) == 1  # the copy's chain shows the gap
     captured = capsys.readouterr()
-    assert "lost the events after seq" in captured.err and "Traceback" not in captured.err
+    assert "lost seq " in captured.err and "Traceback" not in captured.err
     from lfdlog.store import SessionReader
 
     seqs = [e.seq for e in SessionReader(fixed, warn=False).events()]

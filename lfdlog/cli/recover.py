@@ -28,8 +28,7 @@ def run(args: argparse.Namespace) -> int:
     n, end, lost = recover(args.src, args.dst)
     print(f"recovered {n} events from {args.src} ({end.describe() if end else '?'}) into {args.dst}")
     for x in lost:
-        print(f"lfdlog recover: warning: lost the events after seq {x.after_seq} in bytes {x.start}..{x.stop} "
-              f"of {args.src} ({x.reason})", file=sys.stderr)
+        print(f"lfdlog recover: warning: {args.src}: {x.describe()}", file=sys.stderr)
     v = check_session(args.dst)
     print(f"{args.dst}: {v.describe()}")
     return exit_code(v.status)
