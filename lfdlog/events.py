@@ -219,7 +219,8 @@ class ChainSigned(Envelope):
     this one (``signed_seq`` = seq - 1, ``signed_hash`` = its hash = ``prev_hash``). The
     hash chain makes it cover every event up to there; ``lfdlog.signing`` says what bytes
     are signed. Written by the session writer only (after the header, after each
-    teacher action and the learner's answer to it, and at the end)."""
+    teacher action and the learner's answer to it, and at the end); ``time_ns`` is the
+    head's."""
 
     kind: Literal["ChainSigned"] = "ChainSigned"
     signed_seq: int = Field(ge=0)

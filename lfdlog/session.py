@@ -115,7 +115,7 @@ class TeachingSession:
         self._arrays: dict[int, _Arrays] = {}
         self.listeners: list[Listener] = list(listeners)
         self.state = SessionState()
-        self.header: SessionStarted = self._append(header, None)  # type: ignore[assignment]
+        self.header: SessionStarted = self._append(header, header.time_ns or None)  # type: ignore[assignment]
         self.log.sign_head()
 
     @classmethod

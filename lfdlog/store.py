@@ -138,6 +138,7 @@ class SessionWriter:
         self.session_id = check_session_id(session_id)
         self.signer = signer
         self._head_signed = True  # nothing to sign before the first event
+        self._head_time = 0
         self.fsync = fsync
         try:
             self._file = open(self.path, "xb")
@@ -207,6 +208,7 @@ class SessionWriter:
         self._seq += 1
         self._prev = sealed.hash
         self._head_signed = isinstance(event, ChainSigned)
+        self._head_time = stamp
         return sealed, data
 
     def sign_head(self) -> Envelope | None:
@@ -226,7 +228,9 @@ class SessionWriter:
         seq = self._seq - 1
         signature = self.signer.sign(head_message(self.session_id, seq, self._prev))
         event = ChainSigned(signed_seq=seq, signed_hash=self._prev, algorithm=ALGORITHM, public_key=self.signer.public_key, signature=signature)
-        return self._write(event, None)[0]
+        # Stamped with the head's time, not the wall clock: a re-scored session keeps its
+        # original times, and a fold up to a time must meet its signatures in place.
+        return self._write(event, self._head_time)[0]
 
     def append(self, event: Envelope, time_ns: int | None = None) -> Envelope:
         """Seal and write ``event``; returns the sealed event once it is on disk.

@@ -243,3 +243,20 @@ def test_the_live_service_signs_each_demo_it_records(maze_libraries, host, tmp_p
     d = kinds.index("DemonstrationRecorded")
     assert "ChainSigned" in kinds[d:kinds.index("SessionEnded")]
     assert all(json.loads(h)["kind"] != "ChainSigned" for h in live.service.history)  # recorded, not published
+
+
+def test_a_rescored_session_is_signed_in_its_original_time(signed, host, tmp_path) -> None:
+    """Signatures carry the head's time: a fold up to a time of the original session
+    sees the re-scored session up to the same point (a wall-clock stamp stopped it at seq 1)."""
+    from lfdlog.replay import fold
+    from lfdlog.rescore import audit, rescore
+
+    out = tmp_path / "re.mcap"
+    rescore(signed, out, signer=host[0])
+    assert check_session(out).status == INTACT and check_session(out).public_key == host[0].public_key
+    assert audit(signed, out) == []  # signatures shift seqs; the audit compares positions
+    events = list(SessionReader(out).events())
+    times = [e.time_ns for e in events]
+    assert times == sorted(times)
+    mid = next(e for e in events if e.kind == "PolicyEvaluated")
+    assert fold(events, until_time_ns=mid.time_ns).evaluation is not None
