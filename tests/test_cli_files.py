@@ -201,3 +201,27 @@ def test_plot_of_a_damaged_file_warns(tmp_path, capsys) -> None:
         assert main(["plot", str(bad), "--png", str(tmp_path / "p.png")]) == 0
     err = capsys.readouterr().err
     assert "lfdlog plot: warning:" in err and "unreadable from byte" in err
+
+
+@pytest.mark.parametrize("argv", [["export", str(GOLDEN), "--out", "{out}"],
+                                  ["export", str(GOLDEN), "--format", "csv", "--out", "{out}"],
+                                  ["recover", str(GOLDEN), "{out}"]])
+def test_a_full_disk_leaves_no_half_written_output(tmp_path, argv) -> None:
+    """A file size limit (RLIMIT_FSIZE, SIGXFSZ ignored) makes writes fail as a full disk does."""
+    import resource
+    import signal
+    import subprocess
+    import sys
+
+    out = tmp_path / "out"
+
+    def limit() -> None:
+        signal.signal(signal.SIGXFSZ, signal.SIG_IGN)
+        resource.setrlimit(resource.RLIMIT_FSIZE, (20_000, 20_000))
+
+    cmd = [sys.executable, "-m", "lfdlog.cli"] + [a.replace("{out}", str(out)) for a in argv]
+    done = subprocess.run(cmd, preexec_fn=limit, capture_output=True, text=True, timeout=120, cwd=tmp_path,
+                          env={**__import__("os").environ, "PYTHONDONTWRITEBYTECODE": "1"})
+    assert done.returncode == 2, done.stderr
+    assert "File too large" in done.stderr and "Traceback" not in done.stderr
+    assert not out.exists() and leftovers(tmp_path) == []
