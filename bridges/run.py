@@ -1,6 +1,7 @@
-"""Process entry points: ``python -m bridges.run service|robot|joystick|ar ...`` and the
-launcher ``live`` that starts all four on the embedded default (Zenoh peer mode, a
-127.0.0.1 endpoint per host, multicast scouting off) and stops them cleanly.
+"""Process entry points: ``python -m bridges.run service|robot|joystick|ar|headset ...``
+and the launcher ``live`` that starts them on the embedded default (Zenoh peer mode, a
+127.0.0.1 endpoint per host, multicast scouting off) and stops them cleanly. ``lfdlog
+headset`` runs the headset gateway alone (joining a live system through ``--connect``).
 """
 
 from __future__ import annotations
@@ -175,6 +176,34 @@ def run_ar(args: argparse.Namespace) -> int:
     return 0
 
 
+def run_headset(args: argparse.Namespace) -> int:
+    """The headset gateway: serves the page and forwards the session's events to it;
+    with ``--exit-after-end S`` it stops S seconds after the session ended."""
+    from .headset.gateway import HeadsetGateway
+    from .keys import Keys
+    from .net import open_session
+
+    zs = open_session(args.listen, args.connect, args.config, args.mode)
+    gateway = HeadsetGateway(zs, Keys(args.session), host=args.host, port=args.port, log=lambda m: print(m, file=sys.stderr, flush=True))
+    gateway.start()
+    if args.host not in ("127.0.0.1", "localhost", "::1"):
+        print(f"headset: listening beyond this machine on {args.host} without TLS: anyone on the network can watch", file=sys.stderr, flush=True)
+    # The address goes to stdout (a line a script or a person can take).
+    print(f"headset page: {gateway.url}", flush=True)
+    stop = {"now": False}
+    _stop_on_signals(lambda: stop.update(now=True))
+    ended_at = None
+    while not stop["now"]:
+        if ended_at is None and gateway.ended.is_set():
+            ended_at = time.time()
+        if ended_at is not None and args.exit_after_end is not None and time.time() - ended_at >= args.exit_after_end:
+            break
+        time.sleep(0.05)
+    gateway.close()
+    zs.close()
+    return 0
+
+
 def run_router(args: argparse.Namespace) -> int:
     """A Zenoh router for a multi-host lab (there is no zenohd on the package registries)."""
     from .net import open_session
@@ -207,9 +236,15 @@ def launch(
     connect: list[str] | None = None,
     timeout_s: float = 600.0,
     cache: str | None = None,
+    display: str = "heatmap",
+    headset_port: int | None = None,
+    headset_host: str = "127.0.0.1",
+    headset_linger_s: float = 0.0,
 ) -> int:
-    """Start service, robot host, AR client and joystick host; wait for the session to end."""
-    ports = {h: _free_port() for h in HOSTS}
+    """Start service, robot host, AR client, the headset gateway (if ``headset_port`` is
+    given; 0 = any free port) and joystick host; wait for the session to end."""
+    hosts = HOSTS[:-1] + (("headset",) if headset_port is not None else ()) + HOSTS[-1:]
+    ports = {h: _free_port() for h in hosts}
     py = [sys.executable, "-m", "bridges.run"]
     env = dict(os.environ)
     root = str(Path(__file__).resolve().parents[1])
@@ -219,34 +254,41 @@ def launch(
         # A full mesh on loopback, one link per pair: each host listens on its own port
         # and connects to the hosts started before it (no two hosts dial each other).
         args = ["--session", session, "--task", task, "--listen", f"tcp/127.0.0.1:{ports[host]}"]
-        for other in HOSTS[: HOSTS.index(host)]:
+        for other in hosts[: hosts.index(host)]:
             args += ["--connect", f"tcp/127.0.0.1:{ports[other]}"]
         for c in connect or []:
             args += ["--connect", c]
         return args
 
     extra = {
-        "service": ["--out", out, "--demos", str(demos), "--rule", rule, "--weights", weights, "--formula", formula, "--source", "simulated" if simulated else "human"],
+        "service": ["--out", out, "--demos", str(demos), "--rule", rule, "--weights", weights, "--formula", formula, "--display", display, "--source", "simulated" if simulated else "human"],
         "robot": [],
         "ar": (["--rrd", rrd] if rrd else []) + (["--state-out", state_out] if state_out else []),
         "joystick": (["--simulated", "--demos", str(demos), "--start", str(start)] if simulated else [])
         + (["--script", script] if script else [])
         + ["--time-scale", str(time_scale)]
         + (["--cache", cache] if cache else []),
+        "headset": ["--port", str(headset_port), "--host", headset_host, "--exit-after-end", str(headset_linger_s)],
     }
     procs: dict[str, subprocess.Popen] = {}
     try:
-        for host in HOSTS:
+        for host in hosts:
             procs[host] = subprocess.Popen(py + [host] + endpoints(host) + extra[host], env=env, cwd=root)
             time.sleep(0.3)
         deadline = time.time() + timeout_s
         while procs["service"].poll() is None and time.time() < deadline:
             time.sleep(0.1)
+        if "headset" in procs and procs["service"].poll() is not None:
+            # The page stays up a while after the end (late joiners, a last look).
+            try:
+                procs["headset"].wait(timeout=headset_linger_s + 10.0)
+            except subprocess.TimeoutExpired:
+                pass
     except KeyboardInterrupt:
         pass
     finally:
         # The service first (it finalizes the recording), then the others.
-        for host in ("service", "joystick", "robot", "ar"):
+        for host in ("service", "joystick", "robot", "ar", "headset"):
             p = procs.get(host)
             if p is not None and p.poll() is None:
                 p.send_signal(signal.SIGTERM)
@@ -259,6 +301,7 @@ def launch(
 
 def register_live(sub: argparse._SubParsersAction) -> None:
     """Add ``lfdlog live`` to lfdlog's command line (entry point group ``lfdlog.commands``)."""
+    from learner.loop import DISPLAYS
     from lfdlog.cli.options import add_cache, add_guidance, add_task, positive_int
 
     live = sub.add_parser("live", help="the live system over Zenoh: service, robot host, AR client and joystick as processes")
@@ -273,6 +316,10 @@ def register_live(sub: argparse._SubParsersAction) -> None:
     live.add_argument("--rrd", default=None, help="the AR client also renders the headset view into this .rrd")
     live.add_argument("--time-scale", type=float, default=1.0, help="< 1 runs the simulated joystick faster than real time")
     live.add_argument("--session-id", default=None)
+    live.add_argument("--display", default="heatmap", choices=DISPLAYS, help="what the teacher is shown in training (default heatmap)")
+    live.add_argument("--headset", type=int, default=None, metavar="PORT", help="also serve the headset page on PORT (0: any free port; the address is printed)")
+    live.add_argument("--headset-host", default="127.0.0.1", help="address the headset page binds to (default 127.0.0.1)")
+    live.add_argument("--headset-linger", type=float, default=30.0, metavar="S", help="keep the headset page up S seconds after the session ended (default 30)")
     add_cache(live)
     live.set_defaults(func=_cmd_live)
 
@@ -292,9 +339,28 @@ def _cmd_live(args: argparse.Namespace) -> int:
         str(out.resolve()), args.demos, session, task=args.task, simulated=args.simulated or not args.script,
         script=args.script, start=args.start, time_scale=args.time_scale, rrd=args.rrd, rule=args.rule,
         weights=args.weights, formula=args.formula, connect=args.connect, cache=args.cache,
+        display=args.display, headset_port=args.headset, headset_host=args.headset_host, headset_linger_s=args.headset_linger,
     )
     print(f"live session {session} recorded in {out}" if rc == 0 else f"live session failed (service exit code {rc})")
     return rc
+
+
+def _headset_options(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--port", type=int, default=8765, help="port of the page and its websocket (0: any free port)")
+    p.add_argument("--host", default="127.0.0.1", help="address to bind (default 127.0.0.1: this machine only)")
+    p.add_argument("--exit-after-end", type=float, default=None, metavar="S", help="stop S seconds after the session ended (default: run until stopped)")
+
+
+def register_headset(sub: argparse._SubParsersAction) -> None:
+    """Add ``lfdlog headset`` (entry point group ``lfdlog.commands``)."""
+    h = sub.add_parser("headset", help="serve the headset page for a live session (joins it over Zenoh)")
+    h.add_argument("--session", required=True, help="the live session's id")
+    h.add_argument("--connect", action="append", default=[], help="Zenoh endpoint to connect to (a router: tcp/HOST:7447; repeatable)")
+    h.add_argument("--listen", action="append", default=[], help="Zenoh endpoint to listen on (repeatable)")
+    h.add_argument("--config", default=None, help="a Zenoh JSON5 config file (auth, access control, TLS)")
+    h.add_argument("--mode", default="peer", choices=["peer", "client", "router"])
+    _headset_options(h)
+    h.set_defaults(func=run_headset)
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -330,6 +396,10 @@ def main(argv: list[str] | None = None) -> int:
     a.add_argument("--rrd", default=None)
     a.add_argument("--state-out", default=None)
     a.set_defaults(func=run_ar)
+    hs = sub.add_parser("headset")
+    _common(hs)
+    _headset_options(hs)
+    hs.set_defaults(func=run_headset)
     rt = sub.add_parser("router")
     rt.add_argument("--listen", action="append", default=[])
     rt.add_argument("--connect", action="append", default=[])

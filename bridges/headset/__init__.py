@@ -1,0 +1,6 @@
+"""The headset page: a static web page fed from Zenoh through a websocket gateway.
+
+``gateway.HeadsetGateway`` serves ``static/`` and forwards the events the service
+published (and ``bridges.follow`` accepted); ``messages`` holds what is sent;
+``PROTOCOL.md`` documents the websocket protocol for native headset apps.
+"""

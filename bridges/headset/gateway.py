@@ -1,0 +1,170 @@
+"""The headset gateway: Zenoh events in, the headset page and a websocket out.
+
+One ``websockets`` server on one port (127.0.0.1 by default) serves the static page
+(``GET /``, ``/headset.js``) and the websocket (``/ws``). Events come only from an
+``EventFollower`` (``bridges.follow``): what it accepted, in seq order, exactly once,
+is numbered ``n = 0, 1, 2 ...`` (gap-free) and kept, so a page that joins late or
+reconnects sends ``{"type": "resume", "after": n}`` and gets every event after its
+last one, then the live ones. The protocol is in ``PROTOCOL.md`` beside this file.
+
+Threads: Zenoh callbacks hand each accepted event to the server's asyncio loop
+(``call_soon_threadsafe``); the list of messages is only touched on that loop, so a
+connection's backlog and its live queue never overlap or miss one.
+"""
+
+from __future__ import annotations
+
+import asyncio
+import threading
+from collections.abc import Callable
+from http import HTTPStatus
+from importlib.resources import files
+
+from websockets.asyncio.server import Server, ServerConnection, serve
+from websockets.exceptions import ConnectionClosed
+from websockets.http11 import Request, Response
+
+from lfdlog.events import Event, SessionEnded
+
+from ..follow import EventFollower
+from ..keys import Keys
+from .messages import hello_message, page_message, parse_resume
+
+STATIC = {"/": ("index.html", "text/html; charset=utf-8"), "/index.html": ("index.html", "text/html; charset=utf-8"), "/headset.js": ("headset.js", "text/javascript; charset=utf-8")}
+MAX_CLIENT_MESSAGE = 4096  # bytes: a client only ever sends a resume request
+QUEUE_LIMIT = 10_000  # messages waiting for one slow client before it is dropped (it resumes)
+
+
+def static_text(name: str) -> str:
+    """A file of the page, from the package data."""
+    return (files(__package__) / "static" / name).read_text(encoding="utf-8")
+
+
+class HeadsetGateway:
+    """Follows one session's events on ``zs`` and serves them to headset pages on
+    ``host:port`` (port 0: any free one, see ``port`` once ``start`` returned)."""
+
+    def __init__(self, zs, keys: Keys, host: str = "127.0.0.1", port: int = 8765, ssl=None, log: Callable[[str], None] = print) -> None:
+        self.zs, self.keys, self.host, self.ssl, self.log = zs, keys, host, ssl, log
+        self.port = port
+        self.messages: list[str] = []  # loop thread only
+        self.clients: set[asyncio.Queue[str | None]] = set()
+        self.ended = threading.Event()
+        self.n_connections = 0
+        self._loop: asyncio.AbstractEventLoop | None = None
+        self._server: Server | None = None
+        self._ready = threading.Event()
+        self._thread: threading.Thread | None = None
+        self._pages = {path: (static_text(name), mime) for path, (name, mime) in STATIC.items()}
+        self.follower: EventFollower | None = None
+
+    # ------------------------------------------------------------------ lifecycle
+
+    def start(self, catch_up_timeout_s: float = 30.0) -> None:
+        """Serve in a background thread, then follow the session (history first)."""
+        self._thread = threading.Thread(target=self._serve_forever, name="headset-gateway", daemon=True)
+        self._thread.start()
+        if not self._ready.wait(10.0) or self._server is None:
+            raise OSError(f"the headset gateway could not listen on {self.host}:{self.port}")
+        self.follower = EventFollower(self.zs, self.keys, self._on_event, self.log, name="headset")
+        self.token = self.zs.liveliness().declare_token(self.keys.alive("headset"))
+        self.follower.start_catch_up(catch_up_timeout_s)
+
+    @property
+    def url(self) -> str:
+        scheme = "https" if self.ssl else "http"
+        return f"{scheme}://{self.host}:{self.port}/"
+
+    def _serve_forever(self) -> None:
+        loop = asyncio.new_event_loop()
+        self._loop = loop
+        try:
+            loop.run_until_complete(self._open())
+        except OSError as exc:
+            self.log(f"headset: cannot listen on {self.host}:{self.port}: {exc}")
+            self._ready.set()
+            return
+        self._ready.set()
+        loop.run_until_complete(self._server.wait_closed())  # type: ignore[union-attr]
+        loop.close()
+
+    async def _open(self) -> None:
+        self._server = await serve(
+            self._handle, self.host, self.port, process_request=self._http, max_size=MAX_CLIENT_MESSAGE, ssl=self.ssl, ping_interval=5, ping_timeout=10
+        )
+        self.port = self._server.sockets[0].getsockname()[1]
+
+    def close(self) -> None:
+        if self.follower is not None:
+            self.token.undeclare()
+            self.follower.close()
+        loop, server = self._loop, self._server
+        if loop is not None and server is not None and not loop.is_closed():
+            loop.call_soon_threadsafe(server.close)
+        if self._thread is not None:
+            self._thread.join(5.0)
+
+    # ------------------------------------------------------------------ events in
+
+    def _on_event(self, event: Event) -> None:
+        """Zenoh's thread: hand the accepted event to the loop (in order)."""
+        loop = self._loop
+        if loop is not None and not loop.is_closed():
+            loop.call_soon_threadsafe(self._add, event)
+        if isinstance(event, SessionEnded):
+            self.ended.set()
+
+    def _add(self, event: Event) -> None:
+        text = page_message(event, len(self.messages))
+        if text is None:
+            return
+        self.messages.append(text)
+        for q in list(self.clients):
+            if q.qsize() >= QUEUE_LIMIT:
+                self.clients.discard(q)
+                q.put_nowait(None)  # too slow: close it, the page resumes
+            else:
+                q.put_nowait(text)
+
+    # ------------------------------------------------------------------ pages out
+
+    def _http(self, connection: ServerConnection, request: Request) -> Response | None:
+        if request.path.split("?", 1)[0] == "/ws":
+            return None  # the websocket handshake goes on
+        page = self._pages.get(request.path.split("?", 1)[0])
+        if page is None:
+            return connection.respond(HTTPStatus.NOT_FOUND, "not found: the headset page is at /\n")
+        text, mime = page
+        response = connection.respond(HTTPStatus.OK, text)
+        del response.headers["Content-Type"]
+        response.headers["Content-Type"] = mime
+        response.headers["Cache-Control"] = "no-store"
+        return response
+
+    async def _handle(self, ws: ServerConnection) -> None:
+        self.n_connections += 1
+        await ws.send(hello_message(self.keys.session, len(self.messages)))
+        try:
+            after = parse_resume(await asyncio.wait_for(ws.recv(), 10.0))
+        except (ValueError, TimeoutError) as exc:
+            await ws.close(1008, f"bad resume request: {exc}"[:120])
+            return
+        except ConnectionClosed:
+            return
+        # No await between the snapshot and the registration: nothing slips between them.
+        q: asyncio.Queue[str | None] = asyncio.Queue()
+        backlog = self.messages[after + 1 :]
+        self.clients.add(q)
+        try:
+            for text in backlog:
+                await ws.send(text)
+            while True:
+                text = await q.get()
+                if text is None:
+                    await ws.close(1013, "too far behind: resume")
+                    return
+                await ws.send(text)
+        except ConnectionClosed:
+            pass
+        finally:
+            self.clients.discard(q)

@@ -1,0 +1,94 @@
+"""What the headset page is sent: one small JSON object per accepted event.
+
+Pure functions, no zenoh and no websockets: ``page_message`` turns an event that
+``bridges.follow.EventFollower`` accepted into the message the gateway forwards (see
+``PROTOCOL.md`` beside this file). Only the fields a display needs travel: grid
+outcomes, the entropy map with its absolute scale (``learner.entropy.FORMULA_MAX``),
+the suggestion, phase changes and the end; trajectories and models stay on the service.
+Integers that may exceed 2**53 (``time_ns``) travel as decimal strings.
+"""
+
+from __future__ import annotations
+
+import json
+from typing import Any
+
+from learner.entropy import FORMULA_MAX
+from lfdlog.events import (
+    DemonstrationDiscarded,
+    DemonstrationRecorded,
+    EntropyMapComputed,
+    Envelope,
+    GuidanceSuggested,
+    ModelFitted,
+    PhaseChanged,
+    PolicyEvaluated,
+    SessionEnded,
+    SessionStarted,
+)
+
+PROTOCOL_VERSION = 1
+# Phases in which guidance (heatmap or point) may be shown; elsewhere only outcomes.
+GUIDED_PHASES = frozenset({"training"})
+
+
+def entropy_max(formula: str) -> float:
+    """The absolute top of the heatmap's scale for ``formula`` (nats)."""
+    try:
+        return FORMULA_MAX[formula]
+    except KeyError:
+        raise ValueError(f"unknown entropy formula {formula!r}; known: {', '.join(sorted(FORMULA_MAX))}") from None
+
+
+def _fields(event: Envelope) -> dict[str, Any] | None:
+    if isinstance(event, SessionStarted):
+        g = event.guidance
+        return {"task": event.task, "phase": event.phase, "display": g.display, "rule": g.rule, "formula": g.formula, "entropy_max": entropy_max(g.formula)}
+    if isinstance(event, PhaseChanged):
+        return {"phase": event.phase}
+    if isinstance(event, DemonstrationRecorded):
+        return {"demo_id": event.demo_id, "grid_index": event.grid_index, "source": event.source, "suggested_index": event.suggested_index}
+    if isinstance(event, DemonstrationDiscarded):
+        return {"demo_id": event.demo_id, "reason": event.reason}
+    if isinstance(event, ModelFitted):
+        return {"n_components": event.n_components, "demo_ids": list(event.demo_ids)}
+    if isinstance(event, PolicyEvaluated):
+        return {"success": list(event.success), "efficacy": event.efficacy, "efficiency": event.efficiency, "n_demos": event.n_demos}
+    if isinstance(event, EntropyMapComputed):
+        return {"entropy": list(event.entropy), "formula": event.formula, "entropy_max": entropy_max(event.formula)}
+    if isinstance(event, GuidanceSuggested):
+        return {"suggested_index": event.suggested_index, "point": list(event.point), "display": event.display, "rule": event.rule}
+    if isinstance(event, SessionEnded):
+        return {"reason": event.reason, "n_demos": event.n_demos, "efficacy": event.efficacy, "reached": event.reached}
+    return None  # device sample batches are never published
+
+
+def page_message(event: Envelope, n: int) -> str | None:
+    """The JSON text forwarded for ``event``, the ``n``-th (from 0) the gateway accepted;
+    None for kinds the page does not use."""
+    fields = _fields(event)
+    if fields is None:
+        return None
+    head = {"type": "event", "n": n, "seq": event.seq, "kind": event.kind, "hash": event.hash, "time_ns": str(event.time_ns)}  # type: ignore[attr-defined]
+    return json.dumps(head | fields, separators=(",", ":"), allow_nan=False)
+
+
+def hello_message(session_id: str, n_known: int) -> str:
+    """The first message on every connection: the protocol version, the session, and how
+    many events the gateway holds now."""
+    return json.dumps({"type": "hello", "v": PROTOCOL_VERSION, "session_id": session_id, "n_known": n_known}, separators=(",", ":"))
+
+
+def parse_resume(text: str | bytes) -> int:
+    """The client's first message ``{"type": "resume", "after": n}`` (n = -1: from the
+    start); ``ValueError`` for anything else."""
+    try:
+        msg = json.loads(text)
+    except (ValueError, UnicodeDecodeError) as exc:
+        raise ValueError(f"not JSON: {exc}") from None
+    if not isinstance(msg, dict) or msg.get("type") != "resume":
+        raise ValueError('expected {"type": "resume", "after": n}')
+    after = msg.get("after", -1)
+    if not isinstance(after, int) or isinstance(after, bool) or not -1 <= after <= 10**9:
+        raise ValueError(f"after must be an integer in [-1, 1e9], got {after!r}")
+    return after
