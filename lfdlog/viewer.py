@@ -1,34 +1,41 @@
 """The Rerun visualiser of sessions (the only module that imports rerun).
 
 ``SessionLogger`` turns session events, from a file or a live stream, into a Rerun
-recording (one per session, ``recording_id`` = session id):
+recording (one per session, ``recording_id`` = session id). Everything lies in the
+plane z = 0 of a 3-D view seen from above with y up, as in the paper (Rerun's 2-D views
+are y-down); overlays sit a little above the plane so they draw over it:
 
-* ``maze/*`` (static): workspace outline, walls, start zone, test grid, goal;
-* ``demos/<id>``: each demonstration as a line strip, coloured by source (cleared when
-  the demo is discarded);
+* ``maze/*`` (static): workspace outline, walls (filled, a mid grey that shows on the
+  dark and the light theme), start zone, test grid, goal;
+* ``demos/<id>``: each demonstration as a line strip coloured by source, its label at
+  its start point (``demos/<id>/start``); cleared when the demo is discarded;
 * ``grid/outcome``: success (blue) or failure (red) per grid point, as on the headset;
   ``grid/reproductions``: the model's reproduced trajectory from every grid point
   (recomputed from the stored model and checked against the stored digest);
-* ``guidance/entropy``: the entropy heatmap over the grid; ``guidance/suggestion``: the
-  suggested next point; ``model/components``: the GMM components as covariance ellipses
-  in the global frame (seen from the middle of the test grid);
-* ``metrics/*``: number of demos, efficacy, efficiency, maximum entropy; ``events``: a
-  text log of every event but the device sample batches; ``devices/*``: joystick and
-  robot samples (sent in column blocks with ``send_columns``).
+* ``guidance/entropy``: the entropy heatmap as filled cells on the absolute scale of
+  the formula (0 .. ``learner.entropy.FORMULA_MAX``), its legend ``guidance/legend``;
+  ``guidance/suggestion``: the suggested next point, ringed black and white so it
+  shows on any colour; ``model/components``: the GMM components as 2-sigma ellipses in
+  the global frame (seen from the middle of the test grid);
+* ``metrics/counts/*`` (demos, K), ``metrics/rates/*`` (efficacy, efficiency, 0..1),
+  ``metrics/entropy/*`` (max and mean, nats); ``events``: a text log of every event but
+  the device sample batches; ``devices/*``: joystick and robot samples (sent in column
+  blocks with ``send_columns``).
 
-Timelines: ``seq`` (the event sequence) and ``time`` (wall clock), so scrubbing to a seq
-shows what ``fold`` gives at that seq.
+Timelines: ``seq`` (the event sequence, the default: scrubbing to a seq shows what
+``fold`` gives at that seq) and ``time`` (wall clock).
 """
 
 from __future__ import annotations
 
-from collections.abc import Iterable
+from collections.abc import Iterable, Iterator
 from pathlib import Path
 
 import numpy as np
 import rerun as rr
 import rerun.blueprint as rrb
 
+from learner.entropy import FORMULA_MAX
 from learner.gaussians import product_of_gaussians
 from learner.scoring import situation_frames
 from learner.task import Ball, Box, TaskSpec, task_from_dict
@@ -52,21 +59,46 @@ from .events import (
 
 APP_ID = "lfdlog"
 BLUE, RED = (40, 110, 230), (220, 50, 40)
-SOURCE_COLOURS = {"planner": (60, 170, 90), "expert": (240, 160, 30), "human": (170, 80, 200), "simulated": (120, 120, 120)}
+WALL = (150, 150, 162)  # mid grey: shows on Rerun's dark and light backgrounds
+OUTLINE = (150, 150, 162)
+SOURCE_COLOURS = {"planner": (60, 170, 90), "expert": (240, 160, 30), "human": (170, 80, 200), "simulated": (0, 190, 200)}
+# Heights (m) of the layers above the plane z = 0, so later layers draw over earlier ones.
+Z = {"plane": 0.0, "heat": 0.0005, "outcome": 0.001, "reproductions": 0.0015, "demos": 0.002, "model": 0.0025, "suggestion": 0.003}
+WALL_HEIGHT = 0.02  # m: walls drawn as low blocks
+N_STD = 2.0  # ellipses at 2 standard deviations
 
 
 def heat_colours(values: np.ndarray) -> np.ndarray:
     """A perceptual dark-blue -> yellow scale (viridis-like) for values in [0, 1]."""
     stops = np.array([[68, 1, 84], [59, 82, 139], [33, 145, 140], [94, 201, 98], [253, 231, 37]], float)
-    v = np.clip(np.nan_to_num(values), 0.0, 1.0) * (len(stops) - 1)
+    v = np.clip(np.nan_to_num(np.asarray(values, float)), 0.0, 1.0) * (len(stops) - 1)
     i = np.minimum(v.astype(int), len(stops) - 2)
     f = (v - i)[:, None]
     return ((1 - f) * stops[i] + f * stops[i + 1]).astype(np.uint8)
 
 
+def entropy_top(formula: str) -> float:
+    """The heatmap's absolute top (nats) for ``formula``; 1 for a formula not known here."""
+    return FORMULA_MAX.get(formula, 1.0)
+
+
+# ---------------------------------------------------------------------- geometry
+
+
+def lift(xy: np.ndarray, z: float) -> np.ndarray:
+    """Points (N, 2) on the plane -> (N, 3) at height ``z`` (m)."""
+    xy = np.asarray(xy, float)[..., :2]
+    return np.concatenate([xy, np.full(xy.shape[:-1] + (1,), z)], axis=-1)
+
+
 def _rect(lower, upper) -> np.ndarray:
     (x0, y0), (x1, y1) = lower[:2], upper[:2]
     return np.array([[x0, y0], [x1, y0], [x1, y1], [x0, y1], [x0, y0]])
+
+
+def _circle(centre, radius: float, n: int = 41) -> np.ndarray:
+    a = np.linspace(0, 2 * np.pi, n)
+    return np.column_stack([np.cos(a), np.sin(a)]) * radius + np.asarray(centre[:2])
 
 
 def _outline(ob) -> np.ndarray:
@@ -76,40 +108,99 @@ def _outline(ob) -> np.ndarray:
         c, s = np.cos(ob.yaw), np.sin(ob.yaw)
         return corners @ np.array([[c, s], [-s, c]]) + np.asarray(ob.center[:2])
     if isinstance(ob, Ball):
-        a = np.linspace(0, 2 * np.pi, 41)
-        return np.column_stack([np.cos(a), np.sin(a)]) * ob.radius + np.asarray(ob.center[:2])
+        return _circle(ob.center, ob.radius)
     raise ValueError(f"cannot draw obstacle kind {ob.kind!r}")  # pragma: no cover
 
 
-def default_blueprint() -> rrb.Blueprint:
+def ellipse_axes(cov: np.ndarray, n_std: float = N_STD) -> tuple[np.ndarray, float]:
+    """Half-axes (major, minor) in metres and the major axis' angle (rad, from x) of the
+    ``n_std`` ellipse of a 2-D covariance (2, 2) in m^2."""
+    cov = np.asarray(cov, float)
+    if cov.shape != (2, 2):
+        raise ValueError(f"a 2-D covariance must have shape (2, 2), got {cov.shape}")
+    w, v = np.linalg.eigh(cov)  # ascending: w[1] is the major variance, v[:, 1] its direction
+    half = n_std * np.sqrt(np.maximum(w[::-1], 0.0))
+    return half, float(np.arctan2(v[1, 1], v[0, 1]))
+
+
+def ellipse_outline(centre: np.ndarray, cov: np.ndarray, n_std: float = N_STD, n: int = 49) -> np.ndarray:
+    """The ``n_std`` ellipse of a 2-D Gaussian as a closed curve (n, 2), metres."""
+    (major, minor), angle = ellipse_axes(cov, n_std)
+    t = np.linspace(0, 2 * np.pi, n)
+    local = np.column_stack([major * np.cos(t), minor * np.sin(t)])  # local x along the major axis
+    c, s = np.cos(angle), np.sin(angle)
+    return local @ np.array([[c, s], [-s, c]]) + np.asarray(centre, float)[:2]
+
+
+def component_gaussians(event: ModelFitted, task: TaskSpec) -> list[tuple[np.ndarray, np.ndarray]]:
+    """Each component's spatial Gaussian (mean (D,), covariance (D, D)) in the global
+    frame of the middle test situation: the product of its frames' Gaussians."""
+    model = tpgmm(event)
+    A, b = situation_frames(task)
+    pts = task.grid_points()
+    mid = int(np.argmin(np.linalg.norm(pts - pts.mean(0), axis=1)))
+    out = []
+    for k in range(model.n_components):
+        mus = [A[mid, j] @ model.means_[k, j, 1:] + b[mid, j] for j in range(A.shape[1])]
+        covs = [A[mid, j] @ model.covariances_[k, j, 1:, 1:] @ A[mid, j].T for j in range(A.shape[1])]
+        out.append(product_of_gaussians(np.array(mus), np.array(covs)))
+    return out
+
+
+# ---------------------------------------------------------------------- layout
+
+
+def default_blueprint(task: TaskSpec | None = None) -> rrb.Blueprint:
+    """The layout: the plane seen from above (y up), counts, rates, entropy, devices and
+    the event log; ``seq`` as the timeline."""
+    if task is not None:
+        lo, hi = np.asarray(task.workspace.lower[:2], float), np.asarray(task.workspace.upper[:2], float)
+    else:
+        lo, hi = np.zeros(2), np.ones(2)
+    centre, extent = 0.5 * (lo + hi), float(np.max(hi - lo))
+    eye = rrb.EyeControls3D(
+        kind=rrb.Eye3DKind.Orbital, position=(centre[0], centre[1], 1.9 * extent), look_target=(centre[0], centre[1], 0.0), eye_up=(0.0, 1.0, 0.0)
+    )
+    plane = rrb.Spatial3DView(
+        name="maze (from above, y up)", origin="/", contents=["/maze/**", "/demos/**", "/grid/**", "/guidance/**", "/model/**"],
+        eye_controls=eye, line_grid=rrb.LineGrid3D(visible=False),
+    )
     return rrb.Blueprint(
         rrb.Horizontal(
-            rrb.Spatial2DView(name="maze", origin="/", contents=["/maze/**", "/demos/**", "/grid/**", "/guidance/**", "/model/**"]),
+            plane,
             rrb.Vertical(
-                rrb.TimeSeriesView(name="metrics", origin="/metrics"),
+                rrb.TimeSeriesView(name="counts (demos, K)", origin="/metrics/counts"),
+                rrb.TimeSeriesView(name="rates (efficacy, efficiency)", origin="/metrics/rates", axis_y=rrb.ScalarAxis(range=(0.0, 1.0))),
+                rrb.TimeSeriesView(name="entropy (nats)", origin="/metrics/entropy"),
+                rrb.TimeSeriesView(name="devices", origin="/devices"),
                 rrb.TextLogView(name="events", origin="/events"),
-                row_shares=[1, 1],
             ),
             column_shares=[3, 2],
         ),
-        collapse_panels=True,
+        rrb.BlueprintPanel(state="collapsed"),
+        rrb.SelectionPanel(state="collapsed"),
+        rrb.TimePanel(timeline="seq", state="expanded"),
     )
 
 
 class SessionLogger:
-    """Logs one session's events into ``recording`` (make it with ``recording_for``)."""
+    """Logs one session's events into ``recording`` (make it with ``recording_for``);
+    with ``send_blueprint`` the layout fitted to the task is sent at ``SessionStarted``
+    (a live stream, where the task is not known when the recording is opened)."""
 
-    def __init__(self, recording: rr.RecordingStream, show_reproductions: bool = True, sample_block: int = 20_000) -> None:
+    def __init__(self, recording: rr.RecordingStream, show_reproductions: bool = True, sample_block: int = 20_000, send_blueprint: bool = False) -> None:
         self.rec = recording
         self.task: TaskSpec | None = None
         self.method = "gmr_then_product"  # the session's reproduction order, from its header
+        self.formula = "paper"
         self.show_reproductions = show_reproductions
+        self.send_blueprint = send_blueprint
         self.models: dict[int, ModelFitted] = {}
         self.warnings: list[str] = []
         # Device samples are sent in blocks of columns (one send_columns call per block):
         # a row-by-row log call costs ~40 us, a sample here ~0.1 us.
         self.sample_block = sample_block
-        self._samples: dict[str, tuple[list[np.ndarray], list[np.ndarray]]] = {}
+        self._samples: dict[str, tuple[list[np.ndarray], list[np.ndarray], list[np.ndarray]]] = {}
         self._n_buffered = 0
 
     # ------------------------------------------------------------------ static
@@ -117,15 +208,48 @@ class SessionLogger:
     def _log_task(self, task: TaskSpec) -> None:
         rec = self.rec
         ws = task.workspace
-        rec.log("maze/workspace", rr.LineStrips2D([_rect(ws.lower, ws.upper)], colors=[(200, 200, 200)]), static=True)
+        rec.log("maze/workspace", rr.LineStrips3D([lift(_rect(ws.lower, ws.upper), 0.0)], colors=[OUTLINE], radii=0.0015), static=True)
         if task.obstacles:
-            rec.log("maze/walls", rr.LineStrips2D([_outline(ob) for ob in task.obstacles], colors=[(30, 30, 30)], radii=0.002), static=True)
+            walls = [_outline(ob) for ob in task.obstacles]
+            rec.log("maze/walls", rr.LineStrips3D([lift(w, WALL_HEIGHT) for w in walls], colors=[WALL], radii=0.002), static=True)
+            boxes = [ob for ob in task.obstacles if isinstance(ob, Box)]
+            if boxes:
+                rec.log(
+                    "maze/walls/fill",
+                    rr.Boxes3D(
+                        centers=[(b.center[0], b.center[1], 0.5 * WALL_HEIGHT) for b in boxes],
+                        half_sizes=[(0.5 * b.size[0], 0.5 * b.size[1], 0.5 * WALL_HEIGHT) for b in boxes],
+                        rotation_axis_angles=[rr.RotationAxisAngle(axis=(0, 0, 1), radians=b.yaw) for b in boxes],
+                        colors=[WALL], fill_mode="solid",
+                    ),
+                    static=True,
+                )
         g = task.grid
-        rec.log(f"maze/{task.grid_varies}_zone", rr.LineStrips2D([_rect(g.lower, g.upper)], colors=[(120, 120, 200)]), static=True)
+        rec.log(f"maze/{task.grid_varies}_zone", rr.LineStrips3D([lift(_rect(g.lower, g.upper), 0.0)], colors=[(120, 120, 220)], radii=0.001), static=True)
         pts = task.grid_points()[:, :2]
-        rec.log("maze/grid", rr.Points2D(pts, radii=0.002, colors=[(150, 150, 150)]), static=True)
+        rec.log("maze/grid", rr.Points3D(lift(pts, 0.0), radii=0.002, colors=[(150, 150, 150)]), static=True)
         fixed = (task.goal if task.grid_varies == "start" else task.start).points()[:, :2]
-        rec.log("maze/goal" if task.grid_varies == "start" else "maze/start", rr.Points2D(fixed, radii=0.01, colors=[(20, 160, 60)]), static=True)
+        name = "goal" if task.grid_varies == "start" else "start"
+        rec.log(f"maze/{name}", rr.Points3D(lift(fixed, Z["outcome"]), radii=0.01, colors=[(20, 160, 60)], labels=[name]), static=True)
+        self._log_legend(task)
+        if self.send_blueprint:
+            rec.send_blueprint(default_blueprint(task), make_active=True, make_default=True)
+
+    def _log_legend(self, task: TaskSpec) -> None:
+        """The heatmap's colour scale as a row of cells under the grid, 0 to the top."""
+        g, ws = task.grid, task.workspace
+        n, top = 10, entropy_top(self.formula)
+        width = g.upper[0] - g.lower[0]
+        y = max(ws.lower[1], g.lower[1]) - 0.03
+        xs = g.lower[0] + (np.arange(n) + 0.5) * width / n
+        labels = [""] * n
+        labels[0], labels[-1] = "0", f"{top:.3f} nats ({self.formula})"
+        self.rec.log(
+            "guidance/legend",
+            rr.Boxes3D(centers=lift(np.column_stack([xs, np.full(n, y)]), Z["heat"]), half_sizes=[(0.5 * width / n, 0.006, 0.0001)] * n,
+                       colors=heat_colours(np.linspace(0, 1, n)), fill_mode="solid", labels=labels, show_labels=True),
+            static=True,
+        )
 
     # ------------------------------------------------------------------ events
 
@@ -143,27 +267,30 @@ class SessionLogger:
         if isinstance(event, SessionStarted):
             self.task = task_from_dict(event.task)
             self.method = event.learner.method
+            self.formula = event.guidance.formula
             self._log_task(self.task)
         elif isinstance(event, DemonstrationRecorded):
             xy = np.asarray(event.samples)[:, 1:3]
             colour = SOURCE_COLOURS.get(event.source, (120, 120, 120))
-            rec.log(f"demos/{event.demo_id}", rr.LineStrips2D([xy], colors=[colour], radii=0.0025, labels=[f"demo {event.demo_id}"]))
+            rec.log(f"demos/{event.demo_id}", rr.LineStrips3D([lift(xy, Z["demos"])], colors=[colour], radii=0.0025))
+            rec.log(f"demos/{event.demo_id}/start", rr.Points3D(lift(xy[:1], Z["demos"]), colors=[colour], radii=0.004, labels=[f"demo {event.demo_id}"], show_labels=True))
         elif isinstance(event, DemonstrationDiscarded):
             rec.log(f"demos/{event.demo_id}", rr.Clear(recursive=True))
         elif isinstance(event, ModelFitted):
             self.models[event.seq] = event
             self._log_components(event)
+            rec.log("metrics/counts/n_components", rr.Scalars(event.n_components))
         elif isinstance(event, PolicyEvaluated):
             self._log_evaluation(event)
         elif isinstance(event, EntropyMapComputed):
             self._log_entropy(event)
         elif isinstance(event, GuidanceSuggested):
-            rec.log(
-                "guidance/suggestion",
-                rr.Points2D([event.point[:2]], radii=0.014, colors=[(255, 200, 0)], labels=[f"next: {event.suggested_index}"]),
-            )
+            p = np.asarray(event.point[:2], float)
+            r = 0.6 * max(self.task.grid.spacing) if self.task is not None else 0.02
+            rec.log("guidance/suggestion", rr.Points3D(lift(p[None], Z["suggestion"]), radii=0.005, colors=[(255, 255, 255)], labels=[f"next: {event.suggested_index}"], show_labels=True))
+            rec.log("guidance/suggestion/ring", rr.LineStrips3D([lift(_circle(p, r), Z["suggestion"])] * 2, colors=[(0, 0, 0), (255, 255, 255)], radii=[0.003, 0.0012]))
         elif isinstance(event, (PhaseChanged, SessionEnded)):
-            rec.log("guidance/suggestion", rr.Clear(recursive=False))
+            rec.log("guidance/suggestion", rr.Clear(recursive=True))
 
     @staticmethod
     def _describe(event: Envelope) -> str:
@@ -184,31 +311,10 @@ class SessionLogger:
         return ""
 
     def _log_components(self, event: ModelFitted) -> None:
-        task = self.task
-        if task is None:
+        if self.task is None:
             return
-        model = tpgmm(event)
-        A, b = situation_frames(task)
-        mid = int(np.argmin(np.linalg.norm(task.grid_points() - task.grid_points().mean(0), axis=1)))
-        # Each component seen in the global frame of the middle situation: the product of
-        # its frames' Gaussians (spatial part).
-        centres, axes, angles = [], [], []
-        for k in range(model.n_components):
-            mus = [A[mid, j] @ model.means_[k, j, 1:] + b[mid, j] for j in range(A.shape[1])]
-            covs = [A[mid, j] @ model.covariances_[k, j, 1:, 1:] @ A[mid, j].T for j in range(A.shape[1])]
-            m, s = product_of_gaussians(np.array(mus), np.array(covs))
-            w, v = np.linalg.eigh(s[:2, :2])
-            centres.append(m[:2])
-            axes.append(2.0 * np.sqrt(np.maximum(w, 0.0)))  # 2 standard deviations
-            angles.append(np.arctan2(v[1, 1], v[0, 1]))
-        curves = []
-        t = np.linspace(0, 2 * np.pi, 49)
-        for c, (a0, a1), ang in zip(centres, axes, angles):
-            local = np.column_stack([a0 * np.cos(t), a1 * np.sin(t)])
-            rot = np.array([[np.cos(ang), -np.sin(ang)], [np.sin(ang), np.cos(ang)]])
-            # eigenvector 1 (largest) is along `ang`; map local x to the minor, y to the major axis.
-            curves.append(local @ rot.T + c)
-        self.rec.log("model/components", rr.LineStrips2D(curves, colors=[(150, 60, 160)], radii=0.0015))
+        curves = [lift(ellipse_outline(m[:2], c[:2, :2]), Z["model"]) for m, c in component_gaussians(event, self.task)]
+        self.rec.log("model/components", rr.LineStrips3D(curves, colors=[(200, 90, 210)], radii=0.0015))
 
     def _log_evaluation(self, event: PolicyEvaluated) -> None:
         task = self.task
@@ -216,43 +322,45 @@ class SessionLogger:
             return
         pts = task.grid_points()[:, :2]
         colours = np.where(np.array(event.success)[:, None], BLUE, RED)
-        self.rec.log("grid/outcome", rr.Points2D(pts, colors=colours, radii=0.006))
-        self.rec.log("metrics/efficacy", rr.Scalars(event.efficacy))
-        self.rec.log("metrics/efficiency", rr.Scalars(event.efficiency))
-        self.rec.log("metrics/n_demos", rr.Scalars(event.n_demos))
+        self.rec.log("grid/outcome", rr.Points3D(lift(pts, Z["outcome"]), colors=colours, radii=0.006))
+        self.rec.log("metrics/rates/efficacy", rr.Scalars(event.efficacy))
+        self.rec.log("metrics/rates/efficiency", rr.Scalars(event.efficiency))
+        self.rec.log("metrics/counts/n_demos", rr.Scalars(event.n_demos))
         model = self.models.get(event.model_seq)
         if model is not None and self.show_reproductions:
             A, b = situation_frames(task)
             mean, _ = tpgmm(model).reproduce_batch(task.time_base(), A, b, method=self.method)  # type: ignore[arg-type]
             if trajectories_digest(mean) != event.trajectories_sha256:
                 self.warnings.append(f"seq {event.seq}: recomputed reproductions differ from the recorded digest")
-            self.rec.log("grid/reproductions", rr.LineStrips2D(list(mean[..., :2]), colors=colours, radii=0.0008))
+            self.rec.log("grid/reproductions", rr.LineStrips3D(list(lift(mean[..., :2], Z["reproductions"])), colors=colours, radii=0.0008))
 
     def _log_entropy(self, event: EntropyMapComputed) -> None:
         task = self.task
         if task is None:
             return
         ent = np.array(event.entropy)
-        top = float(ent.max()) if ent.size and ent.max() > 0 else 1.0
+        top = entropy_top(event.formula)  # absolute: the same colour means the same entropy all session
         dx, dy = task.grid.spacing
         self.rec.log(
             "guidance/entropy",
-            rr.Boxes2D(
-                centers=task.grid_points()[:, :2],
-                half_sizes=[[0.45 * dx, 0.45 * dy]] * len(ent),
+            rr.Boxes3D(
+                centers=lift(task.grid_points()[:, :2], Z["heat"]),
+                half_sizes=[[0.5 * dx, 0.5 * dy, 0.0001]] * len(ent),
                 colors=heat_colours(ent / top),
-                labels=None,
+                fill_mode="solid",
             ),
         )
-        self.rec.log("metrics/max_entropy", rr.Scalars(float(ent.max()) if ent.size else 0.0))
+        self.rec.log("metrics/entropy/max", rr.Scalars(float(ent.max()) if ent.size else 0.0))
+        self.rec.log("metrics/entropy/mean", rr.Scalars(float(ent.mean()) if ent.size else 0.0))
 
     def _buffer_samples(self, event: JoystickSampled | RobotStateSampled) -> None:
         if isinstance(event, JoystickSampled):
             entity, values = "devices/joystick/axes", np.asarray(event.axes, float)
         else:
             entity, values = "devices/robot/position", np.asarray(event.position, float)
-        times, rows = self._samples.setdefault(entity, ([], []))
+        times, seqs, rows = self._samples.setdefault(entity, ([], [], []))
         times.append(np.asarray(event.t_ns, dtype=np.int64))
+        seqs.append(np.full(len(event.t_ns), event.seq, dtype=np.int64))  # on the seq timeline too (the default)
         rows.append(values)
         self._n_buffered += len(event.t_ns)
         if self._n_buffered >= self.sample_block:
@@ -260,11 +368,11 @@ class SessionLogger:
 
     def flush(self) -> None:
         """Send the buffered device samples."""
-        for entity, (times, rows) in self._samples.items():
+        for entity, (times, seqs, rows) in self._samples.items():
             t = np.concatenate(times)
             self.rec.send_columns(
                 entity,
-                indexes=[rr.TimeColumn("time", timestamp=t * 1e-9)],
+                indexes=[rr.TimeColumn("time", timestamp=t * 1e-9), rr.TimeColumn("seq", sequence=np.concatenate(seqs))],
                 columns=rr.Scalars.columns(scalars=np.concatenate(rows)),
             )
         self._samples = {}
@@ -297,9 +405,10 @@ def save_rrd(events: Iterable[Envelope], path: str | Path, show_reproductions: b
     if first is None:
         raise ValueError("the session holds no events")
     rec = recording_for(first.session_id)
-    rec.save(str(path), default_blueprint=default_blueprint())
+    task = task_from_dict(first.task) if isinstance(first, SessionStarted) else None
+    rec.save(str(path), default_blueprint=default_blueprint(task))
 
-    def chained():
+    def chained() -> Iterator[Envelope]:
         yield first
         yield from events
 

@@ -58,7 +58,9 @@ def test_entities_and_timelines(golden_rrd) -> None:
     for d in demos:
         (row,) = rows[f"/demos/{d.demo_id}"]
         assert row["seq"] == d.seq
-        np.testing.assert_allclose(np.array(row["LineStrips2D:strips"][0]), np.array(d.samples)[:, 1:3], rtol=1e-6)
+        strip = np.array(row["LineStrips3D:strips"][0])
+        np.testing.assert_allclose(strip[:, :2], np.array(d.samples)[:, 1:3], rtol=1e-6)
+        assert rows[f"/demos/{d.demo_id}/start"][0]["Points3D:labels"] == [f"demo {d.demo_id}"]
     assert [r["seq"] for r in rows["/events"]] == [e.seq for e in events]  # a text line per event
 
 
@@ -68,15 +70,15 @@ def test_outcomes_heatmap_and_suggestions_follow_the_fold(golden_rrd) -> None:
     evals = [e for e in events if e.kind == "PolicyEvaluated"]
     assert [r["seq"] for r in rows["/grid/outcome"]] == [e.seq for e in evals]
     for row, ev in zip(rows["/grid/outcome"], evals):
-        colours = [rgba(c) for c in row["Points2D:colors"]]
+        colours = [rgba(c) for c in row["Points3D:colors"]]
         assert colours == [BLUE if ok else RED for ok in ev.success]
         # Scrubbing to this seq shows the state fold gives at this seq.
         assert fold(events, until_seq=row["seq"]).evaluation == ev
-    assert [r["Scalars:scalars"][0] for r in rows["/metrics/efficacy"]] == [e.efficacy for e in evals]
+    assert [r["Scalars:scalars"][0] for r in rows["/metrics/rates/efficacy"]] == [e.efficacy for e in evals]
     sugg = [e for e in events if e.kind == "GuidanceSuggested"]
-    got = [r for r in rows["/guidance/suggestion"] if "Points2D:positions" in r and r["Points2D:positions"]]
+    got = [r for r in rows["/guidance/suggestion"] if r.get("Points3D:positions")]
     assert [r["seq"] for r in got] == [s.seq for s in sugg]
-    np.testing.assert_allclose([r["Points2D:positions"][0] for r in got], [s.point for s in sugg], rtol=1e-6)
+    np.testing.assert_allclose([r["Points3D:positions"][0][:2] for r in got], [s.point for s in sugg], rtol=1e-6)
     assert len(rows["/guidance/entropy"]) == len(evals) and len(rows["/grid/reproductions"]) == len(evals)
     assert len(rows["/model/components"]) == len(evals)
 
@@ -149,3 +151,76 @@ def test_serve_binds_to_loopback(tmp_path) -> None:
     finally:
         proc.terminate()
         proc.wait(timeout=10)
+
+
+def test_heatmap_is_filled_on_the_absolute_scale_with_a_legend(golden_rrd) -> None:
+    from learner.entropy import FORMULA_MAX
+    from lfdlog.viewer import heat_colours
+
+    _, rows = golden_rrd
+    events = list(SessionReader(GOLDEN).events())
+    maps = [e for e in events if e.kind == "EntropyMapComputed"]
+    for row, e in zip(rows["/guidance/entropy"], maps):
+        assert row["Boxes3D:fill_mode"] == [3]  # solid (FillMode.Solid)
+        want = [tuple(int(x) for x in c) for c in heat_colours(np.array(e.entropy) / FORMULA_MAX[e.formula])]
+        assert [rgba(c) for c in row["Boxes3D:colors"]] == want
+    (legend,) = rows["/guidance/legend"]
+    assert legend["seq"] is None and legend["Boxes3D:labels"][0] == "0" and f"{FORMULA_MAX[events[0].guidance.formula]:.3f}" in legend["Boxes3D:labels"][-1]
+    assert "/metrics/counts/n_demos" in rows and "/metrics/rates/efficiency" in rows and "/metrics/entropy/max" in rows
+
+
+def test_ellipse_axes_known_answer() -> None:
+    from lfdlog.viewer import ellipse_axes, ellipse_outline
+
+    (major, minor), angle = ellipse_axes(np.diag([4.0, 1.0]))
+    assert (major, minor) == pytest.approx((4.0, 2.0)) and np.cos(angle) ** 2 == pytest.approx(1.0)
+    curve = ellipse_outline((1.0, 2.0), np.diag([4.0, 1.0]), n=721)
+    assert np.ptp(curve[:, 0]) == pytest.approx(8.0, rel=1e-4) and np.ptp(curve[:, 1]) == pytest.approx(4.0, rel=1e-4)
+    # Rotated by 30 degrees: the major axis follows.
+    a = np.radians(30)
+    R = np.array([[np.cos(a), -np.sin(a)], [np.sin(a), np.cos(a)]])
+    (major, minor), angle = ellipse_axes(R @ np.diag([9.0, 1.0]) @ R.T)
+    assert (major, minor) == pytest.approx((6.0, 2.0)) and np.tan(angle) == pytest.approx(np.tan(a))
+    with pytest.raises(ValueError, match=r"\(2, 2\)"):
+        ellipse_axes(np.eye(3))
+
+
+def test_drawn_ellipses_read_back_from_an_rrd(tmp_path) -> None:
+    """A component with covariance diag(8, 2) in both (identity) frames has the product
+    diag(4, 1) in the global frame: its drawn 2-sigma ellipse is 8 wide and 4 tall."""
+    events = list(SessionReader(GOLDEN).events())
+    (i, fit) = next((i, e) for i, e in enumerate(events) if e.kind == "ModelFitted")
+    K, P, D1 = len(fit.means), len(fit.means[0]), len(fit.means[0][0])
+    cov = np.zeros((D1, D1))
+    cov[0, 0], cov[1, 1], cov[2, 2] = 1.0, 8.0, 2.0
+    known = fit.model_copy(update={
+        "n_components": 1, "priors": (1.0,), "means": (tuple(tuple(0.0 for _ in range(D1)) for _ in range(P)),),
+        "covariances": (tuple(tuple(map(tuple, cov)) for _ in range(P)),),
+    })
+    save_rrd(events[:i] + [known], tmp_path / "known.rrd")
+    _, rows = read_rrd(tmp_path / "known.rrd")
+    (row,) = rows["/model/components"]
+    (strip,) = row["LineStrips3D:strips"]
+    strip = np.array(strip)
+    assert np.ptp(strip[:, 0]) == pytest.approx(8.0, rel=1e-3) and np.ptp(strip[:, 1]) == pytest.approx(4.0, rel=1e-3)
+    assert K >= 1
+
+
+def test_blueprint_looks_down_with_y_up_on_the_seq_timeline(tmp_path) -> None:
+    from learner.task import maze_task
+    from lfdlog.viewer import default_blueprint
+
+    bp = default_blueprint(maze_task())
+    path = tmp_path / "bp.rbl"
+    bp.save("lfdlog", str(path))
+    reader = rc.RrdReader(path)
+    (store,) = reader.blueprints()
+    text = []
+    for chunk in reader.stream(store=store):
+        batch = chunk.to_record_batch()
+        for n in batch.schema.names:
+            if ":" in n:
+                text.append((chunk.entity_path, n, batch.column(n).to_pylist()))
+    flat = repr(text)
+    assert "EyeControls3D:eye_up" in flat and "[0.0, 1.0, 0.0]" in flat
+    assert "TimePanelBlueprint:timeline" in flat and "'seq'" in flat

@@ -47,6 +47,13 @@ function apply(msg) {
 // ---------------------------------------------------------------- drawing (2-D, y up)
 
 function draw(canvas) {
+  if (state.task) {
+    // The canvas takes the workspace's shape (equal scales, at most 1100 x 640 px).
+    const ws = state.task.workspace, aspect = (ws.upper[1] - ws.lower[1]) / (ws.upper[0] - ws.lower[0]);
+    let w = 1100, h = Math.round(40 + 1060 * aspect);
+    if (h > 640) { h = 640; w = Math.round(40 + 600 / aspect); }
+    if (canvas.width !== w || canvas.height !== h) { canvas.width = w; canvas.height = h; canvas.style.width = `${w}px`; }
+  }
   const ctx = canvas.getContext("2d");
   const W = canvas.width, H = canvas.height;
   ctx.fillStyle = "#ffffff"; ctx.fillRect(0, 0, W, H);
