@@ -50,16 +50,58 @@ def plot_demos_to_90(analyses: dict[str, dict], path: str | Path, cap: int) -> N
     plt.close(fig)
 
 
-def plot_session_state(state, path: str | Path, demos: Sequence[tuple[str, np.ndarray]] = (), title: str = "") -> None:
-    """The maze, the active demonstrations (source, (N, 2) path), per-point success
-    (blue) / failure (red), the entropy heatmap and the suggested point of a replayed
-    session state."""
+FIGURE_FORMATS = ("png", "svg", "pdf")
+
+
+def figure_format(path: str | Path) -> str:
+    """The figure format named by ``path``'s suffix (png, svg or pdf); ``ValueError`` else."""
+    fmt = Path(path).suffix.lower().lstrip(".")
+    if fmt not in FIGURE_FORMATS:
+        raise ValueError(f"{path}: the suffix must be one of .png, .svg, .pdf (it picks the format), got {Path(path).suffix or 'none'!r}")
+    return fmt
+
+
+def state_title(state) -> str:
+    """What the state is, as it is: the phase, and whether the session ended."""
+    where = f"session {state.session_id} at seq {state.last_seq}: phase {state.phase or '?'}"
+    if state.ended is not None:
+        return where + f", ended ({state.ended.reason})"
+    return where + ", in progress"
+
+
+def _ring(ax, xy, size: float) -> None:
+    """A marker that shows on every colour: a black ring under a white one."""
+    ax.scatter(*xy, s=size, facecolors="none", edgecolors="black", linewidths=4.0, zorder=5)
+    ax.scatter(*xy, s=size, facecolors="none", edgecolors="white", linewidths=1.6, zorder=6, label="suggested")
+
+
+def plot_session_state(state, path: str | Path, demos: Sequence[tuple[str, np.ndarray]] = (), title: str = "", dpi: float = 110.0, fmt: str | None = None) -> None:
+    """``session_figure`` written to ``path`` at ``dpi``; ``fmt`` (png, svg, pdf)
+    defaults to the suffix of ``path``."""
+    import matplotlib.pyplot as plt
+
+    if not (np.isfinite(dpi) and 10 <= dpi <= 1200):
+        raise ValueError(f"dpi must be in [10, 1200], got {dpi}")
+    fmt = fmt or figure_format(path)
+    fig = session_figure(state, demos, title)
+    try:
+        fig.savefig(path, dpi=dpi, format=fmt)
+    finally:
+        plt.close(fig)
+
+
+def session_figure(state, demos: Sequence[tuple[str, np.ndarray]] = (), title: str = ""):
+    """The maze, the active demonstrations (source, (N, 2) path in m), per-point success
+    (blue) / failure (red), the entropy heatmap on the formula's absolute scale and the
+    suggested point of a replayed session state, as a matplotlib Figure. Both panels
+    share one scale (metres per inch); the colour bar has its own axis."""
     import matplotlib
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
     from matplotlib.patches import Polygon, Rectangle
 
+    from learner.entropy import FORMULA_MAX
     from learner.task import Ball, Box, task_from_dict
 
     if state.header is None:
@@ -67,8 +109,11 @@ def plot_session_state(state, path: str | Path, demos: Sequence[tuple[str, np.nd
     task = task_from_dict(state.header.task)
     pts = task.grid_points()[:, :2]
     dx, dy = task.grid.spacing
-    fig, axes = plt.subplots(1, 2, figsize=(9, 6.5), sharey=True)
-    for ax, what in zip(axes, ("outcome", "entropy")):
+    fig, (left, right, cax) = plt.subplots(1, 3, figsize=(9.5, 6.5), gridspec_kw={"width_ratios": [1, 1, 0.05]})
+    cmap = plt.get_cmap("viridis")
+    formula = state.entropy.formula if state.entropy is not None else state.header.guidance.formula
+    top = FORMULA_MAX.get(formula, 1.0)
+    for ax, what in ((left, "outcome"), (right, "entropy")):
         ws = task.workspace
         ax.add_patch(Rectangle(ws.lower[:2], ws.upper[0] - ws.lower[0], ws.upper[1] - ws.lower[1], fill=False, color="0.6"))
         for ob in task.obstacles:
@@ -92,29 +137,27 @@ def plot_session_state(state, path: str | Path, demos: Sequence[tuple[str, np.nd
                 ax.scatter(pts[ok, 0], pts[ok, 1], s=40, color="tab:blue", label="success")
                 ax.scatter(pts[~ok, 0], pts[~ok, 1], s=40, color="tab:red", label="failure")
                 ax.set_title(f"efficacy {state.evaluation.efficacy:.2f} with {state.evaluation.n_demos} demos")
-                ax.legend(loc="upper left", fontsize=8)
             else:
                 ax.scatter(pts[:, 0], pts[:, 1], s=20, color="0.7")
                 ax.set_title("no evaluation yet")
         else:
+            ax.tick_params(labelleft=False)
             if state.entropy is not None:
                 ent = np.array(state.entropy.entropy)
-                cmap = plt.get_cmap("viridis")
-                from learner.entropy import FORMULA_MAX
-
                 # The formula's own top, not the map's: the same colour means the same entropy in every map.
-                top = FORMULA_MAX.get(state.entropy.formula, float(ent.max()) or 1.0)
                 for (x, y), e in zip(pts, ent):
                     ax.add_patch(Rectangle((x - 0.45 * dx, y - 0.45 * dy), 0.9 * dx, 0.9 * dy, color=cmap(e / top)))
-                sm = plt.cm.ScalarMappable(cmap=cmap, norm=plt.Normalize(0, top))
-                fig.colorbar(sm, ax=ax, fraction=0.05, label=f"entropy ({state.entropy.formula}, nats)")
                 ax.set_title("entropy heatmap")
-            if state.suggestion is not None:
-                ax.scatter(*state.suggestion.point[:2], s=160, facecolors="none", edgecolors="gold", linewidths=2.5, label="suggested")
-                ax.legend(loc="upper left", fontsize=8)
+            else:
+                ax.set_title("no entropy map yet")
+        if state.suggestion is not None and state.ended is None:
+            _ring(ax, state.suggestion.point[:2], 260)
         for source, xy in demos:
             ax.plot(xy[:, 0], xy[:, 1], lw=1.2, color={"planner": "tab:green", "expert": "tab:orange"}.get(source, "tab:purple"))
-    fig.suptitle(title or f"session {state.session_id} at seq {state.last_seq} ({state.phase})")
+        if ax.get_legend_handles_labels()[0]:
+            ax.legend(loc="upper left", fontsize=8)
+    sm = plt.cm.ScalarMappable(cmap=cmap, norm=plt.Normalize(0, top))
+    fig.colorbar(sm, cax=cax, label=f"entropy ({formula}, nats)")
+    fig.suptitle(title or state_title(state))
     fig.tight_layout()
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
+    return fig

@@ -122,35 +122,92 @@ def test_device_samples_go_in_columns(maze_libraries, tmp_path) -> None:
     assert not any("JoystickSampled" in str(r.get("TextLog:text")) for r in rows["/events"])
 
 
-def test_serve_binds_to_loopback(tmp_path) -> None:
+def _free_port() -> int:
     import socket
+
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+def test_serve_binds_to_loopback_and_prints_the_data_address(tmp_path) -> None:
     import subprocess
     import sys
     import time
     import urllib.request
+    from urllib.parse import unquote
 
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        port = s.getsockname()[1]
+    port, grpc = _free_port(), _free_port()
     proc = subprocess.Popen(
-        [sys.executable, "-m", "lfdlog.cli", "view", str(GOLDEN), "--serve", "--web-port", str(port)],
-        stdout=subprocess.PIPE, stderr=subprocess.STDOUT,
+        [sys.executable, "-m", "lfdlog.cli", "view", str(GOLDEN), "--serve", "--web-port", str(port), "--grpc-port", str(grpc)],
+        stdout=subprocess.PIPE, stderr=subprocess.DEVNULL, text=True,
     )
     try:
+        line = ""
+        while "web viewer: open" not in line:
+            line = proc.stdout.readline()
+            assert line, "view --serve printed no address"
+        address = line.split("open ", 1)[1].split()[0]
+        assert address.startswith(f"http://127.0.0.1:{port}/?url=") and unquote(address.split("?url=")[1]) == f"rerun+http://127.0.0.1:{grpc}/proxy"
         deadline, status = time.time() + 60, None
         while time.time() < deadline and status is None:
             try:
-                with urllib.request.urlopen(f"http://127.0.0.1:{port}/", timeout=2) as r:
+                with urllib.request.urlopen(address, timeout=2) as r:
                     status = r.status
             except OSError:
                 time.sleep(0.5)
         assert status == 200
         listening = subprocess.run(["ss", "-ltn"], capture_output=True, text=True).stdout if Path("/usr/bin/ss").exists() or Path("/bin/ss").exists() else ""
         if listening:
-            assert f"0.0.0.0:{port}" not in listening and f"127.0.0.1:{port}" in listening
+            for p in (port, grpc):
+                assert f"0.0.0.0:{p}" not in listening and f"127.0.0.1:{p}" in listening
     finally:
         proc.terminate()
         proc.wait(timeout=10)
+
+
+def test_save_refuses_an_existing_file_and_the_source(tmp_path, capsys) -> None:
+    out = tmp_path / "s.rrd"
+    out.write_bytes(b"keep me")
+    assert main(["view", str(GOLDEN), "--save", str(out)]) == 2
+    assert out.read_bytes() == b"keep me" and "already exists" in capsys.readouterr().err
+    src = tmp_path / "copy.mcap"
+    src.write_bytes(GOLDEN.read_bytes())
+    assert main(["view", str(src), "--save", str(src)]) == 2
+    assert src.read_bytes() == GOLDEN.read_bytes()
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["copy.mcap", "s.rrd"]
+
+
+def test_follow_streams_a_file_while_it_is_written(tmp_path) -> None:
+    """The golden session's bytes appear in pieces (as a live recording grows); the
+    follower logs every event once, in order, and stops at SessionEnded."""
+    import subprocess
+    import sys
+    import threading
+    import time
+
+    growing, out = tmp_path / "growing.mcap", tmp_path / "followed.rrd"
+    data = GOLDEN.read_bytes()
+
+    def write() -> None:
+        with open(growing, "wb") as fh:
+            for i in range(1, 9):
+                fh.write(data[(i - 1) * len(data) // 8 : i * len(data) // 8])
+                fh.flush()
+                time.sleep(0.4)
+
+    proc = subprocess.Popen([sys.executable, "-m", "lfdlog.cli", "view", "--follow", str(growing), "--save", str(out)], stdout=subprocess.PIPE, text=True)
+    writer = threading.Thread(target=write)
+    writer.start()
+    try:
+        stdout, _ = proc.communicate(timeout=90)
+    finally:
+        writer.join()
+    assert proc.returncode == 0, stdout
+    events = list(SessionReader(GOLDEN).events())
+    _, rows = read_rrd(out)
+    assert [r["seq"] for r in rows["/events"]] == [e.seq for e in events if e.kind not in ("JoystickSampled", "RobotStateSampled")]
+    assert f"followed {len(events)} events" in stdout
 
 
 def test_heatmap_is_filled_on_the_absolute_scale_with_a_legend(golden_rrd) -> None:
