@@ -240,6 +240,7 @@ def launch(
     headset_port: int | None = None,
     headset_host: str = "127.0.0.1",
     headset_linger_s: float = 0.0,
+    view_port: int | None = None,
 ) -> int:
     """Start service, robot host, AR client, the headset gateway (if ``headset_port`` is
     given; 0 = any free port) and joystick host; wait for the session to end."""
@@ -275,6 +276,11 @@ def launch(
         for host in hosts:
             procs[host] = subprocess.Popen(py + [host] + endpoints(host) + extra[host], env=env, cwd=root)
             time.sleep(0.3)
+        if view_port is not None:
+            # Rerun, live: the viewer follows the recording as the service writes it (the same logger as files).
+            grpc = _free_port()
+            view = [sys.executable, "-m", "lfdlog.cli", "view", "--follow", out, "--serve", "--web-port", str(view_port), "--grpc-port", str(grpc)]
+            procs["view"] = subprocess.Popen(view, env=env, cwd=root)
         deadline = time.time() + timeout_s
         while procs["service"].poll() is None and time.time() < deadline:
             time.sleep(0.1)
@@ -284,11 +290,13 @@ def launch(
                 procs["headset"].wait(timeout=headset_linger_s + 10.0)
             except subprocess.TimeoutExpired:
                 pass
+        elif "view" in procs and procs["service"].poll() is not None:
+            time.sleep(headset_linger_s)
     except KeyboardInterrupt:
         pass
     finally:
         # The service first (it finalizes the recording), then the others.
-        for host in ("service", "joystick", "robot", "ar", "headset"):
+        for host in ("service", "joystick", "robot", "ar", "headset", "view"):
             p = procs.get(host)
             if p is not None and p.poll() is None:
                 p.send_signal(signal.SIGTERM)
@@ -319,7 +327,8 @@ def register_live(sub: argparse._SubParsersAction) -> None:
     live.add_argument("--display", default="heatmap", choices=DISPLAYS, help="what the teacher is shown in training (default heatmap)")
     live.add_argument("--headset", type=int, default=None, metavar="PORT", help="also serve the headset page on PORT (0: any free port; the address is printed)")
     live.add_argument("--headset-host", default="127.0.0.1", help="address the headset page binds to (default 127.0.0.1)")
-    live.add_argument("--headset-linger", type=float, default=30.0, metavar="S", help="keep the headset page up S seconds after the session ended (default 30)")
+    live.add_argument("--view", type=int, nargs="?", const=9090, default=None, metavar="PORT", help="also stream the session into Rerun's web viewer on PORT (default 9090; the address is printed)")
+    live.add_argument("--linger", "--headset-linger", dest="linger", type=float, default=30.0, metavar="S", help="keep the headset page and the viewer up S seconds after the session ended (default 30)")
     add_cache(live)
     live.set_defaults(func=_cmd_live)
 
@@ -339,7 +348,7 @@ def _cmd_live(args: argparse.Namespace) -> int:
         str(out.resolve()), args.demos, session, task=args.task, simulated=args.simulated or not args.script,
         script=args.script, start=args.start, time_scale=args.time_scale, rrd=args.rrd, rule=args.rule,
         weights=args.weights, formula=args.formula, connect=args.connect, cache=args.cache,
-        display=args.display, headset_port=args.headset, headset_host=args.headset_host, headset_linger_s=args.headset_linger,
+        display=args.display, headset_port=args.headset, headset_host=args.headset_host, headset_linger_s=args.linger, view_port=args.view,
     )
     print(f"live session {session} recorded in {out}" if rc == 0 else f"live session failed (service exit code {rc})")
     return rc

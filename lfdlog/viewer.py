@@ -159,7 +159,7 @@ def default_blueprint(task: TaskSpec | None = None) -> rrb.Blueprint:
         lo, hi = np.zeros(2), np.ones(2)
     centre, extent = 0.5 * (lo + hi), float(np.max(hi - lo))
     eye = rrb.EyeControls3D(
-        kind=rrb.Eye3DKind.Orbital, position=(centre[0], centre[1], 1.9 * extent), look_target=(centre[0], centre[1], 0.0), eye_up=(0.0, 1.0, 0.0)
+        kind=rrb.Eye3DKind.Orbital, position=(centre[0], centre[1], 1.25 * extent), look_target=(centre[0], centre[1], 0.0), eye_up=(0.0, 1.0, 0.0)
     )
     plane = rrb.Spatial3DView(
         name="maze (from above, y up)", origin="/", contents=["/maze/**", "/demos/**", "/grid/**", "/guidance/**", "/model/**"],

@@ -135,7 +135,7 @@ def live_session(tmp_path_factory, maze_libraries):
     tmp = tmp_path_factory.mktemp("headset")
     port, out = _free_port(), tmp / "live.mcap"
     cmd = [sys.executable, "-m", "lfdlog.cli", "live", "--simulated", "--demos", "2", "--display", "single", "--headset", str(port),
-           "--headset-linger", "60", "--time-scale", "0.2", "--out", str(out), "--cache", str(cache.folder), "--session-id", "headset01"]
+           "--linger", "60", "--time-scale", "0.2", "--out", str(out), "--cache", str(cache.folder), "--session-id", "headset01"]
     proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
     try:
         _wait_for_port(port, proc, 60)
