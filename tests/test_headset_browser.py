@@ -10,7 +10,6 @@ from __future__ import annotations
 
 import io
 import json
-import shutil
 import socket
 import subprocess
 import sys
@@ -23,12 +22,10 @@ import pytest
 from lfdlog.events import GuidanceSuggested, PolicyEvaluated
 from lfdlog.store import SessionReader
 
-CHROMIUM = shutil.which("chromium") or shutil.which("chromium-browser")
-CHROMEDRIVER = shutil.which("chromedriver")
-CHROME_FLAGS = (
-    "--headless", "--no-sandbox", "--disable-gpu", "--disable-quic", "--no-first-run", "--disable-background-networking",
-    "--disable-component-update", "--disable-sync", "--window-size=1280,900",
-)
+from .browser import browser_paths, wait_for
+from .browser import open_browser as _open_browser
+
+CHROMIUM, CHROMEDRIVER = browser_paths()
 BLUE, RED = (40, 110, 230), (220, 50, 40)
 PAGE_KINDS = ("SessionStarted", "PhaseChanged", "DemonstrationRecorded", "DemonstrationDiscarded", "ModelFitted", "PolicyEvaluated", "EntropyMapComputed", "GuidanceSuggested", "SessionEnded")
 
@@ -42,17 +39,8 @@ def _browser_paths() -> tuple[str, str]:
 
 
 def open_browser(profile: Path):
-    """A headless Chromium with a new empty profile (the machine's network is closed)."""
-    from selenium import webdriver
-    from selenium.webdriver.chrome.service import Service
-
-    chromium, driver = _browser_paths()
-    options = webdriver.ChromeOptions()
-    options.binary_location = chromium
-    for flag in CHROME_FLAGS:
-        options.add_argument(flag)
-    options.add_argument(f"--user-data-dir={profile}")
-    return webdriver.Chrome(options=options, service=Service(executable_path=driver))
+    _browser_paths()
+    return _open_browser(profile)
 
 
 def _free_port() -> int:
@@ -72,16 +60,6 @@ def _wait_for_port(port: int, proc: subprocess.Popen, timeout_s: float) -> None:
         except OSError:
             time.sleep(0.1)
     raise AssertionError(f"the headset page never listened on port {port}")
-
-
-def _wait_for(driver, script: str, timeout_s: float, what: str):
-    deadline = time.time() + timeout_s
-    while time.time() < deadline:
-        value = driver.execute_script(script)
-        if value:
-            return value
-        time.sleep(0.1)
-    raise AssertionError(f"timed out after {timeout_s} s waiting for {what}")
 
 
 def expected_from(recording: Path) -> list[dict]:
@@ -155,9 +133,9 @@ def test_page_shows_each_outcome_and_suggestion_of_a_live_session(live_session):
     try:
         driver.get(url)
         # A lost connection mid-session: the page reconnects and resumes (no event twice, none lost).
-        _wait_for(driver, "return window.lfdHeadset.state.success !== null", 120, "the first evaluation on the page")
+        wait_for(driver, "return window.lfdHeadset.state.success !== null", 120, "the first evaluation on the page")
         driver.execute_script("window.lfdHeadset.dropSocket()")
-        _wait_for(driver, "return window.lfdHeadset.state.ended !== null", 180, "the session's end on the page")
+        wait_for(driver, "return window.lfdHeadset.state.ended !== null", 180, "the session's end on the page")
         events = driver.execute_script("return Array.from(document.querySelectorAll('#events li')).map(li => ({kind: li.textContent.split(' ')[2], seq: Number(li.dataset.seq)}))")
         shown = driver.execute_script("return window.lfdHeadset.shown")
         png = driver.get_screenshot_as_png()
@@ -187,7 +165,7 @@ def test_a_late_joiner_catches_up_from_the_history(live_session):
     driver = open_browser(tmp / "profile-late")
     try:
         driver.get(url)
-        _wait_for(driver, "return window.lfdHeadset.state.ended !== null", 30, "the late joiner to catch up")
+        wait_for(driver, "return window.lfdHeadset.state.ended !== null", 30, "the late joiner to catch up")
         events = driver.execute_script("return Array.from(document.querySelectorAll('#events li')).map(li => ({kind: li.textContent.split(' ')[2], seq: Number(li.dataset.seq)}))")
         shown = driver.execute_script("return window.lfdHeadset.shown")
         status = driver.find_element("id", "status").text
