@@ -32,12 +32,23 @@ def _common(p: argparse.ArgumentParser) -> None:
     p.add_argument("--config", default=None, help="a Zenoh JSON5 config file (auth, access control, TLS)")
     p.add_argument("--mode", default="peer", choices=["peer", "client", "router"])
     p.add_argument("--task", default="maze")
+    p.add_argument("--tls", default=None, metavar="DIR", help="lab TLS folder (lfdlog tls init): ca.pem, <host>.pem, <host>.key; use tls/ endpoints")
+    p.add_argument("--tls-name", default=None, help="this host's certificate name in the TLS folder (default: the role)")
 
 
 def _task(name: str):
     from lfdlog.task_files import task_by_name
 
     return task_by_name(name)
+
+
+def _open(args: argparse.Namespace, role: str, mode: str | None = None):
+    """This host's Zenoh session from its command line (TLS when ``--tls`` is given)."""
+    from .net import open_session
+    from .tls import TlsFiles
+
+    tls = TlsFiles(args.tls, getattr(args, "tls_name", None) or role) if getattr(args, "tls", None) else None
+    return open_session(args.listen, args.connect, args.config, mode or args.mode, tls)
 
 
 def _stop_on_signals(stop) -> None:
@@ -53,10 +64,9 @@ def run_service(args: argparse.Namespace) -> int:
     from learner.loop import GuidanceSettings
 
     from .keys import Keys
-    from .net import open_session
     from .service import SessionService
 
-    zs = open_session(args.listen, args.connect, args.config, args.mode)
+    zs = _open(args, "service")
     guidance = GuidanceSettings(weights=EntropyWeights.parse(args.weights), formula=args.formula, rule=args.rule, display=args.display)
     service = SessionService(zs, Keys(args.session), args.out, _task(args.task), guidance=guidance, max_demos=args.demos, source=args.source, log=lambda m: print(m, file=sys.stderr, flush=True))
     _stop_on_signals(service.stop)
@@ -76,10 +86,9 @@ def run_robot(args: argparse.Namespace) -> int:
 
     from .hosts import RobotHost, SimulatedEndEffector
     from .keys import Keys
-    from .net import open_session
 
     task = _task(args.task)
-    zs = open_session(args.listen, args.connect, args.config, args.mode)
+    zs = _open(args, "robot")
     host = RobotHost(zs, Keys(args.session), SimulatedEndEffector(np.mean(task.grid_points(), axis=0), args.max_speed), log=lambda m: print(m, file=sys.stderr, flush=True))
     stop = {"now": False}
     _stop_on_signals(lambda: stop.update(now=True))
@@ -93,9 +102,8 @@ def run_robot(args: argparse.Namespace) -> int:
 def run_joystick(args: argparse.Namespace) -> int:
     from .hosts import JoystickHost, SimulatedTeacher
     from .keys import Keys
-    from .net import open_session
 
-    zs = open_session(args.listen, args.connect, args.config, args.mode)
+    zs = _open(args, "joystick")
     keys = Keys(args.session)
     js = JoystickHost(zs, keys, time_scale=args.time_scale)
     time.sleep(args.wait)  # let the other hosts come up
@@ -144,9 +152,8 @@ def _gamepad(js) -> int:
 def run_ar(args: argparse.Namespace) -> int:
     from .ar_client import ARClient
     from .keys import Keys
-    from .net import open_session
 
-    zs = open_session(args.listen, args.connect, args.config, args.mode)
+    zs = _open(args, "ar")
     logger = None
     on_event = None
     if args.rrd:
@@ -181,10 +188,14 @@ def run_headset(args: argparse.Namespace) -> int:
     with ``--exit-after-end S`` it stops S seconds after the session ended."""
     from .headset.gateway import HeadsetGateway
     from .keys import Keys
-    from .net import open_session
 
-    zs = open_session(args.listen, args.connect, args.config, args.mode)
-    gateway = HeadsetGateway(zs, Keys(args.session), host=args.host, port=args.port, log=lambda m: print(m, file=sys.stderr, flush=True))
+    zs = _open(args, "headset")
+    ssl = None
+    if args.tls:
+        from .tls import TlsFiles
+
+        ssl = TlsFiles(args.tls, args.tls_name or "headset").check().ssl_server_context()  # https/wss with the headset's certificate
+    gateway = HeadsetGateway(zs, Keys(args.session), host=args.host, port=args.port, ssl=ssl, log=lambda m: print(m, file=sys.stderr, flush=True))
     gateway.start()
     if args.host not in ("127.0.0.1", "localhost", "::1"):
         print(f"headset: listening beyond this machine on {args.host} without TLS: anyone on the network can watch", file=sys.stderr, flush=True)
@@ -206,10 +217,11 @@ def run_headset(args: argparse.Namespace) -> int:
 
 def run_router(args: argparse.Namespace) -> int:
     """A Zenoh router for a multi-host lab (there is no zenohd on the package registries)."""
-    from .net import open_session
 
-    zs = open_session(args.listen or ["tcp/0.0.0.0:7447"], args.connect, args.config, "router")
-    print(f"router: listening on {', '.join(args.listen or ['tcp/0.0.0.0:7447'])} (Ctrl-C to stop)", file=sys.stderr, flush=True)
+    if not args.listen:
+        args.listen = ["tls/0.0.0.0:7447" if args.tls else "tcp/0.0.0.0:7447"]
+    zs = _open(args, "router", mode="router")
+    print(f"router: listening on {', '.join(args.listen)} (Ctrl-C to stop)", file=sys.stderr, flush=True)
     stop = {"now": False}
     _stop_on_signals(lambda: stop.update(now=True))
     while not stop["now"]:
@@ -241,6 +253,7 @@ def launch(
     headset_host: str = "127.0.0.1",
     headset_linger_s: float = 0.0,
     view_port: int | None = None,
+    tls_dir: str | None = None,
 ) -> int:
     """Start service, robot host, AR client, the headset gateway (if ``headset_port`` is
     given; 0 = any free port) and joystick host; wait for the session to end."""
@@ -254,9 +267,12 @@ def launch(
     def endpoints(host: str) -> list[str]:
         # A full mesh on loopback, one link per pair: each host listens on its own port
         # and connects to the hosts started before it (no two hosts dial each other).
-        args = ["--session", session, "--task", task, "--listen", f"tcp/127.0.0.1:{ports[host]}"]
+        scheme = "tls" if tls_dir else "tcp"
+        args = ["--session", session, "--task", task, "--listen", f"{scheme}/127.0.0.1:{ports[host]}"]
+        if tls_dir:
+            args += ["--tls", tls_dir]
         for other in hosts[: hosts.index(host)]:
-            args += ["--connect", f"tcp/127.0.0.1:{ports[other]}"]
+            args += ["--connect", f"{scheme}/127.0.0.1:{ports[other]}"]
         for c in connect or []:
             args += ["--connect", c]
         return args
@@ -327,6 +343,7 @@ def register_live(sub: argparse._SubParsersAction) -> None:
     live.add_argument("--display", default="heatmap", choices=DISPLAYS, help="what the teacher is shown in training (default heatmap)")
     live.add_argument("--headset", type=int, default=None, metavar="PORT", help="also serve the headset page on PORT (0: any free port; the address is printed)")
     live.add_argument("--headset-host", default="127.0.0.1", help="address the headset page binds to (default 127.0.0.1)")
+    live.add_argument("--tls", default=None, metavar="DIR", help="run every host over mutual TLS with the certificates in DIR (lfdlog tls init DIR)")
     live.add_argument("--view", type=int, nargs="?", const=9090, default=None, metavar="PORT", help="also stream the session into Rerun's web viewer on PORT (default 9090; the address is printed)")
     live.add_argument("--linger", "--headset-linger", dest="linger", type=float, default=30.0, metavar="S", help="keep the headset page and the viewer up S seconds after the session ended (default 30)")
     add_cache(live)
@@ -348,7 +365,7 @@ def _cmd_live(args: argparse.Namespace) -> int:
         str(out.resolve()), args.demos, session, task=args.task, simulated=args.simulated or not args.script,
         script=args.script, start=args.start, time_scale=args.time_scale, rrd=args.rrd, rule=args.rule,
         weights=args.weights, formula=args.formula, connect=args.connect, cache=args.cache,
-        display=args.display, headset_port=args.headset, headset_host=args.headset_host, headset_linger_s=args.linger, view_port=args.view,
+        display=args.display, headset_port=args.headset, headset_host=args.headset_host, headset_linger_s=args.linger, view_port=args.view, tls_dir=str(Path(args.tls).resolve()) if args.tls else None,
     )
     print(f"live session {session} recorded in {out}" if rc == 0 else f"live session failed (service exit code {rc})")
     return rc
@@ -368,6 +385,8 @@ def register_headset(sub: argparse._SubParsersAction) -> None:
     h.add_argument("--listen", action="append", default=[], help="Zenoh endpoint to listen on (repeatable)")
     h.add_argument("--config", default=None, help="a Zenoh JSON5 config file (auth, access control, TLS)")
     h.add_argument("--mode", default="peer", choices=["peer", "client", "router"])
+    h.add_argument("--tls", default=None, metavar="DIR", help="lab TLS folder: Zenoh over mutual TLS, the page over https")
+    h.add_argument("--tls-name", default=None, help="the certificate name in DIR (default headset)")
     _headset_options(h)
     h.set_defaults(func=run_headset)
 
@@ -413,6 +432,8 @@ def main(argv: list[str] | None = None) -> int:
     rt.add_argument("--listen", action="append", default=[])
     rt.add_argument("--connect", action="append", default=[])
     rt.add_argument("--config", default=None)
+    rt.add_argument("--tls", default=None, metavar="DIR")
+    rt.add_argument("--tls-name", default=None)
     rt.set_defaults(func=run_router)
     args = parser.parse_args(argv)
     return int(args.func(args))

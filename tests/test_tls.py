@@ -1,0 +1,111 @@
+"""TLS for the lab network: a lab CA and host certificates (``bridges.tls``), real Zenoh
+sessions over mutual TLS on 127.0.0.1, and the live system run over TLS."""
+
+from __future__ import annotations
+
+import json
+import os
+import socket
+import stat
+import threading
+import time
+
+import pytest
+import zenoh
+
+from bridges.net import open_session
+from bridges.run import launch
+from bridges.tls import TlsFiles, make_lab
+from lfdlog.errors import InvalidInputError
+from lfdlog.store import SessionReader
+
+WAIT_S = 3.0  # how long a message gets to arrive (a good link delivers in milliseconds)
+
+
+def _free_port() -> int:
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+@pytest.fixture(scope="module")
+def lab(tmp_path_factory):
+    folder = tmp_path_factory.mktemp("lab")
+    make_lab(folder, ("service", "robot", "ar", "joystick", "headset"))
+    return folder
+
+
+def test_init_writes_private_keys_and_never_overwrites(lab) -> None:
+    assert stat.S_IMODE(os.stat(lab / "ca.key").st_mode) == 0o600 and stat.S_IMODE(os.stat(lab / "robot.key").st_mode) == 0o600
+    before = (lab / "ca.pem").read_bytes()
+    with pytest.raises(InvalidInputError, match="never overwrites"):
+        make_lab(lab, ("robot",))
+    assert (lab / "ca.pem").read_bytes() == before
+    with pytest.raises(InvalidInputError, match="missing"):
+        TlsFiles(lab, "nobody").check()
+    with pytest.raises(InvalidInputError, match="host names"):
+        TlsFiles(lab, "../x")
+    from cryptography import x509
+
+    ca = x509.load_pem_x509_certificate((lab / "ca.pem").read_bytes())
+    robot = x509.load_pem_x509_certificate((lab / "robot.pem").read_bytes())
+    robot.verify_directly_issued_by(ca)  # signed by the lab CA
+
+
+def _delivers(listener: zenoh.Session, client_cfg: zenoh.Config, key: str) -> bool:
+    """Whether a put from a client opened with ``client_cfg`` reaches ``listener``."""
+    got = threading.Event()
+    sub = listener.declare_subscriber(key, lambda s: got.set())
+    try:
+        client = zenoh.open(client_cfg)
+    except zenoh.ZError:
+        sub.undeclare()
+        return False  # refused at open (the link could not be made)
+    try:
+        deadline = time.time() + WAIT_S
+        while time.time() < deadline and not got.is_set():
+            client.put(key, b"hello")
+            time.sleep(0.1)
+        return got.is_set()
+    finally:
+        client.close()
+        sub.undeclare()
+
+
+def _client(endpoint: str, tls: TlsFiles | None = None, ca_only: str | None = None) -> zenoh.Config:
+    from bridges.net import make_config
+
+    cfg = make_config(connect=[endpoint], tls=tls)
+    if ca_only is not None:  # TLS, but no certificate of its own
+        cfg.insert_json5("transport/link/tls/root_ca_certificate", json.dumps(ca_only))
+    return cfg
+
+
+def test_a_client_without_a_valid_certificate_cannot_connect(lab, tmp_path) -> None:
+    port = _free_port()
+    listener = open_session([f"tls/127.0.0.1:{port}"], tls=TlsFiles(lab, "service"))
+    other_lab = tmp_path / "other"
+    make_lab(other_lab, ("robot",))  # a CA the service does not trust
+    endpoint = f"tls/127.0.0.1:{port}"
+    try:
+        # The positive control first: a host of the lab gets through.
+        assert _delivers(listener, _client(endpoint, TlsFiles(lab, "robot")), "lfd/tls/probe/good")
+        assert not _delivers(listener, _client(endpoint, ca_only=str(lab / "ca.pem")), "lfd/tls/probe/nocert")
+        assert not _delivers(listener, _client(endpoint, TlsFiles(other_lab, "robot")), "lfd/tls/probe/othercert")
+        assert not _delivers(listener, _client(f"tcp/127.0.0.1:{port}"), "lfd/tls/probe/plain")
+        # And again a good one, so the listener was alive throughout.
+        assert _delivers(listener, _client(endpoint, TlsFiles(lab, "ar")), "lfd/tls/probe/good2")
+    finally:
+        listener.close()
+
+
+def test_the_live_system_runs_over_mutual_tls(lab, tmp_path, maze_libraries) -> None:
+    _, cache, _ = maze_libraries
+    out, state_out = tmp_path / "tls.mcap", tmp_path / "ar.json"
+    rc = launch(str(out), 1, "tls00001", time_scale=0.2, state_out=str(state_out), cache=str(cache.folder), timeout_s=180, tls_dir=str(lab))
+    assert rc == 0
+    kinds = [e.kind for e in SessionReader(out).events()]
+    assert kinds.count("DemonstrationRecorded") == 1 and kinds[-1] == "SessionEnded"
+    seen = json.loads(state_out.read_text())
+    published = [e.seq for e in SessionReader(out).events() if e.kind not in ("JoystickSampled", "RobotStateSampled")]
+    assert seen["received"] == published  # the AR client got every event over TLS
