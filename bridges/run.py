@@ -161,7 +161,7 @@ def run_ar(args: argparse.Namespace) -> int:
 
         rec = recording_for(args.session)
         rec.save(args.rrd, default_blueprint=default_blueprint())
-        logger = SessionLogger(rec)
+        logger = SessionLogger(rec, send_blueprint=True)  # the layout fitted to the task once its header arrives
         on_event = logger.log_event
     client = ARClient(zs, Keys(args.session), on_event=on_event, log=lambda m: print(m, file=sys.stderr, flush=True))
     time.sleep(0.5)  # let the links come up before asking for the history

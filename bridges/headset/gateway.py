@@ -115,7 +115,11 @@ class HeadsetGateway:
             self.ended.set()
 
     def _add(self, event: Event) -> None:
-        text = page_message(event, len(self.messages))
+        try:
+            text = page_message(event, len(self.messages))
+        except (ValueError, TypeError) as exc:  # a bug on our side: say so, keep serving
+            self.log(f"headset: could not forward {event.kind} seq {event.seq}: {exc}")
+            return
         if text is None:
             return
         self.messages.append(text)

@@ -32,12 +32,10 @@ PROTOCOL_VERSION = 1
 GUIDED_PHASES = frozenset({"training"})
 
 
-def entropy_max(formula: str) -> float:
-    """The absolute top of the heatmap's scale for ``formula`` (nats)."""
-    try:
-        return FORMULA_MAX[formula]
-    except KeyError:
-        raise ValueError(f"unknown entropy formula {formula!r}; known: {', '.join(sorted(FORMULA_MAX))}") from None
+def entropy_max(formula: str) -> float | None:
+    """The absolute top of the heatmap's scale for ``formula`` (nats); None for a
+    formula this lfdlog does not know (the page then scales by the map's maximum)."""
+    return FORMULA_MAX.get(formula)
 
 
 def _fields(event: Envelope) -> dict[str, Any] | None:

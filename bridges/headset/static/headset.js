@@ -37,7 +37,7 @@ function apply(msg) {
       break;
     case "PhaseChanged": Object.assign(state, { phase: msg.phase, entropy: null, suggestion: null }); break;
     case "PolicyEvaluated": Object.assign(state, { success: msg.success, efficacy: msg.efficacy, nDemos: msg.n_demos }); break;
-    case "EntropyMapComputed": Object.assign(state, { entropy: msg.entropy, entropyMax: msg.entropy_max }); break;
+    case "EntropyMapComputed": Object.assign(state, { entropy: msg.entropy, entropyMax: msg.entropy_max || Math.max(...msg.entropy) || 1 }); break;
     case "GuidanceSuggested": state.suggestion = msg.suggested_index; break;
     case "DemonstrationRecorded": state.suggestion = null; break; // followed: the next one comes with the next fit
     case "SessionEnded": Object.assign(state, { ended: msg, suggestion: null }); break;
