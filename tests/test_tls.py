@@ -109,3 +109,37 @@ def test_the_live_system_runs_over_mutual_tls(lab, tmp_path, maze_libraries) -> 
     seen = json.loads(state_out.read_text())
     published = [e.seq for e in SessionReader(out).events() if e.kind not in ("JoystickSampled", "RobotStateSampled")]
     assert seen["received"] == published  # the AR client got every event over TLS
+
+
+def test_the_headset_acl_holds_over_tls(lab) -> None:
+    """Under bridges/examples/service-acl-tls.json5 (subjects by certificate name) the
+    headset may subscribe but not put; the robot may put its demos but not events."""
+    from pathlib import Path
+
+    acl = Path(__file__).resolve().parents[1] / "bridges" / "examples" / "service-acl-tls.json5"
+    port = _free_port()
+    svc = open_session([f"tls/127.0.0.1:{port}"], config_file=str(acl), tls=TlsFiles(lab, "service"))
+    got: list[str] = []
+    svc.declare_subscriber("lfd/acl/**", lambda s: got.append(f"{s.key_expr}={s.payload.to_bytes().decode()}"))
+    headset = open_session(connect=[f"tls/127.0.0.1:{port}"], tls=TlsFiles(lab, "headset"))
+    robot = open_session(connect=[f"tls/127.0.0.1:{port}"], tls=TlsFiles(lab, "robot"))
+    heard: list[str] = []
+    headset.declare_subscriber("lfd/acl/event/*", lambda s: heard.append(s.payload.to_bytes().decode()))
+    try:
+        time.sleep(0.5)
+        deadline = time.time() + 5
+        while time.time() < deadline and not ("lfd/acl/robot/demo=robot" in got and "service" in heard):
+            headset.put("lfd/acl/event/GuidanceSuggested", b"headset")
+            headset.put("lfd/acl/robot/demo", b"headset")
+            robot.put("lfd/acl/event/SessionEnded", b"robot")
+            robot.put("lfd/acl/robot/demo", b"robot")
+            svc.put("lfd/acl/event/GuidanceSuggested", b"service")
+            time.sleep(0.1)
+        assert "lfd/acl/robot/demo=robot" in got  # the positive control: the robot's demo gets in
+        assert not any(g.endswith("=headset") for g in got)  # the headset may not put, anywhere
+        assert "lfd/acl/event/SessionEnded=robot" not in got  # a device may not put events
+        assert "service" in heard  # the headset subscribes: it hears the service (its own puts stay local)
+    finally:
+        headset.close()
+        robot.close()
+        svc.close()
