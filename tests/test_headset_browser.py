@@ -12,6 +12,7 @@ import io
 import json
 import socket
 import subprocess
+import threading
 import sys
 import time
 from pathlib import Path
@@ -196,3 +197,55 @@ def test_the_check_fails_on_a_page_that_stopped_updating(tmp_path):
     frozen = [dict(r, outcome="") if r["n"] >= 3 else r for r in shown]
     with pytest.raises(AssertionError):
         check_page(events, frozen, expected)  # events listed but the grid never redrawn
+
+
+def test_guidance_shows_only_in_training(tmp_path, maze_libraries):
+    """Heatmap display: the page fills the heatmap after a training demo, and shows no
+    guidance once the phase is retention (demos arrive as the robot host sends them)."""
+    _browser_paths()
+    from bridges.headset.gateway import HeadsetGateway
+    from bridges.keys import Keys
+    from bridges.net import open_session
+    from bridges.service import SessionService
+    from lfdlog.wire import DemoMessage, encode_message
+
+    task, _, libs = maze_libraries
+    port, keys = _free_port(), Keys("phase001")
+    zs_service, zs_gateway = open_session([f"tcp/127.0.0.1:{port}"]), open_session(connect=[f"tcp/127.0.0.1:{port}"])
+    zs_robot = open_session(connect=[f"tcp/127.0.0.1:{port}"])
+    service = SessionService(zs_service, keys, tmp_path / "phase.mcap", task)
+    runner = threading.Thread(target=service.run, daemon=True)
+    gateway = HeadsetGateway(zs_gateway, keys, port=0)
+    gateway.start(catch_up_timeout_s=5)
+    driver = open_browser(tmp_path / "profile-phase")
+    try:
+        runner.start()
+        driver.get(gateway.url)
+        time.sleep(0.5)
+        zs_robot.put(keys.robot_demo, encode_message(DemoMessage(samples=tuple(map(tuple, libs["expert"].demo(0))))))
+        wait_for(driver, "return window.lfdHeadset.state.suggestion !== null", 60, "the first map and suggestion")  # the service is done with the demo
+        drawn = driver.execute_script("return window.lfdHeadset.shown.at(-1)")
+        assert drawn["heat"] and drawn["phase"] == "training"
+        png = driver.get_screenshot_as_png()
+        assert colour_fraction(png, (68, 1, 84), tol=40) + colour_fraction(png, (59, 82, 139), tol=40) > 0.01  # the heatmap's dark end is drawn
+        legend = driver.find_element("id", "legend").text
+        assert "entropy" in legend
+        service.session.change_phase("retention", "the test")
+        service._publish_pending()  # what the service does after each command it handles
+        wait_for(driver, "return window.lfdHeadset.state.phase === 'retention'", 30, "the retention phase on the page")
+        zs_robot.put(keys.robot_demo, encode_message(DemoMessage(samples=tuple(map(tuple, libs["expert"].demo(40))))))
+        n_before = driver.execute_script("return window.lfdHeadset.state.lastN")
+        wait_for(driver, f"return window.lfdHeadset.state.lastN > {n_before} && window.lfdHeadset.shown.at(-1).outcome.length > 0 && window.lfdHeadset.state.nDemos === 2", 60, "the retention evaluation")
+        time.sleep(1.0)  # whatever else the demo brings
+        shown = driver.execute_script("return window.lfdHeadset.shown")
+        retention = [r for r in shown if r["phase"] == "retention"]
+        assert retention and not any(r["heat"] or r["suggestion"] is not None for r in retention)
+        assert "entropy" not in driver.find_element("id", "legend").text
+    finally:
+        driver.quit()
+        service.stop()
+        runner.join(10)
+        gateway.close()
+        service.close()
+        for zs in (zs_robot, zs_gateway, zs_service):
+            zs.close()
