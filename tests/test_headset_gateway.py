@@ -55,6 +55,7 @@ def test_pages_and_not_found(gateway) -> None:
     with pytest.raises(urllib.error.HTTPError) as err:
         urllib.request.urlopen(gw.url + "../../etc/passwd", timeout=5)
     assert err.value.code == 404
+    err.value.close()
 
 
 def test_resume_protocol(gateway) -> None:

@@ -19,7 +19,7 @@ from bridges.tls import TlsFiles, make_lab
 from lfdlog.errors import InvalidInputError
 from lfdlog.store import SessionReader
 
-WAIT_S = 3.0  # how long a message gets to arrive (a good link delivers in milliseconds)
+WAIT_S = 1.5  # s a message gets to arrive (a good link delivers in milliseconds)
 
 
 def _free_port() -> int:

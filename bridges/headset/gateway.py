@@ -33,6 +33,7 @@ from .messages import hello_message, page_message, parse_resume
 STATIC = {"/": ("index.html", "text/html; charset=utf-8"), "/index.html": ("index.html", "text/html; charset=utf-8"), "/headset.js": ("headset.js", "text/javascript; charset=utf-8")}
 MAX_CLIENT_MESSAGE = 4096  # bytes: a client only ever sends a resume request
 QUEUE_LIMIT = 10_000  # messages waiting for one slow client before it is dropped (it resumes)
+GOING_AWAY = ""  # queued to every client when the gateway stops (None: too slow, resume)
 
 
 def static_text(name: str) -> str:
@@ -90,7 +91,8 @@ class HeadsetGateway:
 
     async def _open(self) -> None:
         self._server = await serve(
-            self._handle, self.host, self.port, process_request=self._http, max_size=MAX_CLIENT_MESSAGE, ssl=self.ssl, ping_interval=5, ping_timeout=10
+            self._handle, self.host, self.port, process_request=self._http, max_size=MAX_CLIENT_MESSAGE, ssl=self.ssl, ping_interval=5, ping_timeout=10,
+            close_timeout=2,
         )
         self.port = self._server.sockets[0].getsockname()[1]
 
@@ -98,11 +100,16 @@ class HeadsetGateway:
         if self.follower is not None:
             self.token.undeclare()
             self.follower.close()
-        loop, server = self._loop, self._server
-        if loop is not None and server is not None and not loop.is_closed():
-            loop.call_soon_threadsafe(server.close)
+        loop = self._loop
+        if loop is not None and self._server is not None and not loop.is_closed():
+            loop.call_soon_threadsafe(self._shutdown)
         if self._thread is not None:
             self._thread.join(5.0)
+
+    def _shutdown(self) -> None:
+        for q in list(self.clients):
+            q.put_nowait(GOING_AWAY)
+        self._server.close()  # type: ignore[union-attr]
 
     # ------------------------------------------------------------------ events in
 
@@ -159,16 +166,27 @@ class HeadsetGateway:
         q: asyncio.Queue[str | None] = asyncio.Queue()
         backlog = self.messages[after + 1 :]
         self.clients.add(q)
+        closed = asyncio.ensure_future(ws.wait_closed())
         try:
             for text in backlog:
                 await ws.send(text)
             while True:
-                text = await q.get()
+                # Wait for the next message or the client leaving, whichever comes first.
+                get = asyncio.ensure_future(q.get())
+                done, _ = await asyncio.wait({get, closed}, return_when=asyncio.FIRST_COMPLETED)
+                if get not in done:
+                    get.cancel()
+                    return
+                text = get.result()
                 if text is None:
                     await ws.close(1013, "too far behind: resume")
+                    return
+                if text == GOING_AWAY:
+                    await ws.close(1001, "the gateway stops")
                     return
                 await ws.send(text)
         except ConnectionClosed:
             pass
         finally:
+            closed.cancel()
             self.clients.discard(q)
