@@ -139,6 +139,7 @@ def test_page_shows_each_outcome_and_suggestion_of_a_live_session(live_session):
         wait_for(driver, "return window.lfdHeadset.state.ended !== null", 180, "the session's end on the page")
         events = driver.execute_script("return Array.from(document.querySelectorAll('#events li')).map(li => ({kind: li.textContent.split(' ')[2], seq: Number(li.dataset.seq)}))")
         shown = driver.execute_script("return window.lfdHeadset.shown")
+        times_ns = driver.execute_script("return Array.from(document.querySelectorAll('#events li')).map(li => li.dataset.timeNs)")
         png = driver.get_screenshot_as_png()
         (tmp / "headset-live.png").write_bytes(png)
     finally:
@@ -149,6 +150,13 @@ def test_page_shows_each_outcome_and_suggestion_of_a_live_session(live_session):
     expected = expected_from(out)
     assert sum(e["kind"] == "DemonstrationRecorded" for e in expected) == 2
     check_page(events, shown, expected)
+    # From the event's time stamp (sealed by the service, before disk and Zenoh) to the
+    # page's drawing: on one machine the clocks agree. Skips SessionStarted (backlog).
+    renders = [r for r in shown if r["n"] >= 1]
+    lat = np.array([r["atMs"] - int(times_ns[r["n"]]) / 1e6 for r in renders])
+    last = np.array([e["kind"] in ("GuidanceSuggested", "SessionEnded") for e in events[1:]])  # each the last of its batch
+    print(f"event sealed -> page drawn: all {lat.size} events median {np.median(lat):.1f} ms (the service publishes a demo's events after its learner step);"
+          f" the last of each batch median {np.median(lat[last]):.1f} ms, max {lat[last].max():.1f} ms")
     # The screenshot holds the grid's colours in the proportion of the last outcome.
     last = [e["outcome"] for e in expected if "outcome" in e][-1]
     blue, red = colour_fraction(png, BLUE), colour_fraction(png, RED)

@@ -57,7 +57,7 @@ function draw(canvas) {
   const ctx = canvas.getContext("2d");
   const W = canvas.width, H = canvas.height;
   ctx.fillStyle = "#ffffff"; ctx.fillRect(0, 0, W, H);
-  const drawn = { n: state.lastN, phase: state.phase, outcome: "", heat: false, suggestion: null };
+  const drawn = { n: state.lastN, phase: state.phase, outcome: "", heat: false, suggestion: null, atMs: Date.now() };
   if (!state.task) return drawn;
   const ws = state.task.workspace, pad = 20;
   const s = Math.min((W - 2 * pad) / (ws.upper[0] - ws.lower[0]), (H - 2 * pad) / (ws.upper[1] - ws.lower[1]));
@@ -149,7 +149,7 @@ function connect() {
     if (msg.type !== "event" || msg.n <= state.lastN) return; // applied already
     if (msg.n !== state.lastN + 1) { ws.close(); return; } // a gap: resume from the last one
     apply(msg); state.lastN = msg.n;
-    const li = document.createElement("li"); li.dataset.seq = msg.seq; li.textContent = `seq ${msg.seq} ${msg.kind}`;
+    const li = document.createElement("li"); li.dataset.seq = msg.seq; li.dataset.timeNs = msg.time_ns; li.textContent = `seq ${msg.seq} ${msg.kind}`;
     document.getElementById("events").appendChild(li);
     render();
   };
