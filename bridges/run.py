@@ -13,6 +13,7 @@ import signal
 import socket
 import subprocess
 import sys
+import threading
 import time
 from pathlib import Path
 
@@ -197,7 +198,7 @@ def run_headset(args: argparse.Namespace) -> int:
         ssl = TlsFiles(args.tls, args.tls_name or "headset").check().ssl_server_context()  # https/wss with the headset's certificate
     gateway = HeadsetGateway(zs, Keys(args.session), host=args.host, port=args.port, ssl=ssl, log=lambda m: print(m, file=sys.stderr, flush=True))
     gateway.start()
-    if args.host not in ("127.0.0.1", "localhost", "::1"):
+    if args.host not in ("127.0.0.1", "localhost", "::1") and not args.tls:
         print(f"headset: listening beyond this machine on {args.host} without TLS: anyone on the network can watch", file=sys.stderr, flush=True)
     # The address goes to stdout (a line a script or a person can take).
     print(f"headset page: {gateway.url}", flush=True)
@@ -288,6 +289,12 @@ def launch(
         "headset": ["--port", str(headset_port), "--host", headset_host, "--exit-after-end", str(headset_linger_s)],
     }
     procs: dict[str, subprocess.Popen] = {}
+
+    def interrupt(*_: object) -> None:
+        raise KeyboardInterrupt
+
+    # SIGTERM stops the hosts as Ctrl-C does (else they outlive the launcher).
+    previous = signal.signal(signal.SIGTERM, interrupt) if threading.current_thread() is threading.main_thread() else None
     try:
         for host in hosts:
             procs[host] = subprocess.Popen(py + [host] + endpoints(host) + extra[host], env=env, cwd=root)
@@ -320,6 +327,8 @@ def launch(
                     p.wait(timeout=15)
                 except subprocess.TimeoutExpired:
                     p.kill()
+        if previous is not None:
+            signal.signal(signal.SIGTERM, previous)
     return procs["service"].returncode if "service" in procs and procs["service"].returncode is not None else 1
 
 
