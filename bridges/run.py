@@ -1,6 +1,7 @@
-"""Process entry points: ``python -m bridges.run service|robot|joystick|ar ...`` and the
-launcher ``live`` that starts all four on the embedded default (Zenoh peer mode, a
-127.0.0.1 endpoint per host, multicast scouting off) and stops them cleanly.
+"""Process entry points: ``python -m bridges.run service|robot|joystick|ar|headset ...``
+and the launcher ``live`` that starts them on the embedded default (Zenoh peer mode, a
+127.0.0.1 endpoint per host, multicast scouting off) and stops them cleanly. ``lfdlog
+headset`` runs the headset gateway alone (joining a live system through ``--connect``).
 """
 
 from __future__ import annotations
@@ -12,6 +13,7 @@ import signal
 import socket
 import subprocess
 import sys
+import threading
 import time
 from pathlib import Path
 
@@ -31,12 +33,23 @@ def _common(p: argparse.ArgumentParser) -> None:
     p.add_argument("--config", default=None, help="a Zenoh JSON5 config file (auth, access control, TLS)")
     p.add_argument("--mode", default="peer", choices=["peer", "client", "router"])
     p.add_argument("--task", default="maze")
+    p.add_argument("--tls", default=None, metavar="DIR", help="lab TLS folder (lfdlog tls init): ca.pem, <host>.pem, <host>.key; use tls/ endpoints")
+    p.add_argument("--tls-name", default=None, help="this host's certificate name in the TLS folder (default: the role)")
 
 
 def _task(name: str):
     from lfdlog.task_files import task_by_name
 
     return task_by_name(name)
+
+
+def _open(args: argparse.Namespace, role: str, mode: str | None = None):
+    """This host's Zenoh session from its command line (TLS when ``--tls`` is given)."""
+    from .net import open_session
+    from .tls import TlsFiles
+
+    tls = TlsFiles(args.tls, getattr(args, "tls_name", None) or role) if getattr(args, "tls", None) else None
+    return open_session(args.listen, args.connect, args.config, mode or args.mode, tls)
 
 
 def _stop_on_signals(stop) -> None:
@@ -52,10 +65,9 @@ def run_service(args: argparse.Namespace) -> int:
     from learner.loop import GuidanceSettings
 
     from .keys import Keys
-    from .net import open_session
     from .service import SessionService
 
-    zs = open_session(args.listen, args.connect, args.config, args.mode)
+    zs = _open(args, "service")
     guidance = GuidanceSettings(weights=EntropyWeights.parse(args.weights), formula=args.formula, rule=args.rule, display=args.display)
     signer = None
     if args.key:
@@ -81,10 +93,9 @@ def run_robot(args: argparse.Namespace) -> int:
 
     from .hosts import RobotHost, SimulatedEndEffector
     from .keys import Keys
-    from .net import open_session
 
     task = _task(args.task)
-    zs = open_session(args.listen, args.connect, args.config, args.mode)
+    zs = _open(args, "robot")
     host = RobotHost(zs, Keys(args.session), SimulatedEndEffector(np.mean(task.grid_points(), axis=0), args.max_speed), log=lambda m: print(m, file=sys.stderr, flush=True))
     stop = {"now": False}
     _stop_on_signals(lambda: stop.update(now=True))
@@ -98,9 +109,8 @@ def run_robot(args: argparse.Namespace) -> int:
 def run_joystick(args: argparse.Namespace) -> int:
     from .hosts import JoystickHost, SimulatedTeacher
     from .keys import Keys
-    from .net import open_session
 
-    zs = open_session(args.listen, args.connect, args.config, args.mode)
+    zs = _open(args, "joystick")
     keys = Keys(args.session)
     js = JoystickHost(zs, keys, time_scale=args.time_scale)
     time.sleep(args.wait)  # let the other hosts come up
@@ -149,9 +159,8 @@ def _gamepad(js) -> int:
 def run_ar(args: argparse.Namespace) -> int:
     from .ar_client import ARClient
     from .keys import Keys
-    from .net import open_session
 
-    zs = open_session(args.listen, args.connect, args.config, args.mode)
+    zs = _open(args, "ar")
     logger = None
     on_event = None
     if args.rrd:
@@ -159,7 +168,7 @@ def run_ar(args: argparse.Namespace) -> int:
 
         rec = recording_for(args.session)
         rec.save(args.rrd, default_blueprint=default_blueprint())
-        logger = SessionLogger(rec)
+        logger = SessionLogger(rec, send_blueprint=True)  # the layout fitted to the task once its header arrives
         on_event = logger.log_event
     client = ARClient(zs, Keys(args.session), on_event=on_event, log=lambda m: print(m, file=sys.stderr, flush=True))
     time.sleep(0.5)  # let the links come up before asking for the history
@@ -181,12 +190,45 @@ def run_ar(args: argparse.Namespace) -> int:
     return 0
 
 
+def run_headset(args: argparse.Namespace) -> int:
+    """The headset gateway: serves the page and forwards the session's events to it;
+    with ``--exit-after-end S`` it stops S seconds after the session ended."""
+    from .headset.gateway import HeadsetGateway
+    from .keys import Keys
+
+    zs = _open(args, "headset")
+    ssl = None
+    if args.tls:
+        from .tls import TlsFiles
+
+        ssl = TlsFiles(args.tls, args.tls_name or "headset").check().ssl_server_context()  # https/wss with the headset's certificate
+    gateway = HeadsetGateway(zs, Keys(args.session), host=args.host, port=args.port, ssl=ssl, log=lambda m: print(m, file=sys.stderr, flush=True))
+    gateway.start()
+    if args.host not in ("127.0.0.1", "localhost", "::1") and not args.tls:
+        print(f"headset: listening beyond this machine on {args.host} without TLS: anyone on the network can watch", file=sys.stderr, flush=True)
+    # The address goes to stdout (a line a script or a person can take).
+    print(f"headset page: {gateway.url}", flush=True)
+    stop = {"now": False}
+    _stop_on_signals(lambda: stop.update(now=True))
+    ended_at = None
+    while not stop["now"]:
+        if ended_at is None and gateway.ended.is_set():
+            ended_at = time.time()
+        if ended_at is not None and args.exit_after_end is not None and time.time() - ended_at >= args.exit_after_end:
+            break
+        time.sleep(0.05)
+    gateway.close()
+    zs.close()
+    return 0
+
+
 def run_router(args: argparse.Namespace) -> int:
     """A Zenoh router for a multi-host lab (there is no zenohd on the package registries)."""
-    from .net import open_session
 
-    zs = open_session(args.listen or ["tcp/0.0.0.0:7447"], args.connect, args.config, "router")
-    print(f"router: listening on {', '.join(args.listen or ['tcp/0.0.0.0:7447'])} (Ctrl-C to stop)", file=sys.stderr, flush=True)
+    if not args.listen:
+        args.listen = ["tls/0.0.0.0:7447" if args.tls else "tcp/0.0.0.0:7447"]
+    zs = _open(args, "router", mode="router")
+    print(f"router: listening on {', '.join(args.listen)} (Ctrl-C to stop)", file=sys.stderr, flush=True)
     stop = {"now": False}
     _stop_on_signals(lambda: stop.update(now=True))
     while not stop["now"]:
@@ -214,9 +256,17 @@ def launch(
     timeout_s: float = 600.0,
     cache: str | None = None,
     key: str | None = None,
+    display: str = "heatmap",
+    headset_port: int | None = None,
+    headset_host: str = "127.0.0.1",
+    headset_linger_s: float = 0.0,
+    view_port: int | None = None,
+    tls_dir: str | None = None,
 ) -> int:
-    """Start service, robot host, AR client and joystick host; wait for the session to end."""
-    ports = {h: _free_port() for h in HOSTS}
+    """Start service, robot host, AR client, the headset gateway (if ``headset_port`` is
+    given; 0 = any free port) and joystick host; wait for the session to end."""
+    hosts = HOSTS[:-1] + (("headset",) if headset_port is not None else ()) + HOSTS[-1:]
+    ports = {h: _free_port() for h in hosts}
     py = [sys.executable, "-m", "bridges.run"]
     env = dict(os.environ)
     root = str(Path(__file__).resolve().parents[1])
@@ -225,15 +275,18 @@ def launch(
     def endpoints(host: str) -> list[str]:
         # A full mesh on loopback, one link per pair: each host listens on its own port
         # and connects to the hosts started before it (no two hosts dial each other).
-        args = ["--session", session, "--task", task, "--listen", f"tcp/127.0.0.1:{ports[host]}"]
-        for other in HOSTS[: HOSTS.index(host)]:
-            args += ["--connect", f"tcp/127.0.0.1:{ports[other]}"]
+        scheme = "tls" if tls_dir else "tcp"
+        args = ["--session", session, "--task", task, "--listen", f"{scheme}/127.0.0.1:{ports[host]}"]
+        if tls_dir:
+            args += ["--tls", tls_dir]
+        for other in hosts[: hosts.index(host)]:
+            args += ["--connect", f"{scheme}/127.0.0.1:{ports[other]}"]
         for c in connect or []:
             args += ["--connect", c]
         return args
 
     extra = {
-        "service": ["--out", out, "--demos", str(demos), "--rule", rule, "--weights", weights, "--formula", formula, "--source", "simulated" if simulated else "human"]
+        "service": ["--out", out, "--demos", str(demos), "--rule", rule, "--weights", weights, "--formula", formula, "--display", display, "--source", "simulated" if simulated else "human"]
         + (["--key", key] if key else []),
         "robot": [],
         "ar": (["--rrd", rrd] if rrd else []) + (["--state-out", state_out] if state_out else []),
@@ -241,20 +294,40 @@ def launch(
         + (["--script", script] if script else [])
         + ["--time-scale", str(time_scale)]
         + (["--cache", cache] if cache else []),
+        "headset": ["--port", str(headset_port), "--host", headset_host, "--exit-after-end", str(headset_linger_s)],
     }
     procs: dict[str, subprocess.Popen] = {}
+
+    def interrupt(*_: object) -> None:
+        raise KeyboardInterrupt
+
+    # SIGTERM stops the hosts as Ctrl-C does (else they outlive the launcher).
+    previous = signal.signal(signal.SIGTERM, interrupt) if threading.current_thread() is threading.main_thread() else None
     try:
-        for host in HOSTS:
+        for host in hosts:
             procs[host] = subprocess.Popen(py + [host] + endpoints(host) + extra[host], env=env, cwd=root)
             time.sleep(0.3)
+        if view_port is not None:
+            # Rerun, live: the viewer follows the recording as the service writes it (the same logger as files).
+            grpc = _free_port()
+            view = [sys.executable, "-m", "lfdlog.cli", "view", "--follow", out, "--serve", "--web-port", str(view_port), "--grpc-port", str(grpc)]
+            procs["view"] = subprocess.Popen(view, env=env, cwd=root)
         deadline = time.time() + timeout_s
         while procs["service"].poll() is None and time.time() < deadline:
             time.sleep(0.1)
+        if "headset" in procs and procs["service"].poll() is not None:
+            # The page stays up a while after the end (late joiners, a last look).
+            try:
+                procs["headset"].wait(timeout=headset_linger_s + 10.0)
+            except subprocess.TimeoutExpired:
+                pass
+        elif "view" in procs and procs["service"].poll() is not None:
+            time.sleep(headset_linger_s)
     except KeyboardInterrupt:
         pass
     finally:
         # The service first (it finalizes the recording), then the others.
-        for host in ("service", "joystick", "robot", "ar"):
+        for host in ("service", "joystick", "robot", "ar", "headset", "view"):
             p = procs.get(host)
             if p is not None and p.poll() is None:
                 p.send_signal(signal.SIGTERM)
@@ -262,11 +335,14 @@ def launch(
                     p.wait(timeout=15)
                 except subprocess.TimeoutExpired:
                     p.kill()
+        if previous is not None:
+            signal.signal(signal.SIGTERM, previous)
     return procs["service"].returncode if "service" in procs and procs["service"].returncode is not None else 1
 
 
 def register_live(sub: argparse._SubParsersAction) -> None:
     """Add ``lfdlog live`` to lfdlog's command line (entry point group ``lfdlog.commands``)."""
+    from learner.loop import DISPLAYS
     from lfdlog.cli.options import add_cache, add_guidance, add_key, add_task, positive_int, session_id
 
     live = sub.add_parser("live", help="the live system over Zenoh: service, robot host, AR client and joystick as processes")
@@ -282,6 +358,12 @@ def register_live(sub: argparse._SubParsersAction) -> None:
     live.add_argument("--time-scale", type=float, default=1.0, help="< 1 runs the simulated joystick faster than real time")
     live.add_argument("--session-id", type=session_id, default=None)
     add_key(live)
+    live.add_argument("--display", default="heatmap", choices=DISPLAYS, help="what the teacher is shown in training (default heatmap)")
+    live.add_argument("--headset", type=int, default=None, metavar="PORT", help="also serve the headset page on PORT (0: any free port; the address is printed)")
+    live.add_argument("--headset-host", default="127.0.0.1", help="address the headset page binds to (default 127.0.0.1)")
+    live.add_argument("--tls", default=None, metavar="DIR", help="run every host over mutual TLS with the certificates in DIR (lfdlog tls init DIR)")
+    live.add_argument("--view", type=int, nargs="?", const=9090, default=None, metavar="PORT", help="also stream the session into Rerun's web viewer on PORT (default 9090; the address is printed)")
+    live.add_argument("--linger", "--headset-linger", dest="linger", type=float, default=30.0, metavar="S", help="keep the headset page and the viewer up S seconds after the session ended (default 30)")
     add_cache(live)
     live.set_defaults(func=_cmd_live)
 
@@ -304,9 +386,30 @@ def _cmd_live(args: argparse.Namespace) -> int:
         script=args.script, start=args.start, time_scale=args.time_scale, rrd=args.rrd, rule=args.rule,
         weights=args.weights, formula=args.formula, connect=args.connect, cache=args.cache,
         key=str(key.resolve()) if key else None,
+        display=args.display, headset_port=args.headset, headset_host=args.headset_host, headset_linger_s=args.linger, view_port=args.view, tls_dir=str(Path(args.tls).resolve()) if args.tls else None,
     )
     print(f"live session {session} recorded in {out}" if rc == 0 else f"live session failed (service exit code {rc})")
     return rc
+
+
+def _headset_options(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--port", type=int, default=8765, help="port of the page and its websocket (0: any free port)")
+    p.add_argument("--host", default="127.0.0.1", help="address to bind (default 127.0.0.1: this machine only)")
+    p.add_argument("--exit-after-end", type=float, default=None, metavar="S", help="stop S seconds after the session ended (default: run until stopped)")
+
+
+def register_headset(sub: argparse._SubParsersAction) -> None:
+    """Add ``lfdlog headset`` (entry point group ``lfdlog.commands``)."""
+    h = sub.add_parser("headset", help="serve the headset page for a live session (joins it over Zenoh)")
+    h.add_argument("--session", required=True, help="the live session's id")
+    h.add_argument("--connect", action="append", default=[], help="Zenoh endpoint to connect to (a router: tcp/HOST:7447; repeatable)")
+    h.add_argument("--listen", action="append", default=[], help="Zenoh endpoint to listen on (repeatable)")
+    h.add_argument("--config", default=None, help="a Zenoh JSON5 config file (auth, access control, TLS)")
+    h.add_argument("--mode", default="peer", choices=["peer", "client", "router"])
+    h.add_argument("--tls", default=None, metavar="DIR", help="lab TLS folder: Zenoh over mutual TLS, the page over https")
+    h.add_argument("--tls-name", default=None, help="the certificate name in DIR (default headset)")
+    _headset_options(h)
+    h.set_defaults(func=run_headset)
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -343,10 +446,16 @@ def main(argv: list[str] | None = None) -> int:
     a.add_argument("--rrd", default=None)
     a.add_argument("--state-out", default=None)
     a.set_defaults(func=run_ar)
+    hs = sub.add_parser("headset")
+    _common(hs)
+    _headset_options(hs)
+    hs.set_defaults(func=run_headset)
     rt = sub.add_parser("router")
     rt.add_argument("--listen", action="append", default=[])
     rt.add_argument("--connect", action="append", default=[])
     rt.add_argument("--config", default=None)
+    rt.add_argument("--tls", default=None, metavar="DIR")
+    rt.add_argument("--tls-name", default=None)
     rt.set_defaults(func=run_router)
     args = parser.parse_args(argv)
     return int(args.func(args))
