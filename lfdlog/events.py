@@ -97,6 +97,9 @@ class SessionStarted(Envelope):
     # The rule that canonicalises every event of this session for its hash
     # (``lfdlog.codec``); headers written before rule 2 existed lack it and mean rule 1.
     canonical_rule: int = Field(default=1, ge=1)
+    # Study sessions (issue 11) record what the teacher's display showed after each
+    # evaluation (``GuidanceShown``); sessions without the field recorded no such events.
+    shown_events: bool = False
 
 
 class PhaseChanged(Envelope):
@@ -214,6 +217,44 @@ class RobotStateSampled(Envelope):
     first_sample: int = 0
 
 
+# --- study events (issue 11): what the teacher was shown, and questionnaire answers ---
+
+
+class GuidanceShown(Envelope):
+    """What the teacher's display showed after an evaluation: ``outcomes`` (success or
+    failure per grid point only, as in baseline, retention and transfer), ``heatmap``
+    (outcomes and the entropy map of ``entropy_seq``) or ``single`` (outcomes and the
+    one suggested point). The study audit proves the protocol from these events."""
+
+    kind: Literal["GuidanceShown"] = "GuidanceShown"
+    display: Literal["outcomes", "heatmap", "single"]
+    evaluation_seq: int = Field(ge=0)
+    entropy_seq: int | None = None  # the entropy map shown (heatmap), None when none was shown
+    suggestion_seq: int | None = None  # the GuidanceSuggested shown, None when none was shown
+    suggested_index: int | None = None
+
+
+class QuestionnaireAnswered(Envelope):
+    """A questionnaire answered after a phase (``lfdlog.study.questionnaires``): NASA-TLX
+    (six ratings 0-100, optional 15 pairwise choices; ``score`` raw TLX,
+    ``weighted_score`` weighted TLX), SUS (ten answers 1-5; ``score`` 0-100) or interview
+    notes (``text``). ``simulated`` marks answers of a simulated participant."""
+
+    kind: Literal["QuestionnaireAnswered"] = "QuestionnaireAnswered"
+    instrument: Literal["nasa_tlx", "sus", "interview"]
+    after_phase: str
+    answers: tuple[float, ...] = ()
+    pairwise: tuple[str, ...] = ()
+    text: str = ""
+    score: float | None = None
+    weighted_score: float | None = None
+    simulated: bool = False
+
+
+STUDY_EVENT_CLASSES = (GuidanceShown, QuestionnaireAnswered)
+# --- end of study events ---
+
+
 EVENT_CLASSES = (
     SessionStarted,
     PhaseChanged,
@@ -226,6 +267,7 @@ EVENT_CLASSES = (
     SessionEnded,
     JoystickSampled,
     RobotStateSampled,
+    *STUDY_EVENT_CLASSES,
 )
 # Spelled out (not Union[EVENT_CLASSES]) so type checkers narrow an event by its kind.
 Event = Annotated[
@@ -241,6 +283,8 @@ Event = Annotated[
         SessionEnded,
         JoystickSampled,
         RobotStateSampled,
+        GuidanceShown,  # study events
+        QuestionnaireAnswered,
     ],
     Field(discriminator="kind"),
 ]

@@ -19,10 +19,12 @@ from .events import (
     DemonstrationRecorded,
     EntropyMapComputed,
     Envelope,
+    GuidanceShown,
     GuidanceSuggested,
     ModelFitted,
     PhaseChanged,
     PolicyEvaluated,
+    QuestionnaireAnswered,
     SessionEnded,
     SessionStarted,
 )
@@ -58,6 +60,9 @@ class SessionState:
     suggestion: GuidanceSuggested | None = None
     ended: SessionEnded | None = None
     efficacy_curve: tuple[tuple[int, float], ...] = field(default=())  # (n_demos, efficacy) per evaluation
+    shown: GuidanceShown | None = None  # what the teacher's display shows now (study events)
+    displays: tuple[str, ...] = ()  # every display shown so far, in order
+    answers: tuple[QuestionnaireAnswered, ...] = ()
 
     @property
     def active_demos(self) -> tuple[DemoSummary, ...]:
@@ -144,6 +149,10 @@ def apply(state: SessionState, event: Envelope) -> SessionState:
         return replace(s, suggestion=event)
     if isinstance(event, SessionEnded):
         return replace(s, ended=event, suggestion=None)
+    if isinstance(event, GuidanceShown):
+        return replace(s, shown=event, displays=s.displays + (event.display,))
+    if isinstance(event, QuestionnaireAnswered):
+        return replace(s, answers=s.answers + (event,))
     return s  # device samples only count
 
 

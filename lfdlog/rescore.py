@@ -116,6 +116,7 @@ def rescore(
         derived_from=DerivedFrom(file_sha256=file_sha256(src), session_id=header.session_id),
         notes=f"re-scored from {header.session_id}",
         demo_source=header.demo_source,
+        shown_events=header.shown_events,
     )
     new_id = session_id or new_session_id()
     out: list[Envelope] = []

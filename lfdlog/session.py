@@ -6,7 +6,9 @@ the events (``lfdlog.mapping``) and appends them through an ``EventLog`` (the MC
 ``SessionWriter`` or a ``MemoryLog``). After every change of the active demonstrations
 it fits the TP-GMM (``ModelFitted``), scores the grid (``PolicyEvaluated``), computes
 the entropy map (``EntropyMapComputed``) and, in the training phase, the guidance
-rule's next point (``GuidanceSuggested``).
+rule's next point (``GuidanceSuggested``); then what the teacher's display shows
+(``GuidanceShown``, when the header asks for it: outcomes only outside training, the
+session's display in training), so a study audit can prove its protocol. ``answer`` records a questionnaire.
 
 Its state *is* ``replay.apply`` of what it appended (``session.state``, a
 ``SessionState``); beside it the session keeps only the demos' arrays by id (the events
@@ -40,7 +42,9 @@ from .events import (
     DemonstrationRecorded,
     DerivedFrom,
     Envelope,
+    GuidanceShown,
     PhaseChanged,
+    QuestionnaireAnswered,
     SessionEnded,
     SessionStarted,
 )
@@ -115,7 +119,8 @@ class TeachingSession:
         self._arrays: dict[int, _Arrays] = {}
         self.listeners: list[Listener] = list(listeners)
         self.state = SessionState()
-        self.header: SessionStarted = self._append(header, None)  # type: ignore[assignment]
+        # The header's own time, when given (a study's simulated clock), else now.
+        self.header: SessionStarted = self._append(header, header.time_ns or None)  # type: ignore[assignment]
 
     @classmethod
     def start(
@@ -133,11 +138,13 @@ class TeachingSession:
         notes: str = "",
         time_ns: int | None = None,
         demo_source: dict | None = None,
+        shown_events: bool = False,
         **options,
     ) -> TeachingSession:
         """A new session with these settings; ``demo_source`` records how a simulated
         teacher's demos are made (``mapping.library_record``); ``options`` as for the
-        constructor."""
+        constructor. ``shown_events`` records a ``GuidanceShown`` after each evaluation
+        (a study's sessions do, so the audit can prove what the teacher saw)."""
         header = SessionStarted(
             time_ns=time_ns or 0,
             tool_version=__version__,
@@ -151,6 +158,7 @@ class TeachingSession:
             derived_from=derived_from,
             notes=notes,
             demo_source=demo_source,
+            shown_events=shown_events,
         )
         return cls(log, header, **options)
 
@@ -331,6 +339,31 @@ class TeachingSession:
         evaluated = self._append(policy_evaluated(u, fitted.seq, len(demos)), time_ns)
         entropy = self._append(entropy_map_computed(u, evaluated.seq, self.guidance), time_ns)
         out = [fitted, evaluated, entropy]
+        suggestion = None
         if u.suggestion is not None:
-            out.append(self._append(guidance_suggested(u.suggestion, entropy.seq, self.guidance, self.task), time_ns))
+            suggestion = self._append(guidance_suggested(u.suggestion, entropy.seq, self.guidance, self.task), time_ns)
+            out.append(suggestion)
+        if self.header.shown_events:
+            out.append(self._append(self._shown(evaluated.seq, entropy.seq, suggestion), time_ns))
         return out
+
+    def _shown(self, evaluation_seq: int, entropy_seq: int, suggestion: Envelope | None) -> GuidanceShown:
+        """What the display shows now: outcomes only, unless this is a guided phase with a
+        suggestion (heatmap: the entropy map too; single: the suggested point)."""
+        display = self.guidance.display if suggestion is not None else "outcomes"
+        if display not in ("heatmap", "single"):
+            return GuidanceShown(display="outcomes", evaluation_seq=evaluation_seq)
+        return GuidanceShown(
+            display=display,  # type: ignore[arg-type]
+            evaluation_seq=evaluation_seq,
+            entropy_seq=entropy_seq if display == "heatmap" else None,
+            suggestion_seq=suggestion.seq,  # type: ignore[union-attr]
+            suggested_index=suggestion.suggested_index,  # type: ignore[union-attr]
+        )
+
+    def answer(self, answered: QuestionnaireAnswered, time_ns: int | None = None) -> Envelope:
+        """Record a questionnaire's answers (built and scored by ``lfdlog.study.questionnaires``)."""
+        self._check_open()
+        if answered.after_phase not in PHASES:
+            raise InvalidInputError(f"a questionnaire comes after a phase {PHASES}, got {answered.after_phase!r}")
+        return self._append(answered, time_ns)
