@@ -214,3 +214,152 @@ def analyse(rows: Sequence[dict], cap: int) -> dict[str, Any]:
         "planner_to_expert_drop_percent": drop_percent(rows), "paper_drop_percent": PAPER_DROP_PERCENT,
         "bayes_anova": anovas,
     }
+
+
+# ---------------------------------------------------------------------- the user study (paper IV-D)
+#
+# Rows are one per participant x phase (training trials averaged first), dicts with at
+# least ``participant``, ``group``, ``phase`` and the metric. Bayes factors:
+# * the training effect and the display effect of the 2 (phase: baseline, retention;
+#   within) x 2 (group; between) mixed design, as the paper's Bayesian mixed ANOVA. A
+#   mixed ANOVA splits into a within-participant part (the phase, tested with the
+#   participants as blocks: eff ~ C(participant) + C(phase) vs eff ~ C(participant))
+#   and a between-participant part (the group, tested on each participant's mean over
+#   the two phases: mean ~ C(group) vs mean ~ 1); the interaction is the group effect on
+#   each participant's change. Each BF10 is the BIC approximation through statsmodels
+#   OLS (Wagenmakers 2007), as for the simulation experiment above: JASP's JZS priors
+#   are not in a maintained Python library for ANOVA designs.
+# * transfer efficiency heatmap vs single, and SUS against the benchmark 68: pingouin's
+#   JZS Bayes-factor t-tests (independent samples, one sample), the tests the paper
+#   names, for which pingouin has the same default prior (r = 0.707) as JASP.
+
+PAPER_STUDY = {
+    "efficiency_change_percent": {("heatmap", "retention"): 140.0, ("single", "retention"): 164.0,
+                                  ("heatmap", "transfer"): 146.0, ("single", "transfer"): 198.0},
+    "bf10_training": 1387.16,
+    "bf10_display": 0.4,
+    "bf10_transfer_display": 0.60,
+    "sus_mean": {"heatmap": 75.21, "single": 62.71},
+    "sus_ci95": {"heatmap": (64.99, 85.42), "single": (55.89, 69.53)},
+    "sus_bf10_vs_68": {"heatmap": 0.75, "single": 0.89},
+    "median_demos": {("heatmap", "baseline"): 6, ("single", "baseline"): 7, ("heatmap", "retention"): 4,
+                     ("single", "retention"): 4, ("heatmap", "transfer"): 4, ("single", "transfer"): 4},
+}
+
+
+def _bf_from_bic(b_without: float, b_with: float) -> tuple[float, float]:
+    """(BF10, log10 BF10) of the model with the effect over the one without."""
+    log10 = (b_without - b_with) / 2 / math.log(10)
+    return math.exp(min(700.0, (b_without - b_with) / 2)), log10
+
+
+def group_phase_summary(rows: Sequence[dict], metrics: Sequence[str]) -> list[dict[str, Any]]:
+    """Per group x phase: n, and per metric the mean with its 95 % t-interval and the median."""
+    cells: dict[tuple[str, str], list[dict]] = {}
+    for r in rows:
+        cells.setdefault((r["group"], r["phase"]), []).append(r)
+    out = []
+    for (group, phase), rs in cells.items():
+        entry: dict[str, Any] = {"group": group, "phase": phase, "n": len(rs)}
+        for m in metrics:
+            x = [float(r[m]) for r in rs]
+            mean, lo, hi = mean_ci(x)
+            entry[m] = {"mean": mean, "ci95": [lo, hi], "median": float(np.median(x))}
+        out.append(entry)
+    return out
+
+
+def change_from_baseline(rows: Sequence[dict], metric: str, phase: str, group: str,
+                         baseline: str = "baseline", seed: int = 0) -> dict[str, Any] | None:
+    """The change of ``metric`` from ``baseline`` to ``phase`` in ``group``: the paper's
+    percent change of the group means, (mean_phase - mean_baseline) / mean_baseline x
+    100, with a 95 % bootstrap CI over participants (percentile, 4000 resamples), and
+    the mean of the per-participant differences with its t-interval. None without pairs."""
+    by = {(r["participant"], r["phase"]): float(r[metric]) for r in rows if r["group"] == group}
+    pids = sorted({p for p, ph in by if ph == baseline} & {p for p, ph in by if ph == phase})
+    if not pids:
+        return None
+    b = np.array([by[(p, baseline)] for p in pids])
+    a = np.array([by[(p, phase)] for p in pids])
+    pct = float((a.mean() - b.mean()) / b.mean() * 100.0) if b.mean() != 0 else float("nan")
+    lo = hi = pct
+    if len(pids) >= 3:
+        rng = np.random.default_rng(seed)
+        idx = rng.integers(0, len(pids), size=(4000, len(pids)))
+        bm, am = b[idx].mean(axis=1), a[idx].mean(axis=1)
+        ok = bm != 0
+        boot = (am[ok] - bm[ok]) / bm[ok] * 100.0
+        lo, hi = (float(v) for v in np.percentile(boot, [2.5, 97.5]))
+    d, dlo, dhi = mean_ci(a - b)
+    return {"group": group, "phase": phase, "metric": metric, "n": len(pids), "percent": pct, "percent_ci95": [lo, hi],
+            "diff_mean": d, "diff_ci95": [dlo, dhi], "baseline_mean": float(b.mean()), "phase_mean": float(a.mean())}
+
+
+def mixed_bayes_anova(rows: Sequence[dict], metric: str = "efficiency",
+                      phases: tuple[str, str] = ("baseline", "retention")) -> dict[str, Any] | None:
+    """BF10 of the training (phase), the display (group) and their interaction in the
+    2 x 2 mixed design (see the comment above ``PAPER_STUDY``). None when a cell is empty."""
+    import pandas as pd
+
+    keep = [r for r in rows if r["phase"] in phases]
+    by = {(r["participant"], r["phase"]): r for r in keep}
+    pids = sorted({p for p, _ in by if all((p, ph) in by for ph in phases)})
+    groups = sorted({by[(p, phases[0])]["group"] for p in pids})
+    if len(pids) < 4 or len(groups) != 2:
+        return None
+    long = pd.DataFrame([{"y": float(by[(p, ph)][metric]), "participant": p, "phase": ph} for p in pids for ph in phases])
+    b_block = _bic("y ~ C(participant)", long)
+    b_phase = _bic("y ~ C(participant) + C(phase)", long)
+    wide = pd.DataFrame([{"participant": p, "group": by[(p, phases[0])]["group"],
+                          "mean": np.mean([float(by[(p, ph)][metric]) for ph in phases]),
+                          "change": float(by[(p, phases[1])][metric]) - float(by[(p, phases[0])][metric])} for p in pids])
+    training, training_log = _bf_from_bic(b_block, b_phase)
+    display, display_log = _bf_from_bic(_bic("mean ~ 1", wide), _bic("mean ~ C(group)", wide))
+    inter, inter_log = _bf_from_bic(_bic("change ~ 1", wide), _bic("change ~ C(group)", wide))
+    return {
+        "method": "BIC approximation (Wagenmakers 2007), statsmodels OLS; phase within participants (participants as blocks), "
+                  "group between (on participant means), interaction on participant changes",
+        "metric": metric, "phases": list(phases), "participants": len(pids), "groups": groups,
+        "bf10": {"training": training, "display": display, "interaction": inter},
+        "log10_bf10": {"training": training_log, "display": display_log, "interaction": inter_log},
+    }
+
+
+def bf_ttest_independent(x: Sequence[float], y: Sequence[float]) -> dict[str, Any] | None:
+    """pingouin's independent-samples t-test with its JZS BF10 (None under 2 per sample
+    or without variance)."""
+    a, b = np.asarray(x, dtype=float), np.asarray(y, dtype=float)
+    if a.size < 2 or b.size < 2 or np.std(np.concatenate([a, b])) == 0:
+        return None
+    import pingouin as pg
+
+    t = pg.ttest(a, b, paired=False)
+    p = t["p_val"].iloc[0] if "p_val" in t else t["p-val"].iloc[0]
+    return {"t": float(t["T"].iloc[0]), "p": float(p), "bf10": float(t["BF10"].iloc[0]), "n": [int(a.size), int(b.size)],
+            "method": "pingouin ttest (JZS Bayes factor, r = 0.707)"}
+
+
+def bf_ttest_one_sample(x: Sequence[float], mu: float) -> dict[str, Any] | None:
+    """pingouin's one-sample t-test against ``mu`` with its JZS BF10."""
+    a = np.asarray(x, dtype=float)
+    if a.size < 2 or np.std(a) == 0:
+        return None
+    import pingouin as pg
+
+    t = pg.ttest(a, mu)
+    p = t["p_val"].iloc[0] if "p_val" in t else t["p-val"].iloc[0]
+    return {"t": float(t["T"].iloc[0]), "p": float(p), "bf10": float(t["BF10"].iloc[0]), "n": int(a.size), "mu": mu,
+            "method": "pingouin ttest one-sample (JZS Bayes factor, r = 0.707)"}
+
+
+def bf_ttest_paired(x: Sequence[float], y: Sequence[float]) -> dict[str, Any] | None:
+    """pingouin's paired t-test with its JZS BF10 (x and y in the same participant order)."""
+    a, b = np.asarray(x, dtype=float), np.asarray(y, dtype=float)
+    if a.size < 3 or np.std(a - b) == 0:
+        return None
+    import pingouin as pg
+
+    t = pg.ttest(a, b, paired=True)
+    p = t["p_val"].iloc[0] if "p_val" in t else t["p-val"].iloc[0]
+    return {"t": float(t["T"].iloc[0]), "p": float(p), "bf10": float(t["BF10"].iloc[0]), "n": int(a.size),
+            "method": "pingouin paired ttest (JZS Bayes factor, r = 0.707)"}

@@ -1,0 +1,263 @@
+"""Running a study plan phase by phase into its folder; resumable.
+
+``run_study`` copies the plan into the study folder (``plan.toml``; an existing one
+must be the same plan) and records every session the plan asks for, participant by
+participant, phase by phase, trial by trial, then the questionnaires after each
+phase. A session already on disk and ended is kept and skipped (its demos feed the
+simulated participant's learning again, so a resumed study equals an uninterrupted
+one); a session cut off or never ended (the run was interrupted during it) is moved,
+byte for byte, to ``aborted/`` and recorded again. Nothing is ever overwritten.
+
+Here the teachers are simulated participants (``participants``). A live run drives
+the same ``TeachingSession`` through the bridges' session service; what it lacks is
+listed in the README (study section).
+"""
+
+from __future__ import annotations
+
+import os
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from learner.demos import LibrarySettings
+from learner.loop import GuidanceSettings, LearnerSettings
+from learner.task import TaskSpec, builtin_task
+
+from ..demo_cache import DemoCache, load_library
+from ..errors import InvalidInputError, LfdlogError
+from ..events import QuestionnaireAnswered
+from ..mapping import library_record
+from ..replay import SessionState, fold
+from ..session import TeachingSession, new_session_id
+from ..store import SessionReader, SessionWriter
+from ..teaching import next_point
+from . import participants as sim
+from .plan import ABORTED_DIR, PLAN_FILE, SESSIONS_DIR, StudyPlan, load_plan, parse_plan, questionnaire_name, session_name
+from .questionnaires import build_answer
+
+EPOCH_NS = 1_767_225_600 * 10**9  # the simulated clock starts at 2026-01-01 00:00 UTC
+SESSION_SLOT_NS = 3600 * 10**9  # each simulated session starts an hour after the previous one
+
+
+@dataclass
+class RunSummary:
+    written: list[str] = field(default_factory=list)
+    skipped: list[str] = field(default_factory=list)
+    aborted: list[str] = field(default_factory=list)
+    stopped: bool = False  # stopped early (``stop_after``)
+
+
+def prepare(plan_path: str | Path, out: str | Path) -> StudyPlan:
+    """The plan, copied into ``out/plan.toml`` (an existing copy must be identical)."""
+    text = Path(plan_path).read_text(encoding="utf-8")
+    plan = parse_plan(text, str(plan_path))
+    folder = Path(out)
+    target = folder / PLAN_FILE
+    if target.exists():
+        if target.read_text(encoding="utf-8") != text:
+            raise InvalidInputError(f"{target} holds another plan: a study folder keeps one plan; choose a new folder")
+    else:
+        (folder / SESSIONS_DIR).mkdir(parents=True, exist_ok=True)
+        with open(target, "x", encoding="utf-8") as fh:
+            fh.write(text)
+    (folder / SESSIONS_DIR).mkdir(exist_ok=True)
+    return plan
+
+
+def task_of(name: str) -> TaskSpec:
+    return builtin_task(name)
+
+
+def read_state(path: Path) -> SessionState | None:
+    """The folded state of a session file, or None if it cannot be read at all."""
+    try:
+        return fold(SessionReader(path).events())
+    except (LfdlogError, ValueError, OSError):
+        return None
+
+
+def _set_aside(path: Path, study: Path) -> str:
+    """Move an unfinished session to ``aborted/`` under a new name (never over a file)."""
+    folder = study / ABORTED_DIR
+    folder.mkdir(exist_ok=True)
+    k = 1
+    while (folder / f"{path.name}.{k}").exists():
+        k += 1
+    dst = folder / f"{path.name}.{k}"
+    os.link(path, dst)  # fails if dst appeared meanwhile: nothing is overwritten
+    path.unlink()
+    return str(dst)
+
+
+class _Libraries:
+    """Expert demo libraries per task and quality (the simulated demo quality)."""
+
+    def __init__(self, seed: int, cache: DemoCache | None) -> None:
+        self.seed, self.cache, self._libs = seed, cache, {}
+
+    def settings(self, quality: str) -> LibrarySettings:
+        return LibrarySettings(source="expert", seed=self.seed, expert=sim.QUALITY[quality])
+
+    def get(self, task: TaskSpec, quality: str):
+        key = (task.name, quality)
+        if key not in self._libs:
+            self._libs[key] = load_library(task, self.settings(quality), self.cache)
+        return self._libs[key]
+
+
+def _header_notes(plan: StudyPlan, what: str) -> str:
+    return f"study {plan.study_id}: {what}; {sim.SIMULATION_LABEL}; simulated clock"
+
+
+def _teach(session: TeachingSession, library, p: sim.SimulatedParticipant, belief: sim.Belief, guided: bool,
+           max_demos: int, rng: np.random.Generator, clock: int) -> int:
+    """Drive one session as the simulated participant; returns the clock (ns) at its end."""
+    task = session.task
+    shape = task.grid_shape
+    think = p.think_s * (0.5 if guided else 1.0)
+
+    def give(index: int, suggested: int | None) -> None:
+        nonlocal clock
+        demo = library.demo(index)
+        clock += int((rng.uniform(0.6, 1.4) * think + float(demo[-1, 0] - demo[0, 0])) * 1e9)
+        session.record_demonstration(demo, source="simulated", suggested_index=suggested, time_ns=clock)
+
+    if not guided:
+        for index in sim.unguided_points(p, belief, shape, rng)[:max_demos]:
+            give(index, None)
+        return clock
+    index, suggested = sim.first_guided_point(p, belief, shape, rng), None
+    while True:
+        give(index, suggested)
+        state = session.state
+        if state.reached or len(state.active_demos) >= max_demos:
+            return clock
+        suggested = state.suggested_index
+        if suggested is None:
+            index = next_point(state, task)
+        elif p.display == "heatmap" and state.entropy is not None:
+            index = sim.heatmap_choice(np.asarray(state.entropy.entropy), list(state.demonstrated), rng)
+        else:
+            index = suggested
+
+
+def record_answer(study: Path, plan: StudyPlan, pid: str, answered: QuestionnaireAnswered, time_ns: int | None = None) -> Path:
+    """Write one questionnaire session (``P.after-PHASE.INSTRUMENT.mcap``): a session of
+    the participant and phase whose only content is the answer. Refused when the plan
+    does not put this questionnaire there, the phase's sessions are not all recorded, or
+    the answer exists already."""
+    participant = plan.participant(pid)
+    phase = plan.phase(answered.after_phase)
+    if answered.instrument not in phase.questionnaires:
+        raise InvalidInputError(
+            f"the plan puts no {answered.instrument} after {phase.name} (there: {', '.join(phase.questionnaires) or 'none'})"
+        )
+    sessions = study / SESSIONS_DIR
+    for t in range(1, phase.trials + 1):
+        st = read_state(sessions / session_name(pid, phase.name, t))
+        if st is None or st.ended is None:
+            raise InvalidInputError(f"{pid} has not finished {phase.name} trial {t}: the {answered.instrument} comes after the phase")
+    path = sessions / questionnaire_name(pid, phase.name, answered.instrument)
+    if path.exists():
+        raise InvalidInputError(f"{path} exists: {pid} answered the {answered.instrument} after {phase.name} already (answers are never rewritten)")
+    display = plan.groups[participant.group].display
+    what = f"{answered.instrument} after {phase.name}" + ("" if answered.simulated else "; answers entered by the coordinator")
+    notes = _header_notes(plan, what) if answered.simulated else f"study {plan.study_id}: {what}"
+    with SessionWriter(path, new_session_id()) as writer:
+        session = TeachingSession.start(
+            writer, task_of(phase.task), LearnerSettings(k_range=(1, plan.k_max)), GuidanceSettings(display=display),
+            phase=phase.name, participant=pid, condition=participant.group, seed=plan.seed, notes=notes, time_ns=time_ns,
+            shown_events=True,
+        )
+        session.answer(answered, time_ns)
+        session.end("questionnaire answered", None if time_ns is None else time_ns + 10**9)
+    return path
+
+
+def run_study(
+    plan_path: str | Path,
+    out: str | Path,
+    *,
+    cache: DemoCache | None = None,
+    stop_after: int | None = None,
+    on_session: Callable[[str, str], None] | None = None,
+) -> RunSummary:
+    """Run (or resume) the plan at ``plan_path`` into the study folder ``out`` with
+    simulated participants. ``stop_after`` stops after writing that many session files
+    (an interruption on purpose); ``on_session(name, what)`` hears of each file."""
+    plan = prepare(plan_path, out)
+    study = Path(out)
+    sessions = study / SESSIONS_DIR
+    libs = _Libraries(plan.seed, cache)
+    summary = RunSummary()
+    learner = LearnerSettings(k_range=(1, plan.k_max))
+    slot = 0
+
+    def note(name: str, what: str) -> bool:
+        getattr(summary, what).append(name)
+        if on_session:
+            on_session(name, what)
+        return stop_after is not None and len(summary.written) >= stop_after
+
+    for part in plan.participants:
+        display = plan.groups[part.group].display
+        p = sim.make_participant(part.id, part.group, display, plan.seed, plan.simulated_qualities)
+        belief = p.belief
+        for phase in plan.phases:
+            task = task_of(phase.task)
+            last: SessionState | None = None
+            for trial in range(1, phase.trials + 1):
+                slot += 1
+                name = session_name(part.id, phase.name, trial)
+                path = sessions / name
+                state = read_state(path) if path.exists() else None
+                if path.exists() and (state is None or state.ended is None):
+                    summary.aborted.append(_set_aside(path, study))
+                if path.exists():
+                    note(name, "skipped")
+                else:
+                    rng = sim._rng(plan.seed, part.id, phase.name, trial)
+                    library = libs.get(task, p.quality)
+                    clock = EPOCH_NS + slot * SESSION_SLOT_NS
+                    with SessionWriter(path, new_session_id()) as writer:
+                        session = TeachingSession.start(
+                            writer, task, learner, GuidanceSettings(display=display), phase=phase.name,
+                            participant=part.id, condition=part.group, seed=plan.seed, time_ns=clock,
+                            notes=_header_notes(plan, f"{phase.name} trial {trial} of {phase.trials}, demo quality {p.quality}"),
+                            demo_source=library_record(libs.settings(p.quality)), shown_events=True,
+                        )
+                        clock = _teach(session, library, p, belief, phase.guided, plan.max_demos, rng, clock)
+                        session.end("the teacher stopped" if not phase.guided else "training trial done", clock + 5 * 10**9)
+                        state = session.state
+                    if note(name, "written"):
+                        summary.stopped = True
+                        return summary
+                assert state is not None
+                last = state
+                if phase.guided:
+                    belief = sim.learn(p, belief, list(state.demonstrated), task.grid_shape)
+            for instrument in phase.questionnaires:
+                name = questionnaire_name(part.id, phase.name, instrument)
+                if (sessions / name).exists():
+                    note(name, "skipped")
+                    continue
+                rng = sim._rng(plan.seed, part.id, phase.name, instrument)
+                n_last = 0 if last is None else len(last.active_demos)
+                answered = build_answer(
+                    instrument, phase.name, simulated=True,
+                    tlx=sim.tlx_answers(p, phase.name, rng) if instrument == "nasa_tlx" else (),
+                    sus=sim.sus_answers(p, rng) if instrument == "sus" else (),
+                    text=sim.interview_notes(p, phase.name, n_last) if instrument == "interview" else "",
+                )
+                end_ns = last.last_time_ns if last is not None else EPOCH_NS + slot * SESSION_SLOT_NS
+                record_answer(study, plan, part.id, answered, end_ns + 60 * 10**9)
+                if note(name, "written"):
+                    summary.stopped = True
+                    return summary
+    return summary
+
+
+__all__ = ["RunSummary", "load_plan", "prepare", "record_answer", "run_study"]

@@ -1,0 +1,168 @@
+"""The study audit: is the folder the plan, intact, and was the protocol followed?
+
+``verify_study(folder)`` returns (problems, notes). A problem names the file and what
+is wrong with it:
+* every session intact (``lfdlog.store.verify``: seq, hash chain, schemas, one header,
+  nothing after the end) and ended;
+* every session belongs to the plan: its name and header agree on participant, phase
+  and trial; the participant is in the plan and in the group (condition) the plan
+  gives; the task is the phase's task; the display is the group's;
+* no phase missing or duplicated: every participant x phase x trial of the plan has its
+  one file, and no session (by session id) appears twice;
+* the protocol: outside training no ``GuidanceSuggested`` and nothing but outcomes shown;
+  in training only the group's display, and after every evaluation below the stop rule
+  the group's display (each ``GuidanceShown`` names the entropy map or the suggestion
+  it showed);
+* questionnaires where the plan puts them (each one file holding one answer of that
+  instrument after that phase, whose score follows from its answers) and none elsewhere.
+Notes are facts that are not problems (aborted sessions set aside by a resumed run).
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+from learner.scoring import STOP_EFFICACY
+from learner.task import builtin_task
+
+from ..events import (
+    DemonstrationRecorded,
+    EntropyMapComputed,
+    GuidanceShown,
+    GuidanceSuggested,
+    PolicyEvaluated,
+    QuestionnaireAnswered,
+)
+from ..store import verify as verify_file
+from .collect import SessionFile, is_questionnaire, read_folder
+from .plan import ABORTED_DIR, StudyPlan, load_plan, questionnaire_name, session_name
+from .questionnaires import rescore
+
+
+def _protocol(sf: SessionFile, guided: bool, display: str) -> list[str]:
+    name, out = sf.path.name, []
+    kinds = {e.seq: e.kind for e in sf.events}  # type: ignore[attr-defined]
+    phase = sf.state.header.phase  # type: ignore[union-attr]
+    pending: PolicyEvaluated | None = None
+    for e in sf.events:
+        if isinstance(e, GuidanceSuggested) and not guided:
+            out.append(f"{name}: guidance suggested at seq {e.seq} in a {phase} session (only training shows guidance)")
+        if isinstance(e, PolicyEvaluated):
+            if pending is not None:
+                out.append(f"{name}: nothing shown after the evaluation at seq {pending.seq}")
+            pending = e
+        if isinstance(e, GuidanceShown):
+            if not guided and e.display != "outcomes":
+                out.append(f"{name}: {e.display} shown at seq {e.seq} in a {phase} session (only outcomes may be shown outside training)")
+            if guided and e.display not in ("outcomes", display):
+                out.append(f"{name}: {e.display} shown at seq {e.seq}, but this participant's group trains with {display}")
+            if guided and e.display == "outcomes" and pending is not None and pending.efficacy < STOP_EFFICACY:
+                out.append(f"{name}: only outcomes shown at seq {e.seq} in training, before the stop rule was met")
+            if e.display == "heatmap" and kinds.get(e.entropy_seq) != "EntropyMapComputed":  # type: ignore[arg-type]
+                out.append(f"{name}: the heatmap shown at seq {e.seq} names no entropy map (seq {e.entropy_seq})")
+            if e.display == "single" and kinds.get(e.suggestion_seq) != "GuidanceSuggested":  # type: ignore[arg-type]
+                out.append(f"{name}: the point shown at seq {e.seq} names no suggestion (seq {e.suggestion_seq})")
+            if pending is None or e.evaluation_seq != pending.seq:
+                out.append(f"{name}: GuidanceShown at seq {e.seq} does not follow its evaluation (seq {e.evaluation_seq})")
+            pending = None
+    if pending is not None:
+        out.append(f"{name}: nothing shown after the evaluation at seq {pending.seq}")
+    return out
+
+
+def _session(sf: SessionFile, plan: StudyPlan, display_of: dict[str, str], group_of: dict[str, str]) -> list[str]:
+    """Problems of one readable session against the plan."""
+    name = sf.path.name
+    h = sf.state.header
+    assert h is not None and sf.name is not None
+    pid, phase_name, what = sf.name
+    out = []
+    if h.participant != pid:
+        out.append(f"{name}: the header names participant {h.participant!r}, the file name {pid!r}")
+    if pid not in group_of:
+        return out + [f"{name}: participant {pid!r} is not in the plan"]
+    if h.condition != group_of[pid]:
+        out.append(f"{name}: {pid} is in group {group_of[pid]!r} in the plan, but this session records group {h.condition!r}")
+    if h.phase != phase_name:
+        out.append(f"{name}: the header's phase is {h.phase!r}, the file name's {phase_name!r}")
+    try:
+        phase = plan.phase(phase_name)
+    except ValueError:
+        return out + [f"{name}: phase {phase_name!r} is not in the plan"]
+    if h.task != builtin_task(phase.task).model_dump(mode="json"):
+        out.append(f"{name}: the task is {h.task.get('name')!r}, the plan's {phase.name} task is {phase.task!r}")
+    if not h.notes.startswith(f"study {plan.study_id}:"):
+        out.append(f"{name}: not a session of study {plan.study_id!r} (its notes: {h.notes[:60]!r})")
+    if h.guidance.display != display_of[pid]:
+        out.append(f"{name}: the session's display is {h.guidance.display!r}, {pid}'s group {group_of[pid]!r} has {display_of[pid]!r}")
+    if sf.state.ended is None:
+        out.append(f"{name}: the session never ended")
+    demos = [e for e in sf.events if isinstance(e, DemonstrationRecorded)]
+    answers = [e for e in sf.events if isinstance(e, QuestionnaireAnswered)]
+    if is_questionnaire(sf):
+        if what not in phase.questionnaires:
+            out.append(f"{name}: the plan puts no {what} after {phase_name}")
+        if demos:
+            out.append(f"{name}: a questionnaire session holds {len(demos)} demonstrations")
+        if len(answers) != 1 or answers[0].instrument != what or answers[0].after_phase != phase_name:
+            out.append(f"{name}: should hold one {what} answer after {phase_name}, holds {[(a.instrument, a.after_phase) for a in answers]}")
+        for a in answers:
+            problem = rescore(a)
+            if problem:
+                out.append(f"{name}: the {a.instrument} answer at seq {a.seq}: {problem}")
+        return out
+    if int(what) > phase.trials:
+        out.append(f"{name}: {phase_name} has {phase.trials} trial(s) in the plan, this is trial {what}")
+    if answers:
+        out.append(f"{name}: questionnaire answers inside a teaching session (the plan keeps them in their own files)")
+    if not demos:
+        out.append(f"{name}: no demonstrations")
+    if not h.shown_events:
+        out.append(f"{name}: records no GuidanceShown events, so what the teacher saw cannot be proven")
+    return out + _protocol(sf, phase.guided, display_of[pid])
+
+
+def verify_study(folder: str | Path) -> tuple[list[str], list[str]]:
+    """(problems, notes) of the study in ``folder`` (see the module docstring)."""
+    study = Path(folder)
+    plan = load_plan(study)
+    group_of = {p.id: p.group for p in plan.participants}
+    display_of = {p.id: plan.groups[p.group].display for p in plan.participants}
+    problems: list[str] = []
+    files = read_folder(study)
+    seen_ids: dict[str, str] = {}
+    present = set()
+    for sf in files:
+        name = sf.path.name
+        if sf.name is None:
+            problems.append(f"{name}: not a file of the study (names are P.phase.trial.mcap or P.after-phase.instrument.mcap)")
+            continue
+        present.add(name)
+        n, problem, end = verify_file(sf.path)
+        if problem is not None or sf.error:
+            problems.append(f"{name}: damaged: {problem or sf.error}")
+            continue
+        if end is not None and not end.complete:
+            problems.append(f"{name}: cut off ({end.describe()})")
+        if sf.state.header is None:
+            problems.append(f"{name}: holds no session")
+            continue
+        sid = sf.state.session_id
+        if sid in seen_ids:
+            problems.append(f"{name}: the same session ({sid}) as {seen_ids[sid]}: a duplicated session")
+        seen_ids.setdefault(sid, name)
+        problems += _session(sf, plan, display_of, group_of)
+    for pid, phase, trial in plan.expected_sessions():
+        expected = session_name(pid, phase, trial)
+        if expected not in present:
+            problems.append(f"missing: {pid} {phase} trial {trial} ({expected})")
+    for pid, phase, instrument in plan.expected_questionnaires():
+        expected = questionnaire_name(pid, phase, instrument)
+        if expected not in present:
+            problems.append(f"missing: {pid}'s {instrument} after {phase} ({expected})")
+    notes = []
+    aborted = sorted((study / ABORTED_DIR).glob("*")) if (study / ABORTED_DIR).is_dir() else []
+    if aborted:
+        notes.append(f"{len(aborted)} unfinished session(s) set aside in {ABORTED_DIR}/ by a resumed run (kept, not part of the study)")
+    notes.append(f"{len(files)} files checked against plan {plan.study_id!r} ({len(plan.participants)} participants)")
+    return problems, notes
