@@ -20,7 +20,7 @@ from .. import __version__
 from ..errors import LfdlogError
 
 ENTRY_POINTS = "lfdlog.commands"
-COMMANDS = ("demo", "teach", "experiment", "simulate", "info", "replay", "verify", "recover", "rescore", "view", "plot", "export")
+COMMANDS = ("demo", "teach", "experiment", "simulate", "info", "replay", "verify", "recover", "rescore", "view", "plot", "export", "study")
 
 
 def build_parser() -> argparse.ArgumentParser:

@@ -1,0 +1,275 @@
+"""The study report: metrics per participant and phase, group summaries, changes from
+baseline, Bayes factors, questionnaires, a Figure 6-style plot, all beside the paper.
+
+``analyse(plan, trials, answers)`` is pure (rows in, a JSON-ready dict out; the
+statistics are ``learner.analysis``'s). ``write_report`` renders it: ``report.md``,
+``report.json``, ``participants.csv`` and ``figure6.png`` in a new folder. When any
+session is of a simulated participant, every output says so first.
+"""
+
+from __future__ import annotations
+
+import csv
+import io
+import json
+import math
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from learner import analysis as an
+
+from .collect import AnswerRow, TrialRow
+from .plan import StudyPlan
+from .questionnaires import SUS_BENCHMARK, TLX_SUBSCALES
+
+METRICS = ("time_s", "n_demos", "efficacy", "efficiency")
+METRIC_LABELS = {"time_s": "time (s)", "n_demos": "demonstrations", "efficacy": "efficacy", "efficiency": "efficiency"}
+SIMULATION_BANNER = (
+    "**SIMULATION. These participants are simulated (lfdlog.study.participants): teacher models, not people. "
+    "The numbers below exercise the pipeline and the analysis; they are not data and say nothing about real teachers.**"
+)
+
+
+def participant_phase_rows(trials: list[TrialRow]) -> list[dict[str, Any]]:
+    """One row per participant x phase: the metrics, averaged over the phase's trials."""
+    cells: dict[tuple[str, str], list[TrialRow]] = {}
+    for t in trials:
+        cells.setdefault((t.participant, t.phase), []).append(t)
+    out = []
+    for (pid, phase), ts in sorted(cells.items()):
+        row: dict[str, Any] = {"participant": pid, "group": ts[0].group, "phase": phase, "trials": len(ts)}
+        for m in METRICS:
+            row[m] = float(np.mean([getattr(t, m) for t in ts]))
+        out.append(row)
+    return out
+
+
+def analyse(plan: StudyPlan, trials: list[TrialRow], answers: list[AnswerRow]) -> dict[str, Any]:
+    rows = participant_phase_rows(trials)
+    groups = list(plan.groups)
+    phases = [p.name for p in plan.phases]
+    display = {g: plan.groups[g].display for g in groups}
+    out: dict[str, Any] = {
+        "study_id": plan.study_id,
+        "simulated": any(t.simulated for t in trials) or any(a.simulated for a in answers),
+        "participants": len({t.participant for t in trials}),
+        "groups": {g: {"display": display[g], "n": len({t.participant for t in trials if t.group == g})} for g in groups},
+        "rows": rows,
+        "summary": an.group_phase_summary(rows, METRICS),
+    }
+    changes = []
+    for g in groups:
+        for ph in phases:
+            if ph != "baseline":
+                for m in METRICS:
+                    c = an.change_from_baseline(rows, m, ph, g)
+                    if c is not None:
+                        changes.append(c)
+    out["changes"] = changes
+    out["bayes_mixed_anova"] = an.mixed_bayes_anova(rows, "efficiency", ("baseline", "retention"))
+    by_display = {display[g]: g for g in groups}
+    transfer = {g: [r["efficiency"] for r in rows if r["group"] == g and r["phase"] == "transfer"] for g in groups}
+    out["bayes_transfer_display"] = (
+        an.bf_ttest_independent(transfer[by_display["heatmap"]], transfer[by_display["single"]])
+        if {"heatmap", "single"} <= set(by_display) else None
+    )
+    sus: dict[str, Any] = {}
+    for g in groups:
+        x = [a.score for a in answers if a.instrument == "sus" and a.group == g and a.score is not None]
+        if x:
+            m, lo, hi = an.mean_ci(x)
+            sus[g] = {"n": len(x), "mean": m, "ci95": [lo, hi], "vs_benchmark": an.bf_ttest_one_sample(x, SUS_BENCHMARK)}
+    out["sus"] = sus
+    tlx: list[dict[str, Any]] = []
+    for g in groups:
+        by_phase: dict[str, dict[str, AnswerRow]] = {}
+        for a in answers:
+            if a.instrument == "nasa_tlx" and a.group == g:
+                by_phase.setdefault(a.after_phase, {})[a.participant] = a
+        for ph, got in sorted(by_phase.items()):
+            entry: dict[str, Any] = {"group": g, "after_phase": ph, "n": len(got)}
+            raw = [a.score for a in got.values()]
+            entry["raw_tlx"] = dict(zip(("mean", "lo", "hi"), an.mean_ci(raw)))  # type: ignore[arg-type]
+            for i, s in enumerate(TLX_SUBSCALES):
+                entry[s] = float(np.mean([a.answers[i] for a in got.values()]))
+            tlx.append(entry)
+        if {"baseline", "retention"} <= set(by_phase):
+            common = sorted(set(by_phase["baseline"]) & set(by_phase["retention"]))
+            tlx.append({"group": g, "test": "raw TLX retention vs baseline",
+                        "result": an.bf_ttest_paired([by_phase["retention"][p].score for p in common],
+                                                     [by_phase["baseline"][p].score for p in common])})
+    out["tlx"] = tlx
+    out["paper"] = {k: ({f"{a}/{b}": v for (a, b), v in d.items()} if isinstance(d, dict) and d and isinstance(next(iter(d)), tuple) else d)
+                    for k, d in an.PAPER_STUDY.items()}
+    return out
+
+
+# ---------------------------------------------------------------------- rendering
+
+
+def _f(x: float | None, nd: int = 3) -> str:
+    if x is None or (isinstance(x, float) and math.isnan(x)):
+        return "n/a"
+    return f"{x:.{nd}f}"
+
+
+def _bf(x: float | None) -> str:
+    if x is None:
+        return "n/a"
+    return f"{x:.3g}" if x < 1e6 else f"{x:.2e}"
+
+
+def _cell(result: dict[str, Any], group: str, phase: str) -> dict[str, Any] | None:
+    for s in result["summary"]:
+        if s["group"] == group and s["phase"] == phase:
+            return s
+    return None
+
+
+def markdown(result: dict[str, Any], plan: StudyPlan) -> str:
+    lines = [f"# Study {result['study_id']}: report", ""]
+    if result["simulated"]:
+        lines += [SIMULATION_BANNER, ""]
+    lines += [f"{result['participants']} participants; groups: "
+              + ", ".join(f"{g} ({v['display']} display, n = {v['n']})" for g, v in result["groups"].items()), "",
+              "Metrics per session: time (s, first event to the end), demonstrations (active at the end), efficacy (share of "
+              "the grid reproduced successfully), efficiency (efficacy / demonstrations). Training's three trials are averaged "
+              "per participant. Figure: `figure6.png`.", ""]
+    phases = [p.name for p in plan.phases]
+    lines += ["## Mean (95 % CI) per group and phase", "",
+              "| group | phase | n | time (s) | demos (median) | efficacy | efficiency |", "|---|---|---|---|---|---|---|"]
+    for g in result["groups"]:
+        for ph in phases:
+            c = _cell(result, g, ph)
+            if c is None:
+                continue
+            def ci(m: str, nd: int = 3) -> str:
+                v = c[m]
+                return f"{_f(v['mean'], nd)} [{_f(v['ci95'][0], nd)}, {_f(v['ci95'][1], nd)}]"
+            lines.append(f"| {g} | {ph} | {c['n']} | {ci('time_s', 0)} | {ci('n_demos', 1)} ({c['n_demos']['median']:g}) | "
+                         f"{ci('efficacy')} | {ci('efficiency')} |")
+    paper = an.PAPER_STUDY
+    lines += ["", "## Change from baseline (ours beside the paper's)", "",
+              "Percent change of the group mean, (phase - baseline) / baseline, with a 95 % bootstrap CI over participants.", "",
+              "| group | phase | metric | ours | 95 % CI | paper |", "|---|---|---|---|---|---|"]
+    for c in result["changes"]:
+        disp = result["groups"][c["group"]]["display"]
+        ref = paper["efficiency_change_percent"].get((disp, c["phase"])) if c["metric"] == "efficiency" else None
+        if c["metric"] in ("efficiency", "n_demos"):
+            lines.append(f"| {c['group']} | {c['phase']} | {c['metric']} | {c['percent']:+.0f} % | "
+                         f"[{c['percent_ci95'][0]:+.0f}, {c['percent_ci95'][1]:+.0f}] | {'n/a' if ref is None else f'+{ref:.0f} %'} |")
+    a = result["bayes_mixed_anova"]
+    t = result["bayes_transfer_display"]
+    lines += ["", "## Bayes factors (ours beside the paper's)", "",
+              "| test | ours BF10 | paper BF10 | how |", "|---|---|---|---|"]
+    if a:
+        lines.append(f"| training (baseline vs retention), efficiency | {_bf(a['bf10']['training'])} | {paper['bf10_training']} | mixed design, BIC approximation |")
+        lines.append(f"| display (heatmap vs single), efficiency | {_bf(a['bf10']['display'])} | {paper['bf10_display']} | between participants, BIC approximation |")
+        lines.append(f"| training x display | {_bf(a['bf10']['interaction'])} | n/a | group effect on the change, BIC approximation |")
+    lines.append(f"| transfer efficiency, heatmap vs single | {_bf(t['bf10']) if t else 'n/a'} | {paper['bf10_transfer_display']} | pingouin JZS independent t-test |")
+    for g, s in result["sus"].items():
+        disp = result["groups"][g]["display"]
+        v = s["vs_benchmark"]
+        lines.append(f"| SUS {g} vs 68 | {_bf(v['bf10']) if v else 'n/a'} | {paper['sus_bf10_vs_68'].get(disp, 'n/a')} | pingouin JZS one-sample t-test |")
+    lines += ["", "Why these tests: the paper ran JASP's Bayesian mixed ANOVA and JZS t-tests. pingouin's t-tests have the same JZS "
+              "prior (r = 0.707), so those rows compare like with like. Python has no maintained JZS ANOVA; the mixed design is "
+              "split into its within part (phase, participants as blocks) and its between part (group, on participant means) and "
+              "each is tested with the BIC approximation (Wagenmakers 2007) through statsmodels, a unit-information prior that "
+              "is more conservative for small effects: compare orders of magnitude, not digits.", ""]
+    lines += ["## Demonstrations (median per group and phase, ours beside the paper's)", "", "| group | phase | ours | paper |", "|---|---|---|---|"]
+    for g in result["groups"]:
+        disp = result["groups"][g]["display"]
+        for ph in phases:
+            c = _cell(result, g, ph)
+            if c is not None:
+                ref = paper["median_demos"].get((disp, ph))
+                lines.append(f"| {g} | {ph} | {c['n_demos']['median']:g} | {ref if ref is not None else 'n/a'} |")
+    lines += ["", "## Questionnaires", "", "SUS (0-100): mean [95 % CI], paper beside.", "", "| group | n | ours | paper |", "|---|---|---|---|"]
+    for g, s in result["sus"].items():
+        disp = result["groups"][g]["display"]
+        pm, pci = paper["sus_mean"].get(disp), paper["sus_ci95"].get(disp)
+        lines.append(f"| {g} | {s['n']} | {s['mean']:.1f} [{s['ci95'][0]:.1f}, {s['ci95'][1]:.1f}] | "
+                     + (f"{pm} [{pci[0]}, {pci[1]}]" if pm is not None else "n/a") + " |")
+    lines += ["", "NASA-TLX (ratings 0-100; raw TLX = mean of the six):", "",
+              "| group | after | n | raw TLX [95 % CI] | " + " | ".join(TLX_SUBSCALES) + " |", "|---|---|---|---|" + "---|" * len(TLX_SUBSCALES)]
+    for e in result["tlx"]:
+        if "raw_tlx" in e:
+            r = e["raw_tlx"]
+            lines.append(f"| {e['group']} | {e['after_phase']} | {e['n']} | {r['mean']:.1f} [{r['lo']:.1f}, {r['hi']:.1f}] | "
+                         + " | ".join(f"{e[s]:.1f}" for s in TLX_SUBSCALES) + " |")
+    for e in result["tlx"]:
+        if "test" in e:
+            res = e["result"]
+            lines.append(f"\n{e['group']}: {e['test']}: BF10 {_bf(res['bf10']) if res else 'n/a'} (pingouin paired JZS t-test; paper: no significant difference)")
+    lines += ["", "## Per participant and phase", "", "| participant | group | phase | trials | time (s) | demos | efficacy | efficiency |",
+              "|---|---|---|---|---|---|---|---|"]
+    for r in result["rows"]:
+        lines.append(f"| {r['participant']} | {r['group']} | {r['phase']} | {r['trials']} | {r['time_s']:.0f} | {r['n_demos']:.2f} | "
+                     f"{r['efficacy']:.3f} | {r['efficiency']:.4f} |")
+    if result["simulated"]:
+        lines += ["", SIMULATION_BANNER]
+    return "\n".join(lines) + "\n"
+
+
+def figure(result: dict[str, Any], plan: StudyPlan, path: Path) -> None:
+    """Figure 6-style: mean and 95 % CI of each metric per phase, one line per group."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    phases = [p.name for p in plan.phases]
+    fig, axes = plt.subplots(1, len(METRICS), figsize=(4 * len(METRICS), 3.6))
+    x = np.arange(len(phases))
+    for gi, g in enumerate(result["groups"]):
+        for ax, m in zip(axes, METRICS):
+            cells = [_cell(result, g, ph) for ph in phases]
+            mean = [c[m]["mean"] if c else np.nan for c in cells]
+            lo = [c[m]["mean"] - c[m]["ci95"][0] if c else 0 for c in cells]
+            hi = [c[m]["ci95"][1] - c[m]["mean"] if c else 0 for c in cells]
+            ax.errorbar(x + (gi - 0.5) * 0.12, mean, yerr=[lo, hi], marker="o", capsize=3,
+                        label=f"{g} ({result['groups'][g]['display']})")
+            ax.set_xticks(x, phases, rotation=20)
+            ax.set_title(METRIC_LABELS[m])
+    axes[0].legend(fontsize=8)
+    title = f"study {result['study_id']}: mean and 95 % CI per phase and group"
+    if result["simulated"]:
+        title = "SIMULATED participants (not data): " + title
+    fig.suptitle(title, fontsize=10)
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+
+
+def participants_csv(result: dict[str, Any]) -> str:
+    buf = io.StringIO()
+    w = csv.DictWriter(buf, fieldnames=["participant", "group", "phase", "trials", *METRICS])
+    w.writeheader()
+    for r in result["rows"]:
+        w.writerow(r)
+    return buf.getvalue()
+
+
+def write_report(result: dict[str, Any], plan: StudyPlan, out: Path) -> list[Path]:
+    """Write the report into the new folder ``out`` (refused if it exists)."""
+    out = Path(out)
+    if out.exists():
+        from ..errors import InvalidInputError
+
+        raise InvalidInputError(f"{out} exists: reports are written to a new folder, choose another --out")
+    tmp = out.with_name(f".{out.name}.partial")
+    tmp.mkdir(parents=True)
+    try:
+        (tmp / "report.md").write_text(markdown(result, plan), encoding="utf-8")
+        (tmp / "report.json").write_text(json.dumps(result, indent=1, default=float), encoding="utf-8")
+        (tmp / "participants.csv").write_text(participants_csv(result), encoding="utf-8")
+        figure(result, plan, tmp / "figure6.png")
+        tmp.rename(out)  # a folder: fails if ``out`` appeared meanwhile and is not empty
+    finally:
+        if tmp.exists():
+            for f in tmp.iterdir():
+                f.unlink()
+            tmp.rmdir()
+    return [out / n for n in ("report.md", "report.json", "participants.csv", "figure6.png")]
