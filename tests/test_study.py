@@ -1,0 +1,264 @@
+"""A small simulated study end to end, on real session files: run with an
+interruption and resume, verify, break the protocol on purpose, answer from the command
+line, report (checked against an independent recomputation from exported events) and
+the catalogue."""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import math
+import shutil
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from lfdlog.cli import main
+from lfdlog.events import GuidanceShown, GuidanceSuggested
+from lfdlog.session import TeachingSession
+from lfdlog.store import SessionReader, SessionWriter
+from lfdlog.study.plan import load_plan
+from lfdlog.study.run import run_study, task_of
+from lfdlog.study.verify import verify_study
+
+PLAN = """
+study_id = "tiny"
+max_demos = 5
+k_max = 5
+seed = 0
+simulated_qualities = ["human"]
+[groups.heatmap]
+display = "heatmap"
+[groups.single]
+display = "single"
+[[phases]]
+name = "baseline"
+task = "maze"
+questionnaires = ["nasa_tlx", "interview"]
+[[phases]]
+name = "training"
+task = "maze"
+questionnaires = ["sus"]
+[[phases]]
+name = "retention"
+task = "maze"
+questionnaires = ["nasa_tlx"]
+[[phases]]
+name = "transfer"
+task = "maze-transfer"
+""" + "".join(f'[[participants]]\nid = "P{i}"\ngroup = "{g}"\n' for i, g in enumerate(["heatmap", "single", "heatmap", "single"], 1))
+
+STOP = 5  # the first run is interrupted after this many session files
+
+
+def sha(path: Path) -> str:
+    return hashlib.sha256(path.read_bytes()).hexdigest()
+
+
+@pytest.fixture(scope="module")
+def study(tmp_path_factory, maze_libraries):
+    """The tiny study, run in two goes: interrupted after STOP files, then resumed."""
+    _, cache, _ = maze_libraries
+    root = tmp_path_factory.mktemp("study")
+    plan = root / "tiny.toml"
+    plan.write_text(PLAN)
+    folder = root / "tiny"
+    first = run_study(plan, folder, cache=cache, stop_after=STOP)
+    before = {n: sha(folder / "sessions" / n) for n in first.written}
+    mtimes = {n: (folder / "sessions" / n).stat().st_mtime_ns for n in first.written}
+    second = run_study(plan, folder, cache=cache)
+    return {"folder": folder, "plan": plan, "cache": cache, "first": first, "second": second, "before": before, "mtimes": mtimes}
+
+
+def test_resume_goes_on_where_it_stopped_and_overwrites_nothing(study):
+    folder, first, second = study["folder"], study["first"], study["second"]
+    assert first.stopped and len(first.written) == STOP
+    assert second.skipped == first.written  # the files of the first go, none written again
+    plan = load_plan(folder)
+    expected = len(plan.expected_sessions()) + len(plan.expected_questionnaires())
+    assert len(first.written) + len(second.written) == expected == len(list((folder / "sessions").iterdir()))
+    for name, digest in study["before"].items():
+        path = folder / "sessions" / name
+        assert sha(path) == digest and path.stat().st_mtime_ns == study["mtimes"][name]
+
+
+def test_a_session_cut_off_by_an_interruption_is_set_aside_and_recorded_again(study, tmp_path):
+    src = study["folder"] / "sessions" / "P1.baseline.1.mcap"
+    folder = tmp_path / "again"
+    (folder / "sessions").mkdir(parents=True)
+    shutil.copy(study["folder"] / "plan.toml", folder / "plan.toml")
+    cut = src.read_bytes()[: src.stat().st_size // 2]
+    (folder / "sessions" / src.name).write_bytes(cut)
+    s = run_study(study["plan"], folder, cache=study["cache"], stop_after=1)
+    assert s.written == [src.name] and len(s.aborted) == 1
+    assert Path(s.aborted[0]).read_bytes() == cut  # kept byte for byte
+    again = folder / "sessions" / src.name
+    assert sha(again) != sha(src)  # a new session (new id), with the same teacher actions
+    a = [e.grid_index for e in SessionReader(again).events(kinds=["DemonstrationRecorded"])]
+    b = [e.grid_index for e in SessionReader(src).events(kinds=["DemonstrationRecorded"])]
+    assert a == b
+
+
+def test_the_study_verifies(study, capsys):
+    problems, notes = verify_study(study["folder"])
+    assert problems == []
+    assert main(["study", "verify", str(study["folder"])]) == 0
+    assert "intact, complete and as planned" in capsys.readouterr().out
+
+
+def test_phases_show_what_the_protocol_allows(study):
+    for path in sorted((study["folder"] / "sessions").glob("*.[0-9].mcap")):
+        events = list(SessionReader(path).events())
+        header = events[0]
+        shown = {e.display for e in events if isinstance(e, GuidanceShown)}
+        suggested = [e for e in events if isinstance(e, GuidanceSuggested)]
+        if header.phase == "training":
+            assert shown <= {"outcomes", header.guidance.display} and header.guidance.display in shown
+        else:
+            assert shown == {"outcomes"} and not suggested
+
+
+def _broken(study, tmp_path) -> Path:
+    folder = tmp_path / "broken"
+    shutil.copytree(study["folder"], folder)
+    return folder
+
+
+def test_guidance_in_a_retention_session_is_named(study, tmp_path, capsys):
+    folder = _broken(study, tmp_path)
+    path = folder / "sessions" / "P1.retention.1.mcap"
+    header = SessionReader(path).header()
+    demos = [e for e in SessionReader(path).events(kinds=["DemonstrationRecorded"])]
+    path.unlink()
+    with SessionWriter(path, "forged0000000001") as writer:  # a real session that broke the protocol
+        s = TeachingSession(writer, header.model_copy(update={"seq": 0, "hash": "", "session_id": ""}))
+        s.record_demonstration(np.array(demos[0].samples), "simulated")
+        writer.append(GuidanceShown(display="heatmap", evaluation_seq=s.state.evaluation.seq, entropy_seq=s.state.entropy.seq))
+        s.end("forged")
+    problems, _ = verify_study(folder)
+    assert any("P1.retention.1.mcap: heatmap shown at seq" in p and "in a retention session" in p for p in problems), problems
+    assert main(["study", "verify", str(folder)]) == 1
+    assert "heatmap shown" in capsys.readouterr().out
+
+
+def test_a_missing_sus_is_named(study, tmp_path):
+    folder = _broken(study, tmp_path)
+    (folder / "sessions" / "P2.after-training.sus.mcap").unlink()
+    problems, _ = verify_study(folder)
+    assert problems == ["missing: P2's sus after training (P2.after-training.sus.mcap)"]
+
+
+def test_a_participant_in_the_wrong_group_is_named(study, tmp_path):
+    folder = _broken(study, tmp_path)
+    plan = folder / "plan.toml"
+    plan.write_text(plan.read_text().replace('id = "P3"\ngroup = "heatmap"', 'id = "P3"\ngroup = "single"'))
+    problems, _ = verify_study(folder)
+    assert problems and all(p.startswith("P3.") for p in problems)
+    assert any("P3 is in group 'single' in the plan, but this session records group 'heatmap'" in p for p in problems)
+    assert any("P3.training.1.mcap: heatmap shown at seq" in p and "trains with single" in p for p in problems)
+
+
+def test_answers_from_the_command_line_and_refusals_write_nothing(study, tmp_path, capsys):
+    folder = _broken(study, tmp_path)
+    sessions = folder / "sessions"
+    (sessions / "P4.after-retention.nasa_tlx.mcap").unlink()
+    n = len(list(sessions.iterdir()))
+    args = ["study", "answer", str(folder), "--participant", "P4", "--after", "retention"]
+    assert main(args + ["--tlx", "40,30,60,20,50"]) == 2  # five ratings
+    assert main(args + ["--tlx", "40,30,60,20,50,120"]) == 2
+    assert main(args + ["--sus", "3,3,3,3,3,3,3,3,3,3"]) == 2  # the plan puts no SUS after retention
+    assert main(["study", "answer", str(folder), "--participant", "P9", "--after", "retention", "--tlx", "1,2,3,4,5,6"]) == 2
+    assert len(list(sessions.iterdir())) == n
+    err = capsys.readouterr().err
+    assert "needs 6 answers" in err and "frustration must be 0-100" in err and "plan puts no sus after retention" in err and "'P9'" in err
+    answers = tmp_path / "tlx.toml"
+    answers.write_text("tlx = [40, 30, 60, 20, 50, 10]\n")
+    assert main(args + ["--file", str(answers)]) == 0
+    assert "score 35" in capsys.readouterr().out
+    assert main(args + ["--file", str(answers)]) == 2  # answered already: never rewritten
+    assert verify_study(folder)[0] == []
+
+
+def _exported(study, tmp_path) -> dict[str, list[dict]]:
+    """Every session's events through ``lfdlog export`` (JSON lines), by file name."""
+    out = {}
+    for path in sorted((study["folder"] / "sessions").iterdir()):
+        dst = tmp_path / f"{path.name}.jsonl"
+        assert main(["export", str(path), "--out", str(dst)]) == 0
+        out[path.name] = [json.loads(line) for line in dst.read_text().splitlines()]
+    return out
+
+
+def test_report_numbers_match_an_independent_recomputation(study, tmp_path):
+    out = tmp_path / "report"
+    assert main(["study", "report", str(study["folder"]), "--out", str(out)]) == 0
+    report = json.loads((out / "report.json").read_text())
+    md = (out / "report.md").read_text()
+    assert md.splitlines()[2].startswith("**SIMULATION.") and (out / "figure6.png").stat().st_size > 10_000
+    assert main(["study", "report", str(study["folder"]), "--out", str(out)]) == 2  # never over a report
+
+    # From the exported events alone: per session demos, efficacy, time; by hand.
+    groups = {"P1": "heatmap", "P2": "single", "P3": "heatmap", "P4": "single"}
+    per: dict[tuple[str, str], dict] = {}
+    sus: dict[str, list[float]] = {}
+    for name, events in _exported(study, tmp_path).items():
+        head = events[0]
+        if ".after-" in name:
+            for e in events:
+                if e["kind"] == "QuestionnaireAnswered" and e["instrument"] == "sus":
+                    a = e["answers"]
+                    sus.setdefault(groups[head["participant"]], []).append(2.5 * sum(x - 1 if i % 2 == 0 else 5 - x for i, x in enumerate(a)))
+            continue
+        recorded = {e["demo_id"] for e in events if e["kind"] == "DemonstrationRecorded"}
+        discarded = {e["demo_id"] for e in events if e["kind"] == "DemonstrationDiscarded"}
+        efficacy = [e["efficacy"] for e in events if e["kind"] == "PolicyEvaluated"][-1]
+        n = len(recorded - discarded)
+        per[(head["participant"], head["phase"])] = {
+            "n_demos": n, "efficacy": efficacy, "efficiency": efficacy / n, "time_s": (int(events[-1]["time_ns"]) - int(head["time_ns"])) / 1e9,
+        }
+    for cell in report["summary"]:
+        mine = [v for (p, ph), v in per.items() if groups[p] == cell["group"] and ph == cell["phase"]]
+        for m in ("n_demos", "efficacy", "efficiency", "time_s"):
+            assert math.isclose(cell[m]["mean"], sum(x[m] for x in mine) / len(mine), rel_tol=1e-12), (cell["group"], cell["phase"], m)
+    for c in report["changes"]:
+        if c["metric"] == "efficiency":
+            b = np.mean([v["efficiency"] for (p, ph), v in per.items() if groups[p] == c["group"] and ph == "baseline"])
+            a = np.mean([v["efficiency"] for (p, ph), v in per.items() if groups[p] == c["group"] and ph == c["phase"]])
+            assert math.isclose(c["percent"], (a - b) / b * 100, rel_tol=1e-9)
+    for g, x in sus.items():
+        assert math.isclose(report["sus"][g]["mean"], float(np.mean(x)))
+    # The training BF10 by hand: OLS by least squares, BIC = n ln(RSS / n) + k ln(n) (+ a constant that cancels).
+    pids = sorted(groups)
+    y = np.array([per[(p, ph)]["efficiency"] for p in pids for ph in ("baseline", "retention")])
+    blocks = np.kron(np.eye(len(pids)), np.ones((2, 1)))
+    phase = np.tile([0.0, 1.0], len(pids))[:, None]
+
+    def bic(x: np.ndarray) -> float:
+        rss = float(np.sum((y - x @ np.linalg.lstsq(x, y, rcond=None)[0]) ** 2))
+        return y.size * math.log(rss / y.size) + x.shape[1] * math.log(y.size)
+
+    bf = math.exp((bic(blocks) - bic(np.hstack([blocks, phase]))) / 2)
+    assert math.isclose(report["bayes_mixed_anova"]["bf10"]["training"], bf, rel_tol=1e-6)
+    assert "+140 %" in md and "1387.16" in md and "75.21" in md  # the paper's numbers beside ours
+
+
+def test_catalogue_is_built_from_the_files(study, tmp_path):
+    import duckdb
+
+    db = tmp_path / "cat.duckdb"
+    assert main(["study", "catalogue", str(study["folder"]), "--out", str(db)]) == 0
+    con = duckdb.connect(str(db), read_only=True)
+    n_files = len(list((study["folder"] / "sessions").iterdir()))
+    assert con.execute("select count(*) from sessions").fetchone()[0] == n_files
+    n_events = sum(1 for p in (study["folder"] / "sessions").iterdir() for _ in SessionReader(p).stored())
+    assert con.execute("select count(*) from events").fetchone()[0] == n_events
+    shown = con.execute("select count(*) from events e join sessions s using (file) "
+                    "where e.kind = 'GuidanceShown' and s.phase <> 'training' and e.payload->>'display' <> 'outcomes'").fetchone()[0]
+    assert shown == 0
+    assert main(["study", "catalogue", str(study["folder"]), "--out", str(db)]) == 2  # a new file only
+
+
+def test_the_transfer_task_is_the_plans(study):
+    path = study["folder"] / "sessions" / "P1.transfer.1.mcap"
+    assert SessionReader(path).header().task == task_of("maze-transfer").model_dump(mode="json")
