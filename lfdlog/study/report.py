@@ -20,6 +20,7 @@ import numpy as np
 
 from learner import analysis as an
 
+from ..events import PHASES
 from .collect import AnswerRow, TrialRow
 from .plan import StudyPlan
 from .questionnaires import SUS_BENCHMARK, TLX_SUBSCALES
@@ -38,7 +39,8 @@ def participant_phase_rows(trials: list[TrialRow]) -> list[dict[str, Any]]:
     for t in trials:
         cells.setdefault((t.participant, t.phase), []).append(t)
     out = []
-    for (pid, phase), ts in sorted(cells.items()):
+    order = {ph: i for i, ph in enumerate(PHASES)}
+    for (pid, phase), ts in sorted(cells.items(), key=lambda kv: (kv[0][0], order.get(kv[0][1], 99))):
         row: dict[str, Any] = {"participant": pid, "group": ts[0].group, "phase": phase, "trials": len(ts)}
         for m in METRICS:
             row[m] = float(np.mean([getattr(t, m) for t in ts]))
