@@ -35,7 +35,7 @@ from ..session import TeachingSession, new_session_id
 from ..store import SessionReader, SessionWriter
 from ..teaching import next_point
 from . import participants as sim
-from .plan import ABORTED_DIR, PLAN_FILE, SESSIONS_DIR, StudyPlan, load_plan, parse_plan, questionnaire_name, session_name
+from .plan import ABORTED_DIR, PLAN_FILE, SESSIONS_DIR, StudyPlan, parse_plan, questionnaire_name, session_name
 from .questionnaires import build_answer
 
 EPOCH_NS = 1_767_225_600 * 10**9  # the simulated clock starts at 2026-01-01 00:00 UTC
@@ -260,4 +260,4 @@ def run_study(
     return summary
 
 
-__all__ = ["RunSummary", "load_plan", "prepare", "record_answer", "run_study"]
+__all__ = ["RunSummary", "prepare", "record_answer", "run_study"]

@@ -27,7 +27,6 @@ from learner.task import builtin_task
 
 from ..events import (
     DemonstrationRecorded,
-    EntropyMapComputed,
     GuidanceShown,
     GuidanceSuggested,
     PolicyEvaluated,
