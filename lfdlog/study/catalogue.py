@@ -15,6 +15,7 @@ truth; a catalogue can be thrown away and rebuilt). Tables:
 from __future__ import annotations
 
 import json
+import os
 from pathlib import Path
 
 from ..errors import InvalidInputError
@@ -44,28 +45,30 @@ def build_catalogue(study: str | Path, out: str | Path) -> dict[str, int]:
                          h.guidance.display, len(sf.events)))
         for e in sf.events:
             events.append((sf.path.name, e.session_id, e.seq, e.kind, e.time_ns, json.dumps(payload(e))))  # type: ignore[attr-defined]
+    import pandas as pd
+
+    frames = {
+        "sessions": pd.DataFrame(sessions, columns=["file", "session_id", "participant", "grp", "phase", "trial", "instrument",
+                                                    "task", "display", "n_events"]).astype({"trial": "Int32"}),
+        "events": pd.DataFrame(events, columns=["file", "session_id", "seq", "kind", "time_ns", "payload"]),
+        "trials": pd.DataFrame([{**t.as_dict(), "grp": t.group, "demonstrated": list(t.demonstrated)} for t in trials],
+                               columns=["file", "participant", "grp", "phase", "trial", "task", "n_demos", "efficacy", "efficiency",
+                                        "time_s", "demonstrated", "simulated"]),
+        "answers": pd.DataFrame([{**a.as_dict(), "grp": a.group, "answers": list(a.answers)} for a in answers],
+                                columns=["file", "participant", "grp", "after_phase", "instrument", "score", "weighted_score",
+                                         "answers", "text", "simulated"]),
+    }
+    casts = {"events": "file, session_id, seq::BIGINT AS seq, kind, time_ns::BIGINT AS time_ns, payload::JSON AS payload"}
     tmp = out.with_name(f".{out.name}.partial")
     tmp.unlink(missing_ok=True)
     con = duckdb.connect(str(tmp))
     try:
-        con.execute("CREATE TABLE sessions (file VARCHAR, session_id VARCHAR, participant VARCHAR, grp VARCHAR, phase VARCHAR, "
-                    "trial INTEGER, instrument VARCHAR, task VARCHAR, display VARCHAR, n_events INTEGER)")
-        con.executemany("INSERT INTO sessions VALUES (?, ?, ?, ?, ?, ?, ?, ?, ?, ?)", sessions)
-        con.execute("CREATE TABLE events (file VARCHAR, session_id VARCHAR, seq BIGINT, kind VARCHAR, time_ns BIGINT, payload JSON)")
-        con.executemany("INSERT INTO events VALUES (?, ?, ?, ?, ?, ?)", events)
-        con.execute("CREATE TABLE trials (file VARCHAR, participant VARCHAR, grp VARCHAR, phase VARCHAR, trial INTEGER, task VARCHAR, "
-                    "n_demos INTEGER, efficacy DOUBLE, efficiency DOUBLE, time_s DOUBLE, demonstrated INTEGER[], simulated BOOLEAN)")
-        con.executemany("INSERT INTO trials VALUES (?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?)",
-                        [(t.file, t.participant, t.group, t.phase, t.trial, t.task, t.n_demos, t.efficacy, t.efficiency, t.time_s,
-                          list(t.demonstrated), t.simulated) for t in trials])
-        con.execute("CREATE TABLE answers (file VARCHAR, participant VARCHAR, grp VARCHAR, after_phase VARCHAR, instrument VARCHAR, "
-                    "score DOUBLE, weighted_score DOUBLE, answers DOUBLE[], text VARCHAR, simulated BOOLEAN)")
-        con.executemany("INSERT INTO answers VALUES (?, ?, ?, ?, ?, ?, ?, ?, ?, ?)",
-                        [(a.file, a.participant, a.group, a.after_phase, a.instrument, a.score, a.weighted_score, list(a.answers),
-                          a.text, a.simulated) for a in answers])
+        # Bulk inserts from data frames (row-by-row executemany takes ~40 s for a 24-participant study).
+        for table, df in frames.items():
+            con.register(f"_{table}", df)
+            con.execute(f"CREATE TABLE {table} AS SELECT {casts.get(table, '*')} FROM _{table}")
+            con.unregister(f"_{table}")
         con.close()
-        import os
-
         os.link(tmp, out)
     finally:
         tmp.unlink(missing_ok=True)
