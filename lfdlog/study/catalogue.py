@@ -1,0 +1,75 @@
+"""A DuckDB catalogue of a study: every event of every session file, queryable with SQL.
+
+Built from the MCAP files (never the other way round: the files stay the source of
+truth; a catalogue can be thrown away and rebuilt). Tables:
+
+* ``sessions``: one row per file: file, session_id, participant, grp (the group),
+  phase, trial (NULL for questionnaires), instrument (NULL for teaching sessions),
+  task, display, n_events.
+* ``events``: one row per event: file, session_id, seq, kind, time_ns, and
+  ``payload``, the event's kind-specific fields as JSON (DuckDB's JSON functions read
+  it: ``payload->>'efficacy'``).
+* ``trials`` and ``answers``: the report's rows (``collect.TrialRow``, ``AnswerRow``).
+"""
+
+from __future__ import annotations
+
+import json
+import os
+from pathlib import Path
+
+from ..errors import InvalidInputError
+from ..events import payload
+from .collect import is_questionnaire, read_folder, rows
+from .plan import load_plan
+
+
+def build_catalogue(study: str | Path, out: str | Path) -> dict[str, int]:
+    """Write the catalogue of ``study`` to the new DuckDB file ``out``; row counts per table."""
+    import duckdb
+
+    out = Path(out)
+    if out.exists():
+        raise InvalidInputError(f"{out} exists: a catalogue is written to a new file (delete it to rebuild)")
+    plan = load_plan(study)
+    files = read_folder(Path(study))
+    trials, answers = rows(plan, files)
+    sessions, events = [], []
+    for sf in files:
+        h = sf.state.header
+        if sf.name is None or h is None:
+            continue
+        q = is_questionnaire(sf)
+        sessions.append((sf.path.name, sf.state.session_id, h.participant, h.condition, h.phase,
+                         None if q else int(sf.name[2]), sf.name[2] if q else None, str(h.task.get("name", "")),
+                         h.guidance.display, len(sf.events)))
+        for e in sf.events:
+            events.append((sf.path.name, e.session_id, e.seq, e.kind, e.time_ns, json.dumps(payload(e))))  # type: ignore[attr-defined]
+    import pandas as pd
+
+    frames = {
+        "sessions": pd.DataFrame(sessions, columns=["file", "session_id", "participant", "grp", "phase", "trial", "instrument",
+                                                    "task", "display", "n_events"]).astype({"trial": "Int32"}),
+        "events": pd.DataFrame(events, columns=["file", "session_id", "seq", "kind", "time_ns", "payload"]),
+        "trials": pd.DataFrame([{**t.as_dict(), "grp": t.group, "demonstrated": list(t.demonstrated)} for t in trials],
+                               columns=["file", "participant", "grp", "phase", "trial", "task", "n_demos", "efficacy", "efficiency",
+                                        "time_s", "demonstrated", "simulated"]),
+        "answers": pd.DataFrame([{**a.as_dict(), "grp": a.group, "answers": list(a.answers)} for a in answers],
+                                columns=["file", "participant", "grp", "after_phase", "instrument", "score", "weighted_score",
+                                         "answers", "text", "simulated"]),
+    }
+    casts = {"events": "file, session_id, seq::BIGINT AS seq, kind, time_ns::BIGINT AS time_ns, payload::JSON AS payload"}
+    tmp = out.with_name(f".{out.name}.partial")
+    tmp.unlink(missing_ok=True)
+    con = duckdb.connect(str(tmp))
+    try:
+        # Bulk inserts from data frames (row-by-row executemany takes ~40 s for a 24-participant study).
+        for table, df in frames.items():
+            con.register(f"_{table}", df)
+            con.execute(f"CREATE TABLE {table} AS SELECT {casts.get(table, '*')} FROM _{table}")
+            con.unregister(f"_{table}")
+        con.close()
+        os.link(tmp, out)
+    finally:
+        tmp.unlink(missing_ok=True)
+    return {"sessions": len(sessions), "events": len(events), "trials": len(trials), "answers": len(answers)}
