@@ -10,7 +10,7 @@ This module knows neither files nor wires: ``lfdlog.codec`` turns events into by
 
 from __future__ import annotations
 
-from typing import Annotated, Any, ClassVar, Literal, Union
+from typing import Annotated, Any, ClassVar, Literal, Union, get_args
 
 from pydantic import BaseModel, ConfigDict, Field
 
@@ -271,22 +271,8 @@ STUDY_EVENT_CLASSES = (GuidanceShown, QuestionnaireAnswered)
 # --- end of study events ---
 
 
-EVENT_CLASSES = (
-    SessionStarted,
-    PhaseChanged,
-    DemonstrationRecorded,
-    DemonstrationDiscarded,
-    ModelFitted,
-    PolicyEvaluated,
-    EntropyMapComputed,
-    GuidanceSuggested,
-    SessionEnded,
-    JoystickSampled,
-    RobotStateSampled,
-    ChainSigned,
-    *STUDY_EVENT_CLASSES,
-)
-# Spelled out (not Union[EVENT_CLASSES]) so type checkers narrow an event by its kind.
+# Spelled out (not Union[EVENT_CLASSES]) so type checkers narrow an event by its kind;
+# EVENT_CLASSES is read off it, so the two can never disagree.
 Event = Annotated[
     Union[
         SessionStarted,
@@ -306,6 +292,7 @@ Event = Annotated[
     ],
     Field(discriminator="kind"),
 ]
+EVENT_CLASSES: tuple[type[Envelope], ...] = get_args(get_args(Event)[0])  # the union above, in its order
 EVENT_TYPES: dict[str, type[Envelope]] = {cls.model_fields["kind"].default: cls for cls in EVENT_CLASSES}
 DEVICE_KINDS = frozenset({"JoystickSampled", "RobotStateSampled"})
 # Kinds whose payloads follow from the demonstrations and the settings (the audit's subject).
