@@ -94,7 +94,9 @@ def _paired(rows: Sequence[dict], a: tuple[str, str], b: tuple[str, str]) -> tup
 def ratio_ci(x: np.ndarray, y: np.ndarray, level: float = 0.95, seed: int = 0) -> tuple[float, float, float]:
     """mean(x) / mean(y) of paired samples with a paired bootstrap (BCa) CI."""
     ratio = float(x.mean() / y.mean())
-    if x.size < 3 or np.all(x == x[0]) and np.all(y == y[0]):
+    if x.size < 3:
+        return ratio, math.nan, math.nan  # no interval from fewer than 3 pairs
+    if np.all(x == x[0]) and np.all(y == y[0]):
         return ratio, ratio, ratio
     res = stats.bootstrap(
         (x, y), lambda a, b, axis=-1: a.mean(axis=axis) / b.mean(axis=axis), paired=True, vectorized=True,

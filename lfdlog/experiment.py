@@ -120,8 +120,9 @@ def libraries_for(
     for label in rules:
         g = rule_settings(label, guidance)
         if g.rule == "lookahead":
-            proxy = proxy_settings(g, seed)
-            out[proxy_key(g)] = get(settings_of(proxy.source, proxy.seed))
+            # The proxy's settings are the ones a recorded session uses (learning.proxy_settings),
+            # so a trial and a session with the same header have the same proxy.
+            out[proxy_key(g)] = get(proxy_settings(g, seed))
     return out
 
 

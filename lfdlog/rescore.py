@@ -35,6 +35,7 @@ from .events import (
     GuidanceConfig,
     LearnerConfig,
     PhaseChanged,
+    QuestionnaireAnswered,
     SessionEnded,
     SessionStarted,
     payload,
@@ -171,6 +172,8 @@ def _replay_into(
                 out += session.discard(e.demo_id, e.reason, time_ns=t)
             elif isinstance(e, PhaseChanged):
                 out.append(session.change_phase(e.phase, e.reason, time_ns=t))
+            elif isinstance(e, QuestionnaireAnswered):  # the teacher's answers are kept as given
+                out.append(session.answer(type(e).model_validate(payload(e)), time_ns=t))
             elif isinstance(e, SessionEnded):
                 out.append(session.end(e.reason, time_ns=t, missed_samples=e.missed_samples, dropped_messages=e.dropped_messages))
             elif e.kind in DEVICE_KINDS:  # type: ignore[attr-defined]

@@ -262,3 +262,21 @@ def test_catalogue_is_built_from_the_files(study, tmp_path):
 def test_the_transfer_task_is_the_plans(study):
     path = study["folder"] / "sessions" / "P1.transfer.1.mcap"
     assert SessionReader(path).header().task == task_of("maze-transfer").model_dump(mode="json")
+
+
+def test_rescore_keeps_questionnaire_answers(tmp_path) -> None:
+    # A re-scored questionnaire session holds the same answers (they are the teacher's, not the learner's).
+    from lfdlog.events import QuestionnaireAnswered
+    from lfdlog.rescore import rescore
+    from lfdlog.session import TeachingSession
+    from lfdlog.store import SessionReader, SessionWriter
+    from learner.task import maze_task
+
+    src = tmp_path / "q.mcap"
+    with SessionWriter(src, "q0000001") as w:
+        s = TeachingSession.start(w, maze_task(), phase="training")
+        s.answer(QuestionnaireAnswered(instrument="sus", after_phase="training", answers=(4, 2, 4, 2, 4, 2, 4, 2, 4, 2), score=75.0))
+        s.end("answered")
+    rescore(src, tmp_path / "r.mcap")
+    kept = [e for e in SessionReader(tmp_path / "r.mcap").events() if e.kind == "QuestionnaireAnswered"]
+    assert len(kept) == 1 and kept[0].score == 75.0 and kept[0].answers == (4, 2, 4, 2, 4, 2, 4, 2, 4, 2)

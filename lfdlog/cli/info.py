@@ -30,7 +30,8 @@ def run(args: argparse.Namespace) -> int:
     print(f"session {h.session_id}  (tool {h.tool_version}, file format {reader.metadata.get('format_version', '?')})")
     print(f"task {task.get('name')!r}; phase {state.phase}; participant {h.participant!r}; condition {h.condition!r}; seed {h.seed}")
     g, lrn = h.guidance, h.learner
-    print(f"guidance: rule {g.rule}, display {g.display}, entropy formula {g.formula}, weights {tuple(g.weights)}")
+    print(f"guidance: rule {g.rule}, display {g.display}, entropy formula {g.formula}, normalisation {g.normalisation}, "
+          f"heuristic reading {g.heuristic}, lookahead proxy {g.proxy}{' (oracle)' if proxy_is_teacher(h) else ''}, weights {tuple(g.weights)}")
     print(f"learner: K {lrn.k_range[0]}..{lrn.k_range[1]}, reg {lrn.reg:g} m^2, init {lrn.init}, {lrn.method}")
     if h.derived_from is not None:
         print(f"derived from session {h.derived_from.session_id} (file sha256 {h.derived_from.file_sha256[:16]}...)")
@@ -49,3 +50,17 @@ def run(args: argparse.Namespace) -> int:
     print(f"file: {v.end.describe() if v.end else '?'}")
     print(f"integrity: {v.describe()}")
     return exit_code(v.status)
+
+
+def proxy_is_teacher(header) -> bool:
+    """Whether a lookahead session's proxy library is the simulated teacher's own (an oracle)."""
+    from ..learning import proxy_settings
+    from ..mapping import guidance_settings, library_record
+
+    if header.guidance.rule != "lookahead" or not header.demo_source:
+        return False
+    import json
+
+    proxy = library_record(proxy_settings(guidance_settings(header.guidance), header.seed))
+    return json.loads(json.dumps(proxy)) == header.demo_source  # the header holds JSON (lists, not tuples)
+
