@@ -134,7 +134,8 @@ def print_analysis(task: str, result: dict, n_points: int, seeds: list[int], cap
     for key, r in result["entropy_over_heuristic"].items():
         source, rule = key.split("/")
         lo, hi = r["ratio_ci95"]
-        print(f"entropy / {rule} efficiency, {source} demos: {r['ratio']:.2f} [paired 95% CI {lo:.2f}, {hi:.2f}], "
+        ci = f"paired 95% CI {lo:.2f}, {hi:.2f}" if lo == lo else "no CI from fewer than 3 pairs"  # NaN: none
+        print(f"entropy / {rule} efficiency, {source} demos: {r['ratio']:.2f} [{ci}], "
               f"BF10 {_bf(r.get('bf10'))} ({r['pairs']} pairs; paper 3.1)")
     for rule, drop in result["planner_to_expert_drop_percent"].items():
         paper = result["paper_drop_percent"].get(rule)

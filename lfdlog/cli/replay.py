@@ -7,10 +7,20 @@ import json
 import sys
 
 
+def non_negative_int(text: str) -> int:
+    try:
+        value = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected a whole number, got {text!r}") from None
+    if value < 0:
+        raise argparse.ArgumentTypeError(f"must be 0 or more, got {value}")
+    return value
+
+
 def register(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser("replay", help="the session state after a given seq (or time)")
     p.add_argument("file")
-    p.add_argument("--until-seq", type=int, default=None)
+    p.add_argument("--until-seq", type=non_negative_int, default=None, help="the state after this seq (>= 0)")
     p.add_argument("--until-time-ns", type=int, default=None)
     p.add_argument("--json", action="store_true")
     p.set_defaults(func=run)
