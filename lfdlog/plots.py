@@ -39,9 +39,10 @@ def plot_demos_to_90(analyses: dict[str, dict], path: str | Path, cap: int) -> N
         for ax in (top, bottom):
             ax.set_xticks(range(len(rules)), labels, rotation=30, ha="right", fontsize=8)
             ax.grid(axis="y", alpha=0.3)
-        top.set_title(f"{name}: demos to 90 % (dot area: share of trials)")
+        top.set_title(name)
         top.set_ylabel(f"demos (cap {cap}; {cap + 1} = cap hit)")
         bottom.set_ylabel("efficiency (efficacy / demos), mean and 95 % CI")
+    fig.suptitle("demos to 90 % per trial (dot area: share of trials) and mean efficiency with 95 % CI")
     for source, colour in colours.items():
         axes[0][0].scatter([], [], color=colour, label=f"{source} demos")
     axes[0][0].legend(fontsize=8, loc="upper left")
