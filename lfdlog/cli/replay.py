@@ -6,15 +6,7 @@ import argparse
 import json
 import sys
 
-
-def non_negative_int(text: str) -> int:
-    try:
-        value = int(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"expected a whole number, got {text!r}") from None
-    if value < 0:
-        raise argparse.ArgumentTypeError(f"must be 0 or more, got {value}")
-    return value
+from .options import non_negative_int
 
 
 def register(sub: argparse._SubParsersAction) -> None:
