@@ -75,3 +75,19 @@ def test_live_is_registered_by_bridges() -> None:
     assert sub.choices["live"].get_default("func").__module__ == "bridges.run"
     live = sub.choices["live"].parse_args(["--weights", "1,0,0", "--formula", "binary", "--rule", "corners"])
     assert (live.weights, live.formula, live.rule) == ("1,0,0", "binary", "corners")
+
+
+def test_every_package_is_installed() -> None:
+    """A built wheel holds every package folder (a hand-written list once left out lfdlog.study)."""
+    import tomllib
+
+    from setuptools import find_packages
+
+    find = tomllib.loads((ROOT / "pyproject.toml").read_text(encoding="utf-8"))["tool"]["setuptools"]["packages"]["find"]
+    shipped = set(find_packages(str(ROOT), include=find["include"]))
+    on_disk = {
+        ".".join(p.parent.relative_to(ROOT).parts)
+        for top in ("lfdlog", "learner", "bridges")
+        for p in (ROOT / top).rglob("__init__.py")
+    }
+    assert on_disk <= shipped, f"not installed: {sorted(on_disk - shipped)}"
