@@ -106,6 +106,11 @@ def load_key_file(path: str | Path) -> HostKey:
         data = p.read_bytes()
     except FileNotFoundError:
         raise InvalidInputError(f"{p}: no such key file (make one with: lfdlog key new {p})") from None
+    except OSError as exc:
+        raise InvalidInputError(f"{p}: cannot read it as a key file ({exc.strerror or exc})") from None
+    if b"-----BEGIN" not in data[:4096] or b"PRIVATE KEY-----" not in data[:4096]:
+        # said before the permission check: chmod advice for a file that is no key misleads
+        raise InvalidInputError(f"{p}: not a PEM private key file (make one with: lfdlog key new FILE)")
     if mode & (stat.S_IRWXG | stat.S_IRWXO):
         raise InvalidInputError(f"{p}: a private key must be readable by its owner only (chmod 600 {p})")
     try:

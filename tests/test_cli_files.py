@@ -225,3 +225,24 @@ def test_a_full_disk_leaves_no_half_written_output(tmp_path, argv) -> None:
     assert done.returncode == 2, done.stderr
     assert "File too large" in done.stderr and "Traceback" not in done.stderr
     assert not out.exists() and leftovers(tmp_path) == []
+
+
+@pytest.mark.parametrize("argv", [
+    ["export", str(GOLDEN), "--out", "{missing}/out.jsonl"],
+    ["export", str(GOLDEN), "--format", "csv", "--out", "{missing}/csv"],
+    ["plot", str(GOLDEN), "--out", "{missing}/p.png"],
+    ["rescore", str(GOLDEN), "--weights", "1,1,2", "--unsigned", "--out", "{missing}/r.mcap"],
+    ["recover", str(GOLDEN), "{missing}/r.mcap"],
+    ["simulate", "--out", "{missing}/s.mcap"],
+    ["export", str(GOLDEN), "--out", "{file}/out.jsonl"],
+], ids=lambda a: " ".join(a[:1] + a[2:3] + a[-1:])[:40])
+def test_an_output_in_a_missing_folder_is_refused_naming_the_folder(tmp_path, capsys, argv) -> None:
+    """Not '[Errno 2] .../.x.partial-123' after the work was done, nor a folder made silently."""
+    afile = tmp_path / "afile"
+    afile.write_text("x")
+    missing = tmp_path / "no" / "such"
+    args = [a.format(missing=missing, file=afile) for a in argv]
+    assert main(args) == 2
+    err = capsys.readouterr().err
+    assert "partial" not in err and ("does not exist" in err or "is not a folder" in err), err
+    assert not (tmp_path / "no").exists() and afile.read_text() == "x"

@@ -81,6 +81,19 @@ def test_a_key_file_is_private_and_never_replaced(tmp_path) -> None:
         load_key_file(path)
 
 
+def test_a_file_that_is_no_key_is_called_so(tmp_path) -> None:
+    """Not chmod advice for a README passed as --key, and no traceback for a folder."""
+    text = tmp_path / "notes.md"
+    text.write_text("# not a key\n")
+    os.chmod(text, 0o644)
+    with pytest.raises(InvalidInputError, match="not a PEM private key"):
+        load_key_file(text)
+    with pytest.raises(InvalidInputError, match="cannot read it as a key file"):
+        load_key_file(tmp_path)
+    assert main(["simulate", "--key", str(text), "--out", str(tmp_path / "s.mcap")]) == 2
+    assert not (tmp_path / "s.mcap").exists()
+
+
 def test_a_signed_session_is_sealed_after_each_demo_and_at_the_end(signed, host) -> None:
     events = stored(signed)
     v = check_session(signed)

@@ -21,10 +21,15 @@ from ..errors import InvalidInputError
 
 
 def refuse_existing(path: str | Path) -> Path:
-    """``path`` as a Path; ``InvalidInputError`` if it exists."""
+    """``path`` as a Path; ``InvalidInputError`` if it exists or its folder does not
+    (said before any work, and naming the folder, not a temporary file in it)."""
     target = Path(path)
     if target.exists() or target.is_symlink():
         raise InvalidInputError(f"{target} already exists: lfdlog never overwrites a file, choose a new name")
+    folder = target.parent
+    if not folder.is_dir():
+        what = "is not a folder" if folder.exists() else "does not exist (make it first)"
+        raise InvalidInputError(f"{target}: the folder {folder} {what}")
     return target
 
 
@@ -65,7 +70,6 @@ def staged_new_folder(path: str | Path) -> Iterator[Path]:
     """A temporary folder beside ``path`` that is renamed to ``path`` when the block
     succeeds (removed, with what it holds, when it fails)."""
     target = refuse_existing(path)
-    target.parent.mkdir(parents=True, exist_ok=True)
     tmp = _partial(target)
     tmp.mkdir()
     try:

@@ -40,10 +40,13 @@ def run(args: argparse.Namespace) -> int:
     s = settings_from_args(args)
     grid_index(s.task, args.start, "--start")
     session_id = args.session_id or new_session_id()
-    out = Path(args.out) if args.out else Path("sessions") / f"{session_id}.mcap"
+    if args.out:
+        out = Path(args.out)
+    else:  # the default folder is made; a folder the user names must exist
+        out = Path("sessions") / f"{session_id}.mcap"
+        out.parent.mkdir(exist_ok=True)
     refuse_existing(out)  # before the demo library is built, not after
     signer = signer_from_args(args)
-    out.parent.mkdir(parents=True, exist_ok=True)
     bar = tqdm(total=args.max_demos, desc="demos", unit="demo", disable=args.quiet, file=sys.stderr)
 
     def on_events(events: list[Envelope]) -> None:
