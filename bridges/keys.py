@@ -20,13 +20,12 @@ publish their own samples). Session ids are 1-64 characters of ``A-Z a-z 0-9 _ -
 
 from __future__ import annotations
 
-import re
 from dataclasses import dataclass
 
 from lfdlog.errors import InvalidInputError
+from lfdlog.store import SESSION_ID as _ID  # one definition: a session id is also a file name
 
 PREFIX = "lfd"
-_ID = re.compile(r"[A-Za-z0-9_-]{1,64}")
 
 
 @dataclass(frozen=True)
