@@ -86,8 +86,9 @@ class TeachingSession:
 
     assess : fit + evaluate + entropy of a set of demos (default ``assess_in_order``; the
         experiment passes a memoised one).
-    proxy : gives the ``lookahead`` rule's proxy teacher (default: the task's planner
-        library, built in memory on first use).
+    proxy : gives the ``lookahead`` rule's proxy teacher (default: the proxy library,
+        ``lfdlog.learning.proxy_settings``, made on first use through the disk cache
+        ``$LFDLOG_CACHE`` or ``~/.cache/lfdlog``, as the commands do).
     rng : the guidance rule's random stream for the whole session (default: a fresh
         ``default_rng([seed, n])`` for the n-th fit, so a re-scored session repeats it).
     """
@@ -328,7 +329,11 @@ class TeachingSession:
 
     def _proxy_teacher(self) -> ProxyTeacher:
         if self._proxy is None:
-            self._proxy = (self._proxy_source or proxy_loader(self.task, self.seed, self.guidance))()
+            if self._proxy_source is None:  # rescore and the live service: the shared disk cache
+                from .demo_cache import DemoCache, default_folder
+
+                self._proxy_source = proxy_loader(self.task, self.seed, self.guidance, cache=DemoCache(default_folder()))
+            self._proxy = self._proxy_source()
         return self._proxy
 
     def active(self) -> list[ActiveDemo]:

@@ -95,3 +95,27 @@ def test_session_commands(tmp_path, capsys) -> None:
     assert (tmp_path / "csv" / "PolicyEvaluated.csv").read_text().count("\n") == 5
     assert main(["info", str(tmp_path / "missing.mcap")]) == 2
     assert "no such session file" in capsys.readouterr().err
+
+
+def test_rescore_builds_the_lookahead_proxy_through_the_disk_cache(tmp_path, monkeypatch) -> None:
+    """rescore (and the live service) made the proxy library in memory every time."""
+    from learner.loop import GuidanceSettings
+    from lfdlog.demo_cache import DemoCache
+    from lfdlog.learning import proxy_settings
+    from learner.task import task_from_dict
+    from lfdlog.store import SessionReader
+
+    from .conftest import DATA
+
+    golden = DATA / "golden_session.mcap"
+    header = next(iter(SessionReader(golden).events()))
+    task, seed = task_from_dict(header.task), header.seed
+    cache = tmp_path / "cache"
+    monkeypatch.setenv("LFDLOG_CACHE", str(cache))
+    monkeypatch.setenv("HOME", str(tmp_path / "home"))
+    out = tmp_path / "re.mcap"
+    assert main(["rescore", str(golden), "--rule", "lookahead", "--unsigned", "--out", str(out)]) == 0
+    new_header = next(iter(SessionReader(out).events()))
+    guidance = GuidanceSettings(**{k: getattr(new_header.guidance, k) for k in ("rule", "proxy")})
+    expected = DemoCache(cache).path(task, proxy_settings(guidance, seed))
+    assert expected.is_file(), sorted(p.name for p in cache.glob("*")) if cache.exists() else "no cache folder"
