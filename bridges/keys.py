@@ -7,6 +7,8 @@
 | ``lfd/<session>/robot/command`` | experimenter / simulated teacher -> robot host | ``RobotCommand`` ``{"v", "reset": [x, y]}`` (place the end effector) |
 | ``lfd/<session>/robot/demo`` | robot host -> service | ``DemoMessage`` ``{"v", "samples": [[t, x, y], ...], "suggested_index": int or null}`` |
 | ``lfd/<session>/robot/discard`` | robot host -> service | ``DiscardMessage`` ``{"v", "demo_id": int or null, "reason": str}`` (null: the last demo) |
+| ``lfd/<session>/headset/calibration`` | headset host -> service | ``HeadsetCalibration``: where the headset placed the grid (signed by the headset host) |
+| ``lfd/<session>/headset/drew`` | headset host -> service | ``HeadsetDrawReport``: what the headset drew (signed by the headset host) |
 | ``lfd/<session>/event/<Kind>`` | service -> everyone | one event, its stored bytes; attachment: the previous published event's hash |
 | ``lfd/<session>/state`` | queryable on the service | ``StateReply``: the replayed state (``lfdlog replay --json``) and the head hash |
 | ``lfd/<session>/history`` | queryable on the service | ``HistoryReply``: every event published so far, as stored (late joiners) |
@@ -62,6 +64,14 @@ class Keys:
     @property
     def robot_discard(self) -> str:
         return self._k("robot", "discard")
+
+    @property
+    def headset_calibration(self) -> str:
+        return self._k("headset", "calibration")
+
+    @property
+    def headset_drew(self) -> str:
+        return self._k("headset", "drew")
 
     def event(self, kind: str) -> str:
         return self._k("event", kind)

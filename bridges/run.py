@@ -74,8 +74,14 @@ def run_service(args: argparse.Namespace) -> int:
         from lfdlog.signing import load_key_file
 
         signer = load_key_file(args.key)
+    headset_key = None
+    if args.headset_key:
+        from lfdlog.signing import public_key_from
+
+        headset_key = public_key_from(args.headset_key)
     service = SessionService(zs, Keys(args.session), args.out, _task(args.task), guidance=guidance, max_demos=args.demos,
-                             source=args.source, log=lambda m: print(m, file=sys.stderr, flush=True), signer=signer)
+                             source=args.source, log=lambda m: print(m, file=sys.stderr, flush=True), signer=signer,
+                             headset_key=headset_key, shown_events=args.shown_events)
     _stop_on_signals(service.stop)
     print(f"service: recording session {args.session} to {args.out}", file=sys.stderr, flush=True)
     try:
@@ -196,18 +202,25 @@ def run_headset(args: argparse.Namespace) -> int:
     from .headset.gateway import HeadsetGateway
     from .keys import Keys
 
+    key = None
+    if args.key:
+        from lfdlog.signing import load_key_file
+
+        key = load_key_file(args.key)  # signs the page's reports; the service holds its public key
     zs = _open(args, "headset")
     ssl = None
     if args.tls:
         from .tls import TlsFiles
 
         ssl = TlsFiles(args.tls, args.tls_name or "headset").check().ssl_server_context()  # https/wss with the headset's certificate
-    gateway = HeadsetGateway(zs, Keys(args.session), host=args.host, port=args.port, ssl=ssl, log=lambda m: print(m, file=sys.stderr, flush=True))
+    gateway = HeadsetGateway(zs, Keys(args.session), host=args.host, port=args.port, ssl=ssl, log=lambda m: print(m, file=sys.stderr, flush=True), key=key)
     gateway.start()
     if args.host not in ("127.0.0.1", "localhost", "::1") and not args.tls:
         print(f"headset: listening beyond this machine on {args.host} without TLS: anyone on the network can watch", file=sys.stderr, flush=True)
     # The address goes to stdout (a line a script or a person can take).
     print(f"headset page: {gateway.url}", flush=True)
+    if key is not None:
+        print(f"headset page for the headset itself (it reports what it draws): {gateway.url}?role=headset", flush=True)
     stop = {"now": False}
     _stop_on_signals(lambda: stop.update(now=True))
     ended_at = None
@@ -262,9 +275,25 @@ def launch(
     headset_linger_s: float = 0.0,
     view_port: int | None = None,
     tls_dir: str | None = None,
+    headset_key: str | None = None,
 ) -> int:
     """Start service, robot host, AR client, the headset gateway (if ``headset_port`` is
-    given; 0 = any free port) and joystick host; wait for the session to end."""
+    given; 0 = any free port) and joystick host; wait for the session to end.
+
+    The headset gateway gets a new host key for this session (in a private temporary
+    folder, removed at the end) and the service its public key, so the service records
+    the headset's reports and nobody else's; ``headset_key`` (hex or a ``.pub`` file)
+    names the key of a headset run on its own (``lfdlog headset --key``). With a headset
+    the service records ``GuidanceShown``, what its reports are checked against."""
+    import shutil
+    import tempfile
+
+    key_dir = None
+    if headset_port is not None and headset_key is None:
+        from lfdlog.signing import new_key_file
+
+        key_dir = Path(tempfile.mkdtemp(prefix="lfdlog-headset-"))
+        headset_key = new_key_file(key_dir / "headset.key").public_key
     hosts = HOSTS[:-1] + (("headset",) if headset_port is not None else ()) + HOSTS[-1:]
     ports = {h: _free_port() for h in hosts}
     py = [sys.executable, "-m", "bridges.run"]
@@ -287,14 +316,16 @@ def launch(
 
     extra = {
         "service": ["--out", out, "--demos", str(demos), "--rule", rule, "--weights", weights, "--formula", formula, "--display", display, "--source", "simulated" if simulated else "human"]
-        + (["--key", key] if key else []),
+        + (["--key", key] if key else [])
+        + (["--headset-key", headset_key, "--shown-events"] if headset_key else []),
         "robot": [],
         "ar": (["--rrd", rrd] if rrd else []) + (["--state-out", state_out] if state_out else []),
         "joystick": (["--simulated", "--demos", str(demos), "--start", str(start)] if simulated else [])
         + (["--script", script] if script else [])
         + ["--time-scale", str(time_scale)]
         + (["--cache", cache] if cache else []),
-        "headset": ["--port", str(headset_port), "--host", headset_host, "--exit-after-end", str(headset_linger_s)],
+        "headset": ["--port", str(headset_port), "--host", headset_host, "--exit-after-end", str(headset_linger_s)]
+        + (["--key", str(key_dir / "headset.key")] if key_dir else []),
     }
     procs: dict[str, subprocess.Popen] = {}
 
@@ -337,6 +368,8 @@ def launch(
                     p.kill()
         if previous is not None:
             signal.signal(signal.SIGTERM, previous)
+        if key_dir is not None:
+            shutil.rmtree(key_dir, ignore_errors=True)
     return procs["service"].returncode if "service" in procs and procs["service"].returncode is not None else 1
 
 
@@ -361,6 +394,7 @@ def register_live(sub: argparse._SubParsersAction) -> None:
     live.add_argument("--display", default="heatmap", choices=DISPLAYS, help="what the teacher is shown in training (default heatmap)")
     live.add_argument("--headset", type=int, default=None, metavar="PORT", help="also serve the headset page on PORT (0: any free port; the address is printed)")
     live.add_argument("--headset-host", default="127.0.0.1", help="address the headset page binds to (default 127.0.0.1)")
+    live.add_argument("--headset-key", default=None, metavar="PUB", help="record the reports of a headset run on its own (lfdlog headset --key K): its public key, hex or K.pub")
     live.add_argument("--tls", default=None, metavar="DIR", help="run every host over mutual TLS with the certificates in DIR (lfdlog tls init DIR)")
     live.add_argument("--view", type=int, nargs="?", const=9090, default=None, metavar="PORT", help="also stream the session into Rerun's web viewer on PORT (default 9090; the address is printed)")
     live.add_argument("--linger", "--headset-linger", dest="linger", type=float, default=30.0, metavar="S", help="keep the headset page and the viewer up S seconds after the session ended (default 30)")
@@ -376,6 +410,11 @@ def _cmd_live(args: argparse.Namespace) -> int:
     grid_index(settings.task, args.start, "--start")
     key = key_path_from_args(args)
     signer_from_args(args)  # a bad key file is refused here, before any process starts
+    headset_key = None
+    if args.headset_key:
+        from lfdlog.signing import public_key_from
+
+        headset_key = public_key_from(args.headset_key)  # refused here when it is no key
     session = args.session_id or new_session_id()
     out = Path(args.out) if args.out else Path("sessions") / f"{session}.mcap"
     out.parent.mkdir(parents=True, exist_ok=True)
@@ -387,6 +426,7 @@ def _cmd_live(args: argparse.Namespace) -> int:
         weights=args.weights, formula=args.formula, connect=args.connect, cache=args.cache,
         key=str(key.resolve()) if key else None,
         display=args.display, headset_port=args.headset, headset_host=args.headset_host, headset_linger_s=args.linger, view_port=args.view, tls_dir=str(Path(args.tls).resolve()) if args.tls else None,
+        headset_key=headset_key,
     )
     print(f"live session {session} recorded in {out}" if rc == 0 else f"live session failed (service exit code {rc})")
     return rc
@@ -396,6 +436,7 @@ def _headset_options(p: argparse.ArgumentParser) -> None:
     p.add_argument("--port", type=int, default=8765, help="port of the page and its websocket (0: any free port)")
     p.add_argument("--host", default="127.0.0.1", help="address to bind (default 127.0.0.1: this machine only)")
     p.add_argument("--exit-after-end", type=float, default=None, metavar="S", help="stop S seconds after the session ended (default: run until stopped)")
+    p.add_argument("--key", default=None, metavar="FILE", help="the headset host's key (lfdlog key new FILE): signs the page's reports; give the service FILE.pub (lfdlog live --headset-key)")
 
 
 def register_headset(sub: argparse._SubParsersAction) -> None:
@@ -425,6 +466,8 @@ def main(argv: list[str] | None = None) -> int:
     s.add_argument("--display", default="heatmap")
     s.add_argument("--source", default="human")
     s.add_argument("--key", default=None, help="host key file that signs the session (default: unsigned)")
+    s.add_argument("--headset-key", default=None, help="the headset host's public key (hex or .pub file): only its reports are recorded")
+    s.add_argument("--shown-events", action="store_true", help="record GuidanceShown after each evaluation")
     s.set_defaults(func=run_service)
     r = sub.add_parser("robot")
     _common(r)

@@ -19,6 +19,7 @@ from __future__ import annotations
 
 import queue
 import threading
+import time
 import traceback
 from collections import Counter
 from collections.abc import Callable
@@ -33,6 +34,7 @@ from learner.task import TaskSpec
 from lfdlog.codec import GENESIS_HASH
 from lfdlog.errors import InvalidInputError
 from lfdlog.events import DEVICE_KINDS, Envelope, SessionEnded
+from lfdlog.headset import report_event
 from lfdlog.replay import SessionState
 from lfdlog.session import TeachingSession
 from lfdlog.signing import HostKey
@@ -41,6 +43,8 @@ from lfdlog.wire import (
     DemoMessage,
     DiscardMessage,
     DropReason,
+    HeadsetCalibration,
+    HeadsetDrawReport,
     JoystickSample,
     RobotState,
     StateReply,
@@ -49,12 +53,39 @@ from lfdlog.wire import (
     decode_message,
     encode_history,
     encode_message,
+    report_bytes,
 )
+from lfdlog.signing import check_signature
 
 from .keys import Keys
 
 # The inbox's tags and the message type each key carries.
-MESSAGES: dict[str, type[WireMessage]] = {"joystick": JoystickSample, "robot": RobotState, "demo": DemoMessage, "discard": DiscardMessage}
+MESSAGES: dict[str, type[WireMessage]] = {
+    "joystick": JoystickSample, "robot": RobotState, "demo": DemoMessage, "discard": DiscardMessage,
+    "calibration": HeadsetCalibration, "drew": HeadsetDrawReport,
+}
+# Headset reports (calibrations and drawings together): a burst of this many, then this many per second.
+HEADSET_BURST, HEADSET_RATE_HZ = 30, 10.0
+# What a drawing may refer to, per field of HeadsetDrawReport.
+DRAWN_REFS = {"evaluation_seq": "PolicyEvaluated", "entropy_seq": "EntropyMapComputed", "suggestion_seq": "GuidanceSuggested"}
+
+
+class RateBound:
+    """A token bucket: ``take()`` is True at most ``burst`` times at once and
+    ``rate_hz`` times a second on average."""
+
+    def __init__(self, burst: int, rate_hz: float, clock: Callable[[], float] = time.monotonic) -> None:
+        self.burst, self.rate_hz, self.clock = burst, rate_hz, clock
+        self.tokens, self.at = float(burst), clock()
+
+    def take(self) -> bool:
+        now = self.clock()
+        self.tokens = min(self.burst, self.tokens + (now - self.at) * self.rate_hz)
+        self.at = now
+        if self.tokens < 1.0:
+            return False
+        self.tokens -= 1.0
+        return True
 
 
 class PublishingLog:
@@ -97,8 +128,17 @@ class SessionService:
         source: str = "human",
         log: Callable[[str], None] = print,
         signer: HostKey | None = None,
+        headset_key: str | None = None,
+        shown_events: bool = False,
     ) -> None:
         self.zs, self.keys, self.log = zs, keys, log
+        # The headset host's ed25519 public key (hex): only reports it signed are recorded.
+        self.headset_key = headset_key
+        self.headset_rate = RateBound(HEADSET_BURST, HEADSET_RATE_HZ)
+        # The last accepted report's headset time per report type (replays are refused;
+        # per type, as Zenoh keeps the order of puts on one key, not across keys).
+        self._headset_t_ns: dict[type, int] = {}
+        self.kinds: dict[int, str] = {}  # seq -> kind of every published event (what a drawing may name)
         self.max_demos = max_demos
         self.source = source
         self.inbox: queue.Queue = queue.Queue()
@@ -116,13 +156,15 @@ class SessionService:
             "dropped_by_reason": dict(sorted(self.dropped_by_reason.items())),
             "learner_failures": self.learner_failures,
         }
-        self.session = TeachingSession.start(self.events, task, learner, guidance, participant="live", condition=f"live {source}")  # type: ignore[arg-type]
+        self.session = TeachingSession.start(self.events, task, learner, guidance, participant="live", condition=f"live {source}", shown_events=shown_events)  # type: ignore[arg-type]
         self._publish_pending()
         self.subs = [
             zs.declare_subscriber(keys.joystick, lambda s: self.inbox.put(("joystick", s))),
             zs.declare_subscriber(keys.robot_state, lambda s: self.inbox.put(("robot", s))),
             zs.declare_subscriber(keys.robot_demo, lambda s: self.inbox.put(("demo", s))),
             zs.declare_subscriber(keys.robot_discard, lambda s: self.inbox.put(("discard", s))),
+            zs.declare_subscriber(keys.headset_calibration, lambda s: self.inbox.put(("calibration", s))),
+            zs.declare_subscriber(keys.headset_drew, lambda s: self.inbox.put(("drew", s))),
             zs.liveliness().declare_subscriber(keys.alive_all, self._on_liveliness),
         ]
         self.queryable = zs.declare_queryable(keys.state, self._on_query)
@@ -144,6 +186,7 @@ class SessionService:
                 if e.kind in DEVICE_KINDS:
                     continue
                 self.history.append(data)
+                self.kinds[e.seq] = e.kind  # type: ignore[attr-defined]
                 link, self._head = self._head, e.hash
             # Reliable and never dropped under load: a headset must see every suggestion.
             self.zs.put(self.keys.event(e.kind), data, attachment=link.encode(), congestion_control=zenoh.CongestionControl.BLOCK)
@@ -201,6 +244,35 @@ class SessionService:
                     raise InvalidInputError("nothing to discard")
                 demo_id = active[-1].demo_id
             self.session.discard(demo_id, msg.reason)
+        elif isinstance(msg, (HeadsetCalibration, HeadsetDrawReport)):
+            self._headset(msg)
+
+    def _headset(self, msg: HeadsetCalibration | HeadsetDrawReport) -> None:
+        """Record a headset report: signed by the session's headset key, newer than the
+        last one, within the rate bound, naming only events this session published."""
+        if self.headset_key is None:
+            raise WireError(DropReason.NOT_HEADSET, "no headset key was given to the service (--headset-key): headset reports are refused")
+        if not check_signature(self.headset_key, report_bytes(self.keys.session, msg), msg.signature):
+            raise WireError(DropReason.NOT_HEADSET, f"a {type(msg).__name__} not signed by the session's headset key")
+        last = self._headset_t_ns.get(type(msg), -1)
+        if msg.t_ns <= last:
+            raise WireError(DropReason.REPLAYED, f"a {type(msg).__name__} of headset time {msg.t_ns}, not after the last one accepted ({last})")
+        if not self.headset_rate.take():
+            raise WireError(DropReason.RATE_LIMITED, f"more than {HEADSET_BURST} headset reports at once or {HEADSET_RATE_HZ:g} a second")
+        if self.session.ended:
+            raise InvalidInputError("the session has ended")
+        if isinstance(msg, HeadsetDrawReport):
+            with self.state_lock:
+                kinds = dict(self.kinds)
+            for name, kind in DRAWN_REFS.items():
+                ref = getattr(msg, name)
+                if ref is not None and kinds.get(ref) != kind:
+                    raise InvalidInputError(f"{name} {ref} is not a {kind} of this session")
+            if msg.seq not in kinds:
+                raise InvalidInputError(f"seq {msg.seq} is no event this session published")
+        self._headset_t_ns[type(msg)] = msg.t_ns
+        # Through the session, so its state (and the state queryable) holds the report too.
+        self.session._append(report_event(msg, self.headset_key), None)
 
     def handle(self, what: str, sample) -> None:
         """Process one inbound message: check its contract, then apply it. Nothing
@@ -222,6 +294,8 @@ class SessionService:
                 self.learner_failures += 1
                 kinds = ", ".join(f"{e.kind} seq {e.seq}" for e in recorded)
                 self.log(f"service: recorded {kinds}, then failed: {type(exc).__name__}: {exc}")
+            elif isinstance(exc, WireError):
+                self._drop(what, exc.reason, exc)
             elif isinstance(exc, InvalidInputError):
                 self._drop(what, DropReason.REFUSED, exc)
             else:

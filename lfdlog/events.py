@@ -271,6 +271,64 @@ STUDY_EVENT_CLASSES = (GuidanceShown, QuestionnaireAnswered)
 # --- end of study events ---
 
 
+# --- headset events (issue 12): where the headset placed the grid, and what it drew ---
+# Both are reports the headset host signed (ed25519, ``lfdlog.wire.report_bytes``): the
+# service records them as given, after their contracts (``lfdlog.wire``) held.
+
+XR_METHODS = ("hit-test", "two-point")
+DISPLAYS_DRAWN = ("outcomes", "heatmap", "single")
+
+
+class HeadsetCalibrated(Envelope):
+    """Where the headset placed the grid on the table: the pose of the *grid frame* in
+    the headset's WebXR reference space (``reference_space``; metres, right-handed, y up).
+    The grid frame has its origin at the grid region's ``lower`` corner, its x axis along
+    the grid's columns (the task's x), its y axis up from the table and its -z axis along
+    the rows (the task's y). ``orientation`` is a unit quaternion (x, y, z, w).
+    ``method``: ``hit-test`` (one tap on the surface a hit test found; ``points`` empty)
+    or ``two-point`` (``points``: the lower corner, then a point along the grid's x axis;
+    ``position`` is the first, the orientation the yaw from the first to the second).
+    ``headset_time_ns`` is the headset host's clock; ``public_key``/``signature`` its
+    ed25519 signature over the report (``lfdlog.headset.check_report_signature``)."""
+
+    kind: Literal["HeadsetCalibrated"] = "HeadsetCalibrated"
+    method: Literal["hit-test", "two-point"]
+    reference_space: str
+    position: tuple[float, float, float]
+    orientation: tuple[float, float, float, float]
+    points: tuple[tuple[float, float, float], ...] = ()
+    user_agent: str = ""
+    headset_time_ns: int = Field(ge=0)
+    public_key: str
+    signature: str
+
+
+class HeadsetDrew(Envelope):
+    """What the headset reports it drew after applying an evaluation or a suggestion:
+    ``display`` (as ``GuidanceShown``: outcomes, heatmap or single), the seq of the last
+    event it had applied (``drawn_seq``) and the events its drawing shows
+    (``evaluation_seq``; ``entropy_seq`` for a heatmap; ``suggestion_seq`` and
+    ``suggested_index`` for a single point). ``lfdlog.headset.check_drawn`` compares
+    these reports with ``GuidanceShown`` (the service's intention). Signed as
+    ``HeadsetCalibrated``."""
+
+    kind: Literal["HeadsetDrew"] = "HeadsetDrew"
+    display: Literal["outcomes", "heatmap", "single"]
+    drawn_seq: int = Field(ge=0)
+    evaluation_seq: int = Field(ge=0)
+    entropy_seq: int | None = None
+    suggestion_seq: int | None = None
+    suggested_index: int | None = None
+    headset_time_ns: int = Field(ge=0)
+    public_key: str
+    signature: str
+
+
+HEADSET_EVENT_CLASSES = (HeadsetCalibrated, HeadsetDrew)
+HEADSET_KINDS = frozenset({"HeadsetCalibrated", "HeadsetDrew"})
+# --- end of headset events ---
+
+
 # Spelled out (not Union[EVENT_CLASSES]) so type checkers narrow an event by its kind;
 # EVENT_CLASSES is read off it, so the two can never disagree.
 Event = Annotated[
@@ -289,6 +347,8 @@ Event = Annotated[
         ChainSigned,
         GuidanceShown,  # study events
         QuestionnaireAnswered,
+        HeadsetCalibrated,  # headset events
+        HeadsetDrew,
     ],
     Field(discriminator="kind"),
 ]

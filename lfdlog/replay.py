@@ -21,6 +21,8 @@ from .events import (
     Envelope,
     GuidanceShown,
     GuidanceSuggested,
+    HeadsetCalibrated,
+    HeadsetDrew,
     ModelFitted,
     PhaseChanged,
     PolicyEvaluated,
@@ -63,6 +65,8 @@ class SessionState:
     shown: GuidanceShown | None = None  # what the teacher's display shows now (study events)
     displays: tuple[str, ...] = ()  # every display shown so far, in order
     answers: tuple[QuestionnaireAnswered, ...] = ()
+    calibration: HeadsetCalibrated | None = None  # where the headset placed the grid (the latest)
+    drawn: HeadsetDrew | None = None  # what the headset last reported it drew
 
     @property
     def active_demos(self) -> tuple[DemoSummary, ...]:
@@ -112,6 +116,19 @@ class SessionState:
             else {"seq": sug.seq, "rule": sug.rule, "display": sug.display, "index": sug.suggested_index, "point": list(sug.point)},
             "ended": None if self.ended is None else {"reason": self.ended.reason, "efficacy": self.ended.efficacy, "reached": self.ended.reached},
             "efficacy_curve": [list(x) for x in self.efficacy_curve],
+        } | self._headset_summary()
+
+    def _headset_summary(self) -> dict[str, Any]:
+        # Only for sessions with headset events, so older sessions' digests stay as they were.
+        if self.calibration is None and self.drawn is None:
+            return {}
+        c, d = self.calibration, self.drawn
+        return {
+            "headset": {
+                "calibration": None if c is None else {"seq": c.seq, "method": c.method, "reference_space": c.reference_space,
+                                                       "position": list(c.position), "orientation": list(c.orientation)},
+                "drawn": None if d is None else {"seq": d.seq, "display": d.display, "drawn_seq": d.drawn_seq, "evaluation_seq": d.evaluation_seq},
+            }
         }
 
 
@@ -153,6 +170,10 @@ def apply(state: SessionState, event: Envelope) -> SessionState:
         return replace(s, shown=event, displays=s.displays + (event.display,))
     if isinstance(event, QuestionnaireAnswered):
         return replace(s, answers=s.answers + (event,))
+    if isinstance(event, HeadsetCalibrated):
+        return replace(s, calibration=event)
+    if isinstance(event, HeadsetDrew):
+        return replace(s, drawn=event)
     return s  # device samples only count
 
 

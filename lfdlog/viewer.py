@@ -48,6 +48,8 @@ from .events import (
     EntropyMapComputed,
     Envelope,
     GuidanceSuggested,
+    HeadsetCalibrated,
+    HeadsetDrew,
     JoystickSampled,
     ModelFitted,
     PhaseChanged,
@@ -308,6 +310,11 @@ class SessionLogger:
             return f": {event.reason}"
         if isinstance(event, DemonstrationDiscarded):
             return f": demo {event.demo_id} ({event.reason})"
+        # Headset reports: text only (the pose is in the headset's WebXR space, not the task's plane).
+        if isinstance(event, HeadsetCalibrated):
+            return f": {event.method} in {event.reference_space!r} at {tuple(round(x, 3) for x in event.position)} m"
+        if isinstance(event, HeadsetDrew):
+            return f": {event.display} of evaluation {event.evaluation_seq} (after seq {event.drawn_seq})"
         return ""
 
     def _log_components(self, event: ModelFitted) -> None:

@@ -21,16 +21,18 @@ Bounds: ``t_ns`` (ns since the Unix epoch) in ``[0, MAX_T_NS]`` (2100-01-01), sa
 numbers in ``[0, 2**53 - 1]``, joystick axes in [-1, 1], positions and velocities
 within ``MAX_ABS_M`` (m, m/s), demonstration times in [0, ``MAX_DEMO_S``] s with at
 most ``MAX_DEMO_SAMPLES`` samples, demo ids and grid indices in [0, 10**6], reasons at
-most 200 characters.
+most 200 characters. Headset reports (``HeadsetCalibration``, ``HeadsetDrawReport``):
+WebXR positions within ``MAX_XR_M``, a unit quaternion, seq references; see their models.
 """
 
 from __future__ import annotations
 
 import json
+import math
 import re
 from enum import StrEnum
 from itertools import accumulate
-from typing import Annotated, Any, ClassVar, TypeVar
+from typing import Annotated, Any, ClassVar, Literal, TypeVar
 
 from pydantic_core import PydanticCustomError
 from pydantic import BaseModel, BeforeValidator, ConfigDict, Field, ValidationError, model_validator
@@ -60,6 +62,9 @@ class DropReason(StrEnum):
     INVALID = "invalid"
     OUT_OF_RANGE = "out_of_range"
     REFUSED = "refused"  # well-formed, but the session refused it (e.g. an unknown demo id)
+    NOT_HEADSET = "not_headset"  # a headset report not signed by the session's headset key
+    REPLAYED = "replayed"  # a headset report not newer than the last one accepted
+    RATE_LIMITED = "rate_limited"  # headset reports beyond their rate bound
     INTERNAL_ERROR = "internal_error"  # a bug on our side; logged with the message
 
 
@@ -166,12 +171,131 @@ class HistoryReply(WireMessage):
     events: tuple[dict[str, Any], ...]
 
 
+# ---------------------------------------------------------------------- headset reports
+
+MAX_XR_M = 100.0  # m: a WebXR reference space's origin is near the headset, the table within reach
+QUATERNION_TOLERANCE = 1e-3  # | |q| - 1 | allowed (float32 matrices give ~1e-7)
+TWO_POINT_MIN_M = 0.05  # m: two calibration points closer than this give no direction
+TWO_POINT_TOLERANCE_M = 0.01  # m: the pose's origin must be the first point
+TWO_POINT_TOLERANCE_DEG = 2.0  # the pose's x axis along the points, its y axis up
+REFERENCE_SPACES = ("local", "local-floor", "unbounded")
+REPORT_CONTEXT = b"lfdlog headset report v1\n"
+
+XrMetres = Annotated[float, NoBool, Field(ge=-MAX_XR_M, le=MAX_XR_M, allow_inf_nan=False)]
+UnitComponent = Annotated[float, NoBool, Field(ge=-1.0, le=1.0, allow_inf_nan=False)]
+Point3 = tuple[XrMetres, XrMetres, XrMetres]
+SeqRef = Annotated[int, NoBool, Field(ge=0, le=MAX_EXACT_INT)]
+Signature = Annotated[str, Field(pattern=r"^([0-9a-f]{128})?$")]
+
+
+def rotate(q: tuple[float, float, float, float], v: tuple[float, float, float]) -> tuple[float, float, float]:
+    """``v`` rotated by the unit quaternion ``q`` = (x, y, z, w)."""
+    x, y, z, w = q
+    # v + 2 w (u x v) + 2 u x (u x v), u = (x, y, z)
+    cx, cy, cz = y * v[2] - z * v[1], z * v[0] - x * v[2], x * v[1] - y * v[0]
+    dx, dy, dz = y * cz - z * cy, z * cx - x * cz, x * cy - y * cx
+    return (v[0] + 2 * (w * cx + dx), v[1] + 2 * (w * cy + dy), v[2] + 2 * (w * cz + dz))
+
+
+def _angle_deg(a: tuple[float, ...], b: tuple[float, ...]) -> float:
+    na, nb = math.sqrt(sum(x * x for x in a)), math.sqrt(sum(x * x for x in b))
+    cos = sum(x * y for x, y in zip(a, b)) / (na * nb)
+    return math.degrees(math.acos(max(-1.0, min(1.0, cos))))
+
+
+class HeadsetCalibration(WireMessage):
+    """``lfd/<session>/headset/calibration``: where the headset placed the grid (the
+    grid frame's pose in its WebXR reference space; ``lfdlog.events.HeadsetCalibrated``
+    says which frame). ``t_ns`` is the headset host's clock, strictly increasing over
+    its reports; ``signature`` its ed25519 signature of ``report_bytes``.
+
+    Contract beyond the types: positions within ``MAX_XR_M``; the quaternion of unit
+    norm within ``QUATERNION_TOLERANCE``; ``two-point`` needs its two points, at least
+    ``TWO_POINT_MIN_M`` apart across the table, the position on the first and the
+    orientation's x axis towards the second, its y axis up (within
+    ``TWO_POINT_TOLERANCE_DEG``); ``hit-test`` has no points."""
+
+    t_ns: TimeNs
+    method: Literal["hit-test", "two-point"]
+    reference_space: Literal["local", "local-floor", "unbounded"] = "local"
+    position: Point3
+    orientation: tuple[UnitComponent, UnitComponent, UnitComponent, UnitComponent]
+    points: Annotated[tuple[Point3, ...], Field(max_length=2)] = ()
+    user_agent: Annotated[str, Field(max_length=300)] = ""
+    signature: Signature = ""
+
+    @model_validator(mode="after")
+    def _a_real_pose(self) -> HeadsetCalibration:
+        norm = math.sqrt(sum(c * c for c in self.orientation))
+        if abs(norm - 1.0) > QUATERNION_TOLERANCE:
+            raise PydanticCustomError("out_of_range", "orientation must be a unit quaternion (x, y, z, w), its norm is {norm}", {"norm": norm})
+        if self.method == "hit-test":
+            if self.points:
+                raise PydanticCustomError("inconsistent", "a hit-test calibration has no points (two-point has two)")
+            return self
+        if len(self.points) != 2:
+            raise PydanticCustomError("inconsistent", "a two-point calibration needs its two points, got {n}", {"n": len(self.points)})
+        p, q = self.points
+        across = (q[0] - p[0], 0.0, q[2] - p[2])  # along the table (WebXR: y is up)
+        if math.hypot(across[0], across[2]) < TWO_POINT_MIN_M:
+            raise PydanticCustomError("out_of_range", "the two calibration points must be at least {m} m apart across the table", {"m": TWO_POINT_MIN_M})
+        if math.dist(self.position, p) > TWO_POINT_TOLERANCE_M:
+            raise PydanticCustomError("inconsistent", "a two-point calibration's position must be its first point")
+        x_axis, y_axis = rotate(self.orientation, (1.0, 0.0, 0.0)), rotate(self.orientation, (0.0, 1.0, 0.0))
+        if _angle_deg(x_axis, across) > TWO_POINT_TOLERANCE_DEG or _angle_deg(y_axis, (0.0, 1.0, 0.0)) > TWO_POINT_TOLERANCE_DEG:
+            raise PydanticCustomError("inconsistent", "a two-point calibration's orientation must turn x towards the second point and keep y up")
+        return self
+
+
+class HeadsetDrawReport(WireMessage):
+    """``lfd/<session>/headset/drew``: what the headset drew after applying an event:
+    ``seq`` (the last event it applied), ``display`` and the events its drawing shows
+    (``lfdlog.events.HeadsetDrew``). Contract beyond the types: a heatmap names its
+    ``entropy_seq`` and no point, a single point its ``suggestion_seq`` and
+    ``suggested_index`` and no map, outcomes neither; no reference after ``seq``."""
+
+    t_ns: TimeNs
+    seq: SeqRef
+    display: Literal["outcomes", "heatmap", "single"]
+    evaluation_seq: SeqRef
+    entropy_seq: SeqRef | None = None
+    suggestion_seq: SeqRef | None = None
+    suggested_index: Index | None = None
+    signature: Signature = ""
+
+    @model_validator(mode="after")
+    def _what_the_display_holds(self) -> HeadsetDrawReport:
+        heat, point = self.entropy_seq is not None, (self.suggestion_seq is not None, self.suggested_index is not None)
+        want = {"outcomes": (False, (False, False)), "heatmap": (True, (False, False)), "single": (False, (True, True))}[self.display]
+        if (heat, point) != want:
+            raise PydanticCustomError("inconsistent", "a {d} display names {w}", {"d": self.display, "w": {
+                "outcomes": "neither an entropy map nor a suggestion", "heatmap": "its entropy_seq and no suggestion",
+                "single": "its suggestion_seq and suggested_index and no entropy map"}[self.display]})
+        refs = [r for r in (self.evaluation_seq, self.entropy_seq, self.suggestion_seq) if r is not None]
+        if max(refs) > self.seq:
+            raise PydanticCustomError("inconsistent", "a drawing cannot show an event after the last one applied (seq {seq})", {"seq": self.seq})
+        return self
+
+
+HeadsetReport = HeadsetCalibration | HeadsetDrawReport
+
+
+def report_bytes(session_id: str, report: HeadsetCalibration | HeadsetDrawReport) -> bytes:
+    """What the headset host signs: ``REPORT_CONTEXT``, the session id, the message type
+    and the report's canonical encoding without ``signature``, lines apart (so a report
+    signed for one session or of one type is worth nothing as another)."""
+    body = canonical(report.model_dump(mode="json", exclude={"signature"}))
+    return REPORT_CONTEXT + f"{session_id}\n{type(report).__name__}\n".encode("ascii") + body
+
+
 # Sizes per message type (bytes of the payload).
 MAX_MESSAGE_BYTES: dict[type[WireMessage], int] = {
     JoystickSample: 4 * KIB,
     RobotState: 4 * KIB,
     RobotCommand: 4 * KIB,
     DiscardMessage: 4 * KIB,
+    HeadsetCalibration: 4 * KIB,
+    HeadsetDrawReport: 4 * KIB,
     DemoMessage: 4 * KIB * KIB,
     StateReply: 64 * KIB * KIB,
     HistoryReply: 256 * KIB * KIB,
@@ -267,6 +391,8 @@ __all__ = [
     "DemoMessage",
     "DiscardMessage",
     "DropReason",
+    "HeadsetCalibration",
+    "HeadsetDrawReport",
     "HistoryReply",
     "JoystickSample",
     "MAX_MESSAGE_BYTES",
@@ -280,4 +406,6 @@ __all__ = [
     "encode_message",
     "nesting_depth",
     "parse_bounded",
+    "report_bytes",
+    "rotate",
 ]

@@ -5,7 +5,11 @@ One ``websockets`` server on one port (127.0.0.1 by default) serves the static p
 ``EventFollower`` (``bridges.follow``): what it accepted, in seq order, exactly once,
 is numbered ``n = 0, 1, 2 ...`` (gap-free) and kept, so a page that joins late or
 reconnects sends ``{"type": "resume", "after": n}`` and gets every event after its
-last one, then the live ones. The protocol is in ``PROTOCOL.md`` beside this file.
+last one, then the live ones. After that a page may send reports (where it placed the
+grid, what it drew): the gateway checks each against its contract, stamps it with its
+clock, signs it with the headset host's key and puts it on
+``lfd/<session>/headset/{calibration,drew}``; the service records it, and the recorded
+calibration comes back as an event. The protocol is in ``PROTOCOL.md`` beside this file.
 
 Threads: Zenoh callbacks hand each accepted event to the server's asyncio loop
 (``call_soon_threadsafe``); the list of messages is only touched on that loop, so a
@@ -16,6 +20,8 @@ from __future__ import annotations
 
 import asyncio
 import threading
+import time
+from collections import Counter
 from collections.abc import Callable
 from http import HTTPStatus
 from importlib.resources import files
@@ -25,13 +31,16 @@ from websockets.exceptions import ConnectionClosed
 from websockets.http11 import Request, Response
 
 from lfdlog.events import Event, SessionEnded
+from lfdlog.headset import sign_report
+from lfdlog.signing import HostKey
+from lfdlog.wire import DropReason, HeadsetCalibration, WireError, encode_message
 
 from ..follow import EventFollower
 from ..keys import Keys
-from .messages import hello_message, page_message, parse_resume
+from .messages import hello_message, page_message, parse_report, parse_resume, refused_message
 
 STATIC = {"/": ("index.html", "text/html; charset=utf-8"), "/index.html": ("index.html", "text/html; charset=utf-8"), "/headset.js": ("headset.js", "text/javascript; charset=utf-8")}
-MAX_CLIENT_MESSAGE = 4096  # bytes: a client only ever sends a resume request
+MAX_CLIENT_MESSAGE = 4096  # bytes: a client sends a resume request, then small reports
 QUEUE_LIMIT = 10_000  # messages waiting for one slow client before it is dropped (it resumes)
 GOING_AWAY = ""  # queued to every client when the gateway stops (None: too slow, resume)
 
@@ -45,8 +54,12 @@ class HeadsetGateway:
     """Follows one session's events on ``zs`` and serves them to headset pages on
     ``host:port`` (port 0: any free one, see ``port`` once ``start`` returned)."""
 
-    def __init__(self, zs, keys: Keys, host: str = "127.0.0.1", port: int = 8765, ssl=None, log: Callable[[str], None] = print) -> None:
+    def __init__(self, zs, keys: Keys, host: str = "127.0.0.1", port: int = 8765, ssl=None, log: Callable[[str], None] = print, key: HostKey | None = None) -> None:
         self.zs, self.keys, self.host, self.ssl, self.log = zs, keys, host, ssl, log
+        self.key = key  # the headset host's key: it signs the pages' reports (None: reports are refused)
+        self.reports_sent: Counter[str] = Counter()
+        self.reports_refused: Counter[str] = Counter()
+        self._report_t_ns = 0
         self.port = port
         self.messages: list[str] = []  # loop thread only
         self.clients: set[asyncio.Queue[str | None]] = set()
@@ -167,6 +180,7 @@ class HeadsetGateway:
         backlog = self.messages[after + 1 :]
         self.clients.add(q)
         closed = asyncio.ensure_future(ws.wait_closed())
+        reader = asyncio.ensure_future(self._read_reports(ws))
         try:
             for text in backlog:
                 await ws.send(text)
@@ -189,4 +203,38 @@ class HeadsetGateway:
             pass
         finally:
             closed.cancel()
+            reader.cancel()
             self.clients.discard(q)
+
+    # ------------------------------------------------------------------ reports in
+
+    async def _read_reports(self, ws: ServerConnection) -> None:
+        """The page's reports (calibration, what it drew): checked, stamped, signed
+        with the headset host's key and put on Zenoh for the service to record."""
+        try:
+            async for text in ws:
+                reply = self.report(text)
+                if reply is not None:
+                    await ws.send(reply)
+        except ConnectionClosed:
+            pass
+
+    def report(self, text: str | bytes) -> str | None:
+        """Send one report frame on; the ``refused`` frame for the page when it breaks
+        its contract (or this gateway has no key), else None."""
+        what = "report"
+        try:
+            self._report_t_ns = max(time.time_ns(), self._report_t_ns + 1)  # strictly increasing: the service refuses replays
+            msg = parse_report(text, self._report_t_ns)
+            what = "calibrated" if isinstance(msg, HeadsetCalibration) else "drew"
+            if self.key is None:
+                raise WireError(DropReason.NOT_HEADSET, "this gateway has no headset key (--key): reports are not sent on")
+        except WireError as exc:
+            self.reports_refused[exc.reason.value] += 1
+            self.log(f"headset: refused a page's {what} ({exc.reason.value}): {exc}")
+            return refused_message(what, exc.reason.value, str(exc))
+        signed = sign_report(self.key, self.keys.session, msg)
+        key = self.keys.headset_calibration if what == "calibrated" else self.keys.headset_drew
+        self.zs.put(key, encode_message(signed))
+        self.reports_sent[what] += 1
+        return None

@@ -14,12 +14,14 @@ import json
 from typing import Any
 
 from learner.entropy import FORMULA_MAX
+from lfdlog.wire import DropReason, HeadsetCalibration, HeadsetDrawReport, WireError, decode_message, parse_bounded
 from lfdlog.events import (
     DemonstrationDiscarded,
     DemonstrationRecorded,
     EntropyMapComputed,
     Envelope,
     GuidanceSuggested,
+    HeadsetCalibrated,
     ModelFitted,
     PhaseChanged,
     PolicyEvaluated,
@@ -58,7 +60,10 @@ def _fields(event: Envelope) -> dict[str, Any] | None:
         return {"suggested_index": event.suggested_index, "point": list(event.point), "display": event.display, "rule": event.rule}
     if isinstance(event, SessionEnded):
         return {"reason": event.reason, "n_demos": event.n_demos, "efficacy": event.efficacy, "reached": event.reached}
-    return None  # device sample batches are never published
+    if isinstance(event, HeadsetCalibrated):
+        return {"method": event.method, "reference_space": event.reference_space, "position": list(event.position),
+                "orientation": list(event.orientation), "points": [list(p) for p in event.points]}
+    return None  # device sample batches are never published; the page needs no HeadsetDrew
 
 
 def page_message(event: Envelope, n: int) -> str | None:
@@ -90,3 +95,27 @@ def parse_resume(text: str | bytes) -> int:
     if not isinstance(after, int) or isinstance(after, bool) or not -1 <= after <= 10**9:
         raise ValueError(f"after must be an integer in [-1, 1e9], got {after!r}")
     return after
+
+
+# What a page may send after its resume request: ``type`` names the report.
+REPORTS: dict[str, type[HeadsetCalibration] | type[HeadsetDrawReport]] = {"calibrated": HeadsetCalibration, "drew": HeadsetDrawReport}
+MAX_REPORT_BYTES = 4096
+
+
+def parse_report(text: str | bytes, t_ns: int) -> HeadsetCalibration | HeadsetDrawReport:
+    """A page's report frame (``{"type": "calibrated" | "drew", ...}``, see
+    ``PROTOCOL.md``) as its wire message stamped ``t_ns`` (unsigned); ``WireError``
+    naming the broken contract otherwise (the contracts of ``lfdlog.wire``)."""
+    data = text.encode("utf-8") if isinstance(text, str) else bytes(text)
+    raw = parse_bounded(data, MAX_REPORT_BYTES)
+    model = REPORTS.get(raw.pop("type", None))  # type: ignore[arg-type]
+    if model is None:
+        raise WireError(DropReason.INVALID, 'a report is {"type": "calibrated" or "drew", ...}')
+    if "t_ns" in raw or "signature" in raw:
+        raise WireError(DropReason.INVALID, "t_ns and signature are the gateway's to add")
+    return decode_message(json.dumps({**raw, "t_ns": t_ns}).encode(), model)
+
+
+def refused_message(what: str, reason: str, message: str) -> str:
+    """The gateway's answer to a report it did not send on: what, why."""
+    return json.dumps({"type": "refused", "what": what, "reason": reason, "message": message[:300]}, separators=(",", ":"))

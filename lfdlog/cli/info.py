@@ -43,6 +43,18 @@ def run(args: argparse.Namespace) -> int:
     if state.evaluation is not None:
         ev = state.evaluation
         print(f"last evaluation: efficacy {ev.efficacy:.3f}, efficiency {ev.efficiency:.3f} with {ev.n_demos} demos")
+    if state.calibration is not None:
+        c = state.calibration
+        print(f"headset calibration: {c.method} in WebXR space {c.reference_space!r}, grid origin {tuple(round(x, 3) for x in c.position)} m, "
+              f"orientation {tuple(round(x, 4) for x in c.orientation)} (seq {c.seq})")
+    n_drawn = sum(e.kind == "HeadsetDrew" for e in events)  # type: ignore[attr-defined]
+    if n_drawn:
+        from ..headset import check_drawn
+
+        check = check_drawn(events)
+        verdict = "; ".join(check.notes) if not check.compared else (
+            f"agrees with GuidanceShown for all {check.compared} evaluations" if check.ok else f"{len(check.problems)} of {check.compared} differ from GuidanceShown")
+        print(f"headset drew: {n_drawn} reports; {verdict}")
     if state.ended is not None:
         print(f"ended: {state.ended.reason}")
     else:

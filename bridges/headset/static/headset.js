@@ -1,6 +1,9 @@
 // lfdlog headset page: applies the gateway's events once, in order (by their gap-free
 // number n), draws the start zone's grid (y up, as in the paper), reconnects and
-// resumes after a lost connection. Protocol: bridges/headset/PROTOCOL.md.
+// resumes after a lost connection. Opened as the headset (?role=headset) it reports what
+// it drew after each evaluation and suggestion; in AR it sends where the teacher placed
+// the grid, and places it from the latest recorded HeadsetCalibrated event (never from
+// the browser's own storage). Protocol: bridges/headset/PROTOCOL.md.
 "use strict";
 
 const BLUE = [40, 110, 230], RED = [220, 50, 40];
@@ -10,7 +13,11 @@ const GUIDED_PHASES = new Set(["training"]);
 const state = {
   session: null, task: null, phase: "", display: "heatmap", formula: "", entropyMax: 1,
   success: null, efficacy: null, nDemos: 0, entropy: null, suggestion: null, ended: null, lastN: -1,
+  evaluationSeq: null, entropySeq: null, suggestionSeq: null, calibration: null, nKnown: 0,
 };
+// The headset itself reports what it drew; other viewers of the page (a coordinator) do not.
+const ROLE_HEADSET = new URLSearchParams(location.search).get("role") === "headset";
+const reports = [], refused = []; // what this page sent, and the gateway's refusals
 // What each render drew (read by the browser test and handy for a look in the console).
 const shown = [];
 
@@ -36,9 +43,13 @@ function apply(msg) {
       Object.assign(state, { session: msg.session_id || state.session, task: msg.task, phase: msg.phase, display: msg.display, formula: msg.formula, entropyMax: msg.entropy_max });
       break;
     case "PhaseChanged": Object.assign(state, { phase: msg.phase, entropy: null, suggestion: null }); break;
-    case "PolicyEvaluated": Object.assign(state, { success: msg.success, efficacy: msg.efficacy, nDemos: msg.n_demos }); break;
-    case "EntropyMapComputed": Object.assign(state, { entropy: msg.entropy, entropyMax: msg.entropy_max || Math.max(...msg.entropy) || 1 }); break;
-    case "GuidanceSuggested": state.suggestion = msg.suggested_index; break;
+    case "PolicyEvaluated": Object.assign(state, { success: msg.success, efficacy: msg.efficacy, nDemos: msg.n_demos, evaluationSeq: msg.seq }); break;
+    case "EntropyMapComputed": Object.assign(state, { entropy: msg.entropy, entropyMax: msg.entropy_max || Math.max(...msg.entropy) || 1, entropySeq: msg.seq }); break;
+    case "GuidanceSuggested": Object.assign(state, { suggestion: msg.suggested_index, suggestionSeq: msg.seq }); break;
+    case "HeadsetCalibrated":
+      state.calibration = { seq: msg.seq, method: msg.method, referenceSpace: msg.reference_space, position: msg.position, orientation: msg.orientation, points: msg.points };
+      if (xr.session) xr.dirty = true;
+      break;
     case "DemonstrationRecorded": state.suggestion = null; break; // followed: the next one comes with the next fit
     case "SessionEnded": Object.assign(state, { ended: msg, suggestion: null }); break;
   }
@@ -74,7 +85,9 @@ function draw(canvas) {
   }
   const { g, dx, dy, pts } = grid(state.task);
   const guided = GUIDED_PHASES.has(state.phase) && !state.ended;
-  const heat = guided && state.display === "heatmap" && state.entropy && state.entropy.length === pts.length;
+  // The map shows with the fit's suggestion (as the service's GuidanceShown says): a fit
+  // that met the stop rule shows outcomes only.
+  const heat = guided && state.display === "heatmap" && state.suggestion !== null && state.entropy && state.entropy.length === pts.length;
   const cw = dx * s, ch = dy * s;
   pts.forEach(([x, y], i) => {
     const ok = state.success ? state.success[i] : null;
@@ -106,7 +119,7 @@ function draw(canvas) {
 }
 
 function legend(el) {
-  const heat = GUIDED_PHASES.has(state.phase) && !state.ended && state.display === "heatmap" && state.entropy;
+  const heat = GUIDED_PHASES.has(state.phase) && !state.ended && state.display === "heatmap" && state.suggestion !== null && state.entropy;
   let html = `<span style="color:${css(BLUE)}">&#9632;</span> success &nbsp; <span style="color:${css(RED)}">&#9632;</span> failure`;
   if (heat) {
     const stops = HEAT.map((c, i) => `${css(c)} ${(100 * i) / (HEAT.length - 1)}%`).join(",");
@@ -124,9 +137,36 @@ function statusText() {
   return parts.join(" \u00b7 ");
 }
 
-function render() {
+// What the display holds now, as the service's GuidanceShown names it.
+function drawnReport(drawn, seq) {
+  const display = drawn.heat ? "heatmap" : drawn.suggestion !== null ? "single" : "outcomes";
+  return {
+    type: "drew", seq, display, evaluation_seq: state.evaluationSeq,
+    entropy_seq: display === "heatmap" ? state.entropySeq : null,
+    suggestion_seq: display === "single" ? state.suggestionSeq : null,
+    suggested_index: display === "single" ? drawn.suggestion : null,
+  };
+}
+
+function send(report) {
+  if (!socket || socket.readyState !== WebSocket.OPEN) return false;
+  socket.send(JSON.stringify(report)); reports.push(report); return true;
+}
+
+let lastDrawnKey = "";
+function reportDrawn(drawn, msg) {
+  // After an evaluation or a suggestion, once caught up (not for every backlog event),
+  // and only when the display holds something new.
+  if (!ROLE_HEADSET || state.evaluationSeq === null || !["PolicyEvaluated", "EntropyMapComputed", "GuidanceSuggested"].includes(msg.kind)) return;
+  if (msg.n < state.nKnown - 1) return;
+  const r = drawnReport(drawn, msg.seq), key = JSON.stringify([r.display, r.evaluation_seq, r.entropy_seq, r.suggestion_seq, r.suggested_index]);
+  if (key !== lastDrawnKey && send(r)) lastDrawnKey = key;
+}
+
+function render(msg) {
   const drawn = draw(document.getElementById("view"));
   shown.push(drawn);
+  if (msg) reportDrawn(drawn, msg);
   legend(document.getElementById("legend"));
   document.getElementById("status").textContent = statusText();
   document.body.dataset.lastN = String(state.lastN);
@@ -145,13 +185,14 @@ function connect() {
   ws.onopen = () => { ws.send(JSON.stringify({ type: "resume", after: state.lastN })); setConn("live", "live"); retryMs = 250; };
   ws.onmessage = (m) => {
     const msg = JSON.parse(m.data);
-    if (msg.type === "hello") { state.session = msg.session_id; return; }
+    if (msg.type === "hello") { state.session = msg.session_id; state.nKnown = msg.n_known; return; }
+    if (msg.type === "refused") { refused.push(msg); console.warn("the gateway refused a report", msg); return; }
     if (msg.type !== "event" || msg.n <= state.lastN) return; // applied already
     if (msg.n !== state.lastN + 1) { ws.close(); return; } // a gap: resume from the last one
     apply(msg); state.lastN = msg.n;
     const li = document.createElement("li"); li.dataset.seq = msg.seq; li.dataset.timeNs = msg.time_ns; li.textContent = `seq ${msg.seq} ${msg.kind}`;
     document.getElementById("events").appendChild(li);
-    render();
+    render(msg);
   };
   ws.onclose = () => {
     if (socket !== ws) return;
@@ -160,15 +201,62 @@ function connect() {
   };
 }
 
-// ---------------------------------------------------------------- WebXR (immersive-ar)
-// The flat canvas becomes a texture on a quad at the workspace's real size (metres),
-// laid on the surface the hit test finds; a tap places it. Not testable headless.
+// ---------------------------------------------------------------- placing the grid
+// The grid frame (PROTOCOL.md, "Calibration"): origin at the grid's lower corner on the
+// table, x along the grid's columns (the task's x), y up, -z along its rows (the task's
+// y), in the AR session's reference space (metres, y up). The page sends a placement;
+// the service records it (HeadsetCalibrated) and the page places the grid from that
+// event only, so a reload, a reconnect or a late joiner finds the recorded placement.
 
-const xr = { session: null, dirty: true };
+const yawQuaternion = (theta) => [0, Math.sin(theta / 2), 0, Math.cos(theta / 2)];
+
+// One tap on a surface the hit test found: the grid's lower corner there, its rows
+// running away from the teacher (the horizontal direction from the viewer to the point).
+function placementFromHit(hit, viewer) {
+  const dx = hit[0] - viewer[0], dz = hit[2] - viewer[2];
+  return { method: "hit-test", position: hit.slice(0, 3), orientation: yawQuaternion(Math.atan2(-dx, -dz)), points: [] };
+}
+
+// Two taps: the grid's lower corner, then a point along its x axis (its lower right corner).
+function placementFromPoints(p1, p2) {
+  const dx = p2[0] - p1[0], dz = p2[2] - p1[2];
+  return { method: "two-point", position: p1.slice(0, 3), orientation: yawQuaternion(Math.atan2(-dz, dx)), points: [p1.slice(0, 3), p2.slice(0, 3)] };
+}
+
+// Send a placement to be recorded (it takes effect when its event comes back).
+function calibrate(placement, referenceSpace = "local") {
+  return send({ type: "calibrated", reference_space: referenceSpace, user_agent: navigator.userAgent.slice(0, 300), ...placement });
+}
+
+// The grid frame's 4x4 matrix (column-major, as WebXR's) from a recorded calibration.
+function gridMatrix(c) {
+  const [x, y, z, w] = c.orientation, [px, py, pz] = c.position;
+  return [
+    1 - 2 * (y * y + z * z), 2 * (x * y + z * w), 2 * (x * z - y * w), 0,
+    2 * (x * y - z * w), 1 - 2 * (x * x + z * z), 2 * (y * z + x * w), 0,
+    2 * (x * z + y * w), 2 * (y * z - x * w), 1 - 2 * (x * x + y * y), 0,
+    px, py, pz, 1,
+  ];
+}
+
+// A task point (x, y in metres) in the AR reference space, through the recorded calibration.
+function taskToXR(c, tx, ty) {
+  const { g } = grid(state.task), m = gridMatrix(c), v = [tx - g.lower[0], 0, -(ty - g.lower[1])];
+  return [0, 1, 2].map((i) => m[i] * v[0] + m[4 + i] * v[1] + m[8 + i] * v[2] + m[12 + i]);
+}
+
+// ---------------------------------------------------------------- WebXR (immersive-ar)
+// The flat canvas becomes a texture on a quad at the workspace's real size (metres) in
+// the grid frame. A tap sends a hit-test placement; in two-point mode two taps send a
+// two-point one. The immersive session itself needs a device (not testable headless).
+
+const xr = { session: null, dirty: true, mode: "hit-test", firstPoint: null };
 
 async function offerAR() {
   if (!navigator.xr || !(await navigator.xr.isSessionSupported("immersive-ar").catch(() => false))) return;
   const b = document.getElementById("enter-ar"); b.hidden = false; b.onclick = enterAR;
+  const t = document.getElementById("two-point"); t.hidden = false;
+  t.onclick = () => { xr.mode = xr.mode === "two-point" ? "hit-test" : "two-point"; xr.firstPoint = null; t.textContent = xr.mode === "two-point" ? "Two-point: tap the lower left, then the lower right corner" : "Two-point calibration"; };
 }
 
 function glProgram(gl) {
@@ -183,6 +271,13 @@ function glProgram(gl) {
   gl.linkProgram(prog); return prog;
 }
 
+// The canvas's corners in the grid frame (m): the quad the texture goes on.
+function quadVertices() {
+  const { s, pad, W, H } = state.px, ws = state.task.workspace, { g } = grid(state.task);
+  const x0 = ws.lower[0] - pad / s - g.lower[0], z0 = -(ws.lower[1] - pad / s - g.lower[1]), w = W / s, h = H / s;
+  return new Float32Array([x0, 0, z0, 0, 0, x0 + w, 0, z0, 1, 0, x0 + w, 0, z0 - h, 1, 1, x0, 0, z0 - h, 0, 1]);
+}
+
 async function enterAR() {
   const session = await navigator.xr.requestSession("immersive-ar", { requiredFeatures: ["hit-test"], optionalFeatures: ["dom-overlay"], domOverlay: { root: document.body } });
   xr.session = session;
@@ -194,43 +289,51 @@ async function enterAR() {
   const viewer = await session.requestReferenceSpace("viewer");
   const hitSource = await session.requestHitTestSource({ space: viewer });
   const prog = glProgram(gl); gl.useProgram(prog);
-  // The whole canvas as a quad at its real size (m), in the surface's x-z plane with the
-  // paper's y away from the teacher (-z); the workspace's lower corner at the placed point.
-  const { s, pad, W, H } = state.px, x0 = -pad / s, z0 = pad / s, w = W / s, h = H / s;
-  const verts = new Float32Array([x0, 0, z0, 0, 0, x0 + w, 0, z0, 1, 0, x0 + w, 0, z0 - h, 1, 1, x0, 0, z0 - h, 0, 1]);
-  const buf = gl.createBuffer(); gl.bindBuffer(gl.ARRAY_BUFFER, buf); gl.bufferData(gl.ARRAY_BUFFER, verts, gl.STATIC_DRAW);
+  const buf = gl.createBuffer(); gl.bindBuffer(gl.ARRAY_BUFFER, buf); gl.bufferData(gl.ARRAY_BUFFER, quadVertices(), gl.STATIC_DRAW);
   for (const [name, size, off] of [["p", 3, 0], ["uv", 2, 12]]) {
     const loc = gl.getAttribLocation(prog, name); gl.enableVertexAttribArray(loc); gl.vertexAttribPointer(loc, size, gl.FLOAT, false, 20, off);
   }
   const tex = gl.createTexture(); gl.bindTexture(gl.TEXTURE_2D, tex);
   gl.texParameteri(gl.TEXTURE_2D, gl.TEXTURE_MIN_FILTER, gl.LINEAR); gl.texParameteri(gl.TEXTURE_2D, gl.TEXTURE_WRAP_S, gl.CLAMP_TO_EDGE); gl.texParameteri(gl.TEXTURE_2D, gl.TEXTURE_WRAP_T, gl.CLAMP_TO_EDGE);
   gl.pixelStorei(gl.UNPACK_FLIP_Y_WEBGL, true);
-  let reticle = null, placed = null;
-  const key = `lfdlog-placement-${state.session}`;
-  session.addEventListener("select", () => { if (reticle) { placed = reticle; xr.dirty = true; } });
+  let hit = null, viewerAt = null;
+  session.addEventListener("select", () => {
+    if (!hit) return;
+    if (xr.mode === "two-point") {
+      if (!xr.firstPoint) { xr.firstPoint = hit; return; }
+      calibrate(placementFromPoints(xr.firstPoint, hit)); xr.firstPoint = null;
+    } else if (viewerAt) calibrate(placementFromHit(hit, viewerAt));
+  });
   session.addEventListener("end", () => { xr.session = null; });
   const U = (n) => gl.getUniformLocation(prog, n);
   session.requestAnimationFrame(function frame(t, f) {
     session.requestAnimationFrame(frame);
     const hits = f.getHitTestResults(hitSource);
-    if (hits.length) reticle = hits[0].getPose(local).transform.matrix;
+    const reticle = hits.length ? hits[0].getPose(local).transform : null;
+    hit = reticle ? [reticle.position.x, reticle.position.y, reticle.position.z] : null;
     const pose = f.getViewerPose(local); if (!pose) return;
+    viewerAt = [pose.transform.position.x, pose.transform.position.y, pose.transform.position.z];
     const layer = session.renderState.baseLayer;
     gl.bindFramebuffer(gl.FRAMEBUFFER, layer.framebuffer); gl.clearColor(0, 0, 0, 0); gl.clear(gl.COLOR_BUFFER_BIT);
-    const model = placed || reticle; if (!model) return;
+    // The recorded placement (same reference space only); before one exists, a preview at the reticle.
+    const c = state.calibration && state.calibration.referenceSpace === "local" ? state.calibration : null;
+    const model = c ? gridMatrix(c) : hit && viewerAt ? gridMatrix(placementFromHit(hit, viewerAt)) : null;
+    if (!model) return;
     if (xr.dirty) { gl.texImage2D(gl.TEXTURE_2D, 0, gl.RGBA, gl.RGBA, gl.UNSIGNED_BYTE, document.getElementById("view")); xr.dirty = false; }
     gl.enable(gl.BLEND); gl.blendFunc(gl.SRC_ALPHA, gl.ONE_MINUS_SRC_ALPHA);
     for (const view of pose.views) {
       const vp = layer.getViewport(view); gl.viewport(vp.x, vp.y, vp.width, vp.height);
       gl.uniformMatrix4fv(U("P"), false, view.projectionMatrix); gl.uniformMatrix4fv(U("V"), false, view.transform.inverse.matrix);
-      gl.uniformMatrix4fv(U("M"), false, model); gl.uniform1f(U("a"), placed ? 0.85 : 0.4);
+      gl.uniformMatrix4fv(U("M"), false, new Float32Array(model)); gl.uniform1f(U("a"), c ? 0.85 : 0.4);
       gl.drawArrays(gl.TRIANGLE_FAN, 0, 4);
     }
-    if (placed) localStorage.setItem(key, JSON.stringify(Array.from(placed)));
   });
 }
 
-window.lfdHeadset = { state, shown, dropSocket: () => socket && socket.close() };
+window.lfdHeadset = {
+  state, shown, reports, refused, dropSocket: () => socket && socket.close(),
+  placementFromHit, placementFromPoints, calibrate, gridMatrix, taskToXR, quadVertices, send,
+};
 render();
 connect();
 offerAR();
