@@ -66,6 +66,7 @@ MESSAGES: dict[str, type[WireMessage]] = {
 }
 # Headset reports (calibrations and drawings together): a burst of this many, then this many per second.
 HEADSET_BURST, HEADSET_RATE_HZ = 30, 10.0
+HEADSET_GRACE_S = 2.0  # s the service waits at the end for the headset's report of the last display
 # What a drawing may refer to, per field of HeadsetDrawReport.
 DRAWN_REFS = {"evaluation_seq": "PolicyEvaluated", "entropy_seq": "EntropyMapComputed", "suggestion_seq": "GuidanceSuggested"}
 
@@ -310,8 +311,6 @@ class SessionService:
 
     def run(self, timeout_s: float | None = None) -> None:
         """Serve until the session is done (reached, or ``max_demos``) or ``stop()``."""
-        import time
-
         deadline = None if timeout_s is None else time.time() + timeout_s
         while not self.done and not self.stop_requested.is_set():
             if deadline is not None and time.time() > deadline:
@@ -321,14 +320,24 @@ class SessionService:
             except queue.Empty:
                 continue
             self.handle(what, sample)
-        # Drain what already arrived (samples of the last demo), then end.
+        # Drain what already arrived (samples of the last demo), then end. With a headset,
+        # wait a moment for its report of the last display (it is drawn after the events
+        # are published), so the recording holds what the headset showed at the end.
+        grace = time.time() + (HEADSET_GRACE_S if self.headset_key is not None else 0.0)
         while True:
             try:
-                what, sample = self.inbox.get_nowait()
+                what, sample = self.inbox.get(timeout=0.05) if time.time() < grace and not self._last_display_reported() else self.inbox.get_nowait()
             except queue.Empty:
+                if time.time() < grace and not self._last_display_reported():
+                    continue
                 break
-            if what in ("joystick", "robot"):
+            if what in ("joystick", "robot", "calibration", "drew"):
                 self.handle(what, sample)
+
+    def _last_display_reported(self) -> bool:
+        shown = self.state.shown
+        drawn = self.state.drawn
+        return shown is None or (drawn is not None and drawn.evaluation_seq == shown.evaluation_seq and drawn.display == shown.display)
 
     def stop(self) -> None:
         self.stop_requested.set()

@@ -1,0 +1,174 @@
+"""The headset page places the grid from a recorded calibration and reports what it drew
+(issue 12), in a real browser (Debian's chromium through chromedriver) against the real
+session service and gateway over real Zenoh on 127.0.0.1.
+
+What is and is not tested here: headless Chromium offers ``navigator.xr`` but no
+``immersive-ar`` session (no device, no hit test; Chromium's WebXR test API needs the
+web-test harness's mojo bindings, which a normal build does not expose). So the
+immersive session, the hit test and the taps are not exercised; the test calls the
+page's own placement functions (``placementFromPoints``, ``placementFromHit``,
+``calibrate``, ``gridMatrix``, ``taskToXR``: what the tap handlers call) and follows
+the message path from there: page -> websocket -> gateway (checks, signs) -> Zenoh ->
+service (checks, records) -> event -> gateway -> page.
+"""
+
+from __future__ import annotations
+
+import math
+import socket
+import threading
+import time
+
+import numpy as np
+import pytest
+
+from bridges.headset.gateway import HeadsetGateway
+from bridges.keys import Keys
+from bridges.net import open_session
+from bridges.service import SessionService
+from lfdlog.events import HeadsetCalibrated, HeadsetDrew
+from lfdlog.headset import check_drawn
+from lfdlog.signing import HostKey
+from lfdlog.store import SessionReader
+from lfdlog.wire import DemoMessage, encode_message
+
+from .browser import wait_for
+from .test_headset_browser import open_browser
+
+YAW = 0.4
+P1 = [0.25, 0.74, -0.55]
+P2 = [P1[0] + 0.4 * math.cos(YAW), 0.741, P1[2] - 0.4 * math.sin(YAW)]
+
+
+def _free_port() -> int:
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+@pytest.fixture()
+def system(tmp_path, maze_libraries):
+    """Service (with the headset's public key), gateway (with its key), a robot peer."""
+    task, _, libs = maze_libraries
+    port, keys, key = _free_port(), Keys("calib001"), HostKey.generate()
+    zs_service, zs_gateway = open_session([f"tcp/127.0.0.1:{port}"]), open_session(connect=[f"tcp/127.0.0.1:{port}"])
+    zs_robot = open_session(connect=[f"tcp/127.0.0.1:{port}"])
+    log: list[str] = []
+    service = SessionService(zs_service, keys, tmp_path / "calib.mcap", task, log=log.append, headset_key=key.public_key, shown_events=True)
+    runner = threading.Thread(target=service.run, daemon=True)
+    gateway = HeadsetGateway(zs_gateway, keys, port=0, key=key, log=log.append)
+    gateway.start(catch_up_timeout_s=5)
+    runner.start()
+    try:
+        yield service, gateway, zs_robot, keys, libs, task, tmp_path
+    finally:
+        service.stop()
+        runner.join(10)
+        gateway.close()
+        service.close()
+        for zs in (zs_robot, zs_gateway, zs_service):
+            zs.close()
+
+
+def _recorded(path) -> list:
+    return list(SessionReader(path).events())
+
+
+def test_calibration_is_recorded_and_places_the_grid_after_a_reload(system) -> None:
+    service, gateway, zs_robot, keys, libs, task, tmp = system
+    driver = open_browser(tmp / "profile-calib")
+    try:
+        driver.get(gateway.url + "?role=headset")
+        wait_for(driver, "return window.lfdHeadset.state.task !== null", 30, "the session header on the page")
+        xr = driver.execute_script("return [!!navigator.xr, !document.getElementById('enter-ar').hidden]")
+        print(f"headless chromium: navigator.xr {'present' if xr[0] else 'absent'}, Enter AR offered: {xr[1]}")
+        assert not xr[1]  # no immersive-ar here: the button stays hidden (on a device it shows)
+        # Two-point calibration through the page's own functions (what the taps call).
+        sent = driver.execute_script("const h = window.lfdHeadset; return h.calibrate(h.placementFromPoints(arguments[0], arguments[1]))", P1, P2)
+        assert sent
+        cal = wait_for(driver, "return window.lfdHeadset.state.calibration", 30, "the recorded calibration back on the page")
+        assert cal["method"] == "two-point" and cal["position"] == pytest.approx(P1)
+        # Known answer: the grid's lower right corner lies on the line from the first point
+        # through the second, the grid's width from the first (horizontally), on the table.
+        g = task.grid
+        corner = driver.execute_script("return window.lfdHeadset.taskToXR(window.lfdHeadset.state.calibration, arguments[0], arguments[1])", g.upper[0], g.lower[1])
+        d = np.array([P2[0] - P1[0], 0.0, P2[2] - P1[2]])
+        want = np.array(P1) + (g.upper[0] - g.lower[0]) * d / np.linalg.norm(d)
+        assert np.allclose(corner, want, atol=1e-9), (corner, want)
+        # ... and the grid's rows run along the table, perpendicular to the first edge.
+        far = np.array(driver.execute_script("return window.lfdHeadset.taskToXR(window.lfdHeadset.state.calibration, arguments[0], arguments[1])", g.lower[0], g.upper[1]))
+        assert abs(np.dot(far - np.array(P1), d)) < 1e-9 and abs(far[1] - P1[1]) < 1e-9
+        assert np.linalg.norm(far - np.array(P1)) == pytest.approx(g.upper[1] - g.lower[1])
+
+        # The page does not keep it: after a reload (a late joiner) it comes from the history.
+        assert driver.execute_script("return window.localStorage.length") == 0
+        driver.refresh()
+        again = wait_for(driver, "return window.lfdHeadset.state.calibration", 30, "the calibration after a reload")
+        assert again == cal
+
+        # A hit-test placement: the rows run away from the viewer, horizontally.
+        viewer, hit = [0.1, 1.6, 0.3], [0.1, 0.74, -0.5]
+        driver.execute_script("const h = window.lfdHeadset; h.calibrate(h.placementFromHit(arguments[0], arguments[1]))", hit, viewer)
+        wait_for(driver, "return window.lfdHeadset.state.calibration.method === 'hit-test'", 30, "the hit-test calibration")
+        far = np.array(driver.execute_script("return window.lfdHeadset.taskToXR(window.lfdHeadset.state.calibration, arguments[0], arguments[1])", g.lower[0], g.upper[1]))
+        away = np.array([hit[0] - viewer[0], 0.0, hit[2] - viewer[2]])
+        assert np.allclose((far - hit) / np.linalg.norm(far - hit), away / np.linalg.norm(away), atol=1e-9)
+
+        # Hostile frames from the page: refused by the gateway with a reason, nothing recorded.
+        n_before = sum(isinstance(e, HeadsetCalibrated) for e in _recorded(service.writer.path))
+        for bad in (  # JavaScript literals, as a page would build them
+            '{type: "calibrated", method: "hit-test", position: [NaN, 0, 0], orientation: [0, 0, 0, 1]}',  # JSON.stringify: null
+            '{type: "calibrated", method: "hit-test", position: [1e300, 0, 0], orientation: [0, 0, 0, 1]}',
+            '{type: "calibrated", method: "hit-test", position: [0, 0, 0], orientation: [0, 0, 0, 2]}',
+            '{type: "calibrated", method: "hit-test", position: [0, 0, 0], orientation: [0, 0, 0, 1], t_ns: 5}',
+            '{type: "drew", seq: 0, display: "single", evaluation_seq: 0}',
+            '{type: "launch"}',
+        ):
+            driver.execute_script(f"window.lfdHeadset.send({bad})")
+        refused = wait_for(driver, "const r = window.lfdHeadset.refused; return r.length >= 6 && r", 30, "the gateway's refusals")
+        assert [r["reason"] for r in refused] == ["invalid", "out_of_range", "out_of_range", "invalid", "invalid", "invalid"], refused
+        time.sleep(0.5)
+        assert sum(isinstance(e, HeadsetCalibrated) for e in _recorded(service.writer.path)) == n_before == 2
+        assert driver.execute_script("return window.lfdHeadset.state.calibration.method") == "hit-test"
+
+        # What the headset drew after a demonstration agrees with the service's GuidanceShown.
+        zs_robot.put(keys.robot_demo, encode_message(DemoMessage(samples=tuple(map(tuple, libs["expert"].demo(0))))))
+        wait_for(driver, "return window.lfdHeadset.state.suggestion !== null", 60, "the first map and suggestion")
+        deadline = time.time() + 30
+        while time.time() < deadline and (service.session.state.drawn is None or service.session.state.drawn.display == "outcomes"):
+            time.sleep(0.1)
+        # The page's own reports (the hostile frame above lacks entropy_seq).
+        sent = driver.execute_script("return window.lfdHeadset.reports.filter(r => r.type === 'drew' && 'entropy_seq' in r)")
+    finally:
+        driver.quit()
+    events = _recorded(service.writer.path)
+    drew = [e for e in events if isinstance(e, HeadsetDrew)]
+    assert [(d.display, d.evaluation_seq, d.entropy_seq) for d in drew] == [(r["display"], r["evaluation_seq"], r["entropy_seq"]) for r in sent]
+    assert drew[-1].display == "heatmap"  # the service's display in training
+    check = check_drawn(events)
+    assert check.compared == 1 and check.ok, check
+    assert not service.dropped_by_reason, dict(service.dropped_by_reason)
+
+
+def test_a_gateway_without_a_key_sends_nothing_on(tmp_path, maze_libraries) -> None:
+    """No key, no reports: the page is told why, and the service records nothing."""
+    task = maze_libraries[0]
+    port, keys = _free_port(), Keys("calib002")
+    zs_service, zs_gateway = open_session([f"tcp/127.0.0.1:{port}"]), open_session(connect=[f"tcp/127.0.0.1:{port}"])
+    service = SessionService(zs_service, keys, tmp_path / "nokey.mcap", task, headset_key=HostKey.generate().public_key, log=lambda m: None)
+    gateway = HeadsetGateway(zs_gateway, keys, port=0, log=lambda m: None)
+    gateway.start(catch_up_timeout_s=5)
+    driver = open_browser(tmp_path / "profile-nokey")
+    try:
+        driver.get(gateway.url + "?role=headset")
+        wait_for(driver, "return window.lfdHeadset.state.task !== null", 30, "the session header on the page")
+        driver.execute_script("const h = window.lfdHeadset; h.calibrate(h.placementFromPoints(arguments[0], arguments[1]))", P1, P2)
+        refused = wait_for(driver, "return window.lfdHeadset.refused.length && window.lfdHeadset.refused", 30, "the refusal")
+        assert refused[0]["reason"] == "not_headset" and "no headset key" in refused[0]["message"]
+    finally:
+        driver.quit()
+        gateway.close()
+        service.close()
+        zs_gateway.close()
+        zs_service.close()
+    assert not any(isinstance(e, HeadsetCalibrated) for e in _recorded(tmp_path / "nokey.mcap"))
