@@ -113,7 +113,8 @@ def test_the_live_system_runs_over_mutual_tls(lab, tmp_path, maze_libraries) -> 
 
 def test_the_headset_acl_holds_over_tls(lab) -> None:
     """Under bridges/examples/service-acl-tls.json5 (subjects by certificate name) the
-    headset may subscribe but not put; the robot may put its demos but not events."""
+    headset may subscribe and put only its reports; the robot may put its demos but not
+    events nor headset reports."""
     from pathlib import Path
 
     acl = Path(__file__).resolve().parents[1] / "bridges" / "examples" / "service-acl-tls.json5"
@@ -128,15 +129,18 @@ def test_the_headset_acl_holds_over_tls(lab) -> None:
     try:
         time.sleep(0.5)
         deadline = time.time() + 5
-        while time.time() < deadline and not ("lfd/acl/robot/demo=robot" in got and "service" in heard):
+        while time.time() < deadline and not ("lfd/acl/robot/demo=robot" in got and "service" in heard and "lfd/acl/headset/drew=report" in got):
             headset.put("lfd/acl/event/GuidanceSuggested", b"headset")
             headset.put("lfd/acl/robot/demo", b"headset")
+            headset.put("lfd/acl/headset/drew", b"report")
             robot.put("lfd/acl/event/SessionEnded", b"robot")
+            robot.put("lfd/acl/headset/calibration", b"robot")
             robot.put("lfd/acl/robot/demo", b"robot")
             svc.put("lfd/acl/event/GuidanceSuggested", b"service")
             time.sleep(0.1)
         assert "lfd/acl/robot/demo=robot" in got  # the positive control: the robot's demo gets in
-        assert not any(g.endswith("=headset") for g in got)  # the headset may not put, anywhere
+        assert not any(g.endswith("=headset") for g in got)  # the headset may not put, but its reports
+        assert "lfd/acl/headset/drew=report" in got and "lfd/acl/headset/calibration=robot" not in got
         assert "lfd/acl/event/SessionEnded=robot" not in got  # a device may not put events
         assert "service" in heard  # the headset subscribes: it hears the service (its own puts stay local)
     finally:
