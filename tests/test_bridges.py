@@ -129,15 +129,12 @@ def test_access_control_refuses_puts_from_the_headset(tmp_path) -> None:
         ar.put("lfd/acl/event/GuidanceSuggested", b"ar")
         ar.put("lfd/acl/robot/demo", b"ar")
         intruder.put("lfd/acl/robot/demo", b"intruder")
-        robot.put("lfd/acl/headset/drew", b"robot")
         robot.put("lfd/acl/robot/demo", b"robot")
-        ar.put("lfd/acl/headset/drew", b"ar")
         deadline = time.time() + 5
-        while time.time() < deadline and len(got) < 2:
+        while time.time() < deadline and "lfd/acl/robot/demo=robot" not in got:
             time.sleep(0.05)
         time.sleep(0.3)
-        # The headset may put only its reports, the robot not those; a wrong password does not connect.
-        assert sorted(got) == ["lfd/acl/headset/drew=ar", "lfd/acl/robot/demo=robot"]
+        assert got == ["lfd/acl/robot/demo=robot"]  # the headset may not put; a wrong password does not connect
     finally:
         for s in (intruder, robot, ar, svc):
             s.close()

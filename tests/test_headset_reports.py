@@ -243,3 +243,35 @@ def test_golden_session_unaffected() -> None:
     state = fold(events)
     assert state.calibration is None and "headset" not in state.summary()
     assert check_drawn(events).compared == 0
+
+
+def test_the_access_list_lets_the_headset_put_only_its_reports(tmp_path) -> None:
+    """bridges/examples/service-acl.json5 (users and passwords): the headset ("ar") may
+    put on lfd/*/headset/* and nowhere else; the robot may put its demos, not reports."""
+    import shutil
+    from pathlib import Path
+
+    examples = Path(__file__).resolve().parents[1] / "bridges" / "examples"
+    for f in examples.iterdir():
+        shutil.copy(f, tmp_path / f.name)
+    cfg = (tmp_path / "service-acl.json5").read_text().replace("bridges/examples/users.txt", str(tmp_path / "users.txt"))
+    (tmp_path / "service-acl.json5").write_text(cfg)
+    port = _free_port()
+    svc = open_session([f"tcp/127.0.0.1:{port}"], [], str(tmp_path / "service-acl.json5"))
+    got: list[str] = []
+    svc.declare_subscriber("lfd/acl/**", lambda s: got.append(f"{s.key_expr}={s.payload.to_bytes().decode()}"))
+    ar = open_session([], [f"tcp/127.0.0.1:{port}"], str(tmp_path / "ar.json5"))
+    robot = open_session([], [f"tcp/127.0.0.1:{port}"], str(tmp_path / "robot.json5"))
+    try:
+        deadline = time.time() + 10
+        while time.time() < deadline and not {"lfd/acl/headset/drew=ar", "lfd/acl/robot/demo=robot"} <= set(got):
+            ar.put("lfd/acl/robot/demo", b"ar")
+            ar.put("lfd/acl/event/GuidanceSuggested", b"ar")
+            ar.put("lfd/acl/headset/drew", b"ar")
+            robot.put("lfd/acl/headset/calibration", b"robot")
+            robot.put("lfd/acl/robot/demo", b"robot")
+            time.sleep(0.1)
+        assert set(got) == {"lfd/acl/headset/drew=ar", "lfd/acl/robot/demo=robot"}, sorted(set(got))
+    finally:
+        for s in (robot, ar, svc):
+            s.close()
