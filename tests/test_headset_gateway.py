@@ -98,3 +98,71 @@ def test_bad_resume_requests(text) -> None:
     with pytest.raises(ValueError):
         parse_resume(text)
     assert parse_resume('{"type": "resume"}') == -1
+
+
+def test_reports_through_the_gateway_flood_and_oversize(tmp_path, maze_libraries) -> None:
+    """A client's reports over the websocket: a calibration is signed, recorded and comes
+    back as an event; a flood is cut by the gateway's rate bound (the rest the service
+    refuses: those drawings name no evaluation); an oversize frame closes only that
+    connection; the gateway and the session go on."""
+    import threading
+    import time
+
+    from websockets.asyncio.client import connect
+    from websockets.exceptions import ConnectionClosed
+
+    from lfdlog.events import HeadsetCalibrated
+    from lfdlog.signing import HostKey
+    from lfdlog.store import SessionReader
+
+    task = maze_libraries[0]
+    port, keys, key = _free_port(), Keys("gw000002"), HostKey.generate()
+    zs_service, zs_gateway = open_session([f"tcp/127.0.0.1:{port}"]), open_session(connect=[f"tcp/127.0.0.1:{port}"])
+    service = SessionService(zs_service, keys, tmp_path / "gw2.mcap", task, headset_key=key.public_key, log=lambda m: None)
+    runner = threading.Thread(target=service.run, daemon=True)
+    runner.start()
+    gw = HeadsetGateway(zs_gateway, keys, port=0, key=key, log=lambda m: None)
+    gw.start(catch_up_timeout_s=5)
+    gw.follower.caught_up.wait(10)
+    calibration = {"type": "calibrated", "method": "hit-test", "position": [0.1, 0.7, -0.4], "orientation": [0, 0.6, 0, 0.8]}
+    flood = {"type": "drew", "seq": 0, "display": "outcomes", "evaluation_seq": 0}
+
+    async def talk() -> list[dict]:
+        async with connect(f"ws://127.0.0.1:{gw.port}/ws") as ws:
+            await ws.recv()
+            await ws.send(json.dumps({"type": "resume", "after": -1}))
+            assert json.loads(await ws.recv())["kind"] == "SessionStarted"
+            await ws.send(json.dumps(calibration))
+            back = json.loads(await asyncio.wait_for(ws.recv(), 10.0))
+            assert back["kind"] == "HeadsetCalibrated" and back["position"] == calibration["position"] and back["n"] == 1
+            for _ in range(100):
+                await ws.send(json.dumps(flood))
+            refusals = []
+            while len(refusals) < 60:
+                refusals.append(json.loads(await asyncio.wait_for(ws.recv(), 10.0)))
+            await ws.send("x" * 5000)
+            with pytest.raises(ConnectionClosed) as closed:
+                while True:
+                    await asyncio.wait_for(ws.recv(), 10.0)
+            assert closed.value.rcvd.code == 1009  # message too big
+        async with connect(f"ws://127.0.0.1:{gw.port}/ws") as ws:  # still serving
+            assert json.loads(await ws.recv())["n_known"] == 2
+        return refusals
+
+    try:
+        refusals = asyncio.run(talk())
+        assert {r["reason"] for r in refusals} == {"rate_limited"}
+        deadline = time.time() + 10
+        while time.time() < deadline and service.dropped_by_reason.get("refused", 0) < gw.reports_sent["drew"]:
+            time.sleep(0.05)
+    finally:
+        service.stop()
+        runner.join(10)
+        gw.close()
+        service.close()
+        zs_gateway.close()
+        zs_service.close()
+    # The calibration took one of the burst of 30; the flood refills at 10/s while it is read.
+    assert 29 <= gw.reports_sent["drew"] <= 40 and gw.reports_refused["rate_limited"] == 100 - gw.reports_sent["drew"]
+    assert dict(service.dropped_by_reason) == {"refused": gw.reports_sent["drew"]}
+    assert sum(isinstance(e, HeadsetCalibrated) for e in SessionReader(tmp_path / "gw2.mcap").events()) == 1

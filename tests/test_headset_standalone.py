@@ -1,8 +1,8 @@
 """``lfdlog headset`` on its own (issue 12): a separate process with its own key joins a
 live session (``lfdlog live --connect ... --headset-key``) over Zenoh on 127.0.0.1; a
 page opened as the headset follows it and reports what it drew, a late joiner catches
-up after the end; the recording holds the headset's reports, and they agree with the
-service's ``GuidanceShown``."""
+up after the end; the recording holds the headset's reports (also across a dropped
+websocket), and they agree with the service's ``GuidanceShown``."""
 
 from __future__ import annotations
 
@@ -48,6 +48,9 @@ def test_lfdlog_headset_alone_follows_a_live_session(tmp_path, maze_libraries) -
                                           "--out", str(out), "--cache", str(cache.folder)], stdout=lerr, stderr=lerr)
         driver = open_browser(tmp_path / "profile-headset")
         driver.get(f"http://127.0.0.1:{port}/?role=headset")
+        # A connection dropped mid-session: the page resumes, and reports what it draws again.
+        wait_for(driver, "return window.lfdHeadset.state.success !== null", 240, "the first evaluation on the headset's page")
+        driver.execute_script("window.lfdHeadset.dropSocket()")
         wait_for(driver, "return window.lfdHeadset.state.ended !== null", 240, "the session's end on the headset's page")
         events, shown = driver.execute_script(EVENTS_JS), driver.execute_script("return window.lfdHeadset.shown")
         assert live.wait(120) == 0, (tmp_path / "live.err").read_text()[-2000:]

@@ -26,6 +26,7 @@ from collections.abc import Callable
 from http import HTTPStatus
 from importlib.resources import files
 
+import zenoh
 from websockets.asyncio.server import Server, ServerConnection, serve
 from websockets.exceptions import ConnectionClosed
 from websockets.http11 import Request, Response
@@ -37,6 +38,7 @@ from lfdlog.wire import DropReason, HeadsetCalibration, WireError, encode_messag
 
 from ..follow import EventFollower
 from ..keys import Keys
+from ..service import HEADSET_BURST, HEADSET_RATE_HZ, RateBound
 from .messages import hello_message, page_message, parse_report, parse_resume, refused_message
 
 STATIC = {"/": ("index.html", "text/html; charset=utf-8"), "/index.html": ("index.html", "text/html; charset=utf-8"), "/headset.js": ("headset.js", "text/javascript; charset=utf-8")}
@@ -210,9 +212,15 @@ class HeadsetGateway:
 
     async def _read_reports(self, ws: ServerConnection) -> None:
         """The page's reports (calibration, what it drew): checked, stamped, signed
-        with the headset host's key and put on Zenoh for the service to record."""
+        with the headset host's key and put on Zenoh for the service to record; each
+        connection within the service's rate bound (a flood stops here)."""
+        bound = RateBound(HEADSET_BURST, HEADSET_RATE_HZ)
         try:
             async for text in ws:
+                if not bound.take():
+                    self.reports_refused[DropReason.RATE_LIMITED.value] += 1
+                    await ws.send(refused_message("report", DropReason.RATE_LIMITED.value, f"more than {HEADSET_BURST} reports at once or {HEADSET_RATE_HZ:g} a second"))
+                    continue
                 reply = self.report(text)
                 if reply is not None:
                     await ws.send(reply)
@@ -235,6 +243,6 @@ class HeadsetGateway:
             return refused_message(what, exc.reason.value, str(exc))
         signed = sign_report(self.key, self.keys.session, msg)
         key = self.keys.headset_calibration if what == "calibrated" else self.keys.headset_drew
-        self.zs.put(key, encode_message(signed))
+        self.zs.put(key, encode_message(signed), congestion_control=zenoh.CongestionControl.BLOCK)  # a lost report would read as not drawn
         self.reports_sent[what] += 1
         return None

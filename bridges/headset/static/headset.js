@@ -13,7 +13,7 @@ const GUIDED_PHASES = new Set(["training"]);
 const state = {
   session: null, task: null, phase: "", display: "heatmap", formula: "", entropyMax: 1,
   success: null, efficacy: null, nDemos: 0, entropy: null, suggestion: null, ended: null, lastN: -1,
-  evaluationSeq: null, entropySeq: null, suggestionSeq: null, calibration: null, nKnown: 0,
+  evaluationSeq: null, entropySeq: null, suggestionSeq: null, calibration: null, nKnown: 0, lastSeq: -1,
 };
 // The headset itself reports what it drew; other viewers of the page (a coordinator) do not.
 const ROLE_HEADSET = new URLSearchParams(location.search).get("role") === "headset";
@@ -156,11 +156,20 @@ function send(report) {
 let lastDrawnKey = "";
 function reportDrawn(drawn, msg) {
   // After an evaluation or a suggestion, once caught up (not for every backlog event),
-  // and only when the display holds something new.
+  // and only when the display holds something new. A report lost with the connection is
+  // sent again after the reconnect (resendDrawn).
   if (!ROLE_HEADSET || state.evaluationSeq === null || !["PolicyEvaluated", "EntropyMapComputed", "GuidanceSuggested"].includes(msg.kind)) return;
   if (msg.n < state.nKnown - 1) return;
-  const r = drawnReport(drawn, msg.seq), key = JSON.stringify([r.display, r.evaluation_seq, r.entropy_seq, r.suggestion_seq, r.suggested_index]);
+  sendDrawn(drawn, msg.seq);
+}
+
+function sendDrawn(drawn, seq) {
+  const r = drawnReport(drawn, seq), key = JSON.stringify([r.display, r.evaluation_seq, r.entropy_seq, r.suggestion_seq, r.suggested_index]);
   if (key !== lastDrawnKey && send(r)) lastDrawnKey = key;
+}
+
+function resendDrawn() {
+  if (ROLE_HEADSET && state.evaluationSeq !== null && shown.length) sendDrawn(shown.at(-1), state.lastSeq);
 }
 
 function render(msg) {
@@ -182,14 +191,14 @@ function setConn(text, cls) { const el = document.getElementById("conn"); el.tex
 function connect() {
   const url = new URL("ws", location.href); url.protocol = location.protocol === "https:" ? "wss:" : "ws:";
   const ws = new WebSocket(url); socket = ws;
-  ws.onopen = () => { ws.send(JSON.stringify({ type: "resume", after: state.lastN })); setConn("live", "live"); retryMs = 250; };
+  ws.onopen = () => { ws.send(JSON.stringify({ type: "resume", after: state.lastN })); setConn("live", "live"); retryMs = 250; resendDrawn(); };
   ws.onmessage = (m) => {
     const msg = JSON.parse(m.data);
     if (msg.type === "hello") { state.session = msg.session_id; state.nKnown = msg.n_known; return; }
     if (msg.type === "refused") { refused.push(msg); console.warn("the gateway refused a report", msg); return; }
     if (msg.type !== "event" || msg.n <= state.lastN) return; // applied already
     if (msg.n !== state.lastN + 1) { ws.close(); return; } // a gap: resume from the last one
-    apply(msg); state.lastN = msg.n;
+    apply(msg); state.lastN = msg.n; state.lastSeq = msg.seq;
     const li = document.createElement("li"); li.dataset.seq = msg.seq; li.dataset.timeNs = msg.time_ns; li.textContent = `seq ${msg.seq} ${msg.kind}`;
     document.getElementById("events").appendChild(li);
     render(msg);
