@@ -84,9 +84,11 @@ def test_calibration_is_recorded_and_places_the_grid_after_a_reload(system) -> N
         print(f"headless chromium: navigator.xr {'present' if xr[0] else 'absent'}, Enter AR offered: {xr[1]}")
         assert not xr[1]  # no immersive-ar here: the button stays hidden (on a device it shows)
         # Two-point calibration through the page's own functions (what the taps call).
-        sent = driver.execute_script("const h = window.lfdHeadset; return h.calibrate(h.placementFromPoints(arguments[0], arguments[1]))", P1, P2)
+        sent = driver.execute_script("const h = window.lfdHeadset; window.calibratedAt = performance.now(); return h.calibrate(h.placementFromPoints(arguments[0], arguments[1]))", P1, P2)
         assert sent
+        driver.execute_script("const t0 = window.calibratedAt; (function poll() { if (window.lfdHeadset.state.calibration) window.roundTripMs = performance.now() - t0; else setTimeout(poll, 1); })()")
         cal = wait_for(driver, "return window.lfdHeadset.state.calibration", 30, "the recorded calibration back on the page")
+        print(f"calibration sent -> recorded -> back on the page: {wait_for(driver, 'return window.roundTripMs', 5, 'the round trip'):.1f} ms")
         assert cal["method"] == "two-point" and cal["position"] == pytest.approx(P1)
         # Known answer: the grid's lower right corner lies on the line from the first point
         # through the second, the grid's width from the first (horizontally), on the table.

@@ -217,6 +217,22 @@ def test_replay_info_export_and_rescore_carry_the_headset_events(recorded, tmp_p
     assert headset(derived) == headset(events)  # carried unchanged, signatures included
     assert verify(tmp_path / "re.mcap")[1] is None
     assert check_drawn(derived).notes and not check_drawn(derived).problems  # a derived session: refers to its source
+    assert main(["replay", str(path), "--json"]) == 0
+    assert json.loads(capsys.readouterr().out)["headset"]["drawn"]["display"] in ("heatmap", "single")
+
+
+def test_the_viewer_logs_headset_events_as_text(recorded, tmp_path) -> None:
+    import rerun as rr  # noqa: F401 - only to skip cleanly where rerun is missing
+
+    from lfdlog.viewer import SessionLogger
+
+    path, _, _, _ = recorded
+    lines: list[str] = []
+    for e in SessionReader(path).events():
+        if isinstance(e, (HeadsetCalibrated, HeadsetDrew)):
+            lines.append(SessionLogger._describe(e))
+    assert lines[0].startswith(": two-point in 'local' at (0.2, 0.75, -0.6) m") and any("of evaluation" in x for x in lines[1:])
+    assert main(["view", str(path), "--save", str(tmp_path / "s.rrd")]) == 0 and (tmp_path / "s.rrd").stat().st_size > 0
 
 
 def test_drawn_reports_agree_with_guidance_shown_and_the_check_can_fail(recorded) -> None:
