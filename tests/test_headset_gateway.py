@@ -166,3 +166,18 @@ def test_reports_through_the_gateway_flood_and_oversize(tmp_path, maze_libraries
     assert 29 <= gw.reports_sent["drew"] <= 40 and gw.reports_refused["rate_limited"] == 100 - gw.reports_sent["drew"]
     assert dict(service.dropped_by_reason) == {"refused": gw.reports_sent["drew"]}
     assert sum(isinstance(e, HeadsetCalibrated) for e in SessionReader(tmp_path / "gw2.mcap").events()) == 1
+
+
+@pytest.mark.parametrize("text, reason", [
+    ('{"type": ["calibrated"]}', "invalid"), ('{"type": {"a": 1}}', "invalid"), ("[]", "not_object"), ("\xff\xfe", "not_json"),
+    ('{"type": "calibrated", "method": "hit-test", "position": [0, 0, 0], "orientation": [0, 0, 0, 1], "signature": "' + "0" * 128 + '"}', "invalid"),
+    ('{"type": "drew", "seq": 1, "display": "outcomes", "evaluation_seq": 1, "x": ' + "[" * 50 + "]" * 50 + "}", "too_deep"),
+    ('{"type": "calibrated", "method": "hit-test", "position": [0, 0, 1e999], "orientation": [0, 0, 0, 1]}', "non_finite"),
+])
+def test_hostile_report_frames(text, reason) -> None:
+    from bridges.headset.messages import parse_report
+    from lfdlog.wire import WireError
+
+    with pytest.raises(WireError) as err:
+        parse_report(text, 1)
+    assert err.value.reason.value == reason, str(err.value)

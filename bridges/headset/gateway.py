@@ -221,7 +221,12 @@ class HeadsetGateway:
                     self.reports_refused[DropReason.RATE_LIMITED.value] += 1
                     await ws.send(refused_message("report", DropReason.RATE_LIMITED.value, f"more than {HEADSET_BURST} reports at once or {HEADSET_RATE_HZ:g} a second"))
                     continue
-                reply = self.report(text)
+                try:
+                    reply = self.report(text)
+                except Exception as exc:  # noqa: BLE001 - a bug on our side must not stop this page's reports
+                    self.reports_refused[DropReason.INTERNAL_ERROR.value] += 1
+                    self.log(f"headset: could not send a report on: {type(exc).__name__}: {exc}")
+                    reply = refused_message("report", DropReason.INTERNAL_ERROR.value, f"{type(exc).__name__}: {exc}")
                 if reply is not None:
                     await ws.send(reply)
         except ConnectionClosed:

@@ -108,7 +108,8 @@ def parse_report(text: str | bytes, t_ns: int) -> HeadsetCalibration | HeadsetDr
     naming the broken contract otherwise (the contracts of ``lfdlog.wire``)."""
     data = text.encode("utf-8") if isinstance(text, str) else bytes(text)
     raw = parse_bounded(data, MAX_REPORT_BYTES)
-    model = REPORTS.get(raw.pop("type", None))  # type: ignore[arg-type]
+    kind = raw.pop("type", None)
+    model = REPORTS.get(kind) if isinstance(kind, str) else None
     if model is None:
         raise WireError(DropReason.INVALID, 'a report is {"type": "calibrated" or "drew", ...}')
     if "t_ns" in raw or "signature" in raw:
