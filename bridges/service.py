@@ -66,6 +66,7 @@ MESSAGES: dict[str, type[WireMessage]] = {
 }
 # Headset reports (calibrations and drawings together): a burst of this many, then this many per second.
 HEADSET_BURST, HEADSET_RATE_HZ = 30, 10.0
+VERIFY_BURST, VERIFY_RATE_HZ = 100, 50.0  # signature checks (~0.3 ms each), forged or not
 HEADSET_GRACE_S = 2.0  # s the service waits at the end for the headset's report of the last display
 # What a drawing may refer to, per field of HeadsetDrawReport.
 DRAWN_REFS = {"evaluation_seq": "PolicyEvaluated", "entropy_seq": "EntropyMapComputed", "suggestion_seq": "GuidanceSuggested"}
@@ -136,6 +137,7 @@ class SessionService:
         # The headset host's ed25519 public key (hex): only reports it signed are recorded.
         self.headset_key = headset_key
         self.headset_rate = RateBound(HEADSET_BURST, HEADSET_RATE_HZ)
+        self.verify_rate = RateBound(VERIFY_BURST, VERIFY_RATE_HZ)
         # The last accepted report's headset time per report type (replays are refused;
         # per type, as Zenoh keeps the order of puts on one key, not across keys).
         self._headset_t_ns: dict[type, int] = {}
@@ -253,6 +255,10 @@ class SessionService:
         last one, within the rate bound, naming only events this session published."""
         if self.headset_key is None:
             raise WireError(DropReason.NOT_HEADSET, "no headset key was given to the service (--headset-key): headset reports are refused")
+        if not msg.signature:
+            raise WireError(DropReason.NOT_HEADSET, f"an unsigned {type(msg).__name__}")
+        if not self.verify_rate.take():  # a flood of forgeries costs its decoding, not a signature check each
+            raise WireError(DropReason.RATE_LIMITED, f"more than {VERIFY_BURST} signed headset reports at once or {VERIFY_RATE_HZ:g} a second to check")
         if not check_signature(self.headset_key, report_bytes(self.keys.session, msg), msg.signature):
             raise WireError(DropReason.NOT_HEADSET, f"a {type(msg).__name__} not signed by the session's headset key")
         last = self._headset_t_ns.get(type(msg), -1)
@@ -264,12 +270,11 @@ class SessionService:
             raise InvalidInputError("the session has ended")
         if isinstance(msg, HeadsetDrawReport):
             with self.state_lock:
-                kinds = dict(self.kinds)
-            for name, kind in DRAWN_REFS.items():
-                ref = getattr(msg, name)
-                if ref is not None and kinds.get(ref) != kind:
-                    raise InvalidInputError(f"{name} {ref} is not a {kind} of this session")
-            if msg.seq not in kinds:
+                wrong = [(name, ref, kind) for name, kind in DRAWN_REFS.items() if (ref := getattr(msg, name)) is not None and self.kinds.get(ref) != kind]
+                unknown = msg.seq not in self.kinds
+            if wrong:
+                raise InvalidInputError("; ".join(f"{name} {ref} is not a {kind} of this session" for name, ref, kind in wrong))
+            if unknown:
                 raise InvalidInputError(f"seq {msg.seq} is no event this session published")
         self._headset_t_ns[type(msg)] = msg.t_ns
         # Through the session, so its state (and the state queryable) holds the report too.

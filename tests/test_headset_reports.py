@@ -291,3 +291,42 @@ def test_the_access_list_lets_the_headset_put_only_its_reports(tmp_path) -> None
     finally:
         for s in (robot, ar, svc):
             s.close()
+
+
+def test_a_flood_of_forgeries_is_not_checked_one_by_one(tmp_path, maze_libraries) -> None:
+    """300 reports signed by another key: the service checks at most its verification
+    burst (and what refills meanwhile) and refuses the rest unchecked; nothing is
+    recorded; the session still takes the headset's own report once the flood is over."""
+    task = maze_libraries[0]
+    port, keys, headset, intruder = _free_port(), Keys("report02"), HostKey.generate(), HostKey.generate()
+    zs, peer = open_session([f"tcp/127.0.0.1:{port}"]), open_session(connect=[f"tcp/127.0.0.1:{port}"])
+    service = SessionService(zs, keys, tmp_path / "flood.mcap", task, headset_key=headset.public_key, log=lambda m: None)
+    cal = HeadsetCalibration(t_ns=NOW, method="hit-test", position=(0.0, 0.7, -0.5), orientation=(0.0, 0.0, 0.0, 1.0))
+    try:
+        time.sleep(0.5)
+        for i in range(300):
+            peer.put(keys.headset_calibration, encode_message(sign_report(intruder, keys.session, cal.model_copy(update={"t_ns": NOW + i}))),
+                     congestion_control=zenoh.CongestionControl.BLOCK)
+        deadline = time.time() + 30
+        while time.time() < deadline and service.dropped < 300:
+            try:
+                service.handle(*service.inbox.get(timeout=0.1))
+            except Exception:  # noqa: BLE001 - queue.Empty
+                pass
+        drops = dict(service.dropped_by_reason)
+        assert drops["not_headset"] + drops["rate_limited"] == 300 and drops["not_headset"] <= 100 + 30, drops
+        time.sleep(2.5)  # the verification bucket refills
+        peer.put(keys.headset_calibration, encode_message(sign_report(headset, keys.session, cal.model_copy(update={"t_ns": NOW + 1000}))))
+        deadline = time.time() + 10
+        while time.time() < deadline and service.session.state.calibration is None:
+            try:
+                service.handle(*service.inbox.get(timeout=0.1))
+            except Exception:  # noqa: BLE001
+                pass
+        assert service.session.state.calibration is not None
+    finally:
+        service.close("test over")
+        peer.close()
+        zs.close()
+    kinds = [e.kind for e in SessionReader(tmp_path / "flood.mcap").events()]
+    assert kinds.count("HeadsetCalibrated") == 1

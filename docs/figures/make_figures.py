@@ -107,7 +107,7 @@ def main() -> int:
         tmp = Path(d)
         # 1. heatmap display, with Rerun following live.
         proc, port, view_port, rec = live(tmp, "heatmap", 3, view=True)
-        headset_shot(tmp, port, tmp / "headset-heatmap.png", "s.entropy !== null && s.nDemos >= 2 && !s.ended")
+        headset_shot(tmp, port, tmp / "headset-heatmap.png", "s.entropy !== null && s.suggestion !== null && s.nDemos >= 2 && !s.ended")  # the map shows with its suggestion
         address = None
         while address is None:
             line = proc.stdout.readline()  # type: ignore[union-attr]
