@@ -10,6 +10,7 @@ count, and a forged ``GuidanceSuggested`` was believed by every consumer.
 from __future__ import annotations
 
 import json
+import math
 import socket
 import threading
 import time
@@ -361,3 +362,38 @@ def test_the_writer_refuses_bad_time_stamps_and_keeps_working(tmp_path) -> None:
     n, problem, end = verify(path)
     assert problem is None and end.complete and n == 3
     assert [e.kind for e in SessionReader(path).events()] == ["SessionStarted", "RobotStateSampled", "PhaseChanged"]
+
+
+_ANY = st.recursive(st.none() | st.booleans() | st.integers() | st.floats() | st.text(max_size=8),
+                    lambda c: st.lists(c, max_size=4) | st.dictionaries(st.text(max_size=4), c, max_size=4), max_leaves=20)
+
+
+@settings(max_examples=300, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+@given(st.fixed_dictionaries({}, optional={k: _ANY for k in ("t_ns", "seq", "position", "orientation", "points", "display", "evaluation_seq",
+                                                               "entropy_seq", "suggestion_seq", "suggested_index", "signature")})
+       .map(lambda d: {"method": "two-point", **d}), st.sampled_from(["two-point", "hit-test"]))
+def test_fuzzed_headset_reports_only_ever_raise_wire_errors(raw, method) -> None:
+    from lfdlog.wire import HeadsetCalibration, HeadsetDrawReport
+
+    data = json.dumps(raw | {"method": method}).encode()
+    for model in (HeadsetCalibration, HeadsetDrawReport):
+        try:
+            decode_message(data, model)
+        except WireError:
+            pass
+
+
+@settings(max_examples=200, deadline=None)
+@given(st.tuples(*[st.floats(-50, 50, allow_nan=False)] * 3), st.floats(-math.pi, math.pi), st.floats(0.05 + 1e-6, 5.0), st.floats(-0.01, 0.01))
+def test_two_point_poses_built_as_the_page_builds_them_are_accepted(p1, yaw, distance, dy) -> None:
+    """The page's placementFromPoints (yaw about y from the first point to the second) always
+    meets the contract, and its x axis points at the second point."""
+    from lfdlog.wire import HeadsetCalibration, rotate
+
+    p2 = (p1[0] + distance * math.cos(yaw), p1[1] + dy, p1[2] - distance * math.sin(yaw))
+    theta = math.atan2(-(p2[2] - p1[2]), p2[0] - p1[0])  # as headset.js computes it
+    q = (0.0, math.sin(theta / 2), 0.0, math.cos(theta / 2))
+    m = HeadsetCalibration(t_ns=1, method="two-point", position=p1, orientation=q, points=(p1, p2))
+    assert decode_message(encode_message(m), HeadsetCalibration) == m
+    x = rotate(q, (1.0, 0.0, 0.0))
+    assert math.isclose(x[0], math.cos(yaw), abs_tol=1e-9) and math.isclose(x[2], -math.sin(yaw), abs_tol=1e-9)
