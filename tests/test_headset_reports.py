@@ -330,3 +330,21 @@ def test_a_flood_of_forgeries_is_not_checked_one_by_one(tmp_path, maze_libraries
         zs.close()
     kinds = [e.kind for e in SessionReader(tmp_path / "flood.mcap").events()]
     assert kinds.count("HeadsetCalibrated") == 1
+
+
+def test_a_cut_off_session_with_headset_events(recorded, tmp_path) -> None:
+    """Cut mid-way: what was recorded up to the cut replays and re-scores, headset events
+    included, in order."""
+    from lfdlog.events import payload
+    from lfdlog.store import check_session
+
+    path, _, _, _ = recorded
+    blob = path.read_bytes()
+    cut = tmp_path / "cut.mcap"
+    cut.write_bytes(blob[: int(len(blob) * 0.7)])
+    assert check_session(cut).status != "intact"
+    source = [(e.kind, payload(e)) for e in SessionReader(cut, warn=False).events() if isinstance(e, (HeadsetCalibrated, HeadsetDrew))]
+    assert source  # the cut keeps some of them
+    rescore(cut, tmp_path / "re.mcap", allow_damaged=True)  # cut inside a record reads as damaged
+    derived = [(e.kind, payload(e)) for e in SessionReader(tmp_path / "re.mcap").events() if isinstance(e, (HeadsetCalibrated, HeadsetDrew))]
+    assert derived == source
