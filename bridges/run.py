@@ -414,7 +414,12 @@ def _cmd_live(args: argparse.Namespace) -> int:
     if args.headset_key:
         from lfdlog.signing import public_key_from
 
-        headset_key = public_key_from(args.headset_key)  # refused here when it is no key
+        from lfdlog.errors import InvalidInputError
+
+        try:
+            headset_key = public_key_from(args.headset_key)  # refused here when it is no key
+        except InvalidInputError as exc:
+            raise InvalidInputError(f"--headset-key: {str(exc).removeprefix('--key: ')}") from None
     session = args.session_id or new_session_id()
     out = Path(args.out) if args.out else Path("sessions") / f"{session}.mcap"
     out.parent.mkdir(parents=True, exist_ok=True)
