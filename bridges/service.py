@@ -34,7 +34,6 @@ from learner.task import TaskSpec
 from lfdlog.codec import GENESIS_HASH
 from lfdlog.errors import InvalidInputError
 from lfdlog.events import DEVICE_KINDS, Envelope, SessionEnded
-from lfdlog.headset import report_event
 from lfdlog.replay import SessionState
 from lfdlog.session import TeachingSession
 from lfdlog.signing import HostKey
@@ -53,10 +52,9 @@ from lfdlog.wire import (
     decode_message,
     encode_history,
     encode_message,
-    report_bytes,
 )
-from lfdlog.signing import check_signature
 
+from .headset.reports import ReportGate
 from .keys import Keys
 
 # The inbox's tags and the message type each key carries.
@@ -64,30 +62,7 @@ MESSAGES: dict[str, type[WireMessage]] = {
     "joystick": JoystickSample, "robot": RobotState, "demo": DemoMessage, "discard": DiscardMessage,
     "calibration": HeadsetCalibration, "drew": HeadsetDrawReport,
 }
-# Headset reports (calibrations and drawings together): a burst of this many, then this many per second.
-HEADSET_BURST, HEADSET_RATE_HZ = 30, 10.0
-VERIFY_BURST, VERIFY_RATE_HZ = 100, 50.0  # signature checks (~0.3 ms each), forged or not
 HEADSET_GRACE_S = 2.0  # s the service waits at the end for the headset's report of the last display
-# What a drawing may refer to, per field of HeadsetDrawReport.
-DRAWN_REFS = {"evaluation_seq": "PolicyEvaluated", "entropy_seq": "EntropyMapComputed", "suggestion_seq": "GuidanceSuggested"}
-
-
-class RateBound:
-    """A token bucket: ``take()`` is True at most ``burst`` times at once and
-    ``rate_hz`` times a second on average."""
-
-    def __init__(self, burst: int, rate_hz: float, clock: Callable[[], float] = time.monotonic) -> None:
-        self.burst, self.rate_hz, self.clock = burst, rate_hz, clock
-        self.tokens, self.at = float(burst), clock()
-
-    def take(self) -> bool:
-        now = self.clock()
-        self.tokens = min(self.burst, self.tokens + (now - self.at) * self.rate_hz)
-        self.at = now
-        if self.tokens < 1.0:
-            return False
-        self.tokens -= 1.0
-        return True
 
 
 class PublishingLog:
@@ -136,11 +111,7 @@ class SessionService:
         self.zs, self.keys, self.log = zs, keys, log
         # The headset host's ed25519 public key (hex): only reports it signed are recorded.
         self.headset_key = headset_key
-        self.headset_rate = RateBound(HEADSET_BURST, HEADSET_RATE_HZ)
-        self.verify_rate = RateBound(VERIFY_BURST, VERIFY_RATE_HZ)
-        # The last accepted report's headset time per report type (replays are refused;
-        # per type, as Zenoh keeps the order of puts on one key, not across keys).
-        self._headset_t_ns: dict[type, int] = {}
+        self.headset = ReportGate(keys.session, headset_key)
         self.kinds: dict[int, str] = {}  # seq -> kind of every published event (what a drawing may name)
         self.max_demos = max_demos
         self.source = source
@@ -251,34 +222,13 @@ class SessionService:
             self._headset(msg)
 
     def _headset(self, msg: HeadsetCalibration | HeadsetDrawReport) -> None:
-        """Record a headset report: signed by the session's headset key, newer than the
-        last one, within the rate bound, naming only events this session published."""
-        if self.headset_key is None:
-            raise WireError(DropReason.NOT_HEADSET, "no headset key was given to the service (--headset-key): headset reports are refused")
-        if not msg.signature:
-            raise WireError(DropReason.NOT_HEADSET, f"an unsigned {type(msg).__name__}")
-        if not self.verify_rate.take():  # a flood of forgeries costs its decoding, not a signature check each
-            raise WireError(DropReason.RATE_LIMITED, f"more than {VERIFY_BURST} signed headset reports at once or {VERIFY_RATE_HZ:g} a second to check")
-        if not check_signature(self.headset_key, report_bytes(self.keys.session, msg), msg.signature):
-            raise WireError(DropReason.NOT_HEADSET, f"a {type(msg).__name__} not signed by the session's headset key")
-        last = self._headset_t_ns.get(type(msg), -1)
-        if msg.t_ns <= last:
-            raise WireError(DropReason.REPLAYED, f"a {type(msg).__name__} of headset time {msg.t_ns}, not after the last one accepted ({last})")
-        if not self.headset_rate.take():
-            raise WireError(DropReason.RATE_LIMITED, f"more than {HEADSET_BURST} headset reports at once or {HEADSET_RATE_HZ:g} a second")
+        """Record a headset report that ``bridges.headset.reports.ReportGate`` accepts."""
         if self.session.ended:
             raise InvalidInputError("the session has ended")
-        if isinstance(msg, HeadsetDrawReport):
-            with self.state_lock:
-                wrong = [(name, ref, kind) for name, kind in DRAWN_REFS.items() if (ref := getattr(msg, name)) is not None and self.kinds.get(ref) != kind]
-                unknown = msg.seq not in self.kinds
-            if wrong:
-                raise InvalidInputError("; ".join(f"{name} {ref} is not a {kind} of this session" for name, ref, kind in wrong))
-            if unknown:
-                raise InvalidInputError(f"seq {msg.seq} is no event this session published")
-        self._headset_t_ns[type(msg)] = msg.t_ns
+        with self.state_lock:
+            event = self.headset.check(msg, self.kinds)
         # Through the session, so its state (and the state queryable) holds the report too.
-        self.session._append(report_event(msg, self.headset_key), None)
+        self.session._append(event, None)
 
     def handle(self, what: str, sample) -> None:
         """Process one inbound message: check its contract, then apply it. Nothing
@@ -330,10 +280,11 @@ class SessionService:
         # are published), so the recording holds what the headset showed at the end.
         grace = time.time() + (HEADSET_GRACE_S if self.headset_key is not None else 0.0)
         while True:
+            waiting = time.time() < grace and not self._last_display_reported()
             try:
-                what, sample = self.inbox.get(timeout=0.05) if time.time() < grace and not self._last_display_reported() else self.inbox.get_nowait()
+                what, sample = self.inbox.get(timeout=0.05) if waiting else self.inbox.get_nowait()
             except queue.Empty:
-                if time.time() < grace and not self._last_display_reported():
+                if waiting:
                     continue
                 break
             if what in ("joystick", "robot", "calibration", "drew"):

@@ -38,7 +38,7 @@ from lfdlog.wire import DropReason, HeadsetCalibration, WireError, encode_messag
 
 from ..follow import EventFollower
 from ..keys import Keys
-from ..service import HEADSET_BURST, HEADSET_RATE_HZ, RateBound
+from .reports import HEADSET_BURST, HEADSET_RATE_HZ, RateBound
 from .messages import hello_message, page_message, parse_report, parse_resume, refused_message
 
 STATIC = {"/": ("index.html", "text/html; charset=utf-8"), "/index.html": ("index.html", "text/html; charset=utf-8"), "/headset.js": ("headset.js", "text/javascript; charset=utf-8")}
