@@ -206,6 +206,12 @@ def test_replay_info_export_and_rescore_carry_the_headset_events(recorded, tmp_p
     assert main(["export", str(path), "--kinds", "HeadsetCalibrated,HeadsetDrew", "--out", str(tmp_path / "h.jsonl")]) == 0
     rows = [json.loads(line) for line in (tmp_path / "h.jsonl").read_text().splitlines()]
     assert {r["kind"] for r in rows} == {"HeadsetCalibrated", "HeadsetDrew"}
+    assert main(["export", str(path), "--format", "csv", "--kinds", "HeadsetCalibrated,HeadsetDrew", "--out", str(tmp_path / "csv")]) == 0
+    import csv
+
+    cal_rows = list(csv.DictReader((tmp_path / "csv" / "HeadsetCalibrated.csv").open()))
+    assert len(cal_rows) == 1 and json.loads(cal_rows[0]["position"]) == list(P1)
+    assert len(list(csv.DictReader((tmp_path / "csv" / "HeadsetDrew.csv").open()))) == sum(r["kind"] == "HeadsetDrew" for r in rows)
     summary = rescore(path, tmp_path / "re.mcap")
     assert audit(path, tmp_path / "re.mcap") == [] and summary.n_demos == 2
     derived = list(SessionReader(tmp_path / "re.mcap").events())
