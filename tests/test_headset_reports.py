@@ -202,7 +202,7 @@ def test_replay_info_export_and_rescore_carry_the_headset_events(recorded, tmp_p
     assert state.summary()["headset"]["calibration"]["method"] == "two-point"
     assert main(["info", str(path)]) == 0
     out = capsys.readouterr().out
-    assert "headset calibration: two-point" in out and "headset drew:" in out
+    assert "headset calibration: two-point" in out and "signed by headset key" in out and "headset drew:" in out
     assert main(["export", str(path), "--kinds", "HeadsetCalibrated,HeadsetDrew", "--out", str(tmp_path / "h.jsonl")]) == 0
     rows = [json.loads(line) for line in (tmp_path / "h.jsonl").read_text().splitlines()]
     assert {r["kind"] for r in rows} == {"HeadsetCalibrated", "HeadsetDrew"}

@@ -44,9 +44,13 @@ def run(args: argparse.Namespace) -> int:
         ev = state.evaluation
         print(f"last evaluation: efficacy {ev.efficacy:.3f}, efficiency {ev.efficiency:.3f} with {ev.n_demos} demos")
     if state.calibration is not None:
+        from ..headset import check_report_signature
+
         c = state.calibration
+        signer = h.derived_from.session_id if h.derived_from is not None else h.session_id  # carried unchanged into re-scored sessions
+        signed = "signed by headset key " + c.public_key[:16] + "..." if check_report_signature(signer, c) else "its headset signature DOES NOT VERIFY"
         print(f"headset calibration: {c.method} in WebXR space {c.reference_space!r}, grid origin {tuple(round(x, 3) for x in c.position)} m, "
-              f"orientation {tuple(round(x, 4) for x in c.orientation)} (seq {c.seq})")
+              f"orientation {tuple(round(x, 4) for x in c.orientation)} (seq {c.seq}; {signed})")
     n_drawn = sum(e.kind == "HeadsetDrew" for e in events)  # type: ignore[attr-defined]
     if n_drawn:
         from ..headset import check_drawn
