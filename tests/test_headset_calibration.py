@@ -102,6 +102,20 @@ def test_calibration_is_recorded_and_places_the_grid_after_a_reload(system) -> N
         assert abs(np.dot(far - np.array(P1), d)) < 1e-9 and abs(far[1] - P1[1]) < 1e-9
         assert np.linalg.norm(far - np.array(P1)) == pytest.approx(g.upper[1] - g.lower[1])
 
+        # The AR quad carries the canvas so that the grid's drawn lower corner lands on the
+        # grid frame's origin and its upper corner at (width, 0, -height) (metres).
+        quad = np.array(driver.execute_script("return Array.from(window.lfdHeadset.quadVertices())")).reshape(4, 5)
+        px = driver.execute_script("return window.lfdHeadset.state.px")
+        ws = task.workspace
+
+        def on_quad(x: float, y: float) -> np.ndarray:  # the task point's canvas pixel, through the quad's uv
+            u = (px["pad"] + (x - ws.lower[0]) * px["s"]) / px["W"]
+            v = 1 - (px["H"] - px["pad"] - (y - ws.lower[1]) * px["s"]) / px["H"]  # uv's v runs up (the texture is flipped)
+            return quad[0, :3] + u * (quad[1, :3] - quad[0, :3]) + v * (quad[3, :3] - quad[0, :3])
+
+        assert np.allclose(on_quad(g.lower[0], g.lower[1]), 0, atol=1e-6)
+        assert np.allclose(on_quad(g.upper[0], g.upper[1]), [g.upper[0] - g.lower[0], 0, -(g.upper[1] - g.lower[1])], atol=1e-6)
+
         # The page does not keep it: after a reload (a late joiner) it comes from the history.
         assert driver.execute_script("return window.localStorage.length") == 0
         driver.refresh()
