@@ -19,6 +19,7 @@ from __future__ import annotations
 
 import queue
 import threading
+import time
 import traceback
 from collections import Counter
 from collections.abc import Callable
@@ -41,6 +42,8 @@ from lfdlog.wire import (
     DemoMessage,
     DiscardMessage,
     DropReason,
+    HeadsetCalibration,
+    HeadsetDrawReport,
     JoystickSample,
     RobotState,
     StateReply,
@@ -51,10 +54,15 @@ from lfdlog.wire import (
     encode_message,
 )
 
+from .headset.reports import ReportGate
 from .keys import Keys
 
 # The inbox's tags and the message type each key carries.
-MESSAGES: dict[str, type[WireMessage]] = {"joystick": JoystickSample, "robot": RobotState, "demo": DemoMessage, "discard": DiscardMessage}
+MESSAGES: dict[str, type[WireMessage]] = {
+    "joystick": JoystickSample, "robot": RobotState, "demo": DemoMessage, "discard": DiscardMessage,
+    "calibration": HeadsetCalibration, "drew": HeadsetDrawReport,
+}
+HEADSET_GRACE_S = 2.0  # s the service waits at the end for the headset's report of the last display
 
 
 class PublishingLog:
@@ -97,8 +105,14 @@ class SessionService:
         source: str = "human",
         log: Callable[[str], None] = print,
         signer: HostKey | None = None,
+        headset_key: str | None = None,
+        shown_events: bool = False,
     ) -> None:
         self.zs, self.keys, self.log = zs, keys, log
+        # The headset host's ed25519 public key (hex): only reports it signed are recorded.
+        self.headset_key = headset_key
+        self.headset = ReportGate(keys.session, headset_key)
+        self.kinds: dict[int, str] = {}  # seq -> kind of every published event (what a drawing may name)
         self.max_demos = max_demos
         self.source = source
         self.inbox: queue.Queue = queue.Queue()
@@ -116,13 +130,15 @@ class SessionService:
             "dropped_by_reason": dict(sorted(self.dropped_by_reason.items())),
             "learner_failures": self.learner_failures,
         }
-        self.session = TeachingSession.start(self.events, task, learner, guidance, participant="live", condition=f"live {source}")  # type: ignore[arg-type]
+        self.session = TeachingSession.start(self.events, task, learner, guidance, participant="live", condition=f"live {source}", shown_events=shown_events)  # type: ignore[arg-type]
         self._publish_pending()
         self.subs = [
             zs.declare_subscriber(keys.joystick, lambda s: self.inbox.put(("joystick", s))),
             zs.declare_subscriber(keys.robot_state, lambda s: self.inbox.put(("robot", s))),
             zs.declare_subscriber(keys.robot_demo, lambda s: self.inbox.put(("demo", s))),
             zs.declare_subscriber(keys.robot_discard, lambda s: self.inbox.put(("discard", s))),
+            zs.declare_subscriber(keys.headset_calibration, lambda s: self.inbox.put(("calibration", s))),
+            zs.declare_subscriber(keys.headset_drew, lambda s: self.inbox.put(("drew", s))),
             zs.liveliness().declare_subscriber(keys.alive_all, self._on_liveliness),
         ]
         self.queryable = zs.declare_queryable(keys.state, self._on_query)
@@ -144,6 +160,7 @@ class SessionService:
                 if e.kind in DEVICE_KINDS:
                     continue
                 self.history.append(data)
+                self.kinds[e.seq] = e.kind  # type: ignore[attr-defined]
                 link, self._head = self._head, e.hash
             # Reliable and never dropped under load: a headset must see every suggestion.
             self.zs.put(self.keys.event(e.kind), data, attachment=link.encode(), congestion_control=zenoh.CongestionControl.BLOCK)
@@ -201,6 +218,17 @@ class SessionService:
                     raise InvalidInputError("nothing to discard")
                 demo_id = active[-1].demo_id
             self.session.discard(demo_id, msg.reason)
+        elif isinstance(msg, (HeadsetCalibration, HeadsetDrawReport)):
+            self._headset(msg)
+
+    def _headset(self, msg: HeadsetCalibration | HeadsetDrawReport) -> None:
+        """Record a headset report that ``bridges.headset.reports.ReportGate`` accepts."""
+        if self.session.ended:
+            raise InvalidInputError("the session has ended")
+        with self.state_lock:
+            event = self.headset.check(msg, self.kinds)
+        # Through the session, so its state (and the state queryable) holds the report too.
+        self.session._append(event, None)
 
     def handle(self, what: str, sample) -> None:
         """Process one inbound message: check its contract, then apply it. Nothing
@@ -222,6 +250,8 @@ class SessionService:
                 self.learner_failures += 1
                 kinds = ", ".join(f"{e.kind} seq {e.seq}" for e in recorded)
                 self.log(f"service: recorded {kinds}, then failed: {type(exc).__name__}: {exc}")
+            elif isinstance(exc, WireError):
+                self._drop(what, exc.reason, exc)
             elif isinstance(exc, InvalidInputError):
                 self._drop(what, DropReason.REFUSED, exc)
             else:
@@ -236,8 +266,6 @@ class SessionService:
 
     def run(self, timeout_s: float | None = None) -> None:
         """Serve until the session is done (reached, or ``max_demos``) or ``stop()``."""
-        import time
-
         deadline = None if timeout_s is None else time.time() + timeout_s
         while not self.done and not self.stop_requested.is_set():
             if deadline is not None and time.time() > deadline:
@@ -247,14 +275,25 @@ class SessionService:
             except queue.Empty:
                 continue
             self.handle(what, sample)
-        # Drain what already arrived (samples of the last demo), then end.
+        # Drain what already arrived (samples of the last demo), then end. With a headset,
+        # wait a moment for its report of the last display (it is drawn after the events
+        # are published), so the recording holds what the headset showed at the end.
+        grace = time.time() + (HEADSET_GRACE_S if self.headset_key is not None else 0.0)
         while True:
+            waiting = time.time() < grace and not self._last_display_reported()
             try:
-                what, sample = self.inbox.get_nowait()
+                what, sample = self.inbox.get(timeout=0.05) if waiting else self.inbox.get_nowait()
             except queue.Empty:
+                if waiting:
+                    continue
                 break
-            if what in ("joystick", "robot"):
+            if what in ("joystick", "robot", "calibration", "drew"):
                 self.handle(what, sample)
+
+    def _last_display_reported(self) -> bool:
+        shown = self.state.shown
+        drawn = self.state.drawn
+        return shown is None or (drawn is not None and drawn.evaluation_seq == shown.evaluation_seq and drawn.display == shown.display)
 
     def stop(self) -> None:
         self.stop_requested.set()
