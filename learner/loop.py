@@ -1,9 +1,18 @@
-"""One step of the teaching loop: fit the policy, score the grid, entropy, next point.
+"""One step of the teaching loop: fit the policy, score the grid, entropy map.
 
-``update`` is what happens after every demonstration (paper Fig. 1): fit a TP-GMM with
-K chosen by BIC, reproduce from every grid point, score, compute the entropy map, and
-ask the guidance rule for the next point. The experiment and the teaching session both
-call it, so a recorded session and a simulated trial follow the same numbers.
+``assess`` is what happens after every demonstration (paper Fig. 1): fit a TP-GMM with
+K chosen by BIC, reproduce from every grid point, score and compute the entropy map.
+The guidance rule's next point is asked by the caller (``lfdlog.learning.respond``),
+so a recorded session, a re-scored one and a simulated trial follow the same numbers.
+
+Two ways to fit (``LearnerSettings.search``):
+
+* ``scratch``: every fit starts afresh (time-bin init) over the K range, grown while
+  BIC picks its top (``select_by_bic_growing``); the fit depends only on the demo set.
+* ``warm``: the first fit as ``scratch``; every later fit starts from ``previous``, the
+  fit of the same demos without the last one, with ``warm_new`` new components made
+  from the last demo (``select_by_bic_warm``). The fit of a demo sequence is thus
+  defined by its prefixes: deterministic given the order of the demos.
 """
 
 from __future__ import annotations
@@ -11,20 +20,17 @@ from __future__ import annotations
 import time
 from collections.abc import Sequence
 from dataclasses import dataclass, field
-from typing import Protocol
 
 import numpy as np
 
 from .collision import Engine, make_checker
 from .entropy import FORMULAS, NORMALISATIONS, EntropyWeights, Formula, Normalisation, entropy_of, failure_probability
-from .guidance import HEURISTIC_READINGS, GuidanceState, check_rule, suggest
+from .guidance import HEURISTIC_READINGS, check_rule
 from .scoring import Evaluation, frames_for, score_trajectories, situation_frames
 from .task import TaskSpec
-from .tpgmm import REPRO_METHODS, TPGMM, select_by_bic_growing
+from .tpgmm import REPRO_METHODS, TPGMM, select_by_bic_growing, select_by_bic_warm
 
-
-class ProxyTeacher(Protocol):
-    def learning_data(self, index: int) -> np.ndarray: ...
+SEARCHES: tuple[str, ...] = ("warm", "scratch")
 
 
 @dataclass(frozen=True)
@@ -38,6 +44,10 @@ class LearnerSettings:
         the first, and efficacy fell more often when a demo was added).
     reg : covariance regularisation in m^2 (1e-6 m^2 = a 1 mm standard deviation);
         much larger values smooth the path through the maze away.
+    search : "warm" (default) or "scratch"; see the module docstring. Sessions recorded
+        before the option existed fitted from scratch (their headers lack the field).
+    warm_new : with ``search="warm"``, the numbers of new components tried for each new
+        demo (BIC picks one; K never exceeds ``k_cap``, so at the cap only 0 is left).
     """
 
     k_range: tuple[int, int] = (1, 8)
@@ -49,6 +59,8 @@ class LearnerSettings:
     init: str = "time_bins"
     method: str = "gmr_then_product"
     engine: Engine = "fast"
+    search: str = "warm"
+    warm_new: tuple[int, ...] = (0, 3, 6)
 
     def __post_init__(self) -> None:
         lo, hi = self.k_range
@@ -64,6 +76,17 @@ class LearnerSettings:
             raise ValueError(f"method must be one of {REPRO_METHODS}, got {self.method!r}")
         if self.engine not in ("fast", "fcl"):
             raise ValueError(f"engine must be 'fast' or 'fcl', got {self.engine!r}")
+        if self.search not in SEARCHES:
+            raise ValueError(f"search must be one of {SEARCHES}, got {self.search!r}")
+        new = self.warm_new
+        if (
+            not isinstance(new, tuple) or not new
+            or any(isinstance(j, bool) or not isinstance(j, int) or not 0 <= j <= self.k_cap for j in new)
+            or list(new) != sorted(set(new))
+        ):
+            raise ValueError(
+                f"warm_new must be a non-empty increasing tuple of whole numbers in 0..k_cap ({self.k_cap}), got {new!r}"
+            )
 
 
 # The lookahead rule's proxy teacher: what it assumes the teacher gives at a point.
@@ -150,13 +173,20 @@ def fit_policy(
     starts: np.ndarray,
     goals: np.ndarray,
     settings: LearnerSettings,
+    previous: TPGMM | None = None,
 ) -> tuple[TPGMM, dict[int, float]]:
-    """Fit on demos already on the time base, with frames at each demo's start and goal."""
+    """Fit on demos already on the time base, with frames at each demo's start and goal.
+
+    previous : with ``settings.search == "warm"``, the fit of ``demos[:-1]`` to start
+        from (None, or ``search="scratch"``: a fit from scratch).
+    """
     frames = [frames_for(s, g) for s, g in zip(starts, goals)]
-    return select_by_bic_growing(
-        demos, frames, settings.k_range, settings.k_grow, settings.k_cap,
-        reg=settings.reg, init=settings.init, tol=settings.tol, max_iter=settings.max_iter,
-    )
+    em = {"reg": settings.reg, "tol": settings.tol, "max_iter": settings.max_iter}
+    if previous is not None and settings.search == "warm" and len(demos) > 1:
+        room = settings.k_cap - previous.n_components
+        new = [j for j in settings.warm_new if j <= room] or [0]
+        return select_by_bic_warm(demos, frames, previous, new, **em)
+    return select_by_bic_growing(demos, frames, settings.k_range, settings.k_grow, settings.k_cap, init=settings.init, **em)
 
 
 def evaluate_policy(model: TPGMM, task: TaskSpec, settings: LearnerSettings) -> Evaluation:
@@ -179,68 +209,19 @@ def assess(
     goals: np.ndarray,
     learner: LearnerSettings = LearnerSettings(),
     guidance: GuidanceSettings = GuidanceSettings(),
+    previous: TPGMM | None = None,
 ) -> Update:
     """Fit, evaluate over the grid and compute the entropy map (no suggestion).
 
     demos : demos on the task's time base (n_samples, 1 + D), one per demonstration.
     starts, goals : (N, D) start and goal of each demo's situation (its frames).
+    previous : the fit of ``demos[:-1]`` (used with ``learner.search == "warm"``).
     """
     t0 = time.perf_counter()
-    model, bic = fit_policy(demos, np.asarray(starts), np.asarray(goals), learner)
+    model, bic = fit_policy(demos, np.asarray(starts), np.asarray(goals), learner, previous)
     t1 = time.perf_counter()
     evaluation = evaluate_policy(model, task, learner)
     failure = failure_probability(evaluation, guidance.weights, guidance.normalisation, task.entropy_scale())
     ent = entropy_of(failure, guidance.formula, task.grid_shape)
     t2 = time.perf_counter()
     return Update(model, bic, evaluation, failure, ent, timings={"fit_s": t1 - t0, "evaluate_s": t2 - t1})
-
-
-def update(
-    task: TaskSpec,
-    demos: Sequence[np.ndarray],
-    starts: np.ndarray,
-    goals: np.ndarray,
-    demonstrated: Sequence[int],
-    learner: LearnerSettings = LearnerSettings(),
-    guidance: GuidanceSettings = GuidanceSettings(),
-    rng: np.random.Generator | None = None,
-    proxy: ProxyTeacher | None = None,
-) -> Update:
-    """``assess``, then the guidance rule's next grid index (``Update.suggestion``).
-
-    demonstrated : grid index of each demo (for the guidance rule).
-    proxy : the proxy teacher of the ``lookahead`` rule: ``proxy.learning_data(i)`` is
-        the demo it predicts at grid point i (e.g. the planner's ``DemoLibrary``).
-    """
-    out = assess(task, demos, starts, goals, learner, guidance)
-    t0 = time.perf_counter()
-    grid_starts, grid_goals = task.situations()
-
-    def lookahead(i: int) -> Evaluation:
-        if proxy is None:
-            raise ValueError("the lookahead rule needs a proxy teacher (update(..., proxy=...))")
-        return assess(
-            task,
-            [*demos, proxy.learning_data(i)],
-            np.vstack([starts, grid_starts[i]]),
-            np.vstack([goals, grid_goals[i]]),
-            learner,
-            guidance,
-        ).evaluation
-
-    def committee() -> np.ndarray:
-        # Leave one demo out at a time (the rule asks only with two or more demos).
-        members = []
-        for k in range(len(demos)):
-            keep = [j for j in range(len(demos)) if j != k]
-            m, _ = fit_policy([demos[j] for j in keep], np.asarray(starts)[keep], np.asarray(goals)[keep], learner)
-            members.append(evaluate_policy(m, task, learner).trajectories)
-        return disagreement(out.evaluation.trajectories, members)
-
-    state = GuidanceState(
-        task, out.evaluation, out.entropy, list(demonstrated), rng or np.random.default_rng(0),
-        lookahead if proxy is not None else None, committee, guidance.heuristic,
-    )
-    out.suggestion = suggest(guidance.rule, state)
-    out.timings["guidance_s"] = time.perf_counter() - t0
-    return out

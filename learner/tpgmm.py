@@ -571,3 +571,76 @@ def select_by_bic_growing(
             best = more
         top = nxt
     return best, dict(sorted(scores.items()))
+
+
+def warm_inits(
+    previous: TPGMM, x: np.ndarray, t: np.ndarray, n_new: int, centre: np.ndarray, extra: Sequence[int], reg: float
+) -> list[tuple[np.ndarray, np.ndarray, np.ndarray]]:
+    """Initial parameters (priors, centred means, covariances) that start from ``previous``:
+    its components as they were, plus ``j`` new components for each ``j`` in ``extra``,
+    made from the last ``n_new`` samples of the centred data ``x`` (N, P, d) (the demo
+    ``previous`` has not seen) split into ``j`` equal time bins, like the time-bin init.
+
+    The old components keep their shape and share ``(N - n_new) / N`` of the weight; a
+    new component gets its bin's share of the samples.
+    """
+    n, P, d = x.shape
+    old_p = previous.priors_ * ((n - n_new) / n)
+    old_mu = previous.means_ - centre
+    old_cov = previous.covariances_
+    new_x, new_t = x[n - n_new :], t[n - n_new :]
+    out = []
+    big_eye = reg * np.eye(P * d)
+    for j in extra:
+        if j == 0:
+            out.append((old_p / old_p.sum(), old_mu, old_cov))
+            continue
+        edges = np.linspace(new_t.min(), new_t.max(), j + 1)
+        edges[-1] = np.inf  # unlike the time-bin init, the last sample belongs to the last bin
+        labels = np.searchsorted(edges, new_t, side="right") - 1
+        counts = np.bincount(labels, minlength=j)
+        if np.any(counts < 2):
+            continue
+        flat = new_x.reshape(n_new, P * d)
+        mu = np.zeros((j, P, d))
+        cov = np.zeros((j, P, d, d))
+        for k in range(j):
+            members = flat[labels == k]
+            mu[k] = members.mean(axis=0).reshape(P, d)
+            full = np.cov(members, rowvar=False) + big_eye
+            for f in range(P):
+                cov[k, f] = full[f * d : (f + 1) * d, f * d : (f + 1) * d]
+        priors = np.concatenate([old_p, counts / n])
+        out.append((priors / priors.sum(), np.concatenate([old_mu, mu]), np.concatenate([old_cov, cov])))
+    return out
+
+
+def select_by_bic_warm(
+    demos: Sequence[np.ndarray],
+    frames: Sequence[Sequence[Frame]],
+    previous: TPGMM,
+    extra: Sequence[int],
+    **kwargs: object,
+) -> tuple[TPGMM, dict[int, float]]:
+    """BIC over models warm-started from ``previous``, the fit of ``demos[:-1]``: its K
+    components plus ``j`` components made from the new demo ``demos[-1]`` for each ``j``
+    in ``extra`` (see ``warm_inits``). EM as in ``TPGMM.fit``.
+
+    Returns (best model, {K: BIC} of every K tried); ties go to the smaller K.
+    """
+    data = local_data(demos, frames)
+    previous._check_local(data)
+    n_new = len(np.asarray(demos[-1]))
+    centre, stats = _centred_stats(data)
+    probe = TPGMM(1, **kwargs)  # type: ignore[arg-type]
+    inits = warm_inits(previous, data - centre, data[:, 0, 0], n_new, centre, extra, probe.reg)
+    results = fit_em(stats, inits, probe.reg, probe.min_iter, probe.max_iter, probe.tol)
+    scores: dict[int, float] = {}
+    models = []
+    for init, result in zip(inits, results):
+        model = TPGMM(len(init[0]), **kwargs)  # type: ignore[arg-type]
+        model._set_result(result, centre, stats.n)
+        scores[model.n_components] = model._bic_from_fit()
+        models.append(model)
+    best = min(models, key=lambda m: (scores[m.n_components], m.n_components))
+    return best, dict(sorted(scores.items()))

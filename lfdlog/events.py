@@ -75,6 +75,9 @@ class LearnerConfig(BaseModel):
     init: str = "time_bins"
     method: str = "gmr_then_product"
     engine: str = "fast"
+    # Sessions before the warm start fitted every demo set from scratch: absent means that.
+    search: str = "scratch"
+    warm_new: tuple[int, ...] = (0, 3, 6)
 
 
 class SessionStarted(Envelope):

@@ -8,9 +8,11 @@ until the stop rule is met or ``max_demos`` is reached. ``learner.experiment.Tri
 keeps the number of demos, the final efficacy and efficiency, whether the stop rule was
 met, and the sequence of points, all read from the session's state.
 
-A fit depends only on the set of demos, so ``MemoAssess`` fits every demo set once per
-run (in grid order) and shares it between trials, the lookahead rule's predictions and
-the committee.
+A fit from scratch depends only on the set of demos, so ``MemoAssess`` fits every demo
+set once per run (in grid order) and shares it between trials, the lookahead rule's
+predictions and the committee; a warm-started fit (``LearnerSettings.search="warm"``)
+depends on the order too, so then it fits every demo sequence once, each from the fit
+of its prefix (``lfdlog.learning.ChainAssess``).
 """
 
 from __future__ import annotations
@@ -26,7 +28,7 @@ from learner.loop import GuidanceSettings, LearnerSettings, Update, assess, rule
 from learner.task import TaskSpec
 
 from .errors import InvalidInputError
-from .learning import ActiveDemo, proxy_key, proxy_loader, proxy_settings
+from .learning import ActiveDemo, ChainAssess, one_blas_thread, proxy_key, proxy_loader, proxy_settings
 from .log import MemoryLog
 from .session import TeachingSession
 from .teaching import teach
@@ -44,6 +46,12 @@ class MemoAssess:
         self.memo: dict[tuple[tuple[str, int], ...], Update] = {}
         self._data: dict[tuple[str, int], np.ndarray] = {}
         self.starts, self.goals = task.situations()
+        self.chain = ChainAssess(
+            task, learner, guidance,
+            key=lambda d: (d.source, d.grid_index),
+            arrays=lambda d: (self._demo(d.source, d.grid_index), self.starts[d.grid_index], self.goals[d.grid_index]),
+            memo_updates=True,
+        )
 
     def _demo(self, source: str, i: int) -> np.ndarray:
         key = (source, i)
@@ -52,14 +60,17 @@ class MemoAssess:
         return self._data[key]
 
     def __call__(self, demos: Sequence[ActiveDemo]) -> Update:
+        if self.chain.warm:
+            return self.chain(demos)
         key = tuple(sorted({(d.source, d.grid_index) for d in demos}))
         hit = self.memo.get(key)
         if hit is not None:
             return hit
         idx = np.array([i for _, i in key])
-        result = assess(
-            self.task, [self._demo(s, i) for s, i in key], self.starts[idx], self.goals[idx], self.learner, self.guidance
-        )
+        with one_blas_thread():
+            result = assess(
+                self.task, [self._demo(s, i) for s, i in key], self.starts[idx], self.goals[idx], self.learner, self.guidance
+            )
         self.memo[key] = result
         return result
 

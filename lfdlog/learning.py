@@ -4,16 +4,24 @@ the proxy teacher and the random stream of a rule.
 A session hands the learner its active demonstrations (``ActiveDemo``: the demo's grid
 index and source, its samples on the task's time base, its start and goal) through an
 ``Assess`` function: fit a TP-GMM, score the grid, compute the entropy map
-(``learner.loop.assess``). ``assess_in_order`` is the plain one; the experiment passes
-a memoised one (``lfdlog.experiment.MemoAssess``) because a fit depends only on the set
-of demos. ``respond`` adds the guidance rule's next point; the ``lookahead`` rule's
-predictions (with the proxy teacher, ``PROXY``) and the ``disagreement`` rule's committee
-go through the same ``Assess``, so a memo serves them too.
+(``learner.loop.assess``). ``assess_in_order`` (a ``ChainAssess``) is the plain one;
+the experiment passes a memoised one (``lfdlog.experiment.MemoAssess``). ``respond``
+adds the guidance rule's next point; the ``lookahead`` rule's predictions (with the
+proxy teacher, ``PROXY``) and the ``disagreement`` rule's committee go through the same
+``Assess``, so a memo serves them too.
+
+With ``LearnerSettings.search == "warm"`` the fit of demos d1..dn starts from the fit of
+d1..dn-1 (``ChainAssess`` keeps the fits of the prefixes it has seen and fits the
+missing ones in order), so a fit depends on the demos and their order, never on what
+else the session asked before: a re-scored session, a trial and a live session with the
+same demos in the same order get the same fits; a lookahead prediction starts from the
+current fit.
 """
 
 from __future__ import annotations
 
-from collections.abc import Callable, Mapping, Sequence
+from collections.abc import Callable, Hashable, Iterator, Mapping, Sequence
+from contextlib import contextmanager
 from dataclasses import dataclass
 from typing import TYPE_CHECKING, Protocol
 
@@ -21,9 +29,10 @@ import numpy as np
 
 from learner.demos import DemoLibrary, LibrarySettings
 from learner.guidance import GuidanceState, suggest
-from learner.loop import GuidanceSettings, LearnerSettings, Update, assess, disagreement, proxy_seed
+from learner.loop import GuidanceSettings, LearnerSettings, Update, assess, disagreement, fit_policy, proxy_seed
 from learner.scoring import Evaluation
 from learner.task import TaskSpec
+from learner.tpgmm import TPGMM
 
 if TYPE_CHECKING:
     from .demo_cache import DemoCache
@@ -92,15 +101,101 @@ def proxy_loader(
     return load
 
 
+_CONTROLLER = None
+
+
+@contextmanager
+def one_blas_thread() -> Iterator[None]:
+    """BLAS limited to one thread: the fit's matrices (a few hundred rows) are too small
+    for threads to pay; on 2 cores the default (2 threads) made a fit 1.5-2x slower."""
+    global _CONTROLLER
+    from threadpoolctl import ThreadpoolController
+
+    if _CONTROLLER is None:
+        _CONTROLLER = ThreadpoolController()
+    with _CONTROLLER.limit(limits=1, user_api="blas"):
+        yield
+
+
+DemoKey = Callable[[ActiveDemo], Hashable]
+DemoArrays = Callable[[ActiveDemo], tuple[np.ndarray, np.ndarray, np.ndarray]]
+
+
+def session_key(demo: ActiveDemo) -> Hashable:
+    """A demo within one session: its id, source and grid index (a proxy's prediction
+    has id -1 and the proxy's source)."""
+    return (demo.demo_id, demo.source, demo.grid_index)
+
+
+def own_arrays(demo: ActiveDemo) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    return demo.data, demo.start, demo.goal
+
+
+class ChainAssess:
+    """``learner.loop.assess`` on the demos in the order given; with a warm start, from
+    the fit of the same demos without the last one (see the module docstring).
+
+    key : names a demo (equal keys must mean equal data); arrays : a demo's (data,
+    start, goal). memo_updates : also keep every ``Update`` (the experiment shares them
+    between trials; a session does not, to keep its memory small: it keeps only the
+    warm start's fits).
+    """
+
+    def __init__(
+        self,
+        task: TaskSpec,
+        learner: LearnerSettings,
+        guidance: GuidanceSettings,
+        key: DemoKey = session_key,
+        arrays: DemoArrays = own_arrays,
+        memo_updates: bool = False,
+    ) -> None:
+        self.task, self.learner, self.guidance = task, learner, guidance
+        self.key, self.arrays = key, arrays
+        self.warm = learner.search == "warm"
+        self.models: dict[tuple[Hashable, ...], TPGMM] = {}
+        self.updates: dict[tuple[Hashable, ...], Update] | None = {} if memo_updates else None
+
+    def _inputs(self, demos: Sequence[ActiveDemo]) -> tuple[list[np.ndarray], np.ndarray, np.ndarray]:
+        parts = [self.arrays(d) for d in demos]
+        return [p[0] for p in parts], np.array([p[1] for p in parts]), np.array([p[2] for p in parts])
+
+    def previous(self, demos: Sequence[ActiveDemo]) -> TPGMM | None:
+        """The fit a fit of ``demos`` starts from: that of ``demos[:-1]`` (fitted now, in
+        order from the longest prefix already fitted, when missing); None from scratch."""
+        if not self.warm or len(demos) < 2:
+            return None
+        keys = tuple(self.key(d) for d in demos)
+        n = len(demos) - 1
+        m = n
+        while m > 0 and keys[:m] not in self.models:
+            m -= 1
+        model = self.models[keys[:m]] if m > 0 else None
+        for j in range(m + 1, n + 1):
+            data, starts, goals = self._inputs(demos[:j])
+            with one_blas_thread():
+                model, _ = fit_policy(data, starts, goals, self.learner, model)
+            self.models[keys[:j]] = model
+        return model
+
+    def __call__(self, demos: Sequence[ActiveDemo]) -> Update:
+        keys = tuple(self.key(d) for d in demos)
+        if self.updates is not None and keys in self.updates:
+            return self.updates[keys]
+        previous = self.previous(demos)
+        data, starts, goals = self._inputs(demos)
+        with one_blas_thread():
+            out = assess(self.task, data, starts, goals, self.learner, self.guidance, previous)
+        if self.warm:
+            self.models[keys] = out.model
+        if self.updates is not None:
+            self.updates[keys] = out
+        return out
+
+
 def assess_in_order(task: TaskSpec, learner: LearnerSettings, guidance: GuidanceSettings) -> Assess:
-    """``learner.loop.assess`` on the demos in the order given."""
-
-    def run(demos: Sequence[ActiveDemo]) -> Update:
-        starts = np.array([d.start for d in demos])
-        goals = np.array([d.goal for d in demos])
-        return assess(task, [d.data for d in demos], starts, goals, learner, guidance)
-
-    return run
+    """``learner.loop.assess`` on the demos in the order given (a ``ChainAssess``)."""
+    return ChainAssess(task, learner, guidance)
 
 
 def proxy_demo(task: TaskSpec, proxy: ProxyTeacher, index: int, label: str) -> ActiveDemo:

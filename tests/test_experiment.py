@@ -7,8 +7,9 @@ import pytest
 
 from learner.analysis import cell_summary, mean_ci
 from learner.experiment import initial_points, trials_as_dicts
-from learner.loop import GuidanceSettings, LearnerSettings, assess, evaluate_policy, update
+from learner.loop import GuidanceSettings, LearnerSettings, assess, evaluate_policy
 from lfdlog.experiment import run_experiment
+from lfdlog.learning import ActiveDemo, assess_in_order, respond
 
 
 @pytest.fixture(scope="module")
@@ -29,14 +30,29 @@ def test_trials_are_consistent(small_run) -> None:
         assert t.efficiency == pytest.approx(t.efficacy / t.n_demos)
         assert t.reached == (t.efficacy >= 0.9)
         assert t.reached or t.n_demos == 5  # stops at the criterion or the cap
-    # A trial's efficacy is what a fresh fit on its demo set gives.
-    t = trials[0]
+    # A trial's efficacy is what fresh fits of its demos in its order give (each warm-
+    # started from the one before), whatever else the shared memo fitted.
+    starts, goals = task.situations()
+    for t in trials:
+        lib = libs[t.source]
+        previous = None
+        for n in range(1, t.n_demos + 1):
+            idx = t.points[:n]
+            fresh = assess(task, [lib.learning_data(i) for i in idx], starts[idx], goals[idx], previous=previous)
+            previous = fresh.model
+            assert fresh.evaluation.efficacy == t.efficacy_curve[n - 1]
+        assert evaluate_policy(fresh.model, task, LearnerSettings()).efficacy == t.efficacy
+
+
+def test_scratch_trials_are_fits_of_the_demo_set(maze_libraries) -> None:
+    task, _, libs = maze_libraries
+    scratch = LearnerSettings(search="scratch")
+    (t,) = run_experiment(task, libs, ["entropy"], ["expert"], [27], scratch, max_demos=4)
     lib = libs[t.source]
     idx = sorted(t.points)
     starts, goals = task.situations()
-    fresh = assess(task, [lib.learning_data(i) for i in idx], starts[idx], goals[idx])
+    fresh = assess(task, [lib.learning_data(i) for i in idx], starts[idx], goals[idx], scratch)
     assert fresh.evaluation.efficacy == t.efficacy
-    assert evaluate_policy(fresh.model, task, LearnerSettings()).efficacy == t.efficacy
 
 
 def test_parallel_run_gives_the_same_trials(small_run) -> None:
@@ -87,7 +103,10 @@ def test_live_update_with_the_committee(maze_libraries) -> None:
     lib = libs["expert"]
     idx = [0, 13]
     starts, goals = task.situations()
-    u = update(task, [lib.learning_data(i) for i in idx], starts[idx], goals[idx], idx, guidance=GuidanceSettings(rule="disagreement"))
+    guidance = GuidanceSettings(rule="disagreement")
+    demos = [ActiveDemo(n, "expert", i, lib.learning_data(i), starts[i], goals[i]) for n, i in enumerate(idx)]
+    run = assess_in_order(task, LearnerSettings(), guidance)
+    u = respond(task, guidance, run, demos, True, np.random.default_rng(0), None)
     assert u.suggestion not in idx and not u.evaluation.success[u.suggestion]
     a = np.zeros((3, 5, 2))
     b = a.copy()

@@ -22,7 +22,7 @@ from typing import TYPE_CHECKING
 from learner.demos import EXPERT_STYLES, MAX_SEED, SOURCES, TIMINGS, LibrarySettings
 from learner.entropy import FORMULAS, NORMALISATIONS, EntropyWeights
 from learner.guidance import HEURISTIC_READINGS, RULES
-from learner.loop import DISPLAYS, PROXIES, RULE_VARIANTS, GuidanceSettings, LearnerSettings
+from learner.loop import DISPLAYS, PROXIES, RULE_VARIANTS, SEARCHES, GuidanceSettings, LearnerSettings
 from learner.task import TASKS, TaskSpec
 
 from ..demo_cache import DemoCache, default_folder
@@ -146,6 +146,8 @@ def add_learner(p: argparse.ArgumentParser) -> None:
     p.add_argument("--k-grow", type=int, default=d.k_grow,
                    help=f"while BIC picks the top K, try this many more (up to {d.k_cap}); 0 keeps the range (default {d.k_grow})")
     p.add_argument("--reg", type=positive_float, default=d.reg, help="TP-GMM covariance regularisation in m^2 (default 1e-6)")
+    p.add_argument("--search", choices=SEARCHES, default=d.search,
+                   help=f"each fit after the first warm-started from the previous one, or from scratch (default {d.search})")
 
 
 def add_guidance(p: argparse.ArgumentParser, *, rule: bool = True, display: bool = False, defaults: bool = True) -> None:
@@ -271,7 +273,7 @@ def settings_from_args(args: argparse.Namespace) -> Settings:
     the learner's defaults); refused values are ``InvalidInputError``."""
     task = task_by_name(args.task)
     try:
-        learner = LearnerSettings(**_given(args, "k_range", "k_grow", "reg"))
+        learner = LearnerSettings(**_given(args, "k_range", "k_grow", "reg", "search"))
         guidance = GuidanceSettings(
             **({"weights": weights_from(args.weights)} if getattr(args, "weights", None) is not None else {}),
             **_given(args, "formula", "rule", "display", "normalisation", "heuristic", "proxy"),
