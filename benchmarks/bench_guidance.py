@@ -1,16 +1,22 @@
 """Guidance-loop speed: one update (BIC fit + 56 reproductions + scoring + entropy + next
-point) at 1, 5 and 10 demos, and the full simulation experiment.
+point) at 1, 5 and 10 demos, a lookahead suggestion, and the full simulation experiment.
 
 Run: ``.venv/bin/python benchmarks/bench_guidance.py [--repeats 15] [--skip-experiment]``
 
-The demo libraries are built (or loaded from the cache) before anything is timed.
-Medians of ``--repeats`` runs in one process; the machine is shared, so compare
-figures within one run.
+Every update goes through the path a session takes (``lfdlog.learning.ChainAssess`` and
+``respond``): ``fixed`` and ``growing`` fit from scratch (``search="scratch"``, K range
+1..8 fixed as in 0.1, or grown by 4 while BIC picks its top); ``warm`` starts from the
+fit of the same demos without the last one, which a session already has (it is fitted
+once before the timing, as the loop adds one demo at a time). The demo libraries are
+built (or loaded from the cache) before anything is timed. Medians of ``--repeats`` runs
+in one process; the machine is shared, so compare figures within one run (``uptime`` is
+printed before and after).
 """
 
 from __future__ import annotations
 
 import argparse
+import os
 import statistics
 import sys
 import time
@@ -22,10 +28,37 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 from learner.demos import LibrarySettings  # noqa: E402
 from learner.experiment import initial_points  # noqa: E402
-from learner.loop import LearnerSettings, update  # noqa: E402
+from learner.loop import GuidanceSettings, LearnerSettings, assess  # noqa: E402
 from learner.task import maze_task  # noqa: E402
-from lfdlog.demo_cache import DemoCache, default_folder  # noqa: E402
+from lfdlog.demo_cache import DemoCache, default_folder, load_library  # noqa: E402
 from lfdlog.experiment import run_experiment  # noqa: E402
+from lfdlog.learning import ActiveDemo, ChainAssess, proxy_settings, respond  # noqa: E402
+
+SETTINGS = {
+    "fixed": LearnerSettings(search="scratch", k_grow=0),
+    "growing": LearnerSettings(search="scratch"),
+    "warm": LearnerSettings(search="warm"),
+}
+
+
+def load() -> str:
+    return f"load average {' '.join(f'{x:.2f}' for x in os.getloadavg())}"
+
+
+def timed(task, guidance, learner, demos, repeats, proxy=None):
+    """Median wall time of ``respond`` (ms), median fit / evaluation ms, the last Update."""
+    run = ChainAssess(task, learner, guidance)
+    run.previous(demos)  # what the session already has: the fit without the last demo
+    rng = np.random.default_rng(0)
+    respond(task, guidance, run, demos, True, rng, proxy)  # warm-up
+    times, parts = [], []
+    for _ in range(repeats):
+        t0 = time.perf_counter()
+        u = respond(task, guidance, run, demos, True, rng, proxy)
+        times.append(time.perf_counter() - t0)
+        parts.append(u.timings)
+    med = {k: statistics.median(p[k] for p in parts) * 1e3 for k in parts[0]}
+    return statistics.median(times) * 1e3, med, u
 
 
 def main() -> int:
@@ -36,29 +69,53 @@ def main() -> int:
     parser.add_argument("--jobs", type=int, default=2)
     args = parser.parse_args()
     task = maze_task()
-    libs = {s: DemoCache(args.cache or default_folder()).library(task, LibrarySettings(source=s)) for s in ("planner", "expert")}
+    cache = DemoCache(args.cache or default_folder())
+    libs = {s: cache.library(task, LibrarySettings(source=s)) for s in ("planner", "expert")}
     starts, goals = task.situations()
-    print("one guidance update (BIC fit, 56 reproductions, scoring, entropy, next point), ms;")
-    print("K range 1..8 fixed (0.1) and growing by 4 while BIC picks its top (the default)")
-    print(f"{'source':<8} {'demos':>5} {'K range':<8} {'median':>7} {'fit':>6} {'eval':>6} {'rule':>6} {'K':>3} {'tried':>5}")
+    guidance = GuidanceSettings()
+    print(f"before: {load()}")
+    print("one guidance update (BIC fit, 56 reproductions, scoring, entropy, next point), ms")
+    print(f"{'source':<8} {'demos':>5} {'fit':<8} {'median':>7} {'fit':>6} {'eval':>6} {'rule':>6} {'K':>3} {'tried':>5}")
+    at5: dict[tuple[str, str], float] = {}
     for source, lib in libs.items():
         for n in (1, 5, 10):
             idx = [int(i) for i in np.round(np.linspace(0, task.n_points - 1, n))]
-            demos = [lib.learning_data(i) for i in idx]
-            for label, learner in (("fixed", LearnerSettings(k_grow=0)), ("growing", LearnerSettings())):
-                update(task, demos, starts[idx], goals[idx], idx, learner)  # warm-up
-                times, parts = [], []
-                for _ in range(args.repeats):
-                    t0 = time.perf_counter()
-                    u = update(task, demos, starts[idx], goals[idx], idx, learner)
-                    times.append(time.perf_counter() - t0)
-                    parts.append(u.timings)
-                med = {k: statistics.median(p[k] for p in parts) * 1e3 for k in parts[0]}
+            demos = [ActiveDemo(k, source, i, lib.learning_data(i), starts[i], goals[i]) for k, i in enumerate(idx)]
+            for label, learner in SETTINGS.items():
+                total, med, u = timed(task, guidance, learner, demos, args.repeats)
+                if n == 5:
+                    at5[(source, label)] = total
+                rule = total - med["fit_s"] - med["evaluate_s"]
                 print(
-                    f"{source:<8} {n:>5} {label:<8} {statistics.median(times) * 1e3:7.1f} {med['fit_s']:6.1f} "
-                    f"{med['evaluate_s']:6.1f} {med['guidance_s']:6.1f} {u.model.n_components:>3} {max(u.bic):>5}"
+                    f"{source:<8} {n:>5} {label:<8} {total:7.1f} {med['fit_s']:6.1f} {med['evaluate_s']:6.1f} "
+                    f"{rule:6.1f} {u.model.n_components:>3} {','.join(map(str, sorted(u.bic))):>5}"
                 )
-    print("target: < 20 ms median at 5 demos")
+    for source in libs:
+        g, w = at5[(source, "growing")], at5[(source, "warm")]
+        print(f"{source}: at 5 demos growing / warm = {g / w:.1f}x; fixed / warm = {at5[(source, 'fixed')] / w:.1f}x")
+    print("target: < 20 ms median at 5 demos (stretch 10 ms)")
+
+    # BLAS threads: the same scratch update without the one-thread limit the session path sets.
+    lib = libs["planner"]
+    idx = [int(i) for i in np.round(np.linspace(0, task.n_points - 1, 5))]
+    data = [lib.learning_data(i) for i in idx]
+    times = []
+    for _ in range(args.repeats):
+        t0 = time.perf_counter()
+        assess(task, data, starts[idx], goals[idx], SETTINGS["growing"], guidance)
+        times.append(time.perf_counter() - t0)
+    print(f"planner 5 demos growing, fit + evaluation with BLAS' default threads: {statistics.median(times) * 1e3:.1f} ms")
+
+    # A lookahead suggestion: up to 12 extra fits, each with the proxy's predicted demo.
+    look = GuidanceSettings(rule="lookahead")
+    proxy = load_library(task, proxy_settings(look, 0), cache)
+    print("one lookahead update at 5 demos (independent proxy), ms; target < 100 ms")
+    for source, lib in libs.items():
+        demos = [ActiveDemo(k, source, i, lib.learning_data(i), starts[i], goals[i]) for k, i in enumerate(idx)]
+        for label in ("growing", "warm"):
+            total, med, u = timed(task, look, SETTINGS[label], demos, max(3, args.repeats // 3), lambda: proxy)
+            print(f"{source:<8} {label:<8} {total:7.1f} (suggests {u.suggestion})")
+    print(f"after: {load()}")
     if args.skip_experiment:
         return 0
     t0 = time.perf_counter()

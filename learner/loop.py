@@ -48,6 +48,8 @@ class LearnerSettings:
         before the option existed fitted from scratch (their headers lack the field).
     warm_new : with ``search="warm"``, the numbers of new components tried for each new
         demo (BIC picks one; K never exceeds ``k_cap``, so at the cap only 0 is left).
+    warm_probe : with ``search="warm"``, EM steps every candidate gets before BIC picks
+        one; only that one runs on to convergence (0: all run to convergence).
     """
 
     k_range: tuple[int, int] = (1, 8)
@@ -61,6 +63,7 @@ class LearnerSettings:
     engine: Engine = "fast"
     search: str = "warm"
     warm_new: tuple[int, ...] = (0, 3, 6)
+    warm_probe: int = 10
 
     def __post_init__(self) -> None:
         lo, hi = self.k_range
@@ -87,6 +90,8 @@ class LearnerSettings:
             raise ValueError(
                 f"warm_new must be a non-empty increasing tuple of whole numbers in 0..k_cap ({self.k_cap}), got {new!r}"
             )
+        if isinstance(self.warm_probe, bool) or not isinstance(self.warm_probe, int) or not 0 <= self.warm_probe <= self.max_iter:
+            raise ValueError(f"warm_probe must be a whole number of EM steps in 0..max_iter ({self.max_iter}), got {self.warm_probe!r}")
 
 
 # The lookahead rule's proxy teacher: what it assumes the teacher gives at a point.
@@ -185,7 +190,7 @@ def fit_policy(
     if previous is not None and settings.search == "warm" and len(demos) > 1:
         room = settings.k_cap - previous.n_components
         new = [j for j in settings.warm_new if j <= room] or [0]
-        return select_by_bic_warm(demos, frames, previous, new, **em)
+        return select_by_bic_warm(demos, frames, previous, new, settings.warm_probe, **em)
     return select_by_bic_growing(demos, frames, settings.k_range, settings.k_grow, settings.k_cap, init=settings.init, **em)
 
 

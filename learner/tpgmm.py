@@ -620,11 +620,17 @@ def select_by_bic_warm(
     frames: Sequence[Sequence[Frame]],
     previous: TPGMM,
     extra: Sequence[int],
+    probe: int = 0,
     **kwargs: object,
 ) -> tuple[TPGMM, dict[int, float]]:
     """BIC over models warm-started from ``previous``, the fit of ``demos[:-1]``: its K
     components plus ``j`` components made from the new demo ``demos[-1]`` for each ``j``
     in ``extra`` (see ``warm_inits``). EM as in ``TPGMM.fit``.
+
+    probe : 0, every candidate runs EM to convergence before BIC picks one; n > 0, every
+        candidate runs at most n EM steps, BIC picks one at that point and only that one
+        runs on to convergence (within ``max_iter`` steps in all; its ``n_iter_`` counts
+        both runs). The candidates' BIC then are those after the probe.
 
     Returns (best model, {K: BIC} of every K tried); ties go to the smaller K.
     """
@@ -632,9 +638,12 @@ def select_by_bic_warm(
     previous._check_local(data)
     n_new = len(np.asarray(demos[-1]))
     centre, stats = _centred_stats(data)
-    probe = TPGMM(1, **kwargs)  # type: ignore[arg-type]
-    inits = warm_inits(previous, data - centre, data[:, 0, 0], n_new, centre, extra, probe.reg)
-    results = fit_em(stats, inits, probe.reg, probe.min_iter, probe.max_iter, probe.tol)
+    em = TPGMM(1, **kwargs)  # type: ignore[arg-type]
+    inits = warm_inits(previous, data - centre, data[:, 0, 0], n_new, centre, extra, em.reg)
+    if not inits:  # a demo too short for any new component's time bin: the old components alone
+        inits = warm_inits(previous, data - centre, data[:, 0, 0], n_new, centre, [0], em.reg)
+    first_iter = min(probe, em.max_iter) if probe > 0 else em.max_iter
+    results = fit_em(stats, inits, em.reg, em.min_iter, first_iter, em.tol)
     scores: dict[int, float] = {}
     models = []
     for init, result in zip(inits, results):
@@ -643,4 +652,11 @@ def select_by_bic_warm(
         scores[model.n_components] = model._bic_from_fit()
         models.append(model)
     best = min(models, key=lambda m: (scores[m.n_components], m.n_components))
+    i = models.index(best)
+    done = results[i]
+    if probe > 0 and not done.converged and done.n_iter < em.max_iter:
+        # Carry on from where the probe stopped; no minimum number of steps the second time.
+        (more,) = fit_em(stats, [(done.priors, done.means, done.covariances)], em.reg, 0, em.max_iter - done.n_iter, em.tol)
+        best._set_result(more, centre, stats.n)
+        best.n_iter_ = done.n_iter + more.n_iter
     return best, dict(sorted(scores.items()))

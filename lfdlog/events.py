@@ -78,6 +78,7 @@ class LearnerConfig(BaseModel):
     # Sessions before the warm start fitted every demo set from scratch: absent means that.
     search: str = "scratch"
     warm_new: tuple[int, ...] = (0, 3, 6)
+    warm_probe: int = 10
 
 
 class SessionStarted(Envelope):

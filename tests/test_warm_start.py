@@ -1,0 +1,138 @@
+"""Warm-started fits: accuracy against a known truth, the probe, determinism, old headers."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from learner.em import fit_em
+from learner.loop import GuidanceSettings, LearnerSettings, fit_policy
+from learner.synthetic import random_situations, reaching_model, sample_demos
+from learner.tpgmm import _centred_stats, local_data, select_by_bic_growing, select_by_bic_warm, warm_inits
+from lfdlog.events import LearnerConfig
+from lfdlog.learning import ActiveDemo, ChainAssess
+from lfdlog.mapping import learner_config, learner_settings
+
+T = np.linspace(0.0, 1.0, 100)
+
+
+@pytest.fixture(scope="module")
+def reaching():
+    rng = np.random.default_rng(0)
+    truth = reaching_model()
+    train = random_situations(12, rng)
+    held_out = random_situations(10, rng)
+    return truth, train, held_out, sample_demos(truth, train, T, noise=0.002, rng=rng)
+
+
+def warm_chain(demos, frames, n, settings=LearnerSettings()):
+    model, _ = select_by_bic_growing(demos[:1], frames[:1], settings.k_range, settings.k_grow, settings.k_cap, reg=settings.reg)
+    for k in range(2, n + 1):
+        new = [j for j in settings.warm_new if model.n_components + j <= settings.k_cap] or [0]
+        model, _ = select_by_bic_warm(demos[:k], frames[:k], model, new, settings.warm_probe, reg=settings.reg)
+    return model
+
+
+def test_warm_fit_reproduces_the_truth_as_well_as_a_fit_from_scratch(reaching) -> None:
+    # Known answer: the synthetic model the demos were drawn from, reproduced in 10
+    # situations no demo was given in. Tolerance: the warm chain's mean distance to the
+    # truth within 10 % + 0.5 mm of the from-scratch fit's (measured: 6.51 vs 6.38 mm at 12
+    # demos, 6.37 vs 6.15 mm at 8).
+    truth, train, held_out, demos = reaching
+    target, _ = truth.reproduce_batch(T, held_out)
+    for n in (8, 12):
+        scratch, _ = select_by_bic_growing(demos[:n], train[:n], (1, 8), 4, 40, reg=1e-6)
+        warm = warm_chain(demos, train, n)
+        err = {name: np.linalg.norm(m.reproduce_batch(T, held_out)[0] - target, axis=-1).mean() for name, m in (("s", scratch), ("w", warm))}
+        assert err["w"] <= 1.10 * err["s"] + 5e-4, (n, err)
+        assert err["w"] < 0.01
+        assert warm.n_components <= 40 and np.isclose(warm.priors_.sum(), 1.0)
+
+
+def test_the_probe_then_the_rest_is_one_em_run(reaching) -> None:
+    # A candidate stopped after the probe and run on must land where one uninterrupted EM
+    # run from the same start lands (the stopping step may differ by one: the per-sample
+    # log-likelihood within a few tol).
+    _, train, _, demos = reaching
+    previous, _ = select_by_bic_growing(demos[:3], train[:3], (1, 8), 4, 40, reg=1e-6)
+    data = local_data(demos[:4], train[:4])
+    centre, stats = _centred_stats(data)
+    (init,) = warm_inits(previous, data - centre, data[:, 0, 0], len(demos[3]), centre, [3], 1e-6)
+    (whole,) = fit_em(stats, [init], 1e-6, 5, 99, 1e-5)
+    probed, scores = select_by_bic_warm(demos[:4], train[:4], previous, [3], probe=4, reg=1e-6)
+    assert set(scores) == {previous.n_components + 3}
+    assert abs(probed.log_likelihood_ - whole.log_likelihood) / stats.n < 3e-5
+    assert abs(probed.n_iter_ - whole.n_iter) <= 1
+    assert probed.n_iter_ > 4  # it did run on
+
+
+def test_warm_start_adds_components_only_up_to_the_cap(reaching) -> None:
+    _, train, _, demos = reaching
+    settings = LearnerSettings(k_range=(1, 8), k_cap=12)
+    first, _ = fit_policy([demos[0]], *_situations(train[:1]), settings)
+    model = warm_chain(demos, train, 6, settings)
+    assert first.n_components <= model.n_components <= 12
+    # At the cap only the old components are left to take the new demo.
+    at_cap, scores = select_by_bic_warm(demos[:7], train[:7], model, [0] if model.n_components == 12 else [12 - model.n_components], reg=1e-6)
+    assert at_cap.n_components == 12 and list(scores) == [12]
+
+
+def _situations(frames):
+    # fit_policy takes starts/goals; the synthetic frames' origins are the start and goal.
+    starts = np.array([f[0].b for f in frames])
+    goals = np.array([f[1].b for f in frames])
+    return starts, goals
+
+
+def test_a_demo_too_short_for_new_components_keeps_the_old_ones(reaching) -> None:
+    _, train, _, demos = reaching
+    previous, _ = select_by_bic_growing(demos[:2], train[:2], (1, 8), 4, 40, reg=1e-6)
+    short = demos[2][::40]  # 3 samples: no bin of 3 or 6 can hold 2 each
+    model, scores = select_by_bic_warm([*demos[:2], short], train[:3], previous, [3, 6], reg=1e-6)
+    assert list(scores) == [previous.n_components] and model.n_components == previous.n_components
+
+
+def test_the_same_demos_in_the_same_order_give_the_same_fit(maze_libraries) -> None:
+    # Determinism: a chain that was asked other things in between (a lookahead's
+    # predicted demo, a leave-one-out committee) fits the session's demos exactly as a
+    # fresh chain does; another order is another fit.
+    task, _, libs = maze_libraries
+    lib = libs["expert"]
+    starts, goals = task.situations()
+    demos = [ActiveDemo(n, "expert", i, lib.learning_data(i), starts[i], goals[i]) for n, i in enumerate([0, 27, 55, 13])]
+    probe = ActiveDemo(-1, "proxy:independent", 40, libs["planner"].learning_data(40), starts[40], goals[40])
+    guidance = GuidanceSettings()
+    busy, fresh = ChainAssess(task, LearnerSettings(), guidance), ChainAssess(task, LearnerSettings(), guidance)
+    for n in range(1, 5):
+        busy(demos[:n])
+        busy([*demos[:n], probe])
+        if n > 1:
+            busy(demos[: n - 1])
+            busy([demos[0], demos[n - 1]])
+    a, b = busy(demos).model, fresh(demos).model
+    for name in ("priors_", "means_", "covariances_"):
+        np.testing.assert_array_equal(getattr(a, name), getattr(b, name))
+    other = ChainAssess(task, LearnerSettings(), guidance)([demos[1], demos[0], demos[2], demos[3]]).model
+    assert other.n_components != a.n_components or not np.array_equal(other.means_, a.means_)
+
+
+def test_a_header_without_the_search_means_a_fit_from_scratch() -> None:
+    # Sessions recorded before the warm start lack the field: they fitted from scratch,
+    # and re-scoring must do so too (tests/test_session.py re-scores 0.1's example to its
+    # own events); new sessions record what they use.
+    old = LearnerConfig.model_validate({"k_range": (1, 8), "reg": 1e-6})
+    assert learner_settings(old).search == "scratch"
+    assert learner_config(LearnerSettings()).search == "warm"
+    assert learner_settings(learner_config(LearnerSettings())) == LearnerSettings()
+    assert learner_settings(learner_config(LearnerSettings(search="scratch"))).search == "scratch"
+
+
+@pytest.mark.parametrize(
+    "bad",
+    [{"search": "lukewarm"}, {"warm_new": ()}, {"warm_new": (3, 0)}, {"warm_new": (0, 0)}, {"warm_new": (-1,)},
+     {"warm_new": (0, 41)}, {"warm_new": [0, 3]}, {"warm_new": (0, 2.5)}, {"warm_probe": -1}, {"warm_probe": 100},
+     {"warm_probe": True}],
+)
+def test_bad_warm_settings_are_refused(bad) -> None:
+    with pytest.raises(ValueError, match="search|warm_new|warm_probe"):
+        LearnerSettings(**bad)
