@@ -50,6 +50,8 @@ class LearnerSettings:
         demo (BIC picks one; K never exceeds ``k_cap``, so at the cap only 0 is left).
     warm_probe : with ``search="warm"``, EM steps every candidate gets before BIC picks
         one; only that one runs on to convergence (0: all run to convergence).
+    warm_max_iter : with ``search="warm"``, the EM steps of a warm-started fit, probe
+        included (``max_iter`` is the first fit's, from scratch).
     """
 
     k_range: tuple[int, int] = (1, 8)
@@ -63,7 +65,8 @@ class LearnerSettings:
     engine: Engine = "fast"
     search: str = "warm"
     warm_new: tuple[int, ...] = (0, 3, 6)
-    warm_probe: int = 10
+    warm_probe: int = 5
+    warm_max_iter: int = 30
 
     def __post_init__(self) -> None:
         lo, hi = self.k_range
@@ -90,8 +93,12 @@ class LearnerSettings:
             raise ValueError(
                 f"warm_new must be a non-empty increasing tuple of whole numbers in 0..k_cap ({self.k_cap}), got {new!r}"
             )
-        if isinstance(self.warm_probe, bool) or not isinstance(self.warm_probe, int) or not 0 <= self.warm_probe <= self.max_iter:
-            raise ValueError(f"warm_probe must be a whole number of EM steps in 0..max_iter ({self.max_iter}), got {self.warm_probe!r}")
+        if isinstance(self.warm_max_iter, bool) or not isinstance(self.warm_max_iter, int) or self.warm_max_iter < 1:
+            raise ValueError(f"warm_max_iter must be a whole number of EM steps >= 1, got {self.warm_max_iter!r}")
+        if isinstance(self.warm_probe, bool) or not isinstance(self.warm_probe, int) or not 0 <= self.warm_probe <= self.warm_max_iter:
+            raise ValueError(
+                f"warm_probe must be a whole number of EM steps in 0..warm_max_iter ({self.warm_max_iter}), got {self.warm_probe!r}"
+            )
 
 
 # The lookahead rule's proxy teacher: what it assumes the teacher gives at a point.
@@ -190,7 +197,7 @@ def fit_policy(
     if previous is not None and settings.search == "warm" and len(demos) > 1:
         room = settings.k_cap - previous.n_components
         new = [j for j in settings.warm_new if j <= room] or [0]
-        return select_by_bic_warm(demos, frames, previous, new, settings.warm_probe, **em)
+        return select_by_bic_warm(demos, frames, previous, new, settings.warm_probe, **{**em, "max_iter": settings.warm_max_iter})
     return select_by_bic_growing(demos, frames, settings.k_range, settings.k_grow, settings.k_cap, init=settings.init, **em)
 
 

@@ -78,7 +78,8 @@ class LearnerConfig(BaseModel):
     # Sessions before the warm start fitted every demo set from scratch: absent means that.
     search: str = "scratch"
     warm_new: tuple[int, ...] = (0, 3, 6)
-    warm_probe: int = 10
+    warm_probe: int = 5
+    warm_max_iter: int = 30
 
 
 class SessionStarted(Envelope):

@@ -29,7 +29,7 @@ def warm_chain(demos, frames, n, settings=LearnerSettings()):
     model, _ = select_by_bic_growing(demos[:1], frames[:1], settings.k_range, settings.k_grow, settings.k_cap, reg=settings.reg)
     for k in range(2, n + 1):
         new = [j for j in settings.warm_new if model.n_components + j <= settings.k_cap] or [0]
-        model, _ = select_by_bic_warm(demos[:k], frames[:k], model, new, settings.warm_probe, reg=settings.reg)
+        model, _ = select_by_bic_warm(demos[:k], frames[:k], model, new, settings.warm_probe, reg=settings.reg, max_iter=settings.warm_max_iter)
     return model
 
 
@@ -131,8 +131,8 @@ def test_a_header_without_the_search_means_a_fit_from_scratch() -> None:
     "bad",
     [{"search": "lukewarm"}, {"warm_new": ()}, {"warm_new": (3, 0)}, {"warm_new": (0, 0)}, {"warm_new": (-1,)},
      {"warm_new": (0, 41)}, {"warm_new": [0, 3]}, {"warm_new": (0, 2.5)}, {"warm_probe": -1}, {"warm_probe": 100},
-     {"warm_probe": True}],
+     {"warm_probe": True}, {"warm_max_iter": 0}, {"warm_max_iter": 5, "warm_probe": 6}, {"warm_max_iter": 2.0}],
 )
 def test_bad_warm_settings_are_refused(bad) -> None:
-    with pytest.raises(ValueError, match="search|warm_new|warm_probe"):
+    with pytest.raises(ValueError, match="search|warm_new|warm_probe|warm_max_iter"):
         LearnerSettings(**bad)
