@@ -52,6 +52,9 @@ class LearnerSettings:
         one; only that one runs on to convergence (0: all run to convergence).
     warm_max_iter : with ``search="warm"``, the EM steps of a warm-started fit, probe
         included (``max_iter`` is the first fit's, from scratch).
+    warm_predict : with ``search="warm"``, the fit of a predicted demo (the lookahead
+        rule's proxy teacher's): "probe" (default) stops after the probe, with BIC's pick
+        at that point (``predicting``); "full" fits it as a taught demo.
     """
 
     k_range: tuple[int, int] = (1, 8)
@@ -67,6 +70,7 @@ class LearnerSettings:
     warm_new: tuple[int, ...] = (0, 3, 6)
     warm_probe: int = 5
     warm_max_iter: int = 30
+    warm_predict: str = "probe"
 
     def __post_init__(self) -> None:
         lo, hi = self.k_range
@@ -93,12 +97,23 @@ class LearnerSettings:
             raise ValueError(
                 f"warm_new must be a non-empty increasing tuple of whole numbers in 0..k_cap ({self.k_cap}), got {new!r}"
             )
+        if self.warm_predict not in ("probe", "full"):
+            raise ValueError(f"warm_predict must be 'probe' or 'full', got {self.warm_predict!r}")
         if isinstance(self.warm_max_iter, bool) or not isinstance(self.warm_max_iter, int) or self.warm_max_iter < 1:
             raise ValueError(f"warm_max_iter must be a whole number of EM steps >= 1, got {self.warm_max_iter!r}")
         if isinstance(self.warm_probe, bool) or not isinstance(self.warm_probe, int) or not 0 <= self.warm_probe <= self.warm_max_iter:
             raise ValueError(
                 f"warm_probe must be a whole number of EM steps in 0..warm_max_iter ({self.warm_max_iter}), got {self.warm_probe!r}"
             )
+
+
+def predicting(settings: LearnerSettings) -> LearnerSettings:
+    """The settings of a fit whose last demo is a prediction (``warm_predict``)."""
+    from dataclasses import replace
+
+    if settings.search == "warm" and settings.warm_predict == "probe" and settings.warm_probe > 0:
+        return replace(settings, warm_max_iter=settings.warm_probe)
+    return settings
 
 
 # The lookahead rule's proxy teacher: what it assumes the teacher gives at a point.

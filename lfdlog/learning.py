@@ -29,7 +29,7 @@ import numpy as np
 
 from learner.demos import DemoLibrary, LibrarySettings
 from learner.guidance import GuidanceState, suggest
-from learner.loop import GuidanceSettings, LearnerSettings, Update, assess, disagreement, fit_policy, proxy_seed
+from learner.loop import GuidanceSettings, LearnerSettings, Update, assess, disagreement, fit_policy, predicting, proxy_seed
 from learner.scoring import Evaluation
 from learner.task import TaskSpec
 from learner.tpgmm import TPGMM
@@ -121,6 +121,11 @@ DemoKey = Callable[[ActiveDemo], Hashable]
 DemoArrays = Callable[[ActiveDemo], tuple[np.ndarray, np.ndarray, np.ndarray]]
 
 
+def is_prediction(demo: ActiveDemo) -> bool:
+    """A demo the lookahead's proxy teacher predicts (its source is a ``proxy_key``)."""
+    return demo.source.startswith("proxy:")
+
+
 def session_key(demo: ActiveDemo) -> Hashable:
     """A demo within one session: its id, source and grid index (a proxy's prediction
     has id -1 and the proxy's source)."""
@@ -184,9 +189,12 @@ class ChainAssess:
             return self.updates[keys]
         previous = self.previous(demos)
         data, starts, goals = self._inputs(demos)
+        # A predicted demo (the lookahead's proxy teacher's) may get a quicker fit.
+        predicted = is_prediction(demos[-1])
+        learner = predicting(self.learner) if predicted else self.learner
         with one_blas_thread():
-            out = assess(self.task, data, starts, goals, self.learner, self.guidance, previous)
-        if self.warm:
+            out = assess(self.task, data, starts, goals, learner, self.guidance, previous)
+        if self.warm and not predicted:
             self.models[keys] = out.model
         if self.updates is not None:
             self.updates[keys] = out
