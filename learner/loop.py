@@ -31,6 +31,7 @@ from .task import TaskSpec
 from .tpgmm import REPRO_METHODS, TPGMM, select_by_bic_growing, select_by_bic_warm
 
 SEARCHES: tuple[str, ...] = ("warm", "scratch")
+WARM_PREDICTS: tuple[str, ...] = ("quick", "probe", "full")
 
 
 @dataclass(frozen=True)
@@ -53,8 +54,10 @@ class LearnerSettings:
     warm_max_iter : with ``search="warm"``, the EM steps of a warm-started fit, probe
         included (``max_iter`` is the first fit's, from scratch).
     warm_predict : with ``search="warm"``, the fit of a predicted demo (the lookahead
-        rule's proxy teacher's): "probe" (default) stops after the probe, with BIC's pick
-        at that point (``predicting``); "full" fits it as a taught demo.
+        rule's proxy teacher's, ``fit_policy(..., predicted=True)``): "quick" (default)
+        fits one candidate, the most new components ``warm_new`` allows, for the probe's
+        ``warm_probe`` steps; "probe" probes every candidate and stops there, with BIC's
+        pick; "full" fits it as a taught demo.
     """
 
     k_range: tuple[int, int] = (1, 8)
@@ -70,7 +73,7 @@ class LearnerSettings:
     warm_new: tuple[int, ...] = (0, 3, 6)
     warm_probe: int = 5
     warm_max_iter: int = 30
-    warm_predict: str = "probe"
+    warm_predict: str = "quick"
 
     def __post_init__(self) -> None:
         lo, hi = self.k_range
@@ -97,23 +100,14 @@ class LearnerSettings:
             raise ValueError(
                 f"warm_new must be a non-empty increasing tuple of whole numbers in 0..k_cap ({self.k_cap}), got {new!r}"
             )
-        if self.warm_predict not in ("probe", "full"):
-            raise ValueError(f"warm_predict must be 'probe' or 'full', got {self.warm_predict!r}")
+        if self.warm_predict not in WARM_PREDICTS:
+            raise ValueError(f"warm_predict must be one of {WARM_PREDICTS}, got {self.warm_predict!r}")
         if isinstance(self.warm_max_iter, bool) or not isinstance(self.warm_max_iter, int) or self.warm_max_iter < 1:
             raise ValueError(f"warm_max_iter must be a whole number of EM steps >= 1, got {self.warm_max_iter!r}")
         if isinstance(self.warm_probe, bool) or not isinstance(self.warm_probe, int) or not 0 <= self.warm_probe <= self.warm_max_iter:
             raise ValueError(
                 f"warm_probe must be a whole number of EM steps in 0..warm_max_iter ({self.warm_max_iter}), got {self.warm_probe!r}"
             )
-
-
-def predicting(settings: LearnerSettings) -> LearnerSettings:
-    """The settings of a fit whose last demo is a prediction (``warm_predict``)."""
-    from dataclasses import replace
-
-    if settings.search == "warm" and settings.warm_predict == "probe" and settings.warm_probe > 0:
-        return replace(settings, warm_max_iter=settings.warm_probe)
-    return settings
 
 
 # The lookahead rule's proxy teacher: what it assumes the teacher gives at a point.
@@ -201,18 +195,25 @@ def fit_policy(
     goals: np.ndarray,
     settings: LearnerSettings,
     previous: TPGMM | None = None,
+    predicted: bool = False,
 ) -> tuple[TPGMM, dict[int, float]]:
     """Fit on demos already on the time base, with frames at each demo's start and goal.
 
     previous : with ``settings.search == "warm"``, the fit of ``demos[:-1]`` to start
         from (None, or ``search="scratch"``: a fit from scratch).
+    predicted : the last demo is a prediction (see ``LearnerSettings.warm_predict``).
     """
     frames = [frames_for(s, g) for s, g in zip(starts, goals)]
     em = {"reg": settings.reg, "tol": settings.tol, "max_iter": settings.max_iter}
     if previous is not None and settings.search == "warm" and len(demos) > 1:
         room = settings.k_cap - previous.n_components
         new = [j for j in settings.warm_new if j <= room] or [0]
-        return select_by_bic_warm(demos, frames, previous, new, settings.warm_probe, **{**em, "max_iter": settings.warm_max_iter})
+        probe, steps = settings.warm_probe, settings.warm_max_iter
+        if predicted and settings.warm_predict != "full" and probe > 0:
+            steps = probe
+            if settings.warm_predict == "quick":
+                new = new[-1:]
+        return select_by_bic_warm(demos, frames, previous, new, probe, **{**em, "max_iter": steps})
     return select_by_bic_growing(demos, frames, settings.k_range, settings.k_grow, settings.k_cap, init=settings.init, **em)
 
 
@@ -237,15 +238,17 @@ def assess(
     learner: LearnerSettings = LearnerSettings(),
     guidance: GuidanceSettings = GuidanceSettings(),
     previous: TPGMM | None = None,
+    predicted: bool = False,
 ) -> Update:
     """Fit, evaluate over the grid and compute the entropy map (no suggestion).
 
     demos : demos on the task's time base (n_samples, 1 + D), one per demonstration.
     starts, goals : (N, D) start and goal of each demo's situation (its frames).
     previous : the fit of ``demos[:-1]`` (used with ``learner.search == "warm"``).
+    predicted : the last demo is a prediction (``LearnerSettings.warm_predict``).
     """
     t0 = time.perf_counter()
-    model, bic = fit_policy(demos, np.asarray(starts), np.asarray(goals), learner, previous)
+    model, bic = fit_policy(demos, np.asarray(starts), np.asarray(goals), learner, previous, predicted)
     t1 = time.perf_counter()
     evaluation = evaluate_policy(model, task, learner)
     failure = failure_probability(evaluation, guidance.weights, guidance.normalisation, task.entropy_scale())

@@ -80,7 +80,7 @@ class LearnerConfig(BaseModel):
     warm_new: tuple[int, ...] = (0, 3, 6)
     warm_probe: int = 5
     warm_max_iter: int = 30
-    warm_predict: str = "probe"
+    warm_predict: str = "quick"
 
 
 class SessionStarted(Envelope):

@@ -29,7 +29,7 @@ import numpy as np
 
 from learner.demos import DemoLibrary, LibrarySettings
 from learner.guidance import GuidanceState, suggest
-from learner.loop import GuidanceSettings, LearnerSettings, Update, assess, disagreement, fit_policy, predicting, proxy_seed
+from learner.loop import GuidanceSettings, LearnerSettings, Update, assess, disagreement, fit_policy, proxy_seed
 from learner.scoring import Evaluation
 from learner.task import TaskSpec
 from learner.tpgmm import TPGMM
@@ -190,10 +190,9 @@ class ChainAssess:
         previous = self.previous(demos)
         data, starts, goals = self._inputs(demos)
         # A predicted demo (the lookahead's proxy teacher's) may get a quicker fit.
-        predicted = is_prediction(demos[-1])
-        learner = predicting(self.learner) if predicted else self.learner
+        predicted = bool(demos) and is_prediction(demos[-1])
         with one_blas_thread():
-            out = assess(self.task, data, starts, goals, learner, self.guidance, previous)
+            out = assess(self.task, data, starts, goals, self.learner, self.guidance, previous, predicted)
         if self.warm and not predicted:
             self.models[keys] = out.model
         if self.updates is not None:

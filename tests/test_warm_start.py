@@ -116,18 +116,21 @@ def test_the_same_demos_in_the_same_order_give_the_same_fit(maze_libraries) -> N
     assert other.n_components != a.n_components or not np.array_equal(other.means_, a.means_)
 
 
-def test_a_predicted_demo_gets_the_probe_only_and_never_starts_a_chain(maze_libraries) -> None:
+@pytest.mark.parametrize("mode", ["quick", "probe"])
+def test_a_predicted_demo_gets_the_probe_only_and_never_starts_a_chain(maze_libraries, mode) -> None:
     task, _, libs = maze_libraries
     lib = libs["planner"]
     starts, goals = task.situations()
     demos = [ActiveDemo(n, "planner", i, lib.learning_data(i), starts[i], goals[i]) for n, i in enumerate([0, 27, 55])]
     predicted = ActiveDemo(-1, "proxy:independent", 40, libs["expert"].learning_data(40), starts[40], goals[40])
     taught = ActiveDemo(3, "expert", 40, predicted.data, predicted.start, predicted.goal)  # the same data, taught
-    settings = LearnerSettings()
+    settings = LearnerSettings(warm_predict=mode)
     run = ChainAssess(task, settings, GuidanceSettings())
-    run(demos)
+    current = run(demos).model
     quick, full = run([*demos, predicted]), run([*demos, taught])
     assert quick.model.n_iter_ <= settings.warm_probe < full.model.n_iter_
+    tried = {current.n_components + j for j in settings.warm_new}
+    assert set(quick.bic) == ({max(tried)} if mode == "quick" else tried) and set(full.bic) == tried
     assert tuple(d.source for d in [*demos, predicted]) not in {tuple(k[1] for k in key) for key in run.models}
     same = ChainAssess(task, LearnerSettings(warm_predict="full"), GuidanceSettings())
     same(demos)
@@ -150,7 +153,7 @@ def test_a_header_without_the_search_means_a_fit_from_scratch() -> None:
     [{"search": "lukewarm"}, {"warm_new": ()}, {"warm_new": (3, 0)}, {"warm_new": (0, 0)}, {"warm_new": (-1,)},
      {"warm_new": (0, 41)}, {"warm_new": [0, 3]}, {"warm_new": (0, 2.5)}, {"warm_probe": -1}, {"warm_probe": 100},
      {"warm_probe": True}, {"warm_max_iter": 0}, {"warm_max_iter": 5, "warm_probe": 6}, {"warm_max_iter": 2.0},
-     {"warm_predict": "quick"}],
+     {"warm_predict": "fast"}],
 )
 def test_bad_warm_settings_are_refused(bad) -> None:
     with pytest.raises(ValueError, match="search|warm_new|warm_probe|warm_max_iter|warm_predict"):
