@@ -102,8 +102,8 @@ class LearnerSettings:
             )
         if self.warm_predict not in WARM_PREDICTS:
             raise ValueError(f"warm_predict must be one of {WARM_PREDICTS}, got {self.warm_predict!r}")
-        if isinstance(self.warm_max_iter, bool) or not isinstance(self.warm_max_iter, int) or self.warm_max_iter < 1:
-            raise ValueError(f"warm_max_iter must be a whole number of EM steps >= 1, got {self.warm_max_iter!r}")
+        if isinstance(self.warm_max_iter, bool) or not isinstance(self.warm_max_iter, int) or not 1 <= self.warm_max_iter <= 1000:
+            raise ValueError(f"warm_max_iter must be a whole number of EM steps in 1..1000, got {self.warm_max_iter!r}")
         if isinstance(self.warm_probe, bool) or not isinstance(self.warm_probe, int) or not 0 <= self.warm_probe <= self.warm_max_iter:
             raise ValueError(
                 f"warm_probe must be a whole number of EM steps in 0..warm_max_iter ({self.warm_max_iter}), got {self.warm_probe!r}"

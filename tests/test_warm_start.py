@@ -152,7 +152,7 @@ def test_a_header_without_the_search_means_a_fit_from_scratch() -> None:
     "bad",
     [{"search": "lukewarm"}, {"warm_new": ()}, {"warm_new": (3, 0)}, {"warm_new": (0, 0)}, {"warm_new": (-1,)},
      {"warm_new": (0, 41)}, {"warm_new": [0, 3]}, {"warm_new": (0, 2.5)}, {"warm_probe": -1}, {"warm_probe": 100},
-     {"warm_probe": True}, {"warm_max_iter": 0}, {"warm_max_iter": 5, "warm_probe": 6}, {"warm_max_iter": 2.0},
+     {"warm_probe": True}, {"warm_max_iter": 0}, {"warm_max_iter": 10**9}, {"warm_max_iter": 5, "warm_probe": 6}, {"warm_max_iter": 2.0},
      {"warm_predict": "fast"}],
 )
 def test_bad_warm_settings_are_refused(bad) -> None:
