@@ -158,3 +158,36 @@ def test_a_header_without_the_search_means_a_fit_from_scratch() -> None:
 def test_bad_warm_settings_are_refused(bad) -> None:
     with pytest.raises(ValueError, match="search|warm_new|warm_probe|warm_max_iter|warm_predict"):
         LearnerSettings(**bad)
+
+
+def test_a_warm_session_with_a_discard_rescores_to_its_own_events(maze_libraries, tmp_path) -> None:
+    # After a discard the chain is re-fitted over the active demos in order; a re-scored
+    # session (a fresh chain) must find every derived event again, and the fit after
+    # the discard is that of the remaining demos, not of what the session saw before.
+    from learner.task import maze_task
+    from lfdlog.rescore import audit, rescore
+    from lfdlog.session import TeachingSession
+    from lfdlog.store import SessionReader, SessionWriter
+
+    _, _, libs = maze_libraries
+    lib = libs["expert"]
+    path = tmp_path / "warm.mcap"
+    with SessionWriter(path, "warm0001") as w:
+        s = TeachingSession.start(w, maze_task(), LearnerSettings(), GuidanceSettings(rule="lookahead"), seed=0, time_ns=1)
+        for i in (0, 27, 55):
+            s.record_demonstration(lib.demo(i), source="expert", time_ns=10 + i)
+        s.discard(1, "shaky", time_ns=100)
+        s.record_demonstration(lib.demo(13), source="expert", time_ns=101)
+        s.end(time_ns=200)
+    events = list(SessionReader(path).events())
+    assert events[0].learner.search == "warm"
+    fits = [e for e in events if e.kind == "ModelFitted"]
+    assert [len(f.demo_ids) for f in fits] == [1, 2, 3, 2, 3]
+    again = tmp_path / "again.mcap"
+    rescore(path, again)
+    assert audit(path, again) == []
+    # The last fit (demos 0, 2, 3) equals a fresh chain over those demos in that order.
+    starts, goals = maze_task().situations()
+    active = [ActiveDemo(n, "expert", i, lib.learning_data(i), starts[i], goals[i]) for n, i in ((0, 0), (2, 55), (3, 13))]
+    fresh = ChainAssess(maze_task(), LearnerSettings(), GuidanceSettings())(active).model
+    np.testing.assert_allclose(np.array(fits[-1].means), fresh.means_, rtol=0, atol=1e-9)
