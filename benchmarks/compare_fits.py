@@ -2,7 +2,9 @@
 learner's settings (e.g. ``--search warm`` vs ``--search scratch``): the same tasks,
 rules, sources, seeds and initial points, so each trial has its twin.
 
-Run: ``.venv/bin/python benchmarks/compare_fits.py NEW.json OLD.json``
+Run: ``.venv/bin/python benchmarks/compare_fits.py NEW.json OLD.json [--common]``
+(``--common``: compare the trials both runs have, e.g. a run of more rules against one
+of fewer).
 
 Prints per rule x source: mean demos (new, old), the paired mean difference with its
 95 % t interval, how many twins needed the same number of demos, cap hits, and the
@@ -35,6 +37,9 @@ def drops(t: dict, by: float) -> bool:
 
 def main() -> int:
     new, old = trials(sys.argv[1]), trials(sys.argv[2])
+    if "--common" in sys.argv[3:]:
+        both = set(new) & set(old)
+        new, old = {k: new[k] for k in both}, {k: old[k] for k in both}
     if set(new) != set(old):
         print(f"the runs differ in their trials: {len(set(new) ^ set(old))} without a twin")
         return 1

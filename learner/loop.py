@@ -58,6 +58,10 @@ class LearnerSettings:
         fits one candidate, the most new components ``warm_new`` allows, for the probe's
         ``warm_probe`` steps; "probe" probes every candidate and stops there, with BIC's
         pick; "full" fits it as a taught demo.
+    warm_at_cap : with ``search="warm"``, when ``k_cap`` leaves less room than the most
+        new components ``warm_new`` asks for: "scratch" (default) fits that demo set
+        from scratch (the next fits start from it); "stay" warm-starts with the room
+        left (at the cap, the old components alone).
     """
 
     k_range: tuple[int, int] = (1, 8)
@@ -74,6 +78,7 @@ class LearnerSettings:
     warm_probe: int = 5
     warm_max_iter: int = 30
     warm_predict: str = "quick"
+    warm_at_cap: str = "scratch"
 
     def __post_init__(self) -> None:
         lo, hi = self.k_range
@@ -100,6 +105,8 @@ class LearnerSettings:
             raise ValueError(
                 f"warm_new must be a non-empty increasing tuple of whole numbers in 0..k_cap ({self.k_cap}), got {new!r}"
             )
+        if self.warm_at_cap not in ("scratch", "stay"):
+            raise ValueError(f"warm_at_cap must be 'scratch' or 'stay', got {self.warm_at_cap!r}")
         if self.warm_predict not in WARM_PREDICTS:
             raise ValueError(f"warm_predict must be one of {WARM_PREDICTS}, got {self.warm_predict!r}")
         if isinstance(self.warm_max_iter, bool) or not isinstance(self.warm_max_iter, int) or not 1 <= self.warm_max_iter <= 1000:
@@ -208,6 +215,10 @@ def fit_policy(
     if previous is not None and settings.search == "warm" and len(demos) > 1:
         room = settings.k_cap - previous.n_components
         new = [j for j in settings.warm_new if j <= room] or [0]
+        if settings.warm_at_cap == "scratch" and new[-1] < settings.warm_new[-1] and not predicted:
+            # The cap leaves no room for the new demo's components: re-choose K from
+            # scratch (the chain goes on from that fit).
+            return select_by_bic_growing(demos, frames, settings.k_range, settings.k_grow, settings.k_cap, init=settings.init, **em)
         probe, steps = settings.warm_probe, settings.warm_max_iter
         if predicted and settings.warm_predict != "full" and probe > 0:
             steps = probe

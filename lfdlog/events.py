@@ -81,6 +81,7 @@ class LearnerConfig(BaseModel):
     warm_probe: int = 5
     warm_max_iter: int = 30
     warm_predict: str = "quick"
+    warm_at_cap: str = "scratch"
 
 
 class SessionStarted(Envelope):

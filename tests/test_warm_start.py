@@ -153,10 +153,10 @@ def test_a_header_without_the_search_means_a_fit_from_scratch() -> None:
     [{"search": "lukewarm"}, {"warm_new": ()}, {"warm_new": (3, 0)}, {"warm_new": (0, 0)}, {"warm_new": (-1,)},
      {"warm_new": (0, 41)}, {"warm_new": [0, 3]}, {"warm_new": (0, 2.5)}, {"warm_probe": -1}, {"warm_probe": 100},
      {"warm_probe": True}, {"warm_max_iter": 0}, {"warm_max_iter": 10**9}, {"warm_max_iter": 5, "warm_probe": 6}, {"warm_max_iter": 2.0},
-     {"warm_predict": "fast"}],
+     {"warm_predict": "fast"}, {"warm_at_cap": "grow"}],
 )
 def test_bad_warm_settings_are_refused(bad) -> None:
-    with pytest.raises(ValueError, match="search|warm_new|warm_probe|warm_max_iter|warm_predict"):
+    with pytest.raises(ValueError, match="search|warm_new|warm_probe|warm_max_iter|warm_predict|warm_at_cap"):
         LearnerSettings(**bad)
 
 
@@ -191,3 +191,26 @@ def test_a_warm_session_with_a_discard_rescores_to_its_own_events(maze_libraries
     active = [ActiveDemo(n, "expert", i, lib.learning_data(i), starts[i], goals[i]) for n, i in ((0, 0), (2, 55), (3, 13))]
     fresh = ChainAssess(maze_task(), LearnerSettings(), GuidanceSettings())(active).model
     np.testing.assert_allclose(np.array(fits[-1].means), fresh.means_, rtol=0, atol=1e-9)
+
+
+def test_at_the_cap_the_fit_starts_again_from_scratch(reaching) -> None:
+    # warm_at_cap="scratch": when k_cap leaves less room than warm_new's most, that fit is
+    # the from-scratch one (the chain goes on from it); "stay" keeps the old components.
+    _, train, _, demos = reaching
+    starts, goals = _situations(train)
+    settings = LearnerSettings(k_range=(1, 8), k_cap=14)
+    model, _ = fit_policy(demos[:1], starts[:1], goals[:1], settings)
+    seen_scratch = False
+    for n in range(2, 7):
+        room = settings.k_cap - model.n_components
+        nxt, bic = fit_policy(demos[:n], starts[:n], goals[:n], settings, model)
+        if room < max(settings.warm_new):
+            scratch, scratch_bic = fit_policy(demos[:n], starts[:n], goals[:n], LearnerSettings(k_range=(1, 8), k_cap=14, search="scratch"))
+            assert bic == scratch_bic and nxt.n_components == scratch.n_components
+            seen_scratch = True
+            stay, _ = fit_policy(demos[:n], starts[:n], goals[:n], LearnerSettings(k_range=(1, 8), k_cap=14, warm_at_cap="stay"), model)
+            assert model.n_components <= stay.n_components <= 14
+        else:
+            assert set(bic) == {model.n_components + j for j in settings.warm_new}
+        model = nxt
+    assert seen_scratch
