@@ -45,6 +45,7 @@ def main() -> int:
     cache, libs = DemoCache(default_folder()), {}
     kinds: collections.Counter = collections.Counter()
     moved, distance, change, frozen = [], [], [], []
+    scratch_fits = 0
     grid = task.grid_points()
     for t, k in drops[: args.max]:
         key = (t["source"], t["seed"])
@@ -55,9 +56,12 @@ def main() -> int:
         model = None
         fits = []
         for n in range(1, k + 2):
-            model, _ = fit_policy(demos[:n], starts[points[:n]], goals[points[:n]], settings, model)
+            model, bic = fit_policy(demos[:n], starts[points[:n]], goals[points[:n]], settings, model)
             fits.append(model)
         before, after = fits[-2], fits[-1]
+        if min(bic) < before.n_components:  # this fit started from scratch (warm_at_cap): no slots to follow
+            scratch_fits += 1
+            continue
         eb, ea = evaluate_policy(before, task, settings), evaluate_policy(after, task, settings)
         if abs(ea.efficacy - t["efficacy_curve"][k]) > 1e-12:
             print(f"re-fit does not reproduce the run (trial {t['rule']} {t['source']} {t['initial_point']}): stop")
@@ -83,6 +87,7 @@ def main() -> int:
             frozen.append((eb.efficacy, ea.efficacy, evaluate_policy(mix, task, settings).efficacy))
         path = np.linalg.norm(ea.trajectories - eb.trajectories, axis=-1).mean(axis=-1)
         change.append((path[flipped].mean() if flipped.size else np.nan, np.median(path)))
+    print(f"{scratch_fits} of those drops came with a fit from scratch (at the K cap): left out")
     c = np.array(change)
     print(
         f"largest shift of an old component's mean (any frame, x or y), median over drops: {np.median(moved) * 1e3:.2f} mm "
