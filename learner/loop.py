@@ -11,7 +11,8 @@ Two ways to fit (``LearnerSettings.search``):
   BIC picks its top (``select_by_bic_growing``); the fit depends only on the demo set.
 * ``warm``: the first fit as ``scratch``; every later fit starts from ``previous``, the
   fit of the same demos without the last one, with ``warm_new`` new components made
-  from the last demo (``select_by_bic_warm``). The fit of a demo sequence is thus
+  from the last demo (``select_by_bic_warm``), except where ``k_cap`` leaves no room for
+  them (``warm_at_cap``: then from scratch again). The fit of a demo sequence is thus
   defined by its prefixes: deterministic given the order of the demos.
 """
 
