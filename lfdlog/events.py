@@ -75,6 +75,13 @@ class LearnerConfig(BaseModel):
     init: str = "time_bins"
     method: str = "gmr_then_product"
     engine: str = "fast"
+    # Sessions before the warm start fitted every demo set from scratch: absent means that.
+    search: str = "scratch"
+    warm_new: tuple[int, ...] = (0, 3, 6)
+    warm_probe: int = 5
+    warm_max_iter: int = 30
+    warm_predict: str = "quick"
+    warm_at_cap: str = "scratch"
 
 
 class SessionStarted(Envelope):
