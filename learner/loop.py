@@ -35,6 +35,9 @@ SEARCHES: tuple[str, ...] = ("warm", "scratch")
 WARM_PREDICTS: tuple[str, ...] = ("quick", "probe", "full")
 
 
+K_MAX = 200  # components: beyond any K BIC picks here (11-18 at 5 demos, k_cap 40)
+MAX_ITER = 1000  # EM steps of one fit
+
 @dataclass(frozen=True)
 class LearnerSettings:
     """TP-GMM settings of the loop.
@@ -82,13 +85,25 @@ class LearnerSettings:
     warm_at_cap: str = "scratch"
 
     def __post_init__(self) -> None:
+        # Bounds a forged or mistyped header cannot get past (K = 10**9 would allocate
+        # without end, max_iter = 10**9 would never return).
+        for name in ("k_grow", "k_cap", "max_iter"):
+            v = getattr(self, name)
+            if isinstance(v, bool) or not isinstance(v, (int, np.integer)):
+                raise ValueError(f"{name} must be a whole number, got {v!r}")
         lo, hi = self.k_range
         if not (1 <= lo <= hi):
             raise ValueError(f"k_range must be (first, last) with 1 <= first <= last, got {self.k_range}")
         if self.k_grow < 0 or self.k_cap < hi:
             raise ValueError(f"k_grow must be >= 0 and k_cap >= the last K of k_range, got {self.k_grow}, {self.k_cap}")
-        if not (np.isfinite(self.reg) and self.reg > 0):
-            raise ValueError(f"reg must be a positive number of m^2, got {self.reg}")
+        if self.k_cap > K_MAX:
+            raise ValueError(f"k_cap must be at most {K_MAX} components, got {self.k_cap}")
+        if not 1 <= self.max_iter <= MAX_ITER:
+            raise ValueError(f"max_iter must be 1..{MAX_ITER} EM steps, got {self.max_iter}")
+        if not (np.isfinite(self.tol) and 0 <= self.tol < 1):
+            raise ValueError(f"tol must be a finite relative change in [0, 1), got {self.tol}")
+        if not (np.isfinite(self.reg) and 0 < self.reg <= 1):
+            raise ValueError(f"reg must be a positive number of m^2 (at most 1), got {self.reg}")
         if self.init not in ("time_bins", "kmeans"):
             raise ValueError(f"init must be 'time_bins' or 'kmeans', got {self.init!r}")
         if self.method not in REPRO_METHODS:

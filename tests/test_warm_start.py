@@ -160,6 +160,16 @@ def test_bad_warm_settings_are_refused(bad) -> None:
         LearnerSettings(**bad)
 
 
+@pytest.mark.parametrize(
+    "bad",
+    [{"k_cap": 10**9, "k_range": (1, 8)}, {"k_range": (1, 10**6), "k_cap": 10**6}, {"max_iter": 10**9}, {"max_iter": 0},
+     {"max_iter": 9.5}, {"k_grow": True}, {"tol": float("nan")}, {"tol": -1.0}, {"reg": float("inf")}, {"reg": 5.0}],
+)
+def test_a_forged_header_cannot_ask_for_unbounded_fits(bad) -> None:
+    with pytest.raises(ValueError, match="k_cap|max_iter|k_grow|tol|reg"):
+        LearnerSettings(**bad)
+
+
 def test_a_warm_session_with_a_discard_rescores_to_its_own_events(maze_libraries, tmp_path) -> None:
     # After a discard the chain is re-fitted over the active demos in order; a re-scored
     # session (a fresh chain) must find every derived event again, and the fit after

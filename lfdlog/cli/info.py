@@ -32,7 +32,10 @@ def run(args: argparse.Namespace) -> int:
     g, lrn = h.guidance, h.learner
     print(f"guidance: rule {g.rule}, display {g.display}, entropy formula {g.formula}, normalisation {g.normalisation}, "
           f"heuristic reading {g.heuristic}, lookahead proxy {g.proxy}{' (oracle)' if proxy_is_teacher(h) else ''}, weights {tuple(g.weights)}")
-    print(f"learner: K {lrn.k_range[0]}..{lrn.k_range[1]}, reg {lrn.reg:g} m^2, init {lrn.init}, {lrn.method}")
+    grow = f" growing by {lrn.k_grow} to {lrn.k_cap}" if lrn.k_grow else ""
+    search = (f"warm-started (new components {','.join(map(str, lrn.warm_new))}, probe {lrn.warm_probe}, "
+              f"at most {lrn.warm_max_iter} steps, at the cap {lrn.warm_at_cap})") if lrn.search == "warm" else "from scratch"
+    print(f"learner: K {lrn.k_range[0]}..{lrn.k_range[1]}{grow}, fits {search}, reg {lrn.reg:g} m^2, init {lrn.init}, {lrn.method}")
     if h.derived_from is not None:
         print(f"derived from session {h.derived_from.session_id} (file sha256 {h.derived_from.file_sha256[:16]}...)")
     print("events:")
