@@ -12,6 +12,12 @@
 | ``lfd/<session>/history`` | queryable on the service | ``HistoryReply``: every event published so far, as stored (late joiners) |
 | ``lfd/<session>/alive/<host>`` | liveliness token per host | |
 
+A study run live (``bridges.study_live``) adds one key per study, beside the sessions':
+
+| key | from -> to | payload |
+| --- | --- | --- |
+| ``lfd/study/<study>/current`` | study runner -> headset gateways (put, and a queryable for late joiners) | ``StudyCursor``: the session now running (its id, participant, phase, trial, display, task) |
+
 Messages are the typed models of ``lfdlog.wire`` (their contracts and limits are
 documented there), in the one codec's canonical JSON. Events are published only after
 they are on disk. Device sample batches are recorded but not republished (the devices
@@ -84,3 +90,20 @@ class Keys:
     @property
     def alive_all(self) -> str:
         return self._k("alive", "*")
+
+
+@dataclass(frozen=True)
+class StudyKeys:
+    """The keys of a study run live: which of its sessions runs now (``current``)."""
+
+    study: str
+    prefix: str = PREFIX
+
+    def __post_init__(self) -> None:
+        for what, value in (("study id", self.study), ("key prefix", self.prefix)):
+            if not isinstance(value, str) or not _ID.fullmatch(value):
+                raise InvalidInputError(f"{what} must be 1-64 characters of A-Z a-z 0-9 _ -, got {value!r}")
+
+    @property
+    def current(self) -> str:
+        return "/".join((self.prefix, "study", self.study, "current"))

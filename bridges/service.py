@@ -97,7 +97,10 @@ class SessionService:
         source: str = "human",
         log: Callable[[str], None] = print,
         signer: HostKey | None = None,
+        header: dict[str, Any] | None = None,
     ) -> None:
+        """``header``: ``TeachingSession.start``'s header fields (a study's participant,
+        phase, condition, notes, ``shown_events``...); default a plain live session."""
         self.zs, self.keys, self.log = zs, keys, log
         self.max_demos = max_demos
         self.source = source
@@ -116,7 +119,8 @@ class SessionService:
             "dropped_by_reason": dict(sorted(self.dropped_by_reason.items())),
             "learner_failures": self.learner_failures,
         }
-        self.session = TeachingSession.start(self.events, task, learner, guidance, participant="live", condition=f"live {source}")  # type: ignore[arg-type]
+        fields = {"participant": "live", "condition": f"live {source}"} | dict(header or {})
+        self.session = TeachingSession.start(self.events, task, learner, guidance, **fields)  # type: ignore[arg-type]
         self._publish_pending()
         self.subs = [
             zs.declare_subscriber(keys.joystick, lambda s: self.inbox.put(("joystick", s))),
@@ -278,6 +282,14 @@ class SessionService:
                 self.session.end(reason, missed_samples=self.missed, dropped_messages=self.dropped)
             finally:
                 self._publish_pending()
+        self._release()
+
+    def abandon(self) -> None:
+        """Finalize the file *without* ending the session (an interrupted study run: the
+        resumed run sets the unfinished session aside and records it again)."""
+        self._release()
+
+    def _release(self) -> None:
         self.writer.close()
         self.token.undeclare()
         self.queryable.undeclare()

@@ -13,6 +13,9 @@ import tomllib
 from pathlib import Path
 
 from ..errors import InvalidInputError
+from .options import add_key, signer_from_args
+
+RECORDERS = "lfdlog.study_recorders"  # entry point group: who records a planned session live (bridges)
 
 
 def _floats(text: str) -> list[str]:
@@ -26,10 +29,18 @@ def register(sub: argparse._SubParsersAction) -> None:
     r = ss.add_parser("run", help="run (or resume) a study plan into a study folder")
     r.add_argument("plan", help="the plan (TOML)")
     r.add_argument("--out", required=True, help="the study folder (created; an interrupted study resumes in it)")
-    r.add_argument("--simulated", action="store_true", help="simulated participants (the only mode yet)")
+    r.add_argument("--simulated", action="store_true", help="simulated participants, no live system (else: live over Zenoh)")
+    r.add_argument("--go", choices=("prompt", "auto"), default="prompt",
+                   help="live: before each session wait for the coordinator's Enter (prompt, default; type 'done' during a session to end it) or go on at once (auto)")
+    r.add_argument("--teacher", choices=("gamepad", "simulated"), default="gamepad",
+                   help="live: the participant at a gamepad on this machine (default) or the simulated joystick teacher of 'lfdlog live --simulated'")
+    r.add_argument("--headset", type=int, default=None, metavar="PORT", help="live: serve the headset page for the whole study on PORT (0: any free port; the address is printed)")
+    r.add_argument("--time-scale", type=float, default=1.0, help="live, simulated teacher: < 1 runs the joystick faster than real time")
+    r.add_argument("--session-timeout", type=float, default=3600.0, metavar="S", help="live: end a session after S seconds (default 3600)")
     r.add_argument("--stop-after", type=int, default=None, help="stop after writing this many session files (an interruption on purpose)")
     r.add_argument("--cache", default=None, help="demo-library cache folder (default $LFDLOG_CACHE or ~/.cache/lfdlog)")
     r.add_argument("--quiet", action="store_true")
+    add_key(r)
     r.set_defaults(func=run_cmd)
 
     a = ss.add_parser("answer", help="record a participant's questionnaire (a new questionnaire session file)")
@@ -42,6 +53,7 @@ def register(sub: argparse._SubParsersAction) -> None:
     g.add_argument("--notes", help="interview notes (text)")
     g.add_argument("--file", help="answers in a TOML file: tlx = [...] (and tlx_pairs = [...]), or sus = [...], or notes = '...'")
     a.add_argument("--tlx-pairs", type=_floats, default=(), help="NASA-TLX: the 15 pairwise choices (subscale names, in the standard pair order)")
+    add_key(a)
     a.set_defaults(func=answer_cmd)
 
     p_rep = ss.add_parser("report", help="the study report: metrics, CIs, Bayes factors, questionnaires, figure, beside the paper")
@@ -51,6 +63,8 @@ def register(sub: argparse._SubParsersAction) -> None:
 
     v = ss.add_parser("verify", help="audit the study: intact sessions, the plan, the protocol, the questionnaires (exit 1 on problems)")
     v.add_argument("study")
+    v.add_argument("--require-signed", action="store_true", help="every session must be signed (also when the plan says require_signed = true)")
+    v.add_argument("--key", default=None, help="every session must be signed by this host key (64 hex digits or a key file)")
     v.set_defaults(func=verify_cmd)
 
     c = ss.add_parser("catalogue", help="a DuckDB file of every event of the study, built from the session files")
@@ -63,20 +77,91 @@ def run_cmd(args: argparse.Namespace) -> int:
     from ..demo_cache import DemoCache, default_folder
     from ..study.run import run_study
 
-    if not args.simulated:
-        raise InvalidInputError("a live study run is not available yet: run with --simulated (see the README's study section)")
     if args.stop_after is not None and args.stop_after < 1:
         raise InvalidInputError(f"--stop-after must be at least 1, got {args.stop_after}")
+    signer = signer_from_args(args)
+    _refuse_unsigned(args.plan, signer)
     t0 = time.monotonic()
 
     def on_session(name: str, what: str) -> None:
         if not args.quiet:
             print(f"{what:8s} {name}", file=sys.stderr)
 
-    s = run_study(args.plan, args.out, cache=DemoCache(args.cache or default_folder()), stop_after=args.stop_after, on_session=on_session)
+    if not args.simulated:
+        return _run_live(args, signer, on_session, t0)
+    s = run_study(args.plan, args.out, cache=DemoCache(args.cache or default_folder()), stop_after=args.stop_after, on_session=on_session,
+                  signer=signer)
     print(f"study {args.out}: {len(s.written)} session files written, {len(s.skipped)} already there, "
           f"{len(s.aborted)} unfinished set aside{' (stopped on request)' if s.stopped else ''} in {time.monotonic() - t0:.0f} s "
-          "(SIMULATED participants)")
+          f"(SIMULATED participants; {'signed by ' + signer.public_key if signer else 'unsigned'})")
+    return 0
+
+
+def _refuse_unsigned(plan_path: str | Path, signer) -> None:
+    from ..study.plan import load_plan
+
+    plan = load_plan(plan_path)
+    if plan.require_signed and signer is None:
+        raise InvalidInputError(f"plan {plan.study_id!r} requires signed sessions: give --key (or set $LFDLOG_KEY; make one with 'lfdlog key new')")
+
+
+def _recorder_factory():
+    from importlib.metadata import entry_points
+
+    found = [ep for ep in entry_points(group=RECORDERS) if ep.name == "live"]
+    if not found:
+        raise InvalidInputError(f"no live study recorder is installed (entry point group {RECORDERS!r}, name 'live': "
+                                "the bridges package provides it); run with --simulated")
+    return found[0].load()
+
+
+def _go_prompt(planned, to_answer: list[str]) -> bool:
+    """The coordinator's go before a live session: Enter starts it, 's' stops the run."""
+    shows = planned.display if planned.guided else "outcomes only"
+    if to_answer:
+        print(f"questionnaires to enter (lfdlog study answer): {', '.join(to_answer)}", file=sys.stderr)
+    print(f"next: session {planned.number}: {planned.participant} {planned.phase} trial {planned.trial} of {planned.trials} "
+          f"on {planned.task}, the headset shows {shows}. Enter: start (then 'done' + Enter ends it), s: stop here > ",
+          end="", file=sys.stderr, flush=True)
+    line = sys.stdin.readline()
+    return bool(line) and line.strip().lower() not in ("s", "stop", "q")
+
+
+def _run_live(args: argparse.Namespace, signer, on_session, t0: float) -> int:
+    import signal
+
+    from ..study.plan import parse_plan
+    from ..study.run import run_live_study
+
+    plan = parse_plan(Path(args.plan).read_text(encoding="utf-8"), str(args.plan))  # refused before anything starts
+    factory = _recorder_factory()
+    options = {"teacher": args.teacher, "signer": signer, "time_scale": args.time_scale, "cache": args.cache,
+               "headset_port": args.headset, "done_input": sys.stdin if args.go == "prompt" else None,
+               "session_timeout_s": args.session_timeout}
+
+    def interrupt(*_: object) -> None:
+        raise KeyboardInterrupt
+
+    previous = signal.signal(signal.SIGTERM, interrupt)  # as Ctrl-C: the running session is left unfinished
+    interrupted = False
+    try:
+        with factory(plan.study_id, options) as recorder:
+            s = run_live_study(args.plan, args.out, recorder, go=None if args.go == "auto" else _go_prompt,
+                               stop_after=args.stop_after, on_session=on_session)
+    except KeyboardInterrupt:
+        interrupted = True
+    finally:
+        signal.signal(signal.SIGTERM, previous)
+    if interrupted:
+        print(f"study {args.out}: interrupted; the running session stays unfinished and is recorded again when the run resumes "
+              f"(lfdlog study run {args.plan} --out {args.out})")
+        return 130
+    print(f"study {args.out}: {len(s.written)} live sessions recorded, {len(s.skipped)} already there, "
+          f"{len(s.aborted)} unfinished set aside{' (stopped by the coordinator)' if s.stopped else ''} in {time.monotonic() - t0:.0f} s; "
+          f"{'signed by ' + signer.public_key if signer else 'unsigned'}"
+          + ("; simulated teacher" if args.teacher == "simulated" else ""))
+    if s.to_answer:
+        print(f"questionnaires still to enter (lfdlog study answer {args.out} ...): {', '.join(s.to_answer)}")
     return 0
 
 
@@ -101,7 +186,9 @@ def answer_cmd(args: argparse.Namespace) -> int:
     if len(given) != 1:
         raise InvalidInputError(f"give one questionnaire's answers, got {given or 'none'}")
     answered = build_answer(given[0], args.after, tlx=tlx, pairwise=pairs, sus=sus, text=notes)
-    path = record_answer(study, plan, args.participant, answered)
+    signer = signer_from_args(args)
+    _refuse_unsigned(study, signer)
+    path = record_answer(study, plan, args.participant, answered, signer=signer)
     score = "" if answered.score is None else f", score {answered.score:g}" + (
         "" if answered.weighted_score is None else f" (weighted {answered.weighted_score:.2f})")
     print(f"wrote {path}: {answered.instrument} of {args.participant} after {args.after}{score}")
@@ -127,9 +214,11 @@ def report_cmd(args: argparse.Namespace) -> int:
 
 
 def verify_cmd(args: argparse.Namespace) -> int:
+    from ..signing import public_key_from
     from ..study.verify import verify_study
 
-    problems, notes = verify_study(args.study)
+    key = public_key_from(args.key) if args.key else None
+    problems, notes = verify_study(args.study, require_signed=args.require_signed, key=key)
     for n in notes:
         print(f"note: {n}")
     for p in problems:

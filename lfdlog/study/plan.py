@@ -72,6 +72,7 @@ class StudyPlan(_Strict):
     max_demos: int = Field(default=20, ge=1, le=60)
     k_max: int = Field(default=8, ge=1, le=40)  # the learner's BIC range is 1..k_max
     seed: int = Field(default=0, ge=0, le=2**31 - 2)
+    require_signed: bool = False  # study verify then names every session not signed (lfdlog.signing)
     # Demo qualities the simulated participants are drawn from (``participants.QUALITY``).
     simulated_qualities: tuple[Literal["steady", "human", "shaky"], ...] = Field(default=("steady", "human", "shaky"), min_length=1)
     groups: dict[str, Group]

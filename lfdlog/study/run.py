@@ -8,9 +8,15 @@ simulated participant's learning again, so a resumed study equals an uninterrupt
 one); a session cut off or never ended (the run was interrupted during it) is moved,
 byte for byte, to ``aborted/`` and recorded again. Nothing is ever overwritten.
 
-Here the teachers are simulated participants (``participants``). A live run drives
-the same ``TeachingSession`` through the bridges' session service; what it lacks is
-listed in the README (study section).
+``run_study`` has simulated participants (``participants``) as teachers.
+``run_live_study`` walks the same plan with the same resume rules, but records each
+session through a ``SessionRecorder`` it is given: ``bridges.study_live`` records one
+over Zenoh (session service, robot and joystick hosts, headset), found through the
+entry point group ``lfdlog.study_recorders`` so lfdlog never imports bridges. Its
+questionnaires are the coordinator's to enter (``lfdlog study answer``).
+
+With a ``signer`` (``lfdlog.signing.HostKey``) every session is sealed with
+``ChainSigned`` events (after the header, each demo, the answer, and the end).
 """
 
 from __future__ import annotations
@@ -19,6 +25,7 @@ import os
 from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
+from typing import Protocol
 
 import numpy as np
 
@@ -32,6 +39,7 @@ from ..events import QuestionnaireAnswered
 from ..mapping import library_record
 from ..replay import SessionState, fold
 from ..session import TeachingSession, new_session_id
+from ..signing import HostKey
 from ..store import SessionReader, SessionWriter
 from ..teaching import next_point
 from . import participants as sim
@@ -47,7 +55,8 @@ class RunSummary:
     written: list[str] = field(default_factory=list)
     skipped: list[str] = field(default_factory=list)
     aborted: list[str] = field(default_factory=list)
-    stopped: bool = False  # stopped early (``stop_after``)
+    stopped: bool = False  # stopped early (``stop_after``, or the coordinator said stop)
+    to_answer: list[str] = field(default_factory=list)  # questionnaires the coordinator has yet to enter (live)
 
 
 def prepare(plan_path: str | Path, out: str | Path) -> StudyPlan:
@@ -108,6 +117,19 @@ class _Libraries:
         return self._libs[key]
 
 
+def claim(path: Path, study: Path, summary: RunSummary) -> SessionState | None:
+    """The state of the ended session at ``path`` (keep it, skip it), or None: there is
+    nothing there to keep, so the session is to be recorded. An unfinished or unreadable
+    file there is first moved, unchanged, to ``aborted/``."""
+    if not path.exists():
+        return None
+    state = read_state(path)
+    if state is not None and state.ended is not None:
+        return state
+    summary.aborted.append(_set_aside(path, study))
+    return None
+
+
 def _header_notes(plan: StudyPlan, what: str) -> str:
     return f"study {plan.study_id}: {what}; {sim.SIMULATION_LABEL}; simulated clock"
 
@@ -144,7 +166,8 @@ def _teach(session: TeachingSession, library, p: sim.SimulatedParticipant, belie
             index = suggested
 
 
-def record_answer(study: Path, plan: StudyPlan, pid: str, answered: QuestionnaireAnswered, time_ns: int | None = None) -> Path:
+def record_answer(study: Path, plan: StudyPlan, pid: str, answered: QuestionnaireAnswered, time_ns: int | None = None,
+                  signer: HostKey | None = None) -> Path:
     """Write one questionnaire session (``P.after-PHASE.INSTRUMENT.mcap``): a session of
     the participant and phase whose only content is the answer. Refused when the plan
     does not put this questionnaire there, the phase's sessions are not all recorded, or
@@ -166,7 +189,7 @@ def record_answer(study: Path, plan: StudyPlan, pid: str, answered: Questionnair
     display = plan.groups[participant.group].display
     what = f"{answered.instrument} after {phase.name}" + ("" if answered.simulated else "; answers entered by the coordinator")
     notes = _header_notes(plan, what) if answered.simulated else f"study {plan.study_id}: {what}"
-    with SessionWriter(path, new_session_id()) as writer:
+    with SessionWriter(path, new_session_id(), signer=signer) as writer:
         session = TeachingSession.start(
             writer, task_of(phase.task), LearnerSettings(k_range=(1, plan.k_max)), GuidanceSettings(display=display),
             phase=phase.name, participant=pid, condition=participant.group, seed=plan.seed, notes=notes, time_ns=time_ns,
@@ -184,10 +207,12 @@ def run_study(
     cache: DemoCache | None = None,
     stop_after: int | None = None,
     on_session: Callable[[str, str], None] | None = None,
+    signer: HostKey | None = None,
 ) -> RunSummary:
     """Run (or resume) the plan at ``plan_path`` into the study folder ``out`` with
     simulated participants. ``stop_after`` stops after writing that many session files
-    (an interruption on purpose); ``on_session(name, what)`` hears of each file."""
+    (an interruption on purpose); ``on_session(name, what)`` hears of each file;
+    ``signer`` seals every session."""
     plan = prepare(plan_path, out)
     study = Path(out)
     sessions = study / SESSIONS_DIR
@@ -213,16 +238,14 @@ def run_study(
                 slot += 1
                 name = session_name(part.id, phase.name, trial)
                 path = sessions / name
-                state = read_state(path) if path.exists() else None
-                if path.exists() and (state is None or state.ended is None):
-                    summary.aborted.append(_set_aside(path, study))
-                if path.exists():
+                state = claim(path, study, summary)
+                if state is not None:
                     note(name, "skipped")
                 else:
                     rng = sim._rng(plan.seed, part.id, phase.name, trial)
                     library = libs.get(task, p.quality)
                     clock = EPOCH_NS + slot * SESSION_SLOT_NS
-                    with SessionWriter(path, new_session_id()) as writer:
+                    with SessionWriter(path, new_session_id(), signer=signer) as writer:
                         session = TeachingSession.start(
                             writer, task, learner, GuidanceSettings(display=display), phase=phase.name,
                             participant=part.id, condition=part.group, seed=plan.seed, time_ns=clock,
@@ -253,11 +276,127 @@ def run_study(
                     text=sim.interview_notes(p, phase.name, n_last) if instrument == "interview" else "",
                 )
                 end_ns = last.last_time_ns if last is not None else EPOCH_NS + slot * SESSION_SLOT_NS
-                record_answer(study, plan, part.id, answered, end_ns + 60 * 10**9)
+                record_answer(study, plan, part.id, answered, end_ns + 60 * 10**9, signer)
                 if note(name, "written"):
                     summary.stopped = True
                     return summary
     return summary
 
 
-__all__ = ["RunSummary", "prepare", "record_answer", "run_study"]
+@dataclass(frozen=True)
+class PlannedSession:
+    """One teaching session of the plan, as a live recorder needs it: who, which phase
+    and trial, the task, what the teacher may be shown, and the session's header."""
+
+    study_id: str
+    participant: str
+    group: str
+    display: str  # the group's training display; outside training only outcomes are shown
+    phase: str
+    guided: bool
+    trial: int
+    trials: int
+    task: str
+    name: str  # the file name in the study folder
+    number: int  # 1.. in the order the plan runs
+    max_demos: int
+    k_max: int
+    seed: int
+
+    @property
+    def learner(self) -> LearnerSettings:
+        return LearnerSettings(k_range=(1, self.k_max))
+
+    @property
+    def guidance(self) -> GuidanceSettings:
+        return GuidanceSettings(display=self.display)
+
+    def header(self, how: str) -> dict:
+        """``TeachingSession.start``'s keyword arguments for this session; ``how`` is
+        added to the notes (e.g. "live; simulated joystick teacher")."""
+        return {
+            "phase": self.phase, "participant": self.participant, "condition": self.group, "seed": self.seed,
+            "notes": f"study {self.study_id}: {self.phase} trial {self.trial} of {self.trials}; {how}", "shown_events": True,
+        }
+
+
+def planned_sessions(plan: StudyPlan) -> list[PlannedSession]:
+    """Every teaching session of ``plan`` in the order it runs."""
+    out = []
+    for part in plan.participants:
+        for phase in plan.phases:
+            for trial in range(1, phase.trials + 1):
+                out.append(PlannedSession(
+                    plan.study_id, part.id, part.group, plan.groups[part.group].display, phase.name, phase.guided, trial,
+                    phase.trials, phase.task, session_name(part.id, phase.name, trial), len(out) + 1, plan.max_demos,
+                    plan.k_max, plan.seed,
+                ))
+    return out
+
+
+class SessionRecorder(Protocol):
+    """Records one planned session into a new file (``bridges.study_live.LiveRecorder``)."""
+
+    def record(self, planned: PlannedSession, path: Path) -> str:
+        """Record ``planned`` into ``path`` (which does not exist) until the session
+        ends; returns how it ended. The file must hold an ended session afterwards."""
+        ...
+
+
+def run_live_study(
+    plan_path: str | Path,
+    out: str | Path,
+    recorder: SessionRecorder,
+    *,
+    go: Callable[[PlannedSession, list[str]], bool] | None = None,
+    stop_after: int | None = None,
+    on_session: Callable[[str, str], None] | None = None,
+) -> RunSummary:
+    """Run (or resume) the plan into ``out``, each session recorded by ``recorder``.
+
+    The resume rules are ``run_study``'s: an ended session on disk is skipped, an
+    unfinished one set aside to ``aborted/`` and recorded again, nothing overwritten.
+    Before each session ``go(planned, to_answer)`` asks the coordinator (False: stop
+    here, the study resumes later); ``to_answer`` names the questionnaires due so far
+    that are not entered yet (``lfdlog study answer``)."""
+    plan = prepare(plan_path, out)
+    study = Path(out)
+    sessions = study / SESSIONS_DIR
+    summary = RunSummary()
+
+    def note(name: str, what: str) -> None:
+        getattr(summary, what).append(name)
+        if on_session:
+            on_session(name, what)
+
+    def due(upto: PlannedSession | None) -> list[str]:
+        """Questionnaires of phases finished before ``upto`` (all: None) not yet on disk."""
+        names = []
+        order = [(p.participant, p.phase) for p in planned_sessions(plan)]
+        limit = order.index((upto.participant, upto.phase)) if upto is not None else len(order)
+        finished = {pp for pp in order[:limit]}
+        for pid, phase, instrument in plan.expected_questionnaires():
+            name = questionnaire_name(pid, phase, instrument)
+            if (pid, phase) in finished and not (sessions / name).exists():
+                names.append(name)
+        return names
+
+    for planned in planned_sessions(plan):
+        path = sessions / planned.name
+        if claim(path, study, summary) is not None:
+            note(planned.name, "skipped")
+            continue
+        if stop_after is not None and len(summary.written) >= stop_after or go is not None and not go(planned, due(planned)):
+            summary.stopped = True
+            break
+        how = recorder.record(planned, path)
+        state = read_state(path)
+        if state is None or state.ended is None:
+            raise LfdlogError(f"{path}: the recorder returned ({how}) but the session did not end; it stays as it is "
+                              "and the next run sets it aside")
+        note(planned.name, "written")
+    summary.to_answer = due(None)
+    return summary
+
+
+__all__ = ["PlannedSession", "RunSummary", "SessionRecorder", "planned_sessions", "prepare", "record_answer", "run_live_study", "run_study"]

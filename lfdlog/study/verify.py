@@ -15,6 +15,9 @@ is wrong with it:
   it showed);
 * questionnaires where the plan puts them (each one file holding one answer of that
   instrument after that phase, whose score follows from its answers) and none elsewhere.
+* signatures: a wrongly signed session is damaged (above); with ``require_signed`` (or
+  the plan's ``require_signed = true``) every unsigned session is named, and with
+  ``key`` every session not signed throughout by that host key.
 Notes are facts that are not problems (aborted sessions set aside by a resumed run).
 """
 
@@ -32,7 +35,7 @@ from ..events import (
     PolicyEvaluated,
     QuestionnaireAnswered,
 )
-from ..store import verify as verify_file
+from ..store import DAMAGED, check_session
 from .collect import SessionFile, is_questionnaire, read_folder
 from .plan import ABORTED_DIR, StudyPlan, load_plan, questionnaire_name, session_name
 from .questionnaires import rescore
@@ -121,10 +124,22 @@ def _session(sf: SessionFile, plan: StudyPlan, display_of: dict[str, str], group
     return out + _protocol(sf, phase.guided, display_of[pid])
 
 
-def verify_study(folder: str | Path) -> tuple[list[str], list[str]]:
-    """(problems, notes) of the study in ``folder`` (see the module docstring)."""
+def _signature(name: str, verdict, require: bool, key: str | None) -> list[str]:
+    if key is not None and not verdict.signed_by(key):
+        who = "unsigned" if verdict.public_key is None else f"signed by another key ({verdict.public_key})"
+        return [f"{name}: not signed by the study's host key {key}: {who}"]
+    if require and verdict.public_key is None:
+        return [f"{name}: unsigned, and the study requires signed sessions"]
+    return []
+
+
+def verify_study(folder: str | Path, *, require_signed: bool = False, key: str | None = None) -> tuple[list[str], list[str]]:
+    """(problems, notes) of the study in ``folder`` (see the module docstring);
+    ``key``: the hex public key every session must be signed by."""
     study = Path(folder)
     plan = load_plan(study)
+    require = require_signed or plan.require_signed
+    n_signed = 0
     group_of = {p.id: p.group for p in plan.participants}
     display_of = {p.id: plan.groups[p.group].display for p in plan.participants}
     problems: list[str] = []
@@ -137,10 +152,13 @@ def verify_study(folder: str | Path) -> tuple[list[str], list[str]]:
             problems.append(f"{name}: not a file of the study (names are P.phase.trial.mcap or P.after-phase.instrument.mcap)")
             continue
         present.add(name)
-        n, problem, end = verify_file(sf.path)
-        if problem is not None or sf.error:
+        verdict = check_session(sf.path)
+        problem, end = verdict.problem, verdict.end
+        if verdict.status == DAMAGED or problem is not None or sf.error:
             problems.append(f"{name}: damaged: {problem or sf.error}")
             continue
+        problems += _signature(name, verdict, require, key)
+        n_signed += verdict.public_key is not None
         if end is not None and not end.complete:
             problems.append(f"{name}: cut off ({end.describe()})")
         if sf.state.header is None:
@@ -163,5 +181,6 @@ def verify_study(folder: str | Path) -> tuple[list[str], list[str]]:
     aborted = sorted((study / ABORTED_DIR).glob("*")) if (study / ABORTED_DIR).is_dir() else []
     if aborted:
         notes.append(f"{len(aborted)} unfinished session(s) set aside in {ABORTED_DIR}/ by a resumed run (kept, not part of the study)")
-    notes.append(f"{len(files)} files checked against plan {plan.study_id!r} ({len(plan.participants)} participants)")
+    notes.append(f"{len(files)} files checked against plan {plan.study_id!r} ({len(plan.participants)} participants); "
+                 f"{n_signed} signed" + (f" (signatures required{', by ' + key if key else ''})" if require or key else ""))
     return problems, notes

@@ -1,0 +1,351 @@
+"""A study run live: each planned session recorded over Zenoh (``lfdlog study run``
+without ``--simulated``).
+
+``lfdlog.study.run.run_live_study`` walks the plan (resume rules, the coordinator's go,
+nothing overwritten); for each session it asks ``LiveRecorder.record``, which
+* starts the session service (``SessionService``) in this process, on this process's
+  Zenoh session, with the plan's header (participant, phase, group, notes,
+  ``shown_events``) and the plan's file name in the study folder;
+* says on the wire which session runs now: a ``StudyCursor`` put on
+  ``lfd/study/<study>/current`` and answered by a queryable there (late joiners);
+* starts the robot host and the joystick host (the simulated teacher of ``lfdlog live
+  --simulated``, or a gamepad) as processes linked to this one on 127.0.0.1; they die
+  with this process (``PR_SET_PDEATHSIG``);
+* ends the session when the service is done (stop rule, or the plan's ``max_demos``),
+  the teacher's host finished (the simulated teacher stops), or the coordinator typed
+  ``done``; an interruption (Ctrl-C, SIGTERM) finalizes the file *without* ending the
+  session, so the resumed run sets it aside and records it again.
+
+The headset (``StudyGateway``): one page and port for the whole study. It follows the
+cursor, re-targets its ``EventFollower`` to each new session (history first), and keeps
+numbering the page's messages, so a page stays connected across sessions and sees each
+session's ``SessionStarted`` (phase, the group's display, task) as the phase change. The
+page shows guidance only in training (``bridges/headset``). A gateway started mid-study
+asks the cursor's queryable where the study is.
+
+Why a hook and not a second command: ``lfdlog study run`` keeps one set of options and
+one implementation of the resume rules for simulated and live runs; bridges only knows
+how to record one session over Zenoh. It registers in the entry point group
+``lfdlog.study_recorders`` (``make_recorder``); lfdlog never imports bridges.
+"""
+
+from __future__ import annotations
+
+import ctypes
+import os
+import select
+import signal
+import subprocess
+import sys
+import threading
+import time
+from collections.abc import Callable
+from pathlib import Path
+from typing import Annotated, Any, Literal, TextIO
+
+from pydantic import Field
+
+from lfdlog.errors import InvalidInputError
+from lfdlog.wire import WireError, WireMessage, decode_message, encode_message
+
+from .keys import Keys, StudyKeys
+from .run import _free_port
+
+ID = r"^[A-Za-z0-9_-]{1,64}$"
+Name = Annotated[str, Field(pattern=ID)]
+TEACHERS = ("simulated", "gamepad")
+
+
+class StudyCursor(WireMessage):
+    """``lfd/study/<study>/current``: the session of the study that runs now. ``n``
+    counts the cursor's moves from 1 (a follower ignores one not newer than its last);
+    ``state`` is ``running`` while the session records, ``ended`` after it, ``done``
+    when the run stops."""
+
+    study_id: Name
+    n: int = Field(ge=1, le=10**6)
+    session_id: Name
+    participant: Name
+    phase: Literal["baseline", "training", "retention", "transfer"]
+    trial: int = Field(ge=1, le=20)
+    display: Literal["heatmap", "single"]
+    task: Name
+    state: Literal["running", "ended", "done"]
+
+
+def _die_with_parent() -> None:  # pragma: no cover - runs in the child before exec
+    try:
+        ctypes.CDLL("libc.so.6", use_errno=True).prctl(1, signal.SIGTERM)  # PR_SET_PDEATHSIG
+    except OSError:
+        pass
+
+
+class CursorPublisher:
+    """Puts the study's cursor and answers late joiners' queries with the last one."""
+
+    def __init__(self, zs, keys: StudyKeys) -> None:
+        self.zs, self.keys = zs, keys
+        self.last: bytes | None = None
+        self.n = 0
+        self.lock = threading.Lock()
+        self.queryable = zs.declare_queryable(keys.current, self._on_query)
+
+    def publish(self, **fields: Any) -> StudyCursor:
+        with self.lock:
+            self.n += 1
+            cursor = StudyCursor(study_id=self.keys.study, n=self.n, **fields)
+            self.last = encode_message(cursor)
+        self.zs.put(self.keys.current, self.last)
+        return cursor
+
+    def _on_query(self, query) -> None:
+        with self.lock:
+            data = self.last
+        if data is not None:
+            query.reply(self.keys.current, data)
+
+    def close(self) -> None:
+        self.queryable.undeclare()
+
+
+def _headset_gateway_class():
+    from .headset.gateway import HeadsetGateway
+
+    class StudyGateway(HeadsetGateway):
+        """A headset gateway that follows a study's cursor from session to session."""
+
+        def __init__(self, zs, study: StudyKeys, host: str = "127.0.0.1", port: int = 0, ssl=None, log: Callable[[str], None] = print) -> None:
+            # Until the first cursor arrives it follows no session (a placeholder id).
+            super().__init__(zs, Keys("waiting-for-the-study"), host=host, port=port, ssl=ssl, log=log)
+            self.study, self.cursor_n, self.cursors = study, 0, []
+            self._retarget = threading.Lock()
+
+        def start(self, catch_up_timeout_s: float = 30.0) -> None:
+            super().start(catch_up_timeout_s)
+            self.cursor_sub = self.zs.declare_subscriber(self.study.current, lambda s: self.on_cursor(s.payload.to_bytes()))
+            for reply in self.zs.get(self.study.current, timeout=5.0):  # a late joiner: where is the study?
+                if reply.ok is not None:
+                    self.on_cursor(reply.ok.payload.to_bytes())
+
+        def on_cursor(self, data: bytes) -> None:
+            try:
+                cursor = decode_message(data, StudyCursor)
+            except WireError as exc:
+                self.log(f"headset: refused a study cursor ({exc.reason.value}): {exc}")
+                return
+            if cursor.study_id != self.study.study:
+                self.log(f"headset: refused a cursor of study {cursor.study_id!r} on {self.study.current}")
+                return
+            with self._retarget:
+                if cursor.n <= self.cursor_n:
+                    return  # seen (the query's answer and the put can both arrive)
+                self.cursor_n = cursor.n
+                self.cursors.append(cursor)
+                if cursor.session_id != self.keys.session:
+                    self._follow(Keys(cursor.session_id, self.keys.prefix))
+
+        def _follow(self, keys: Keys) -> None:
+            from .follow import EventFollower
+
+            if self.follower is not None:
+                self.follower.close()
+                self.token.undeclare()
+            self.keys = keys
+            self.ended.clear()
+            self.follower = EventFollower(self.zs, keys, self._on_event, self.log, name="headset")
+            self.token = self.zs.liveliness().declare_token(keys.alive("headset"))
+            self.follower.start_catch_up(30.0)
+            self.log(f"headset: following session {keys.session}")
+
+        def close(self) -> None:
+            sub = getattr(self, "cursor_sub", None)
+            if sub is not None:
+                sub.undeclare()
+            super().close()
+
+    return StudyGateway
+
+
+def study_gateway(zs, study_id: str, host: str = "127.0.0.1", port: int = 0, ssl=None, log: Callable[[str], None] = print):
+    """A started headset gateway that follows study ``study_id`` (``StudyGateway``)."""
+    gw = _headset_gateway_class()(zs, StudyKeys(study_id), host=host, port=port, ssl=ssl, log=log)
+    gw.start()
+    return gw
+
+
+class LiveRecorder:
+    """Records planned sessions over Zenoh on 127.0.0.1 (see the module docstring).
+
+    ``teacher``: ``simulated`` (the live simulated teacher on the expert library of the
+    plan's seed) or ``gamepad`` (a joystick host with a gamepad on this machine).
+    ``time_scale`` < 1 runs the simulated joystick faster than real time. ``done_input``:
+    a stream whose line ``done`` ends the running session (the coordinator's terminal);
+    ``headset_port`` serves the headset page for the whole study (0: any free port).
+    """
+
+    def __init__(
+        self,
+        study_id: str,
+        *,
+        teacher: str = "simulated",
+        signer=None,
+        time_scale: float = 1.0,
+        cache: str | None = None,
+        headset_port: int | None = None,
+        done_input: TextIO | None = None,
+        session_timeout_s: float = 3600.0,
+        log: Callable[[str], None] = lambda m: print(m, file=sys.stderr, flush=True),
+    ) -> None:
+        from .net import open_session
+
+        if teacher not in TEACHERS:
+            raise InvalidInputError(f"the teacher must be one of {', '.join(TEACHERS)}, got {teacher!r}")
+        if not 0 < time_scale <= 10:
+            raise InvalidInputError(f"the time scale must be in (0, 10], got {time_scale}")
+        self.study_keys = StudyKeys(study_id)
+        self.teacher, self.signer, self.time_scale, self.cache = teacher, signer, time_scale, cache
+        self.done_input, self.session_timeout_s, self.log = done_input, session_timeout_s, log
+        self.port = _free_port()
+        self.endpoint = f"tcp/127.0.0.1:{self.port}"
+        self.zs = open_session([self.endpoint], [])
+        self.cursor = CursorPublisher(self.zs, self.study_keys)
+        self.headset = None
+        if headset_port is not None:
+            self.headset = study_gateway(self.zs, study_id, port=headset_port, log=log)
+            print(f"headset page: {self.headset.url}", flush=True)
+        self.procs: dict[str, subprocess.Popen] = {}
+        self.interrupted = threading.Event()
+
+    # ------------------------------------------------------------------ processes
+
+    def _start_hosts(self, planned, session_id: str) -> None:
+        env = dict(os.environ)
+        root = str(Path(__file__).resolve().parents[1])
+        env["PYTHONPATH"] = root + (os.pathsep + env["PYTHONPATH"] if env.get("PYTHONPATH") else "")
+        py = [sys.executable, "-m", "bridges.run"]
+        robot_port = _free_port()
+        common = ["--session", session_id, "--task", planned.task]
+        robot = common + ["--listen", f"tcp/127.0.0.1:{robot_port}", "--connect", self.endpoint]
+        joystick = common + ["--listen", f"tcp/127.0.0.1:{_free_port()}", "--connect", self.endpoint, "--connect", f"tcp/127.0.0.1:{robot_port}",
+                             "--time-scale", str(self.time_scale)]
+        if self.teacher == "simulated":
+            joystick += ["--simulated", "--demos", str(planned.max_demos), "--start", str(self.first_point(planned)), "--seed", str(planned.seed)]
+            joystick += ["--cache", self.cache] if self.cache else []
+        for host, args in (("robot", robot), ("joystick", joystick)):
+            self.procs[host] = subprocess.Popen(py + [host] + args, env=env, cwd=root, preexec_fn=_die_with_parent)
+            time.sleep(0.3)
+
+    def _stop_hosts(self) -> None:
+        for host in ("joystick", "robot"):
+            p = self.procs.pop(host, None)
+            if p is not None and p.poll() is None:
+                p.send_signal(signal.SIGTERM)
+                try:
+                    p.wait(timeout=15)
+                except subprocess.TimeoutExpired:
+                    p.kill()
+                    p.wait()
+
+    @staticmethod
+    def first_point(planned) -> int:
+        """The simulated teacher's first grid point: drawn from the plan's seed, the
+        participant, phase and trial (the same study gives the same points)."""
+        from lfdlog.study.participants import _rng
+        from lfdlog.study.run import task_of
+
+        return int(_rng(planned.seed, planned.participant, planned.phase, planned.trial).integers(task_of(planned.task).n_points))
+
+    # ------------------------------------------------------------------ a session
+
+    def _coordinator_said_done(self) -> bool:
+        if self.done_input is None:
+            return False
+        try:
+            ready, _, _ = select.select([self.done_input], [], [], 0)
+        except (OSError, ValueError):
+            return False
+        if not ready:
+            return False
+        return self.done_input.readline().strip().lower() in ("done", "d")
+
+    def record(self, planned, path: Path) -> str:
+        from learner.demos import LibrarySettings
+        from lfdlog.mapping import library_record
+        from lfdlog.session import new_session_id
+        from lfdlog.study.participants import SIMULATION_LABEL
+        from lfdlog.study.run import task_of
+
+        from .service import SessionService
+
+        session_id = new_session_id()
+        keys = Keys(session_id, self.study_keys.prefix)
+        if self.teacher == "simulated":
+            how, source = f"live over Zenoh; simulated joystick teacher ({SIMULATION_LABEL})", "simulated"
+            demo_source = library_record(LibrarySettings(source="expert", seed=planned.seed))
+        else:
+            how, source, demo_source = "live over Zenoh; the participant at the joystick", "human", None
+        header = planned.header(how) | {"demo_source": demo_source}
+        service = SessionService(self.zs, keys, path, task_of(planned.task), planned.learner, planned.guidance, max_demos=planned.max_demos,
+                                 source=source, log=self.log, signer=self.signer, header=header)
+        where = dict(session_id=session_id, participant=planned.participant, phase=planned.phase, trial=planned.trial,
+                     display=planned.display, task=planned.task)
+        self.cursor.publish(**where, state="running")
+        self.log(f"study: recording {planned.name} (session {session_id}, {planned.phase}, "
+                 f"{planned.display if planned.guided else 'outcomes only'})")
+        runner = threading.Thread(target=service.run, name="session-service", daemon=True)
+        reason = None
+        try:
+            self._start_hosts(planned, session_id)
+            runner.start()
+            deadline = time.time() + self.session_timeout_s
+            teacher_done_at = None
+            while runner.is_alive():
+                if self.interrupted.is_set():
+                    raise KeyboardInterrupt
+                joystick = self.procs.get("joystick")
+                if teacher_done_at is None and joystick is not None and joystick.poll() is not None:
+                    teacher_done_at = time.time()  # the teacher's host finished: its last demo is answered
+                if teacher_done_at is not None and time.time() - teacher_done_at > 2.0:
+                    reason = "the teacher stopped"
+                    break
+                if self._coordinator_said_done():
+                    reason = "the coordinator said done"
+                    break
+                if time.time() > deadline:
+                    reason = f"no end after {self.session_timeout_s:.0f} s"
+                    break
+                time.sleep(0.05)
+            service.stop()
+            runner.join(30.0)
+            service.close(reason)
+        except BaseException:
+            # Interrupted: finalize the file without ending the session (set aside on resume).
+            service.stop()
+            runner.join(10.0)
+            service.abandon()
+            self._stop_hosts()
+            raise
+        self._stop_hosts()
+        self.cursor.publish(**where, state="ended")
+        ended = service.session.state.ended
+        return ended.reason if ended is not None else "not ended"
+
+    def close(self) -> None:
+        self._stop_hosts()
+        if self.headset is not None:
+            self.headset.close()
+        self.cursor.close()
+        self.zs.close()
+
+    def __enter__(self) -> LiveRecorder:
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()
+
+
+def make_recorder(study_id: str, options: dict[str, Any]) -> LiveRecorder:
+    """The ``lfdlog.study_recorders`` entry point ``live``: a ``LiveRecorder`` from the
+    command line's options (``teacher``, ``signer``, ``time_scale``, ``cache``,
+    ``headset_port``, ``done_input``)."""
+    return LiveRecorder(study_id, **options)
