@@ -202,8 +202,14 @@ def run_headset(args: argparse.Namespace) -> int:
         from .tls import TlsFiles
 
         ssl = TlsFiles(args.tls, args.tls_name or "headset").check().ssl_server_context()  # https/wss with the headset's certificate
-    gateway = HeadsetGateway(zs, Keys(args.session), host=args.host, port=args.port, ssl=ssl, log=lambda m: print(m, file=sys.stderr, flush=True))
-    gateway.start()
+    log = lambda m: print(m, file=sys.stderr, flush=True)  # noqa: E731
+    if getattr(args, "study", None):
+        from .study_live import study_gateway  # follows the study's cursor from session to session
+
+        gateway = study_gateway(zs, args.study, host=args.host, port=args.port, ssl=ssl, log=log)
+    else:
+        gateway = HeadsetGateway(zs, Keys(args.session), host=args.host, port=args.port, ssl=ssl, log=log)
+        gateway.start()
     if args.host not in ("127.0.0.1", "localhost", "::1") and not args.tls:
         print(f"headset: listening beyond this machine on {args.host} without TLS: anyone on the network can watch", file=sys.stderr, flush=True)
     # The address goes to stdout (a line a script or a person can take).
@@ -401,7 +407,9 @@ def _headset_options(p: argparse.ArgumentParser) -> None:
 def register_headset(sub: argparse._SubParsersAction) -> None:
     """Add ``lfdlog headset`` (entry point group ``lfdlog.commands``)."""
     h = sub.add_parser("headset", help="serve the headset page for a live session (joins it over Zenoh)")
-    h.add_argument("--session", required=True, help="the live session's id")
+    which = h.add_mutually_exclusive_group(required=True)
+    which.add_argument("--session", help="the live session's id")
+    which.add_argument("--study", help="a study run live: follow its sessions one after another (its cursor, lfd/study/<id>/current)")
     h.add_argument("--connect", action="append", default=[], help="Zenoh endpoint to connect to (a router: tcp/HOST:7447; repeatable)")
     h.add_argument("--listen", action="append", default=[], help="Zenoh endpoint to listen on (repeatable)")
     h.add_argument("--config", default=None, help="a Zenoh JSON5 config file (auth, access control, TLS)")

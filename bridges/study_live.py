@@ -209,6 +209,7 @@ class LiveRecorder:
         self.endpoint = f"tcp/127.0.0.1:{self.port}"
         self.zs = open_session([self.endpoint], [])
         self.cursor = CursorPublisher(self.zs, self.study_keys)
+        print(f"study zenoh: {self.endpoint}", flush=True)  # where another headset gateway joins (lfdlog headset --study)
         self.headset = None
         if headset_port is not None:
             self.headset = study_gateway(self.zs, study_id, port=headset_port, log=log)

@@ -1,0 +1,277 @@
+"""A study run live: a 2-participant plan over real Zenoh on 127.0.0.1 (session service,
+robot and joystick hosts as processes, the simulated joystick teacher), the headset
+gateway followed by a websocket client that joins mid-study, signed sessions; then
+``study verify`` and ``study report`` on the result; a run killed mid-session resumes."""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import os
+import signal
+import subprocess
+import sys
+import threading
+import time
+from pathlib import Path
+
+import pytest
+from websockets.exceptions import ConnectionClosed
+from websockets.sync.client import connect
+
+from bridges.headset.messages import page_message
+from bridges.net import open_session
+from bridges.study_live import study_gateway
+from lfdlog.cli import main
+from lfdlog.events import GuidanceShown, SessionEnded, SessionStarted
+from lfdlog.signing import public_key_from
+from lfdlog.store import SessionReader, check_session
+from lfdlog.study.plan import load_plan, parse_plan
+from lfdlog.study.verify import verify_study
+
+PLAN = """
+study_id = "live2"
+max_demos = 2
+k_max = 4
+seed = 0
+[groups.heatmap]
+display = "heatmap"
+[groups.single]
+display = "single"
+[[phases]]
+name = "baseline"
+task = "maze"
+questionnaires = ["nasa_tlx"]
+[[phases]]
+name = "training"
+task = "maze"
+questionnaires = ["sus"]
+[[phases]]
+name = "retention"
+task = "maze"
+[[phases]]
+name = "transfer"
+task = "maze-transfer"
+[[participants]]
+id = "P1"
+group = "heatmap"
+[[participants]]
+id = "P2"
+group = "single"
+"""
+
+
+def lfdlog_cmd(*args: str) -> list[str]:
+    return [sys.executable, "-m", "lfdlog.cli", *args]
+
+
+def start_run(plan: Path, out: Path, cache, *extra: str) -> subprocess.Popen:
+    """The run as a process; its log goes to a file beside the study (``.log``)."""
+    path = out.with_suffix(f".{time.monotonic_ns()}.log")
+    with open(path, "w") as log:
+        proc = subprocess.Popen(
+            lfdlog_cmd("study", "run", str(plan), "--out", str(out), "--go", "auto", "--teacher", "simulated", "--time-scale", "0.1",
+                       "--cache", str(cache.folder), "--quiet", *extra),
+            stdout=subprocess.PIPE, stderr=log, text=True,
+        )
+    proc.log_path = path  # type: ignore[attr-defined]
+    return proc
+
+
+def log_of(proc: subprocess.Popen) -> str:
+    return Path(proc.log_path).read_text()  # type: ignore[attr-defined]
+
+
+class PageClient(threading.Thread):
+    """A websocket client of the headset page's protocol (what headset.js does)."""
+
+    def __init__(self, url: str) -> None:
+        super().__init__(daemon=True)
+        self.url, self.hello, self.messages, self.close_code = url.replace("http", "ws") + "ws", None, [], None
+
+    def run(self) -> None:
+        with connect(self.url, open_timeout=10) as ws:
+            self.hello = json.loads(ws.recv())
+            ws.send(json.dumps({"type": "resume", "after": -1}))
+            try:
+                while True:
+                    self.messages.append(json.loads(ws.recv()))
+            except ConnectionClosed as exc:
+                self.close_code = exc.rcvd.code if exc.rcvd else None
+
+
+@pytest.fixture(scope="module")
+def live_study(tmp_path_factory, maze_libraries):
+    _, cache, _ = maze_libraries
+    root = tmp_path_factory.mktemp("live")
+    plan = root / "live2.toml"
+    plan.write_text(PLAN)
+    key = root / "host.key"
+    assert main(["key", "new", str(key)]) == 0
+    out = root / "study"
+    proc = start_run(plan, out, cache, "--headset", "0", "--key", str(key))
+    endpoint = proc.stdout.readline().strip().removeprefix("study zenoh: ")  # type: ignore[union-attr]
+    url = proc.stdout.readline().strip().removeprefix("headset page: ")  # type: ignore[union-attr]
+    assert url.startswith("http://127.0.0.1:") and endpoint.startswith("tcp/127.0.0.1:"), (endpoint, url)
+    # Late joiners, once the second session (P1 training) is being recorded: a page of the
+    # study's gateway, and a second gateway that asks the study's cursor where it is.
+    sessions = out / "sessions"
+    deadline = time.time() + 180
+    while not (sessions / "P1.training.1.mcap").exists() and time.time() < deadline and proc.poll() is None:
+        time.sleep(0.1)
+    page = PageClient(url)
+    page.start()
+    zs = open_session([], [endpoint])
+    late = study_gateway(zs, "live2", port=0, log=lambda m: None)
+    late_page = PageClient(late.url)
+    late_page.start()
+    rest = proc.stdout.read()  # type: ignore[union-attr]
+    proc.wait(timeout=400)
+    stderr = log_of(proc)
+    page.join(20)
+    late.close()
+    late_page.join(20)
+    zs.close()
+    return {"root": root, "plan": plan, "out": out, "key": key, "rc": proc.returncode, "stdout": rest, "stderr": stderr, "page": page,
+            "late": late, "late_page": late_page, "cache": cache}
+
+
+def test_the_live_run_records_every_planned_session(live_study):
+    assert live_study["rc"] == 0, live_study["stderr"][-3000:]
+    plan = load_plan(live_study["out"])
+    names = sorted(p.name for p in (live_study["out"] / "sessions").iterdir())
+    assert names == sorted(f"{p}.{ph}.{t}.mcap" for p, ph, t in plan.expected_sessions())
+    assert "questionnaires still to enter" in live_study["stdout"] and "P2.after-training.sus.mcap" in live_study["stdout"]
+    pub = public_key_from(str(live_study["key"]) + ".pub")
+    for name in names:
+        path = live_study["out"] / "sessions" / name
+        v = check_session(path)
+        assert v.status == "intact" and v.signed_by(pub), (name, v.describe())
+        events = list(SessionReader(path).events())
+        h = events[0]
+        assert isinstance(h, SessionStarted) and (h.participant, h.phase) == tuple(name.split(".")[:2])
+        assert h.condition == {"P1": "heatmap", "P2": "single"}[h.participant] and h.shown_events and "live over Zenoh" in h.notes
+        kinds = [e.kind for e in events]
+        # Real devices: the robot host's and joystick's samples are in the file.
+        assert kinds.count("JoystickSampled") > 0 and kinds.count("RobotStateSampled") > 0
+        assert 1 <= kinds.count("DemonstrationRecorded") <= plan.max_demos and isinstance(events[-2], SessionEnded)
+        shown = {e.display for e in events if isinstance(e, GuidanceShown)}
+        if h.phase == "training":
+            assert h.guidance.display in shown and shown <= {"outcomes", h.guidance.display}
+        else:
+            assert shown == {"outcomes"}
+
+
+def test_the_headset_page_followed_the_study_from_where_it_joined(live_study):
+    page = live_study["page"]
+    msgs = page.messages
+    assert page.hello is not None and msgs, "the page got nothing"
+    assert [m["n"] for m in msgs] == list(range(len(msgs)))  # gap-free across sessions
+    assert page.close_code == 1001  # the gateway closed the page when the study run ended
+    starts = [m for m in msgs if m["kind"] == "SessionStarted"]
+    sessions = live_study["out"] / "sessions"
+    order = ["P1.baseline.1", "P1.training.1", "P1.retention.1", "P1.transfer.1", "P2.baseline.1", "P2.training.1", "P2.retention.1", "P2.transfer.1"]
+    # Joined during P1 training: the gateway's backlog from the study's start, then every later session in order.
+    assert [m["phase"] for m in starts] == [n.split(".")[1] for n in order]
+    assert [m["display"] for m in starts] == ["heatmap"] * 4 + ["single"] * 4
+    check_sessions(msgs, starts, order, sessions)
+    # The gateway that joined mid-study found the running session through the cursor's queryable.
+    late, late_msgs = live_study["late"], live_study["late_page"].messages
+    late_starts = [m for m in late_msgs if m["kind"] == "SessionStarted"]
+    assert late.cursors[0].participant == "P1" and late.cursors[0].phase in ("training", "retention")
+    first = order.index(f"P1.{late.cursors[0].phase}.1")
+    assert [m["n"] for m in late_msgs] == list(range(len(late_msgs)))
+    check_sessions(late_msgs, late_starts, order[first:], sessions)
+    assert len(late_starts) == len(order) - first
+
+
+def check_sessions(msgs, starts, order, sessions) -> None:
+    """Each session's published events reached the page once each, in order."""
+    assert len(starts) == len(order)
+    for start, name in zip(starts, order):
+        events = list(SessionReader(sessions / f"{name}.mcap").events())
+        published = [e for e in events if page_message(e, 0) is not None]
+        assert start["hash"] == events[0].hash
+        i = msgs.index(start)
+        got = msgs[i : i + len(published)]
+        assert [(m["seq"], m["hash"]) for m in got] == [(e.seq, e.hash) for e in published], name  # every event once, in order
+
+
+def test_the_live_study_verifies_signed_and_reports(live_study, capsys):
+    out, key = str(live_study["out"]), str(live_study["key"])
+    assert verify_study(out)[0] == [f"missing: {p}'s {q} after {ph} ({p}.after-{ph}.{q}.mcap)" for p, ph, q in load_plan(out).expected_questionnaires()]
+    for p in ("P1", "P2"):
+        assert main(["study", "answer", out, "--participant", p, "--after", "baseline", "--tlx", "50,20,40,30,60,25", "--key", key]) == 0
+        assert main(["study", "answer", out, "--participant", p, "--after", "training", "--sus", "4,2,4,2,4,2,4,2,4,2", "--key", key]) == 0
+    capsys.readouterr()
+    assert main(["study", "verify", out, "--require-signed", "--key", key + ".pub"]) == 0
+    assert "intact, complete and as planned" in capsys.readouterr().out
+    assert main(["study", "report", out, "--out", str(live_study["root"] / "report")]) == 0
+    md = (live_study["root"] / "report" / "report.md").read_text()
+    assert "SIMULATION" in md  # the simulated joystick teacher is labelled as such
+
+
+def hosts_of(session_id: str) -> list[str]:
+    """Command lines of running processes that name ``session_id``."""
+    found = []
+    for pid in filter(str.isdigit, os.listdir("/proc")):
+        try:
+            cmd = Path(f"/proc/{pid}/cmdline").read_bytes().split(b"\0")
+        except OSError:
+            continue
+        if session_id.encode() in cmd and Path(f"/proc/{pid}/stat").read_text().split(") ")[1][0] != "Z":
+            found.append(" ".join(c.decode() for c in cmd))
+    return found
+
+
+def test_a_live_study_killed_mid_session_resumes(maze_libraries, tmp_path):
+    cache, plan = maze_libraries[1], tmp_path / "live2.toml"
+    plan.write_text(PLAN)
+    out = tmp_path / "study"
+    proc = start_run(plan, out, cache, "--unsigned")
+    second = out / "sessions" / "P1.training.1.mcap"
+    deadline = time.time() + 180
+    while time.time() < deadline and proc.poll() is None:
+        if second.exists() and any(e.kind == "DemonstrationRecorded" for e in SessionReader(second, warn=False).events()):
+            break
+        time.sleep(0.1)
+    assert proc.poll() is None, log_of(proc)[-2000:]
+    proc.send_signal(signal.SIGKILL)  # no clean-up of any kind: a crash
+    proc.communicate(timeout=30)
+    first = out / "sessions" / "P1.baseline.1.mcap"
+    digest = hashlib.sha256(first.read_bytes()).hexdigest()
+    cut = second.read_bytes()
+    assert check_session(second).status != "intact"
+    # The hosts died with the runner (PR_SET_PDEATHSIG): none of this session is left.
+    sid = next(SessionReader(second, warn=False).events()).session_id
+    deadline = time.time() + 20
+    while hosts_of(sid) and time.time() < deadline:
+        time.sleep(0.2)
+    assert hosts_of(sid) == []
+    assert second.read_bytes() == cut
+    resumed = start_run(plan, out, cache, "--unsigned", "--stop-after", "1")
+    stdout, _ = resumed.communicate(timeout=300)
+    assert resumed.returncode == 0, log_of(resumed)[-3000:]
+    assert "1 live sessions recorded, 1 already there, 1 unfinished set aside" in stdout
+    assert hashlib.sha256(first.read_bytes()).hexdigest() == digest  # the ended session is kept, untouched
+    aborted = list((out / "aborted").iterdir())
+    assert [p.name for p in aborted] == ["P1.training.1.mcap.1"] and aborted[0].read_bytes() == cut
+    assert check_session(second).status == "intact" and SessionReader(second).events().__next__().session_id != \
+        next(SessionReader(aborted[0], warn=False).events()).session_id
+    problems, notes = verify_study(out)
+    assert not any("P1.baseline" in p or "P1.training" in p for p in problems)
+    assert any("set aside" in n for n in notes)
+
+
+def test_a_live_run_refuses_a_plan_that_requires_signatures_without_a_key(tmp_path, capsys):
+    plan = tmp_path / "p.toml"
+    plan.write_text("require_signed = true\n" + PLAN)
+    parse_plan(plan.read_text())
+    env_key = os.environ.pop("LFDLOG_KEY", None)
+    try:
+        assert main(["study", "run", str(plan), "--out", str(tmp_path / "s"), "--unsigned", "--go", "auto"]) == 2
+    finally:
+        if env_key is not None:
+            os.environ["LFDLOG_KEY"] = env_key
+    assert "requires signed sessions" in capsys.readouterr().err
+    assert not (tmp_path / "s").exists()
