@@ -196,12 +196,14 @@ def test_report_numbers_match_an_independent_recomputation(study, tmp_path):
     report = json.loads((out / "report.json").read_text())
     md = (out / "report.md").read_text()
     assert md.splitlines()[2].startswith("**SIMULATION.") and (out / "figure6.png").stat().st_size > 10_000
+    assert (out / "figure5.png").stat().st_size > 10_000 and "figure5.png" in md
     assert main(["study", "report", str(study["folder"]), "--out", str(out)]) == 2  # never over a report
 
     # From the exported events alone: per session demos, efficacy, time; by hand.
     groups = {"P1": "heatmap", "P2": "single", "P3": "heatmap", "P4": "single"}
     per: dict[tuple[str, str], dict] = {}
     sus: dict[str, list[float]] = {}
+    where: dict[tuple[str, str], dict[int, int]] = {}  # (group, phase) -> grid index -> active demos there
     for name, events in _exported(study, tmp_path).items():
         head = events[0]
         if ".after-" in name:
@@ -214,6 +216,10 @@ def test_report_numbers_match_an_independent_recomputation(study, tmp_path):
         discarded = {e["demo_id"] for e in events if e["kind"] == "DemonstrationDiscarded"}
         efficacy = [e["efficacy"] for e in events if e["kind"] == "PolicyEvaluated"][-1]
         n = len(recorded - discarded)
+        cell = where.setdefault((groups[head["participant"]], head["phase"]), {})
+        for e in events:
+            if e["kind"] == "DemonstrationRecorded" and e["demo_id"] not in discarded:
+                cell[e["grid_index"]] = cell.get(e["grid_index"], 0) + 1
         per[(head["participant"], head["phase"])] = {
             "n_demos": n, "efficacy": efficacy, "efficiency": efficacy / n, "time_s": (int(events[-1]["time_ns"]) - int(head["time_ns"])) / 1e9,
         }
@@ -228,6 +234,12 @@ def test_report_numbers_match_an_independent_recomputation(study, tmp_path):
             assert math.isclose(c["percent"], (a - b) / b * 100, rel_tol=1e-9)
     for g, x in sus.items():
         assert math.isclose(report["sus"][g]["mean"], float(np.mean(x)))
+    # Figure 5: where the demos were given, per group and phase (training's trials summed).
+    for (g, ph), cell in where.items():
+        loc = report["demo_locations"][g][ph]
+        flat = [v for row in loc["counts"] for v in row]
+        assert len(flat) == loc["rows"] * loc["cols"] == (32 if ph == "transfer" else 56)
+        assert {i: v for i, v in enumerate(flat) if v} == cell, (g, ph)
     # The training BF10 by hand: OLS by least squares, BIC = n ln(RSS / n) + k ln(n) (+ a constant that cancels).
     pids = sorted(groups)
     y = np.array([per[(p, ph)]["efficiency"] for p in pids for ph in ("baseline", "retention")])

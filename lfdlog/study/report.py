@@ -1,9 +1,10 @@
 """The study report: metrics per participant and phase, group summaries, changes from
-baseline, Bayes factors, questionnaires, a Figure 6-style plot, all beside the paper.
+baseline, Bayes factors, questionnaires, a Figure 6-style plot and a Figure 5-style map
+of where the demonstrations were given (``locations``), all beside the paper.
 
 ``analyse(plan, trials, answers)`` is pure (rows in, a JSON-ready dict out; the
 statistics are ``learner.analysis``'s). ``write_report`` renders it: ``report.md``,
-``report.json``, ``participants.csv`` and ``figure6.png`` in a new folder. When any
+``report.json``, ``participants.csv``, ``figure6.png`` and ``figure5.png`` in a new folder. When any
 session is of a simulated participant, every output says so first.
 """
 
@@ -22,6 +23,7 @@ from learner import analysis as an
 
 from ..events import PHASES
 from .collect import AnswerRow, TrialRow
+from .locations import demo_locations, figure5
 from .plan import StudyPlan
 from .questionnaires import SUS_BENCHMARK, TLX_SUBSCALES
 
@@ -103,6 +105,7 @@ def analyse(plan: StudyPlan, trials: list[TrialRow], answers: list[AnswerRow]) -
                         "result": an.bf_ttest_paired([by_phase["retention"][p].score for p in common],
                                                      [by_phase["baseline"][p].score for p in common])})
     out["tlx"] = tlx
+    out["demo_locations"] = demo_locations(plan, trials)
     out["paper"] = {k: ({f"{a}/{b}": v for (a, b), v in d.items()} if isinstance(d, dict) and d and isinstance(next(iter(d)), tuple) else d)
                     for k, d in an.PAPER_STUDY.items()}
     return out
@@ -138,7 +141,7 @@ def markdown(result: dict[str, Any], plan: StudyPlan) -> str:
               + ", ".join(f"{g} ({v['display']} display, n = {v['n']})" for g, v in result["groups"].items()), "",
               "Metrics per session: time (s, first event to the end), demonstrations (active at the end), efficacy (share of "
               "the grid reproduced successfully), efficiency (efficacy / demonstrations). Training's three trials are averaged "
-              "per participant. Figure: `figure6.png`.", ""]
+              "per participant. Figures: `figure6.png` (metrics per phase and group), `figure5.png` (where the demonstrations were given).", ""]
     phases = [p.name for p in plan.phases]
     lines += ["## Mean (95 % CI) per group and phase", "",
               "| group | phase | n | time (s) | demos (median) | efficacy | efficiency |", "|---|---|---|---|---|---|---|"]
@@ -268,10 +271,11 @@ def write_report(result: dict[str, Any], plan: StudyPlan, out: Path) -> list[Pat
         (tmp / "report.json").write_text(json.dumps(result, indent=1, default=float), encoding="utf-8")
         (tmp / "participants.csv").write_text(participants_csv(result), encoding="utf-8")
         figure(result, plan, tmp / "figure6.png")
+        figure5(result, plan, tmp / "figure5.png")
         tmp.rename(out)  # a folder: fails if ``out`` appeared meanwhile and is not empty
     finally:
         if tmp.exists():
             for f in tmp.iterdir():
                 f.unlink()
             tmp.rmdir()
-    return [out / n for n in ("report.md", "report.json", "participants.csv", "figure6.png")]
+    return [out / n for n in ("report.md", "report.json", "participants.csv", "figure6.png", "figure5.png")]

@@ -1,0 +1,74 @@
+"""Where the teachers gave their demonstrations: counts per grid point, per group and
+phase (the paper's Figure 5, "the number and distribution of the demonstrations in the
+starting zone"), and its figure.
+
+A demonstration's location is its grid point (``DemonstrationRecorded.grid_index``, of
+the demos active at the session's end, as ``TrialRow.demonstrated``). On the transfer
+task the grid is the goal zone (4 x 8), as in the paper. Pure counting here; the figure
+is drawn by matplotlib into a path the caller chose (``report.write_report``).
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from .collect import TrialRow
+from .plan import StudyPlan
+from .run import task_of
+
+
+def demo_locations(plan: StudyPlan, trials: list[TrialRow]) -> dict[str, dict[str, dict[str, Any]]]:
+    """``{group: {phase: {"rows", "cols", "counts", "n_sessions", "n_demos"}}}``;
+    ``counts`` is rows x cols (row 0 at the grid's lower edge: y up), summed over the
+    group's participants and the phase's trials."""
+    out: dict[str, dict[str, dict[str, Any]]] = {}
+    for g in plan.groups:
+        out[g] = {}
+        for phase in plan.phases:
+            rows, cols = task_of(phase.task).grid_shape
+            counts = np.zeros(rows * cols, dtype=int)
+            mine = [t for t in trials if t.group == g and t.phase == phase.name]
+            for t in mine:
+                for i in t.demonstrated:
+                    if not 0 <= i < rows * cols:
+                        raise ValueError(f"{t.file}: grid index {i} is outside the {rows} x {cols} grid of {phase.task}")
+                    counts[i] += 1
+            out[g][phase.name] = {"rows": rows, "cols": cols, "counts": counts.reshape(rows, cols).tolist(),
+                                  "n_sessions": len(mine), "n_demos": int(counts.sum())}
+    return out
+
+
+def figure5(result: dict[str, Any], plan: StudyPlan, path: Path) -> None:
+    """One heatmap per group (row) and phase (column): demos given at each grid point."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    loc = result["demo_locations"]
+    groups, phases = list(loc), [p.name for p in plan.phases]
+    top = max([max(max(r) for r in c["counts"]) for g in groups for c in loc[g].values()] + [1])
+    fig, axes = plt.subplots(len(groups), len(phases), figsize=(3.4 * len(phases), 1.9 * len(groups) + 0.8), squeeze=False, layout="constrained")
+    image = None
+    for gi, g in enumerate(groups):
+        for pi, ph in enumerate(phases):
+            ax, cell = axes[gi][pi], loc[g][ph]
+            counts = np.asarray(cell["counts"])
+            image = ax.imshow(counts, origin="lower", cmap="viridis", vmin=0, vmax=top, aspect="equal")
+            for (r, c), v in np.ndenumerate(counts):
+                if v:
+                    ax.text(c, r, str(v), ha="center", va="center", fontsize=6, color="white" if v < 0.6 * top else "black")
+            zone = "goal zone" if plan.phase(ph).task == "maze-transfer" else "start zone"
+            ax.set_title(f"{g} ({result['groups'][g]['display']}): {ph}\n{cell['n_demos']} demos, {cell['n_sessions']} sessions, {zone}", fontsize=7)
+            ax.set_xticks([])
+            ax.set_yticks([])
+    fig.colorbar(image, ax=axes, shrink=0.8, label="demonstrations at the point")
+    title = f"study {result['study_id']}: where the demonstrations were given, per group and phase (Figure 5-style)"
+    if result["simulated"]:
+        title = "SIMULATED participants (not data): " + title
+    fig.suptitle(title, fontsize=9)
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
