@@ -292,3 +292,91 @@ def test_rescore_keeps_questionnaire_answers(tmp_path) -> None:
     rescore(src, tmp_path / "r.mcap")
     kept = [e for e in SessionReader(tmp_path / "r.mcap").events() if e.kind == "QuestionnaireAnswered"]
     assert len(kept) == 1 and kept[0].score == 75.0 and kept[0].answers == (4, 2, 4, 2, 4, 2, 4, 2, 4, 2)
+
+
+SIGNED_PLAN = """
+study_id = "signed"
+max_demos = 4
+k_max = 4
+seed = 0
+simulated_qualities = ["human"]
+[groups.heatmap]
+display = "heatmap"
+[[phases]]
+name = "baseline"
+task = "maze"
+questionnaires = ["nasa_tlx"]
+[[phases]]
+name = "training"
+task = "maze"
+[[participants]]
+id = "P1"
+group = "heatmap"
+"""
+
+
+def test_signed_study_sessions_and_answers(study, tmp_path, capsys):
+    from lfdlog.signing import load_key_file, public_key_from
+    from lfdlog.store import check_session
+
+    keys = []
+    for name in ("a.key", "b.key"):
+        assert main(["key", "new", str(tmp_path / name)]) == 0
+        keys.append(tmp_path / name)
+    plan = tmp_path / "signed.toml"
+    plan.write_text(SIGNED_PLAN)
+    a, b = tmp_path / "a", tmp_path / "b"
+    # Interrupted after the first session; the coordinator enters the answer, signed; resumed.
+    run_study(plan, a, cache=study["cache"], stop_after=1, signer=load_key_file(keys[0]))
+    assert main(["study", "answer", str(a), "--participant", "P1", "--after", "baseline", "--tlx", "10,20,30,40,50,60", "--key", str(keys[0])]) == 0
+    run_study(plan, a, cache=study["cache"], signer=load_key_file(keys[0]))
+    pub_a = public_key_from(str(keys[0]) + ".pub")
+    files = sorted((a / "sessions").iterdir())
+    assert [f.name for f in files] == ["P1.after-baseline.nasa_tlx.mcap", "P1.baseline.1.mcap", "P1.training.1.mcap"]
+    assert all(check_session(f).signed_by(pub_a) for f in files)
+    capsys.readouterr()
+    assert main(["study", "verify", str(a), "--require-signed", "--key", str(keys[0])]) == 0
+    assert "3 signed (signatures required, by " in capsys.readouterr().out
+    # The same study checked against another host's key: every session named.
+    problems, _ = verify_study(a, key=public_key_from(str(keys[1])))
+    assert sorted(p.split(":")[0] for p in problems) == [f.name for f in files] and all("signed by another key" in p for p in problems)
+    # One session recorded by another host, slipped in: named, and only it.
+    run_study(plan, b, cache=study["cache"], stop_after=1, signer=load_key_file(keys[1]))
+    mixed = tmp_path / "mixed"
+    shutil.copytree(a, mixed)
+    (mixed / "sessions" / "P1.baseline.1.mcap").unlink()
+    shutil.copy(b / "sessions" / "P1.baseline.1.mcap", mixed / "sessions" / "P1.baseline.1.mcap")
+    problems, _ = verify_study(mixed, key=pub_a)
+    assert len(problems) == 1 and problems[0].startswith("P1.baseline.1.mcap: not signed by the study's host key") and "another key" in problems[0]
+    assert verify_study(mixed)[0] == []  # without a key every signature is still valid
+    # An edited, re-hashed session: its old signatures no longer verify (damage); re-signed
+    # by the forger's own key it is consistent, but not the study host's.
+    from lfdlog.signing import HostKey
+
+    from .test_signing import meta, rechain, stored
+    from .test_canonical import write_raw
+
+    events = stored(a / "sessions" / "P1.training.1.mcap")
+    i = next(i for i, e in enumerate(events) if e["kind"] == "PolicyEvaluated")
+    edited = events[:i] + [{**events[i], "efficacy": 1.0}] + events[i + 1:]
+    for forged, expected in ((rechain(edited), "damaged: "), (rechain(edited, HostKey.generate()), "not signed by the study's host key")):
+        folder = tmp_path / f"forged-{expected[:3]}"
+        shutil.copytree(a, folder)
+        path = folder / "sessions" / "P1.training.1.mcap"
+        path.unlink()
+        write_raw(path, forged, meta(forged[0]), rule=2)
+        problems, _ = verify_study(folder, key=pub_a)
+        assert len(problems) == 1 and problems[0].startswith(f"P1.training.1.mcap: {expected}"), problems
+
+
+def test_unsigned_sessions_are_named_when_the_plan_requires_signatures(study, tmp_path, capsys):
+    folder = _broken(study, tmp_path)
+    n = len(list((folder / "sessions").iterdir()))
+    assert verify_study(folder)[0] == []
+    problems, _ = verify_study(folder, require_signed=True)
+    assert len(problems) == n and all("unsigned, and the study requires signed sessions" in p for p in problems)
+    plan = folder / "plan.toml"
+    plan.write_text("require_signed = true\n" + plan.read_text())
+    assert len(verify_study(folder)[0]) == n
+    assert main(["study", "answer", str(folder), "--participant", "P1", "--after", "baseline", "--tlx", "1,2,3,4,5,6", "--unsigned"]) == 2
+    assert "requires signed sessions" in capsys.readouterr().err
