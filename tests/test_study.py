@@ -19,7 +19,7 @@ from lfdlog.events import GuidanceShown, GuidanceSuggested
 from lfdlog.session import TeachingSession
 from lfdlog.store import SessionReader, SessionWriter
 from lfdlog.study.plan import load_plan
-from lfdlog.study.run import run_study, task_of
+from lfdlog.study.run import run_live_study, run_study, task_of
 from lfdlog.study.verify import verify_study
 
 PLAN = """
@@ -380,3 +380,18 @@ def test_unsigned_sessions_are_named_when_the_plan_requires_signatures(study, tm
     assert len(verify_study(folder)[0]) == n
     assert main(["study", "answer", str(folder), "--participant", "P1", "--after", "baseline", "--tlx", "1,2,3,4,5,6", "--unsigned"]) == 2
     assert "requires signed sessions" in capsys.readouterr().err
+
+
+def test_a_second_run_on_the_same_folder_at_once_is_refused(study, tmp_path):
+    from lfdlog.errors import InvalidInputError
+    from lfdlog.study.run import study_lock
+
+    folder = _broken(study, tmp_path)
+    before = sorted(p.name for p in (folder / "sessions").iterdir())
+    with study_lock(folder):  # a run holds the folder
+        with pytest.raises(InvalidInputError, match="in use by another study run"):
+            run_study(study["plan"], folder, cache=study["cache"])
+        with pytest.raises(InvalidInputError, match="in use by another study run"):
+            run_live_study(study["plan"], folder, recorder=None)  # type: ignore[arg-type]
+    assert sorted(p.name for p in (folder / "sessions").iterdir()) == before and not (folder / "aborted").exists()
+    assert run_study(study["plan"], folder, cache=study["cache"]).skipped  # free again

@@ -275,3 +275,50 @@ def test_a_live_run_refuses_a_plan_that_requires_signatures_without_a_key(tmp_pa
             os.environ["LFDLOG_KEY"] = env_key
     assert "requires signed sessions" in capsys.readouterr().err
     assert not (tmp_path / "s").exists()
+
+
+def test_the_study_gateway_follows_the_cursor_and_refuses_hostile_ones():
+    from bridges.keys import StudyKeys
+    from bridges.study_live import CursorPublisher, StudyCursor
+    from lfdlog.wire import encode_message
+
+    from .test_bridges import free_port
+
+    port = free_port()
+    runner = open_session([f"tcp/127.0.0.1:{port}"], [])
+    other = open_session([], [f"tcp/127.0.0.1:{port}"])
+    logs: list[str] = []
+    key = StudyKeys("s1").current
+    pub = CursorPublisher(runner, StudyKeys("s1"))
+    where = dict(participant="P1", phase="baseline", trial=1, display="heatmap", task="maze", state="running")
+    try:
+        pub.publish(session_id="sess0001", **where)
+        time.sleep(0.5)
+        gw = study_gateway(other, "s1", log=logs.append)  # joins late: asks the queryable
+        try:
+            assert gw.keys.session == "sess0001" and [c.n for c in gw.cursors] == [1]
+            good = StudyCursor(study_id="s1", n=5, session_id="sess0009", **where)
+            hostile = [
+                b"not json", b"{" * 50, b'{"v": 1}' + b" " * 5000,
+                encode_message(good)[:-1] + b', "extra": 1}',
+                encode_message(good.model_copy(update={"study_id": "s2"})),  # another study's
+                encode_message(good.model_copy(update={"n": 1, "session_id": "sess0666"})),  # a replayed, older cursor
+                encode_message(good).replace(b"sess0009", b"sess/0009"),  # not a key chunk
+                encode_message(good).replace(b'"baseline"', b'"holiday"'),
+            ]
+            for data in hostile:
+                other.put(key, data)  # any peer may put (the ACL keeps them off in the lab)
+            time.sleep(1.0)
+            assert gw.keys.session == "sess0001" and [c.n for c in gw.cursors] == [1]
+            assert sum("refused" in m for m in logs) == len(hostile) - 1  # the older one is skipped quietly
+            pub.publish(session_id="sess0002", **(where | {"phase": "training"}))
+            deadline = time.time() + 10
+            while gw.keys.session != "sess0002" and time.time() < deadline:
+                time.sleep(0.05)
+            assert gw.keys.session == "sess0002" and gw.cursors[-1].phase == "training"
+        finally:
+            gw.close()
+    finally:
+        pub.close()
+        other.close()
+        runner.close()

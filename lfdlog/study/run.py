@@ -21,8 +21,10 @@ With a ``signer`` (``lfdlog.signing.HostKey``) every session is sealed with
 
 from __future__ import annotations
 
+import fcntl
 import os
 from collections.abc import Callable
+from contextlib import contextmanager
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Protocol
@@ -200,7 +202,40 @@ def record_answer(study: Path, plan: StudyPlan, pid: str, answered: Questionnair
     return path
 
 
-def run_study(
+LOCK_FILE = ".run.lock"
+
+
+@contextmanager
+def study_lock(folder: Path):
+    """Hold the study folder for one run: a second run on the same folder at the same
+    time (which would set aside a session the first is still recording) is refused.
+    The lock goes with the process (``flock``), so a killed run never leaves it held."""
+    fh = open(Path(folder) / LOCK_FILE, "a")
+    try:
+        try:
+            fcntl.flock(fh, fcntl.LOCK_EX | fcntl.LOCK_NB)
+        except BlockingIOError:
+            raise InvalidInputError(f"{folder} is in use by another study run (it holds {LOCK_FILE}); wait for it or stop it") from None
+        yield
+    finally:
+        fh.close()
+
+
+def run_study(plan_path: str | Path, out: str | Path, **options) -> RunSummary:
+    """``_run_study`` (its options and doc) while holding the study folder (``study_lock``)."""
+    prepare(plan_path, out)
+    with study_lock(Path(out)):
+        return _run_study(plan_path, out, **options)
+
+
+def run_live_study(plan_path: str | Path, out: str | Path, recorder: SessionRecorder, **options) -> RunSummary:
+    """``_run_live_study`` (its options and doc) while holding the study folder (``study_lock``)."""
+    prepare(plan_path, out)
+    with study_lock(Path(out)):
+        return _run_live_study(plan_path, out, recorder, **options)
+
+
+def _run_study(
     plan_path: str | Path,
     out: str | Path,
     *,
@@ -343,7 +378,7 @@ class SessionRecorder(Protocol):
         ...
 
 
-def run_live_study(
+def _run_live_study(
     plan_path: str | Path,
     out: str | Path,
     recorder: SessionRecorder,
