@@ -45,7 +45,7 @@ from typing import Annotated, Any, Literal, TextIO
 
 from pydantic import Field
 
-from lfdlog.errors import InvalidInputError
+from lfdlog.errors import InvalidInputError, LfdlogError
 from lfdlog.wire import WireError, WireMessage, decode_message, encode_message
 
 from .keys import Keys, StudyKeys
@@ -54,6 +54,10 @@ from .run import _free_port
 ID = r"^[A-Za-z0-9_-]{1,64}$"
 Name = Annotated[str, Field(pattern=ID)]
 TEACHERS = ("simulated", "gamepad")
+
+
+class HostFailed(LfdlogError):
+    """A host of the live system died during a session (the session is left unfinished)."""
 
 
 class StudyCursor(WireMessage):
@@ -303,6 +307,10 @@ class LiveRecorder:
             while runner.is_alive():
                 if self.interrupted.is_set():
                     raise KeyboardInterrupt
+                for host, proc in self.procs.items():
+                    if proc.poll() not in (None, 0):
+                        raise HostFailed(f"the {host} host exited with code {proc.returncode} during {planned.name}; the session "
+                                         "is left unfinished (set aside and recorded again when the run resumes)")
                 joystick = self.procs.get("joystick")
                 if teacher_done_at is None and joystick is not None and joystick.poll() is not None:
                     teacher_done_at = time.time()  # the teacher's host finished: its last demo is answered

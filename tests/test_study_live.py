@@ -322,3 +322,43 @@ def test_the_study_gateway_follows_the_cursor_and_refuses_hostile_ones():
         pub.close()
         other.close()
         runner.close()
+
+
+def test_the_coordinator_starts_ends_and_stops_sessions_from_the_terminal(maze_libraries, tmp_path):
+    cache = maze_libraries[1]
+    plan = tmp_path / "p.toml"
+    plan.write_text(PLAN.replace("max_demos = 2", "max_demos = 12"))
+    out = tmp_path / "study"
+    path = tmp_path / "run.log"
+    with open(path, "w") as log:
+        proc = subprocess.Popen(
+            lfdlog_cmd("study", "run", str(plan), "--out", str(out), "--teacher", "simulated", "--time-scale", "0.1",
+                       "--cache", str(cache.folder), "--unsigned"),
+            stdin=subprocess.PIPE, stdout=subprocess.PIPE, stderr=log, text=True,
+        )
+    first = out / "sessions" / "P1.baseline.1.mcap"
+    time.sleep(3.0)
+    assert not first.exists()  # nothing starts before the coordinator's go
+    proc.stdin.write("\n")  # type: ignore[union-attr]
+    proc.stdin.flush()  # type: ignore[union-attr]
+    deadline = time.time() + 120
+    while time.time() < deadline and proc.poll() is None:
+        if first.exists() and any(e.kind == "PolicyEvaluated" for e in SessionReader(first, warn=False).events()):
+            break
+        time.sleep(0.1)
+    proc.stdin.write("done\n")  # type: ignore[union-attr]
+    proc.stdin.flush()  # type: ignore[union-attr]
+    deadline = time.time() + 60
+    while time.time() < deadline and "next: session 2" not in path.read_text():
+        time.sleep(0.1)
+    proc.stdin.write("s\n")  # type: ignore[union-attr]
+    proc.stdin.flush()  # type: ignore[union-attr]
+    stdout, _ = proc.communicate(timeout=60)
+    assert proc.returncode == 0, path.read_text()[-3000:]
+    assert "1 live sessions recorded" in stdout and "stopped by the coordinator" in stdout
+    assert "questionnaires to enter (lfdlog study answer): P1.after-baseline.nasa_tlx.mcap" in path.read_text()
+    events = list(SessionReader(first).events())
+    end = events[-2] if events[-1].kind == "ChainSigned" else events[-1]
+    assert isinstance(end, SessionEnded) and end.reason.startswith("the coordinator said done")
+    assert 1 <= end.n_demos < 12
+    assert sorted(p.name for p in (out / "sessions").iterdir()) == ["P1.baseline.1.mcap"]
