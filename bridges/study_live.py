@@ -90,6 +90,7 @@ class CursorPublisher:
     def __init__(self, zs, keys: StudyKeys) -> None:
         self.zs, self.keys = zs, keys
         self.last: bytes | None = None
+        self.last_fields: dict[str, Any] | None = None
         self.n = 0
         self.lock = threading.Lock()
         self.queryable = zs.declare_queryable(keys.current, self._on_query)
@@ -99,6 +100,7 @@ class CursorPublisher:
             self.n += 1
             cursor = StudyCursor(study_id=self.keys.study, n=self.n, **fields)
             self.last = encode_message(cursor)
+            self.last_fields = fields
         self.zs.put(self.keys.current, self.last)
         return cursor
 
@@ -123,6 +125,7 @@ def _headset_gateway_class():
             super().__init__(zs, Keys("waiting-for-the-study"), host=host, port=port, ssl=ssl, log=log)
             self.study, self.cursor_n, self.cursors = study, 0, []
             self._retarget = threading.Lock()
+            self._closed = False
 
         def start(self, catch_up_timeout_s: float = 30.0) -> None:
             super().start(catch_up_timeout_s)
@@ -141,7 +144,7 @@ def _headset_gateway_class():
                 self.log(f"headset: refused a cursor of study {cursor.study_id!r} on {self.study.current}")
                 return
             with self._retarget:
-                if cursor.n <= self.cursor_n:
+                if self._closed or cursor.n <= self.cursor_n:
                     return  # seen (the query's answer and the put can both arrive)
                 self.cursor_n = cursor.n
                 self.cursors.append(cursor)
@@ -151,21 +154,24 @@ def _headset_gateway_class():
         def _follow(self, keys: Keys) -> None:
             from .follow import EventFollower
 
+            # Under the retarget lock (close takes it too): the follower and token always match.
             if self.follower is not None:
                 self.follower.close()
                 self.token.undeclare()
-            self.keys = keys
             self.ended.clear()
             self.follower = EventFollower(self.zs, keys, self._on_event, self.log, name="headset")
             self.token = self.zs.liveliness().declare_token(keys.alive("headset"))
+            self.keys = keys  # hello messages name the session followed from here on
             self.follower.start_catch_up(30.0)
             self.log(f"headset: following session {keys.session}")
 
         def close(self) -> None:
             sub = getattr(self, "cursor_sub", None)
             if sub is not None:
-                sub.undeclare()
-            super().close()
+                sub.undeclare()  # outside the lock: a cursor callback in flight may still need it
+            with self._retarget:
+                self._closed = True
+                super().close()
 
     return StudyGateway
 
@@ -232,7 +238,7 @@ class LiveRecorder:
         common = ["--session", session_id, "--task", planned.task]
         robot = common + ["--listen", f"tcp/127.0.0.1:{robot_port}", "--connect", self.endpoint]
         joystick = common + ["--listen", f"tcp/127.0.0.1:{_free_port()}", "--connect", self.endpoint, "--connect", f"tcp/127.0.0.1:{robot_port}",
-                             "--time-scale", str(self.time_scale)]
+                             "--time-scale", str(self.time_scale), "--wait", "0.3"]
         if self.teacher == "simulated":
             joystick += ["--simulated", "--demos", str(planned.max_demos), "--start", str(self.first_point(planned)), "--seed", str(planned.seed)]
             joystick += ["--cache", self.cache] if self.cache else []
@@ -341,6 +347,8 @@ class LiveRecorder:
 
     def close(self) -> None:
         self._stop_hosts()
+        if self.cursor.last_fields is not None:
+            self.cursor.publish(**(self.cursor.last_fields | {"state": "done"}))  # the run stops here
         if self.headset is not None:
             self.headset.close()
         self.cursor.close()
