@@ -327,7 +327,9 @@ def test_signed_study_sessions_and_answers(study, tmp_path, capsys):
     plan.write_text(SIGNED_PLAN)
     a, b = tmp_path / "a", tmp_path / "b"
     # Interrupted after the first session; the coordinator enters the answer, signed; resumed.
-    run_study(plan, a, cache=study["cache"], stop_after=1, signer=load_key_file(keys[0]))
+    assert main(["study", "run", str(plan), "--out", str(a), "--simulated", "--stop-after", "1", "--key", str(keys[0]),
+                 "--cache", str(study["cache"].folder), "--quiet"]) == 0
+    assert "signed by " + load_key_file(keys[0]).public_key in capsys.readouterr().out
     assert main(["study", "answer", str(a), "--participant", "P1", "--after", "baseline", "--tlx", "10,20,30,40,50,60", "--key", str(keys[0])]) == 0
     run_study(plan, a, cache=study["cache"], signer=load_key_file(keys[0]))
     pub_a = public_key_from(str(keys[0]) + ".pub")
