@@ -29,6 +29,7 @@ from lfdlog.store import SessionReader, check_session
 from lfdlog.study.plan import load_plan, parse_plan
 from lfdlog.study.verify import verify_study
 
+# Short: three phases (retention runs as baseline does), one trial each, two demos a session.
 PLAN = """
 study_id = "live2"
 max_demos = 2
@@ -46,9 +47,6 @@ questionnaires = ["nasa_tlx"]
 name = "training"
 task = "maze"
 questionnaires = ["sus"]
-[[phases]]
-name = "retention"
-task = "maze"
 [[phases]]
 name = "transfer"
 task = "maze-transfer"
@@ -170,15 +168,15 @@ def test_the_headset_page_followed_the_study_from_where_it_joined(live_study):
     assert page.close_code == 1001  # the gateway closed the page when the study run ended
     starts = [m for m in msgs if m["kind"] == "SessionStarted"]
     sessions = live_study["out"] / "sessions"
-    order = ["P1.baseline.1", "P1.training.1", "P1.retention.1", "P1.transfer.1", "P2.baseline.1", "P2.training.1", "P2.retention.1", "P2.transfer.1"]
+    order = ["P1.baseline.1", "P1.training.1", "P1.transfer.1", "P2.baseline.1", "P2.training.1", "P2.transfer.1"]
     # Joined during P1 training: the gateway's backlog from the study's start, then every later session in order.
     assert [m["phase"] for m in starts] == [n.split(".")[1] for n in order]
-    assert [m["display"] for m in starts] == ["heatmap"] * 4 + ["single"] * 4
+    assert [m["display"] for m in starts] == ["heatmap"] * 3 + ["single"] * 3
     check_sessions(msgs, starts, order, sessions)
     # The gateway that joined mid-study found the running session through the cursor's queryable.
     late, late_msgs = live_study["late"], live_study["late_page"].messages
     late_starts = [m for m in late_msgs if m["kind"] == "SessionStarted"]
-    assert late.cursors[0].participant == "P1" and late.cursors[0].phase in ("training", "retention")
+    assert late.cursors[0].participant == "P1" and late.cursors[0].phase in ("training", "transfer")
     first = order.index(f"P1.{late.cursors[0].phase}.1")
     assert [m["n"] for m in late_msgs] == list(range(len(late_msgs)))
     check_sessions(late_msgs, late_starts, order[first:], sessions)
