@@ -212,6 +212,8 @@ class LiveRecorder:
             raise InvalidInputError(f"the teacher must be one of {', '.join(TEACHERS)}, got {teacher!r}")
         if not 0 < time_scale <= 10:
             raise InvalidInputError(f"the time scale must be in (0, 10], got {time_scale}")
+        if not 0 < session_timeout_s <= 86400:
+            raise InvalidInputError(f"the session timeout must be in (0, 86400] s, got {session_timeout_s}")
         self.study_keys = StudyKeys(study_id)
         self.teacher, self.signer, self.time_scale, self.cache = teacher, signer, time_scale, cache
         self.done_input, self.session_timeout_s, self.log = done_input, session_timeout_s, log

@@ -360,3 +360,15 @@ def test_the_coordinator_starts_ends_and_stops_sessions_from_the_terminal(maze_l
     assert isinstance(end, SessionEnded) and end.reason.startswith("the coordinator said done")
     assert 1 <= end.n_demos < 12
     assert sorted(p.name for p in (out / "sessions").iterdir()) == ["P1.baseline.1.mcap"]
+
+
+def test_without_the_coordinators_go_nothing_starts(tmp_path):
+    plan = tmp_path / "p.toml"
+    plan.write_text(PLAN)
+    out = tmp_path / "study"
+    run = subprocess.run(lfdlog_cmd("study", "run", str(plan), "--out", str(out), "--teacher", "simulated", "--unsigned"),
+                         stdin=subprocess.DEVNULL, capture_output=True, text=True, timeout=120)
+    assert run.returncode == 0, run.stderr
+    assert "no more input from the terminal: stopping here" in run.stderr and "0 live sessions recorded" in run.stdout
+    assert "questionnaires" not in run.stdout  # none is due: no phase was run
+    assert list((out / "sessions").iterdir()) == [] and (out / "plan.toml").read_text() == PLAN

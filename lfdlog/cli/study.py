@@ -124,7 +124,10 @@ def _go_prompt(planned, to_answer: list[str]) -> bool:
           f"on {planned.task}, the headset shows {shows}. Enter: start (then 'done' + Enter ends it), s: stop here > ",
           end="", file=sys.stderr, flush=True)
     line = sys.stdin.readline()
-    return bool(line) and line.strip().lower() not in ("s", "stop", "q")
+    if not line:
+        print("\nno more input from the terminal: stopping here (for a scripted run use --go auto)", file=sys.stderr)
+        return False
+    return line.strip().lower() not in ("s", "stop", "q")
 
 
 def _run_live(args: argparse.Namespace, signer, on_session, t0: float) -> int:

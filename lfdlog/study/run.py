@@ -404,24 +404,22 @@ def _run_live_study(
         if on_session:
             on_session(name, what)
 
-    def due(upto: PlannedSession | None) -> list[str]:
-        """Questionnaires of phases finished before ``upto`` (all: None) not yet on disk."""
-        names = []
-        order = [(p.participant, p.phase) for p in planned_sessions(plan)]
-        limit = order.index((upto.participant, upto.phase)) if upto is not None else len(order)
-        finished = {pp for pp in order[:limit]}
-        for pid, phase, instrument in plan.expected_questionnaires():
-            name = questionnaire_name(pid, phase, instrument)
-            if (pid, phase) in finished and not (sessions / name).exists():
-                names.append(name)
-        return names
+    def due() -> list[str]:
+        """Questionnaires of phases whose sessions are all on disk, not entered yet."""
+        trials = {ph.name: ph.trials for ph in plan.phases}
+        return [
+            questionnaire_name(pid, phase, instrument)
+            for pid, phase, instrument in plan.expected_questionnaires()
+            if all((sessions / session_name(pid, phase, t)).exists() for t in range(1, trials[phase] + 1))
+            and not (sessions / questionnaire_name(pid, phase, instrument)).exists()
+        ]
 
     for planned in planned_sessions(plan):
         path = sessions / planned.name
         if claim(path, study, summary) is not None:
             note(planned.name, "skipped")
             continue
-        if stop_after is not None and len(summary.written) >= stop_after or go is not None and not go(planned, due(planned)):
+        if stop_after is not None and len(summary.written) >= stop_after or go is not None and not go(planned, due()):
             summary.stopped = True
             break
         how = recorder.record(planned, path)
@@ -430,7 +428,7 @@ def _run_live_study(
             raise LfdlogError(f"{path}: the recorder returned ({how}) but the session did not end; it stays as it is "
                               "and the next run sets it aside")
         note(planned.name, "written")
-    summary.to_answer = due(None)
+    summary.to_answer = due()
     return summary
 
 
