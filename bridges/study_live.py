@@ -128,7 +128,12 @@ def _headset_gateway_class():
             self._closed = False
 
         def start(self, catch_up_timeout_s: float = 30.0) -> None:
-            super().start(catch_up_timeout_s)
+            # The placeholder's follower (no session yet) stays quiet: it has no service to ask.
+            log, self.log = self.log, lambda m: None
+            try:
+                super().start(1.0)
+            finally:
+                self.log = log
             self.cursor_sub = self.zs.declare_subscriber(self.study.current, lambda s: self.on_cursor(s.payload.to_bytes()))
             for reply in self.zs.get(self.study.current, timeout=5.0):  # a late joiner: where is the study?
                 if reply.ok is not None:
