@@ -204,7 +204,7 @@ def run_headset(args: argparse.Namespace) -> int:
         ssl = TlsFiles(args.tls, args.tls_name or "headset").check().ssl_server_context()  # https/wss with the headset's certificate
     log = lambda m: print(m, file=sys.stderr, flush=True)  # noqa: E731
     if getattr(args, "study", None):
-        from .study_live import study_gateway  # follows the study's cursor from session to session
+        from .study_wire import study_gateway  # follows the study's cursor from session to session
 
         gateway = study_gateway(zs, args.study, host=args.host, port=args.port, ssl=ssl, log=log)
     else:
