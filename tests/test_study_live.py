@@ -353,7 +353,7 @@ def test_the_coordinator_starts_ends_and_stops_sessions_from_the_terminal(maze_l
     proc.stdin.flush()  # type: ignore[union-attr]
     stdout, _ = proc.communicate(timeout=60)
     assert proc.returncode == 0, path.read_text()[-3000:]
-    assert "1 live sessions recorded" in stdout and "stopped by the coordinator" in stdout
+    assert "1 live sessions recorded" in stdout and "stopped on request" in stdout
     assert "questionnaires to enter (lfdlog study answer): P1.after-baseline.nasa_tlx.mcap" in path.read_text()
     events = list(SessionReader(first).events())
     end = events[-2] if events[-1].kind == "ChainSigned" else events[-1]

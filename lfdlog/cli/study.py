@@ -160,7 +160,7 @@ def _run_live(args: argparse.Namespace, signer, on_session, t0: float) -> int:
               f"(lfdlog study run {args.plan} --out {args.out})")
         return 130
     print(f"study {args.out}: {len(s.written)} live sessions recorded, {len(s.skipped)} already there, "
-          f"{len(s.aborted)} unfinished set aside{' (stopped by the coordinator)' if s.stopped else ''} in {time.monotonic() - t0:.0f} s; "
+          f"{len(s.aborted)} unfinished set aside{' (stopped on request: the coordinator or --stop-after)' if s.stopped else ''} in {time.monotonic() - t0:.0f} s; "
           f"{'signed by ' + signer.public_key if signer else 'unsigned'}"
           + ("; simulated teacher" if args.teacher == "simulated" else ""))
     if s.to_answer:
