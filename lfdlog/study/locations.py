@@ -42,7 +42,8 @@ def demo_locations(plan: StudyPlan, trials: list[TrialRow]) -> dict[str, dict[st
 
 
 def figure5(result: dict[str, Any], plan: StudyPlan, path: Path) -> None:
-    """One heatmap per group (row) and phase (column): demos given at each grid point."""
+    """One heatmap per group (row) and phase (column): demos given at each grid point,
+    per trial of the phase (so training's three trials share the others' scale)."""
     import matplotlib
 
     matplotlib.use("Agg")
@@ -50,22 +51,27 @@ def figure5(result: dict[str, Any], plan: StudyPlan, path: Path) -> None:
 
     loc = result["demo_locations"]
     groups, phases = list(loc), [p.name for p in plan.phases]
-    top = max([max(max(r) for r in c["counts"]) for g in groups for c in loc[g].values()] + [1])
+    # Per trial (training's trials averaged), so phases with several trials share the scale.
+    per_trial = {(g, ph): np.asarray(loc[g][ph]["counts"], float) / plan.phase(ph).trials for g in groups for ph in phases}
+    top = max([float(c.max()) for c in per_trial.values()] + [1.0])
     fig, axes = plt.subplots(len(groups), len(phases), figsize=(3.4 * len(phases), 1.9 * len(groups) + 0.8), squeeze=False, layout="constrained")
     image = None
     for gi, g in enumerate(groups):
         for pi, ph in enumerate(phases):
             ax, cell = axes[gi][pi], loc[g][ph]
-            counts = np.asarray(cell["counts"])
+            counts = per_trial[(g, ph)]
             image = ax.imshow(counts, origin="lower", cmap="viridis", vmin=0, vmax=top, aspect="equal")
             for (r, c), v in np.ndenumerate(counts):
                 if v:
-                    ax.text(c, r, str(v), ha="center", va="center", fontsize=6, color="white" if v < 0.6 * top else "black")
+                    text = f"{v:g}" if v == int(v) else f"{v:.1f}"
+                    ax.text(c, r, text, ha="center", va="center", fontsize=6 if len(text) < 4 else 5, color="white" if v < 0.6 * top else "black")
             zone = "goal zone" if plan.phase(ph).task == "maze-transfer" else "start zone"
-            ax.set_title(f"{g} ({result['groups'][g]['display']}): {ph}\n{cell['n_demos']} demos, {cell['n_sessions']} sessions, {zone}", fontsize=7)
+            trials = plan.phase(ph).trials
+            each = f", per trial of {trials}" if trials > 1 else ""
+            ax.set_title(f"{g} ({result['groups'][g]['display']}): {ph}\n{cell['n_demos']} demos in {cell['n_sessions']} sessions{each}; {zone}", fontsize=7)
             ax.set_xticks([])
             ax.set_yticks([])
-    fig.colorbar(image, ax=axes, shrink=0.8, label="demonstrations at the point")
+    fig.colorbar(image, ax=axes, shrink=0.8, label="demonstrations at the point, per trial")
     title = f"study {result['study_id']}: where the demonstrations were given, per group and phase (Figure 5-style)"
     if result["simulated"]:
         title = "SIMULATED participants (not data): " + title
