@@ -2,7 +2,7 @@
 
 | key | from -> to | payload |
 | --- | --- | --- |
-| ``lfd/<session>/joystick`` | joystick host -> robot host, service | ``JoystickSample`` ``{"v", "t_ns", "n", "axes": [x, y], "buttons": [start, stop, discard]}`` |
+| ``lfd/<session>/joystick`` | joystick host -> robot host, service | ``JoystickSample`` ``{"v", "t_ns", "n", "axes": [x, y], "buttons": [start, stop, discard, done]}`` (done: ends a study session) |
 | ``lfd/<session>/robot/state`` | robot host -> service, AR client | ``RobotState`` ``{"v", "t_ns", "n", "position": [x, y], "velocity": [vx, vy], "recording": bool}`` |
 | ``lfd/<session>/robot/command`` | experimenter / simulated teacher -> robot host | ``RobotCommand`` ``{"v", "reset": [x, y]}`` (place the end effector) |
 | ``lfd/<session>/robot/demo`` | robot host -> service | ``DemoMessage`` ``{"v", "samples": [[t, x, y], ...], "suggested_index": int or null}`` |

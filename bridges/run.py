@@ -151,7 +151,7 @@ def _gamepad(js) -> int:
     while not stop["now"]:
         pygame.event.pump()
         axes = (pad.get_axis(0), -pad.get_axis(1))
-        buttons = tuple(pad.get_button(i) for i in range(min(3, pad.get_numbuttons())))
+        buttons = tuple(pad.get_button(i) for i in range(min(4, pad.get_numbuttons())))  # start, stop, discard, done (a study session)
         js.send(axes, buttons)
     return 0
 

@@ -12,8 +12,8 @@ nothing overwritten); for each session it asks ``LiveRecorder.record``, which
   --simulated``, or a gamepad) as processes linked to this one on 127.0.0.1; they die
   with this process (``PR_SET_PDEATHSIG``);
 * ends the session when the service is done (stop rule, or the plan's ``max_demos``),
-  the teacher's host finished (the simulated teacher stops), or the coordinator typed
-  ``done``; an interruption (Ctrl-C, SIGTERM) finalizes the file *without* ending the
+  the teacher's host finished (the simulated teacher stops), the teacher pressed the
+  joystick's fourth button (done), or the coordinator typed ``done``; an interruption (Ctrl-C, SIGTERM) finalizes the file *without* ending the
   session, so the resumed run sets it aside and records it again.
 
 The cursor and the headset gateway that follows it are in ``bridges.study_wire``.
@@ -40,13 +40,16 @@ from typing import Any, TextIO
 
 from lfdlog.errors import InvalidInputError, LfdlogError
 
+from lfdlog.wire import JoystickSample, WireError, decode_message
+
 from .keys import Keys, StudyKeys
 from .run import _free_port
 from .study_wire import CursorPublisher, StudyCursor, study_gateway
 
 __all__ = ["HostFailed", "LiveRecorder", "StudyCursor", "make_recorder", "study_gateway"]
 
-TEACHERS = ("simulated", "gamepad")
+TEACHERS = ("simulated", "gamepad", "script")
+DONE_BUTTON = 3  # the joystick's fourth button (after start, stop, discard): the teacher ends the session
 
 
 class HostFailed(LfdlogError):
@@ -64,7 +67,9 @@ class LiveRecorder:
     """Records planned sessions over Zenoh on 127.0.0.1 (see the module docstring).
 
     ``teacher``: ``simulated`` (the live simulated teacher on the expert library of the
-    plan's seed) or ``gamepad`` (a joystick host with a gamepad on this machine).
+    plan's seed), ``gamepad`` (a joystick host with a gamepad on this machine) or
+    ``script`` (the joystick host replays ``script``, JSON lines as ``lfdlog live
+    --script``). The joystick's fourth button (``DONE_BUTTON``) ends the session.
     ``time_scale`` < 1 runs the simulated joystick faster than real time. ``done_input``:
     a stream whose line ``done`` ends the running session (the coordinator's terminal);
     ``headset_port`` serves the headset page for the whole study (0: any free port).
@@ -75,6 +80,7 @@ class LiveRecorder:
         study_id: str,
         *,
         teacher: str = "simulated",
+        script: str | None = None,
         signer=None,
         time_scale: float = 1.0,
         cache: str | None = None,
@@ -87,6 +93,11 @@ class LiveRecorder:
 
         if teacher not in TEACHERS:
             raise InvalidInputError(f"the teacher must be one of {', '.join(TEACHERS)}, got {teacher!r}")
+        if (teacher == "script") != (script is not None):
+            raise InvalidInputError("a joystick script goes with the script teacher (--teacher-script FILE), and only with it")
+        if script is not None and not Path(script).is_file():
+            raise InvalidInputError(f"no joystick script at {script}")
+        self.script = None if script is None else Path(script).resolve()
         if not 0 < time_scale <= 10:
             raise InvalidInputError(f"the time scale must be in (0, 10], got {time_scale}")
         if not 0 < session_timeout_s <= 86400:
@@ -118,7 +129,9 @@ class LiveRecorder:
         robot = common + ["--listen", f"tcp/127.0.0.1:{robot_port}", "--connect", self.endpoint]
         joystick = common + ["--listen", f"tcp/127.0.0.1:{_free_port()}", "--connect", self.endpoint, "--connect", f"tcp/127.0.0.1:{robot_port}",
                              "--time-scale", str(self.time_scale), "--wait", "0.3"]
-        if self.teacher == "simulated":
+        if self.teacher == "script":
+            joystick += ["--script", str(self.script)]
+        elif self.teacher == "simulated":
             joystick += ["--simulated", "--demos", str(planned.max_demos), "--start", str(self.first_point(planned)), "--seed", str(planned.seed)]
             joystick += ["--cache", self.cache] if self.cache else []
         for host, args in (("robot", robot), ("joystick", joystick)):
@@ -172,6 +185,8 @@ class LiveRecorder:
         if self.teacher == "simulated":
             how, source = f"live over Zenoh; simulated joystick teacher ({SIMULATION_LABEL})", "simulated"
             demo_source = library_record(LibrarySettings(source="expert", seed=planned.seed))
+        elif self.teacher == "script":
+            how, source, demo_source = f"live over Zenoh; a joystick script ({self.script.name})", "human", None  # type: ignore[union-attr]
         else:
             how, source, demo_source = "live over Zenoh; the participant at the joystick", "human", None
         header = planned.header(how) | {"demo_source": demo_source}
@@ -184,6 +199,17 @@ class LiveRecorder:
                  f"{planned.display if planned.guided else 'outcomes only'})")
         runner = threading.Thread(target=service.run, name="session-service", daemon=True)
         reason = None
+        done_button = threading.Event()
+
+        def on_joystick(sample) -> None:
+            try:
+                msg = decode_message(sample.payload.to_bytes(), JoystickSample)
+            except WireError:
+                return  # the service counts refusals
+            if len(msg.buttons) > DONE_BUTTON and msg.buttons[DONE_BUTTON]:
+                done_button.set()
+
+        done_sub = self.zs.declare_subscriber(keys.joystick, on_joystick)
         try:
             self._start_hosts(planned, session_id)
             runner.start()
@@ -205,9 +231,18 @@ class LiveRecorder:
                 if self._coordinator_said_done():
                     reason = "the coordinator said done"
                     break
+                if done_button.is_set():
+                    reason = "the teacher said done"
+                    break
                 if time.time() > deadline:
                     reason = f"no end after {self.session_timeout_s:.0f} s"
                     break
+                time.sleep(0.05)
+            # Hosts first: what they sent (a last demo too) is then all in the service's
+            # inbox, and the service handles it before it stops; nothing sent is lost.
+            self._stop_hosts()
+            drained = time.time() + 30.0
+            while runner.is_alive() and not service.inbox.empty() and time.time() < drained:
                 time.sleep(0.05)
             service.stop()
             runner.join(30.0)
@@ -219,7 +254,8 @@ class LiveRecorder:
             service.abandon()
             self._stop_hosts()
             raise
-        self._stop_hosts()
+        finally:
+            done_sub.undeclare()
         self.cursor.publish(**where, state="ended")
         ended = service.session.state.ended
         return ended.reason if ended is not None else "not ended"

@@ -372,3 +372,27 @@ def test_without_the_coordinators_go_nothing_starts(tmp_path):
     assert "no more input from the terminal: stopping here" in run.stderr and "0 live sessions recorded" in run.stdout
     assert "questionnaires" not in run.stdout  # none is due: no phase was run
     assert list((out / "sessions").iterdir()) == [] and (out / "plan.toml").read_text() == PLAN
+
+
+def test_the_teacher_ends_a_session_with_the_done_button(tmp_path):
+    # A joystick script, as a gamepad would send it: idle, start, 120 samples to the
+    # right, stop (one demo), idle, then the fourth button (done), then more that must not matter.
+    rows = [([0.0, 0.0], [0, 0, 0, 0])] * 30 + [([0.0, 0.0], [1, 0, 0, 0])] + [([1.0, 0.2], [0, 0, 0, 0])] * 120
+    rows += [([0.0, 0.0], [0, 1, 0, 0])] + [([0.0, 0.0], [0, 0, 0, 0])] * 80 + [([0.0, 0.0], [0, 0, 0, 1])] + [([0.0, 0.0], [0, 0, 0, 0])] * 3000
+    script = tmp_path / "teacher.jsonl"
+    script.write_text("".join(json.dumps({"axes": a, "buttons": b}) + "\n" for a, b in rows))
+    plan = tmp_path / "p.toml"
+    plan.write_text(PLAN.replace("max_demos = 2", "max_demos = 5"))
+    out = tmp_path / "study"
+    run = subprocess.run(lfdlog_cmd("study", "run", str(plan), "--out", str(out), "--go", "auto", "--teacher", "script",
+                                    "--teacher-script", str(script), "--stop-after", "1", "--unsigned", "--quiet"),
+                         stdin=subprocess.DEVNULL, capture_output=True, text=True, timeout=180)
+    assert run.returncode == 0, run.stderr[-3000:]
+    events = list(SessionReader(out / "sessions" / "P1.baseline.1.mcap").events())
+    end = events[-1]
+    assert isinstance(end, SessionEnded) and end.reason.startswith("the teacher said done"), end.reason
+    assert [e.kind for e in events].count("DemonstrationRecorded") == 1 and end.n_demos == 1  # the demo before done is kept
+    assert "a joystick script (teacher.jsonl)" in events[0].notes and "SIMULATED" not in events[0].notes
+    # The script's 3000 idle samples after done were not waited for (30 s at 100 Hz).
+    recorded = [b for e in events if e.kind == "JoystickSampled" for b in e.buttons]
+    assert [0, 0, 0, 1] in [list(b) for b in recorded] and len(recorded) < len(rows) - 1000

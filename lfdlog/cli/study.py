@@ -32,8 +32,10 @@ def register(sub: argparse._SubParsersAction) -> None:
     r.add_argument("--simulated", action="store_true", help="simulated participants, no live system (else: live over Zenoh)")
     r.add_argument("--go", choices=("prompt", "auto"), default="prompt",
                    help="live: before each session wait for the coordinator's Enter (prompt, default; type 'done' during a session to end it) or go on at once (auto)")
-    r.add_argument("--teacher", choices=("gamepad", "simulated"), default="gamepad",
-                   help="live: the participant at a gamepad on this machine (default) or the simulated joystick teacher of 'lfdlog live --simulated'")
+    r.add_argument("--teacher", choices=("gamepad", "simulated", "script"), default="gamepad",
+                   help="live: the participant at a gamepad on this machine (default; its fourth button ends a session), the simulated "
+                        "joystick teacher of 'lfdlog live --simulated', or a joystick script (--teacher-script)")
+    r.add_argument("--teacher-script", default=None, metavar="FILE", help="live, --teacher script: JSON lines of axes and buttons replayed each session")
     r.add_argument("--headset", type=int, default=None, metavar="PORT", help="live: serve the headset page for the whole study on PORT (0: any free port; the address is printed)")
     r.add_argument("--time-scale", type=float, default=1.0, help="live, simulated teacher: < 1 runs the joystick faster than real time")
     r.add_argument("--session-timeout", type=float, default=3600.0, metavar="S", help="live: end a session after S seconds (default 3600)")
@@ -138,7 +140,7 @@ def _run_live(args: argparse.Namespace, signer, on_session, t0: float) -> int:
 
     plan = parse_plan(Path(args.plan).read_text(encoding="utf-8"), str(args.plan))  # refused before anything starts
     factory = _recorder_factory()
-    options = {"teacher": args.teacher, "signer": signer, "time_scale": args.time_scale, "cache": args.cache,
+    options = {"teacher": args.teacher, "script": args.teacher_script, "signer": signer, "time_scale": args.time_scale, "cache": args.cache,
                "headset_port": args.headset, "done_input": sys.stdin if args.go == "prompt" else None,
                "session_timeout_s": args.session_timeout}
 
