@@ -111,11 +111,15 @@ class LiveRecorder:
         self.cursor = CursorPublisher(self.zs, self.study_keys)
         print(f"study zenoh: {self.endpoint}", flush=True)  # where another headset gateway joins (lfdlog headset --study)
         self.headset = None
-        if headset_port is not None:
-            self.headset = study_gateway(self.zs, study_id, port=headset_port, log=log)
-            print(f"headset page: {self.headset.url}", flush=True)
         self.procs: dict[str, subprocess.Popen] = {}
-        self.interrupted = threading.Event()
+        if headset_port is not None:
+            try:
+                self.headset = study_gateway(self.zs, study_id, port=headset_port, log=log)
+            except BaseException:
+                self.cursor.close()
+                self.zs.close()
+                raise
+            print(f"headset page: {self.headset.url}", flush=True)
 
     # ------------------------------------------------------------------ processes
 
@@ -216,8 +220,6 @@ class LiveRecorder:
             deadline = time.time() + self.session_timeout_s
             teacher_done_at = None
             while runner.is_alive():
-                if self.interrupted.is_set():
-                    raise KeyboardInterrupt
                 for host, proc in self.procs.items():
                     if proc.poll() not in (None, 0):
                         raise HostFailed(f"the {host} host exited with code {proc.returncode} during {planned.name}; the session "
