@@ -396,3 +396,26 @@ def test_the_teacher_ends_a_session_with_the_done_button(tmp_path):
     # The script's 3000 idle samples after done were not waited for (30 s at 100 Hz).
     recorded = [b for e in events if e.kind == "JoystickSampled" for b in e.buttons]
     assert [0, 0, 0, 1] in [list(b) for b in recorded] and len(recorded) < len(rows) - 1000
+
+
+def test_a_host_that_dies_stops_the_run_and_leaves_the_session_unfinished(tmp_path):
+    try:
+        import pygame  # noqa: F401
+        pytest.skip("pygame is installed: the gamepad host would wait for a gamepad instead of failing")
+    except ImportError:
+        pass
+    plan = tmp_path / "p.toml"
+    plan.write_text(PLAN)
+    out = tmp_path / "study"
+    cmd = lfdlog_cmd("study", "run", str(plan), "--out", str(out), "--go", "auto", "--teacher", "gamepad", "--unsigned")
+    run = subprocess.run(cmd, stdin=subprocess.DEVNULL, capture_output=True, text=True, timeout=120)
+    assert run.returncode == 2 and "the joystick host exited with code 2 during P1.baseline.1.mcap" in run.stderr, run.stderr[-2000:]
+    assert "no gamepad support" in run.stderr  # the host said why
+    path = out / "sessions" / "P1.baseline.1.mcap"
+    v = check_session(path)
+    assert v.status == "cut off" and not v.ended and v.problem is None  # finalized, intact, never ended
+    kept = path.read_bytes()
+    again = subprocess.run(cmd, stdin=subprocess.DEVNULL, capture_output=True, text=True, timeout=120)
+    assert again.returncode == 2
+    aborted = sorted((out / "aborted").iterdir())
+    assert [p.name for p in aborted] == ["P1.baseline.1.mcap.1"] and aborted[0].read_bytes() == kept  # set aside, byte for byte
