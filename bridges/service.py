@@ -107,7 +107,10 @@ class SessionService:
         signer: HostKey | None = None,
         headset_key: str | None = None,
         shown_events: bool = False,
+        header: dict[str, Any] | None = None,
     ) -> None:
+        """``header``: ``TeachingSession.start``'s header fields (a study's participant,
+        phase, condition, notes, ``shown_events``...); default a plain live session."""
         self.zs, self.keys, self.log = zs, keys, log
         # The headset host's ed25519 public key (hex): only reports it signed are recorded.
         self.headset_key = headset_key
@@ -130,7 +133,8 @@ class SessionService:
             "dropped_by_reason": dict(sorted(self.dropped_by_reason.items())),
             "learner_failures": self.learner_failures,
         }
-        self.session = TeachingSession.start(self.events, task, learner, guidance, participant="live", condition=f"live {source}", shown_events=shown_events)  # type: ignore[arg-type]
+        fields = {"participant": "live", "condition": f"live {source}", "shown_events": shown_events} | dict(header or {})
+        self.session = TeachingSession.start(self.events, task, learner, guidance, **fields)  # type: ignore[arg-type]
         self._publish_pending()
         self.subs = [
             zs.declare_subscriber(keys.joystick, lambda s: self.inbox.put(("joystick", s))),
@@ -317,6 +321,14 @@ class SessionService:
                 self.session.end(reason, missed_samples=self.missed, dropped_messages=self.dropped)
             finally:
                 self._publish_pending()
+        self._release()
+
+    def abandon(self) -> None:
+        """Finalize the file *without* ending the session (an interrupted study run: the
+        resumed run sets the unfinished session aside and records it again)."""
+        self._release()
+
+    def _release(self) -> None:
         self.writer.close()
         self.token.undeclare()
         self.queryable.undeclare()

@@ -19,7 +19,7 @@ from lfdlog.events import GuidanceShown, GuidanceSuggested
 from lfdlog.session import TeachingSession
 from lfdlog.store import SessionReader, SessionWriter
 from lfdlog.study.plan import load_plan
-from lfdlog.study.run import run_study, task_of
+from lfdlog.study.run import run_live_study, run_study, task_of
 from lfdlog.study.verify import verify_study
 
 PLAN = """
@@ -196,12 +196,14 @@ def test_report_numbers_match_an_independent_recomputation(study, tmp_path):
     report = json.loads((out / "report.json").read_text())
     md = (out / "report.md").read_text()
     assert md.splitlines()[2].startswith("**SIMULATION.") and (out / "figure6.png").stat().st_size > 10_000
+    assert (out / "figure5.png").stat().st_size > 10_000 and "figure5.png" in md
     assert main(["study", "report", str(study["folder"]), "--out", str(out)]) == 2  # never over a report
 
     # From the exported events alone: per session demos, efficacy, time; by hand.
     groups = {"P1": "heatmap", "P2": "single", "P3": "heatmap", "P4": "single"}
     per: dict[tuple[str, str], dict] = {}
     sus: dict[str, list[float]] = {}
+    where: dict[tuple[str, str], dict[int, int]] = {}  # (group, phase) -> grid index -> active demos there
     for name, events in _exported(study, tmp_path).items():
         head = events[0]
         if ".after-" in name:
@@ -214,6 +216,10 @@ def test_report_numbers_match_an_independent_recomputation(study, tmp_path):
         discarded = {e["demo_id"] for e in events if e["kind"] == "DemonstrationDiscarded"}
         efficacy = [e["efficacy"] for e in events if e["kind"] == "PolicyEvaluated"][-1]
         n = len(recorded - discarded)
+        cell = where.setdefault((groups[head["participant"]], head["phase"]), {})
+        for e in events:
+            if e["kind"] == "DemonstrationRecorded" and e["demo_id"] not in discarded:
+                cell[e["grid_index"]] = cell.get(e["grid_index"], 0) + 1
         per[(head["participant"], head["phase"])] = {
             "n_demos": n, "efficacy": efficacy, "efficiency": efficacy / n, "time_s": (int(events[-1]["time_ns"]) - int(head["time_ns"])) / 1e9,
         }
@@ -228,6 +234,12 @@ def test_report_numbers_match_an_independent_recomputation(study, tmp_path):
             assert math.isclose(c["percent"], (a - b) / b * 100, rel_tol=1e-9)
     for g, x in sus.items():
         assert math.isclose(report["sus"][g]["mean"], float(np.mean(x)))
+    # Figure 5: where the demos were given, per group and phase (training's trials summed).
+    for (g, ph), cell in where.items():
+        loc = report["demo_locations"][g][ph]
+        flat = [v for row in loc["counts"] for v in row]
+        assert len(flat) == loc["rows"] * loc["cols"] == (32 if ph == "transfer" else 56)
+        assert {i: v for i, v in enumerate(flat) if v} == cell, (g, ph)
     # The training BF10 by hand: OLS by least squares, BIC = n ln(RSS / n) + k ln(n) (+ a constant that cancels).
     pids = sorted(groups)
     y = np.array([per[(p, ph)]["efficiency"] for p in pids for ph in ("baseline", "retention")])
@@ -280,3 +292,107 @@ def test_rescore_keeps_questionnaire_answers(tmp_path) -> None:
     rescore(src, tmp_path / "r.mcap")
     kept = [e for e in SessionReader(tmp_path / "r.mcap").events() if e.kind == "QuestionnaireAnswered"]
     assert len(kept) == 1 and kept[0].score == 75.0 and kept[0].answers == (4, 2, 4, 2, 4, 2, 4, 2, 4, 2)
+
+
+SIGNED_PLAN = """
+study_id = "signed"
+max_demos = 4
+k_max = 4
+seed = 0
+simulated_qualities = ["human"]
+[groups.heatmap]
+display = "heatmap"
+[[phases]]
+name = "baseline"
+task = "maze"
+questionnaires = ["nasa_tlx"]
+[[phases]]
+name = "training"
+task = "maze"
+[[participants]]
+id = "P1"
+group = "heatmap"
+"""
+
+
+def test_signed_study_sessions_and_answers(study, tmp_path, capsys):
+    from lfdlog.signing import load_key_file, public_key_from
+    from lfdlog.store import check_session
+
+    keys = []
+    for name in ("a.key", "b.key"):
+        assert main(["key", "new", str(tmp_path / name)]) == 0
+        keys.append(tmp_path / name)
+    plan = tmp_path / "signed.toml"
+    plan.write_text(SIGNED_PLAN)
+    a, b = tmp_path / "a", tmp_path / "b"
+    # Interrupted after the first session; the coordinator enters the answer, signed; resumed.
+    assert main(["study", "run", str(plan), "--out", str(a), "--simulated", "--stop-after", "1", "--key", str(keys[0]),
+                 "--cache", str(study["cache"].folder), "--quiet"]) == 0
+    assert "signed by " + load_key_file(keys[0]).public_key in capsys.readouterr().out
+    assert main(["study", "answer", str(a), "--participant", "P1", "--after", "baseline", "--tlx", "10,20,30,40,50,60", "--key", str(keys[0])]) == 0
+    run_study(plan, a, cache=study["cache"], signer=load_key_file(keys[0]))
+    pub_a = public_key_from(str(keys[0]) + ".pub")
+    files = sorted((a / "sessions").iterdir())
+    assert [f.name for f in files] == ["P1.after-baseline.nasa_tlx.mcap", "P1.baseline.1.mcap", "P1.training.1.mcap"]
+    assert all(check_session(f).signed_by(pub_a) for f in files)
+    capsys.readouterr()
+    assert main(["study", "verify", str(a), "--require-signed", "--key", str(keys[0])]) == 0
+    assert "3 signed (signatures required, by " in capsys.readouterr().out
+    # The same study checked against another host's key: every session named.
+    problems, _ = verify_study(a, key=public_key_from(str(keys[1])))
+    assert sorted(p.split(":")[0] for p in problems) == [f.name for f in files] and all("signed by another key" in p for p in problems)
+    # One session recorded by another host, slipped in: named, and only it.
+    run_study(plan, b, cache=study["cache"], stop_after=1, signer=load_key_file(keys[1]))
+    mixed = tmp_path / "mixed"
+    shutil.copytree(a, mixed)
+    (mixed / "sessions" / "P1.baseline.1.mcap").unlink()
+    shutil.copy(b / "sessions" / "P1.baseline.1.mcap", mixed / "sessions" / "P1.baseline.1.mcap")
+    problems, _ = verify_study(mixed, key=pub_a)
+    assert len(problems) == 1 and problems[0].startswith("P1.baseline.1.mcap: not signed by the study's host key") and "another key" in problems[0]
+    assert verify_study(mixed)[0] == []  # without a key every signature is still valid
+    # An edited, re-hashed session: its old signatures no longer verify (damage); re-signed
+    # by the forger's own key it is consistent, but not the study host's.
+    from lfdlog.signing import HostKey
+
+    from .test_signing import meta, rechain, stored
+    from .test_canonical import write_raw
+
+    events = stored(a / "sessions" / "P1.training.1.mcap")
+    i = next(i for i, e in enumerate(events) if e["kind"] == "PolicyEvaluated")
+    edited = events[:i] + [{**events[i], "efficacy": 1.0}] + events[i + 1:]
+    for forged, expected in ((rechain(edited), "damaged: "), (rechain(edited, HostKey.generate()), "not signed by the study's host key")):
+        folder = tmp_path / f"forged-{expected[:3]}"
+        shutil.copytree(a, folder)
+        path = folder / "sessions" / "P1.training.1.mcap"
+        path.unlink()
+        write_raw(path, forged, meta(forged[0]), rule=2)
+        problems, _ = verify_study(folder, key=pub_a)
+        assert len(problems) == 1 and problems[0].startswith(f"P1.training.1.mcap: {expected}"), problems
+
+
+def test_unsigned_sessions_are_named_when_the_plan_requires_signatures(study, tmp_path, capsys):
+    folder = _broken(study, tmp_path)
+    n = len(list((folder / "sessions").iterdir()))  # a copy of the study that verifies (test_the_study_verifies)
+    problems, _ = verify_study(folder, require_signed=True)
+    assert len(problems) == n and all("unsigned, and the study requires signed sessions" in p for p in problems)
+    plan = folder / "plan.toml"
+    plan.write_text("require_signed = true\n" + plan.read_text())
+    assert len(verify_study(folder)[0]) == n
+    assert main(["study", "answer", str(folder), "--participant", "P1", "--after", "baseline", "--tlx", "1,2,3,4,5,6", "--unsigned"]) == 2
+    assert "requires signed sessions" in capsys.readouterr().err
+
+
+def test_a_second_run_on_the_same_folder_at_once_is_refused(study, tmp_path):
+    from lfdlog.errors import InvalidInputError
+    from lfdlog.study.run import study_lock
+
+    folder = _broken(study, tmp_path)
+    before = sorted(p.name for p in (folder / "sessions").iterdir())
+    with study_lock(folder):  # a run holds the folder
+        with pytest.raises(InvalidInputError, match="in use by another study run"):
+            run_study(study["plan"], folder, cache=study["cache"])
+        with pytest.raises(InvalidInputError, match="in use by another study run"):
+            run_live_study(study["plan"], folder, recorder=None)  # type: ignore[arg-type]
+    assert sorted(p.name for p in (folder / "sessions").iterdir()) == before and not (folder / "aborted").exists()
+    assert run_study(study["plan"], folder, cache=study["cache"]).skipped  # free again

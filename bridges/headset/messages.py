@@ -43,7 +43,7 @@ def entropy_max(formula: str) -> float | None:
 def _fields(event: Envelope) -> dict[str, Any] | None:
     if isinstance(event, SessionStarted):
         g = event.guidance
-        return {"task": event.task, "phase": event.phase, "display": g.display, "rule": g.rule, "formula": g.formula, "entropy_max": entropy_max(g.formula)}
+        return {"session_id": event.session_id, "task": event.task, "phase": event.phase, "display": g.display, "rule": g.rule, "formula": g.formula, "entropy_max": entropy_max(g.formula)}
     if isinstance(event, PhaseChanged):
         return {"phase": event.phase}
     if isinstance(event, DemonstrationRecorded):

@@ -14,6 +14,7 @@ const state = {
   session: null, task: null, phase: "", display: "heatmap", formula: "", entropyMax: 1,
   success: null, efficacy: null, nDemos: 0, entropy: null, suggestion: null, ended: null, lastN: -1,
   evaluationSeq: null, entropySeq: null, suggestionSeq: null, calibration: null, nKnown: 0, lastSeq: -1,
+  startedSession: null, // the session whose SessionStarted the page applied last
 };
 // The headset itself reports what it drew; other viewers of the page (a coordinator) do not.
 const ROLE_HEADSET = new URLSearchParams(location.search).get("role") === "headset";
@@ -39,15 +40,25 @@ function grid(task) {
 
 function apply(msg) {
   switch (msg.kind) {
-    case "SessionStarted":
-      Object.assign(state, { session: msg.session_id || state.session, task: msg.task, phase: msg.phase, display: msg.display, formula: msg.formula, entropyMax: msg.entropy_max });
+    case "SessionStarted": {
+      const id = msg.session_id || state.session;
+      if (state.startedSession !== null && id !== state.startedSession) {
+        // The next session of a study (the gateway follows the study's cursor): nothing of
+        // the last one stays on the display. The grid stays where it was placed; the
+        // headset records that placement again in the new session (sendCarriedCalibration).
+        Object.assign(state, { success: null, efficacy: null, nDemos: 0, entropy: null, suggestion: null, ended: null,
+                               evaluationSeq: null, entropySeq: null, suggestionSeq: null });
+        lastDrawnKey = "";
+      }
+      Object.assign(state, { startedSession: id, session: id, task: msg.task, phase: msg.phase, display: msg.display, formula: msg.formula, entropyMax: msg.entropy_max });
       break;
+    }
     case "PhaseChanged": Object.assign(state, { phase: msg.phase, entropy: null, suggestion: null }); break;
     case "PolicyEvaluated": Object.assign(state, { success: msg.success, efficacy: msg.efficacy, nDemos: msg.n_demos, evaluationSeq: msg.seq }); break;
     case "EntropyMapComputed": Object.assign(state, { entropy: msg.entropy, entropyMax: msg.entropy_max || Math.max(...msg.entropy) || 1, entropySeq: msg.seq }); break;
     case "GuidanceSuggested": Object.assign(state, { suggestion: msg.suggested_index, suggestionSeq: msg.seq }); break;
     case "HeadsetCalibrated":
-      state.calibration = { seq: msg.seq, method: msg.method, referenceSpace: msg.reference_space, position: msg.position, orientation: msg.orientation, points: msg.points };
+      state.calibration = { seq: msg.seq, session: state.startedSession, method: msg.method, referenceSpace: msg.reference_space, position: msg.position, orientation: msg.orientation, points: msg.points };
       if (xr.session) xr.dirty = true;
       break;
     case "DemonstrationRecorded": state.suggestion = null; break; // followed: the next one comes with the next fit
@@ -172,10 +183,21 @@ function resendDrawn() {
   if (ROLE_HEADSET && state.evaluationSeq !== null && shown.length) sendDrawn(shown.at(-1), state.lastSeq);
 }
 
+// A placement recorded in an earlier session of the study, once this page has caught up
+// with the new one: the headset sends it again, so each session records where its grid was.
+let carriedFor = null;
+function sendCarriedCalibration(msg) {
+  const c = state.calibration;
+  if (!ROLE_HEADSET || !c || c.session === state.startedSession || carriedFor === state.startedSession) return;
+  if (!msg || msg.n < state.nKnown - 1) return;
+  if (calibrate({ method: c.method, position: c.position, orientation: c.orientation, points: c.points }, c.referenceSpace)) carriedFor = state.startedSession;
+}
+
 function render(msg) {
   const drawn = draw(document.getElementById("view"));
   shown.push(drawn);
   if (msg) reportDrawn(drawn, msg);
+  sendCarriedCalibration(msg);
   legend(document.getElementById("legend"));
   document.getElementById("status").textContent = statusText();
   document.body.dataset.lastN = String(state.lastN);
