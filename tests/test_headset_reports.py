@@ -354,3 +354,16 @@ def test_a_cut_off_session_with_headset_events(recorded, tmp_path) -> None:
     rescore(cut, tmp_path / "re.mcap", allow_damaged=True)  # cut inside a record reads as damaged
     derived = [(e.kind, payload(e)) for e in SessionReader(tmp_path / "re.mcap").events() if isinstance(e, (HeadsetCalibrated, HeadsetDrew))]
     assert derived == source
+
+
+def test_study_verify_checks_the_headsets_reports(recorded) -> None:
+    """A study session that holds the headset's own reports is checked against them."""
+    from lfdlog.study.collect import SessionFile
+    from lfdlog.study.verify import _drawn
+
+    path, *_ = recorded
+    events = list(SessionReader(path).events())
+    problems = _drawn(SessionFile(path=path, name=("P01", "training", "1"), events=events))
+    assert len(problems) == 1 and problems[0].startswith("s.mcap: ") and "reported no drawing" in problems[0], problems
+    no_reports = [e for e in events if not isinstance(e, HeadsetDrew)]
+    assert _drawn(SessionFile(path=path, name=("P01", "training", "1"), events=no_reports)) == []

@@ -32,9 +32,11 @@ from ..events import (
     DemonstrationRecorded,
     GuidanceShown,
     GuidanceSuggested,
+    HeadsetDrew,
     PolicyEvaluated,
     QuestionnaireAnswered,
 )
+from ..headset import check_drawn
 from ..store import DAMAGED, check_session
 from .collect import SessionFile, is_questionnaire, read_folder
 from .plan import ABORTED_DIR, StudyPlan, load_plan, questionnaire_name, session_name
@@ -121,7 +123,15 @@ def _session(sf: SessionFile, plan: StudyPlan, display_of: dict[str, str], group
         out.append(f"{name}: no demonstrations")
     if not h.shown_events:
         out.append(f"{name}: records no GuidanceShown events, so what the teacher saw cannot be proven")
-    return out + _protocol(sf, phase.guided, display_of[pid])
+    return out + _protocol(sf, phase.guided, display_of[pid]) + _drawn(sf)
+
+
+def _drawn(sf: SessionFile) -> list[str]:
+    """Where the headset reported what it drew (``HeadsetDrew``, a live session with a
+    headset), that it drew what the service showed (``lfdlog.headset.check_drawn``)."""
+    if not any(isinstance(e, HeadsetDrew) for e in sf.events):
+        return []  # a simulated session, or no headset: GuidanceShown is the evidence
+    return [f"{sf.path.name}: {p}" for p in check_drawn(sf.events).problems]
 
 
 def _signature(name: str, verdict, require: bool, key: str | None) -> list[str]:
@@ -178,6 +188,9 @@ def verify_study(folder: str | Path, *, require_signed: bool = False, key: str |
         if expected not in present:
             problems.append(f"missing: {pid}'s {instrument} after {phase} ({expected})")
     notes = []
+    n_drawn = sum(any(isinstance(e, HeadsetDrew) for e in sf.events) for sf in files if sf.name is not None)
+    if n_drawn:
+        notes.append(f"{n_drawn} session(s) hold the headset's own reports of what it drew: checked against GuidanceShown")
     aborted = sorted((study / ABORTED_DIR).glob("*")) if (study / ABORTED_DIR).is_dir() else []
     if aborted:
         notes.append(f"{len(aborted)} unfinished session(s) set aside in {ABORTED_DIR}/ by a resumed run (kept, not part of the study)")
