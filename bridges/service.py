@@ -133,7 +133,7 @@ class SessionService:
             "dropped_by_reason": dict(sorted(self.dropped_by_reason.items())),
             "learner_failures": self.learner_failures,
         }
-        fields = {"participant": "live", "condition": f"live {source}", "shown_events": shown_events} | dict(header or {})
+        fields = {"participant": "live", "condition": f"live {source}", "shown_events": shown_events, "headset_key": headset_key} | dict(header or {})
         self.session = TeachingSession.start(self.events, task, learner, guidance, **fields)  # type: ignore[arg-type]
         self._publish_pending()
         self.subs = [

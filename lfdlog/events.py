@@ -107,6 +107,9 @@ class SessionStarted(Envelope):
     # Study sessions (issue 11) record what the teacher's display showed after each
     # evaluation (``GuidanceShown``); sessions without the field recorded no such events.
     shown_events: bool = False
+    # The headset host's ed25519 public key (hex) whose signed reports (HeadsetCalibrated,
+    # HeadsetDrew) this session accepts; None: no headset, or a session before 0.2.
+    headset_key: str | None = Field(default=None, pattern=r"^[0-9a-f]{64}$")
 
 
 class PhaseChanged(Envelope):

@@ -91,7 +91,7 @@ def check_drawn(events: Iterable[Envelope]) -> DrawnCheck:
     whose signature does not verify. A re-scored session's reports refer to the source
     session's events (they are carried unchanged): check the source instead."""
     out = DrawnCheck()
-    session_id, derived = "", False
+    session_id, derived, trusted = "", False, None
     shown: dict[int, GuidanceShown] = {}
     drawn: dict[int, HeadsetDrew] = {}
     for e in events:
@@ -99,11 +99,15 @@ def check_drawn(events: Iterable[Envelope]) -> DrawnCheck:
             derived = e.derived_from is not None
             # A re-scored session carries the reports as the source's headset signed them.
             session_id = e.derived_from.session_id if e.derived_from is not None else e.session_id
+            trusted = e.headset_key  # the key the session accepted reports from (None before 0.2)
         elif isinstance(e, GuidanceShown):
             shown[e.evaluation_seq] = e
         elif isinstance(e, HeadsetDrew):
             if not check_report_signature(session_id, e):
                 out.problems.append(f"HeadsetDrew seq {e.seq}: the headset's signature does not verify")
+                continue
+            if trusted is not None and e.public_key != trusted:
+                out.problems.append(f"HeadsetDrew seq {e.seq}: signed by {e.public_key}, not the session's headset key {trusted}")
                 continue
             drawn[e.evaluation_seq] = e  # the last one for each evaluation
     if derived:

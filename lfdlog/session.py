@@ -141,12 +141,14 @@ class TeachingSession:
         time_ns: int | None = None,
         demo_source: dict | None = None,
         shown_events: bool = False,
+        headset_key: str | None = None,
         **options,
     ) -> TeachingSession:
         """A new session with these settings; ``demo_source`` records how a simulated
         teacher's demos are made (``mapping.library_record``); ``options`` as for the
         constructor. ``shown_events`` records a ``GuidanceShown`` after each evaluation
-        (a study's sessions do, so the audit can prove what the teacher saw)."""
+        (a study's sessions do, so the audit can prove what the teacher saw);
+        ``headset_key`` the headset host's public key whose reports it records."""
         header = SessionStarted(
             time_ns=time_ns or 0,
             tool_version=__version__,
@@ -161,6 +163,7 @@ class TeachingSession:
             notes=notes,
             demo_source=demo_source,
             shown_events=shown_events,
+            headset_key=headset_key,
         )
         return cls(log, header, **options)
 

@@ -203,6 +203,7 @@ def test_replay_info_export_and_rescore_carry_the_headset_events(recorded, tmp_p
     assert main(["info", str(path)]) == 0
     out = capsys.readouterr().out
     assert "headset calibration: two-point" in out and "signed by headset key" in out and "headset drew:" in out
+    assert f"reports accepted only when signed by {events[0].headset_key}" in out
     assert main(["export", str(path), "--kinds", "HeadsetCalibrated,HeadsetDrew", "--out", str(tmp_path / "h.jsonl")]) == 0
     rows = [json.loads(line) for line in (tmp_path / "h.jsonl").read_text().splitlines()]
     assert {r["kind"] for r in rows} == {"HeadsetCalibrated", "HeadsetDrew"}
@@ -256,6 +257,14 @@ def test_drawn_reports_agree_with_guidance_shown_and_the_check_can_fail(recorded
     assert any("the headset drew ('outcomes'" in p for p in check.problems), check.problems
     tampered = forged_event.model_copy(update={"display": shown.display})  # edited after signing
     assert any("signature does not verify" in p for p in check_drawn(events + [tampered]).problems)
+    # Signed well, but by a key the session never accepted (the header names the headset's).
+    assert events[0].headset_key == headset.public_key
+    other = HostKey.generate()
+    right = HeadsetDrawReport(t_ns=NOW, seq=shown.seq, display=shown.display, evaluation_seq=shown.evaluation_seq,
+                              entropy_seq=shown.entropy_seq, suggestion_seq=shown.suggestion_seq if shown.display == "single" else None,
+                              suggested_index=shown.suggested_index if shown.display == "single" else None)
+    stranger = report_event(sign_report(other, "report01", right), other.public_key).model_copy(update={"seq": last + 1, "session_id": "report01"})
+    assert any("not the session's headset key" in p for p in check_drawn(events + [stranger]).problems)
 
 
 def test_golden_session_unaffected() -> None:

@@ -36,6 +36,8 @@ def run(args: argparse.Namespace) -> int:
     search = (f"warm-started (new components {','.join(map(str, lrn.warm_new))}, probe {lrn.warm_probe}, "
               f"at most {lrn.warm_max_iter} steps, at the cap {lrn.warm_at_cap})") if lrn.search == "warm" else "from scratch"
     print(f"learner: K {lrn.k_range[0]}..{lrn.k_range[1]}{grow}, fits {search}, reg {lrn.reg:g} m^2, init {lrn.init}, {lrn.method}")
+    if h.headset_key is not None:
+        print(f"headset: reports accepted only when signed by {h.headset_key}")
     if h.derived_from is not None:
         print(f"derived from session {h.derived_from.session_id} (file sha256 {h.derived_from.file_sha256[:16]}...)")
     print("events:")
