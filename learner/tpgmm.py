@@ -81,9 +81,17 @@ class Frame:
 
     @classmethod
     def translation(cls, b: Sequence[float] | np.ndarray) -> Frame:
-        """A frame with identity orientation at origin ``b``."""
-        b = np.asarray(b, dtype=float)
-        return cls(np.eye(b.shape[0]), b)
+        """A frame with identity orientation at origin ``b``. The identity needs no
+        condition-number check (that SVD was a tenth of a lookahead suggestion), so only
+        ``b`` is checked."""
+        b = as_finite_array(b, "Frame.b", ndim=1).copy()  # never the caller's array made read-only
+        A = np.eye(b.shape[0])
+        A.setflags(write=False)
+        b.setflags(write=False)
+        frame = object.__new__(cls)
+        object.__setattr__(frame, "A", A)
+        object.__setattr__(frame, "b", b)
+        return frame
 
     def __repr__(self) -> str:
         return f"Frame(A={self.A.tolist()}, b={self.b.tolist()})"

@@ -222,6 +222,15 @@ def test_bad_frames_and_settings_raise() -> None:
         Frame(np.eye(2), np.zeros(3))
     with pytest.raises(ValueError, match="square"):
         Frame(np.ones((2, 3)), np.zeros(2))
+    # The translation fast path checks what it takes and leaves the caller's array alone.
+    with pytest.raises(ValueError, match="NaN"):
+        Frame.translation([0.0, np.inf])
+    with pytest.raises(ValueError, match="axes"):
+        Frame.translation(np.zeros((2, 2)))
+    origin = np.array([0.1, 0.2])
+    f = Frame.translation(origin)
+    assert origin.flags.writeable and not f.b.flags.writeable and not f.A.flags.writeable
+    assert np.array_equal(f.A, np.eye(2)) and np.array_equal(f.b, origin)
     demos, frames = good()
     with pytest.raises(ValueError, match="cannot fit 5 components"):
         TPGMM(5).fit([demos[0][:4]], frames)
