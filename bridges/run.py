@@ -427,8 +427,14 @@ def _cmd_live(args: argparse.Namespace) -> int:
         except InvalidInputError as exc:
             raise InvalidInputError(f"--headset-key: {str(exc).removeprefix('--key: ')}") from None
     session = args.session_id or new_session_id()
-    out = Path(args.out) if args.out else Path("sessions") / f"{session}.mcap"
-    out.parent.mkdir(parents=True, exist_ok=True)
+    from lfdlog.cli.output import refuse_existing
+
+    if args.out:
+        out = Path(args.out)
+    else:  # the default folder is made; a folder the user names must exist
+        out = Path("sessions") / f"{session}.mcap"
+        out.parent.mkdir(exist_ok=True)
+    refuse_existing(out)  # before any host starts
     if not args.simulated and not args.script:
         print("lfdlog live: a real gamepad needs the joystick host on its machine; here use --simulated or --script FILE")
     rc = launch(

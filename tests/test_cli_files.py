@@ -234,6 +234,7 @@ def test_a_full_disk_leaves_no_half_written_output(tmp_path, argv) -> None:
     ["rescore", str(GOLDEN), "--weights", "1,1,2", "--unsigned", "--out", "{missing}/r.mcap"],
     ["recover", str(GOLDEN), "{missing}/r.mcap"],
     ["simulate", "--out", "{missing}/s.mcap"],
+    ["live", "--simulated", "--out", "{missing}/l.mcap"],
     ["export", str(GOLDEN), "--out", "{file}/out.jsonl"],
 ], ids=lambda a: " ".join(a[:1] + a[2:3] + a[-1:])[:40])
 def test_an_output_in_a_missing_folder_is_refused_naming_the_folder(tmp_path, capsys, argv) -> None:
