@@ -23,7 +23,7 @@ from .. import __version__
 from ..errors import LfdlogError
 
 ENTRY_POINTS = "lfdlog.commands"
-COMMANDS = ("demo", "teach", "experiment", "simulate", "info", "replay", "verify", "recover", "rescore", "view", "plot", "export", "key", "study")
+COMMANDS = ("demo", "teach", "experiment", "simulate", "info", "replay", "verify", "recover", "rescore", "view", "plot", "export", "key", "study", "sweep")
 
 
 def build_parser() -> argparse.ArgumentParser:

@@ -1,0 +1,150 @@
+"""What a worker runs: one cell in, one row (a dict of plain values) out.
+
+``experiment_cell(cell, inputs)`` runs one trial with ``lfdlog.experiment.run_trial``,
+``rescore_cell(cell, sessions_dir)`` re-scores one session with ``lfdlog.rescore``.
+``build_library`` makes (or loads from the cache folder) one demo library and returns
+its demos as arrays. Nothing of ours crosses the wire but plain dicts, lists, strings,
+numbers and numpy arrays; the worker rebuilds its objects from them and keeps them (and
+the fits they share, ``MemoAssess``) for the next cells with the same content hashes.
+Each worker process keeps BLAS to one thread (``lfdlog.experiment`` says why).
+"""
+
+from __future__ import annotations
+
+import tempfile
+from collections import OrderedDict
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from learner.demos import DemoLibrary, LibrarySettings
+from learner.entropy import EntropyWeights
+from learner.loop import GuidanceSettings, LearnerSettings
+
+from ..errors import InvalidInputError
+
+_LIMITS: object | None = None
+_MEMOS: OrderedDict[tuple, Any] = OrderedDict()
+_MAX_MEMOS = 16  # (task, libraries, learner, guidance) groups kept per worker
+
+
+def one_blas_thread() -> None:
+    global _LIMITS
+    if _LIMITS is None:
+        from threadpoolctl import threadpool_limits
+
+        _LIMITS = threadpool_limits(limits=1)
+
+
+def build_library(task_json: dict, source: str, seed: int, cache_folder: str | None) -> list[np.ndarray]:
+    """The demos of one library, from ``cache_folder`` (a ``DemoCache``) or built."""
+    from learner.task import task_from_dict
+
+    from ..demo_cache import DemoCache, load_library
+
+    one_blas_thread()
+    task = task_from_dict(task_json)
+    settings = LibrarySettings(source=source, seed=seed)  # type: ignore[arg-type]
+    return list(load_library(task, settings, DemoCache(cache_folder) if cache_folder else None).demos)
+
+
+def _memo(cell: dict[str, Any], inputs: dict[str, Any]):
+    from learner.task import task_from_dict
+
+    from ..experiment import MemoAssess
+
+    learner = LearnerSettings(k_range=tuple(cell["k_range"]), k_grow=cell["k_grow"], reg=cell["reg"])  # type: ignore[arg-type]
+    guidance = GuidanceSettings(weights=EntropyWeights(*cell["weights"]), formula=cell["formula"],
+                                normalisation=cell["normalisation"])
+    names = tuple(sorted((n, lib["hash"]) for n, lib in inputs["libraries"].items()))
+    key = (inputs["task_hash"], names, learner, guidance)
+    memo = _MEMOS.get(key)
+    if memo is None:
+        task = task_from_dict(inputs["task"])
+        by_hash: dict[str, DemoLibrary] = {}  # equal content is one object: run_trial reads an oracle so
+        libraries = {}
+        for name, lib in inputs["libraries"].items():
+            if lib["hash"] not in by_hash:
+                settings = LibrarySettings(source=lib["source"], seed=lib["seed"])
+                by_hash[lib["hash"]] = DemoLibrary(task, settings, list(inputs["demos"][lib["hash"]]))
+            libraries[name] = by_hash[lib["hash"]]
+        memo = _MEMOS[key] = MemoAssess(task, libraries, learner, guidance)
+        while len(_MEMOS) > _MAX_MEMOS:
+            _MEMOS.popitem(last=False)
+    _MEMOS.move_to_end(key)
+    return memo
+
+
+def experiment_cell(cell: dict[str, Any], inputs: dict[str, Any]) -> dict[str, Any]:
+    """One trial as a row: the cell's settings and hashes, then the trial's results."""
+    from ..experiment import run_trial
+
+    one_blas_thread()
+    if inputs["task_hash"] != cell["task_hash"]:
+        raise InvalidInputError(f"cell {cell['cell_id']}: its inputs are of task {inputs['task_hash'][:12]}, "
+                                f"not {cell['task_hash'][:12]}")
+    t = run_trial(_memo(cell, inputs), cell["rule"], cell["source"], cell["initial_point"], cell["max_demos"], cell["seed"])
+    return {
+        **cell,
+        "n_demos": int(t.n_demos), "efficacy": float(t.efficacy), "efficiency": float(t.efficiency),
+        "reached": bool(t.reached), "oracle": bool(t.oracle), "points": [int(p) for p in t.points],
+        "efficacy_curve": [float(x) for x in t.efficacy_curve], "k_curve": [int(k) for k in t.k_curve],
+    }
+
+
+def _changes(cell: dict[str, Any]) -> dict[str, Any]:
+    """rescore's keyword arguments for a cell (None: keep the session's)."""
+    learner = {k: (tuple(cell[k]) if k == "k_range" else cell[k]) for k in ("k_range", "k_grow", "reg") if cell.get(k) is not None}
+    return {
+        "weights": tuple(cell["weights"]) if cell.get("weights") is not None else None,
+        "formula": cell.get("formula"), "rule": cell.get("rule"), "learner": learner or None,
+        "guidance": {"normalisation": cell["normalisation"]} if cell.get("normalisation") is not None else None,
+    }
+
+
+def rescore_cell(cell: dict[str, Any], sessions_dir: str | None) -> dict[str, Any]:
+    """One re-scored session as a row. With ``sessions_dir`` the new session is kept
+    there (``<source stem>.<cell id>.mcap``); a file of that name left by an interrupted
+    run is kept if its derived events are the ones this cell computes, else refused."""
+    from ..rescore import audit, rescore
+    from ..store import file_sha256
+
+    one_blas_thread()
+    src = Path(cell["path"])
+    if not src.is_file():
+        raise InvalidInputError(f"cell {cell['cell_id']}: {src} is not there on this worker (a re-scoring sweep reads "
+                                "sessions by path: the study must be on storage every worker shares)")
+    if file_sha256(src) != cell["source_sha256"]:
+        raise InvalidInputError(f"cell {cell['cell_id']}: {src} is not the file the sweep hashed "
+                                f"({cell['source_sha256'][:12]}): it changed, or this worker sees another copy")
+    sid = "rs-" + cell["cell_id"][:24]
+    kept = ""
+    with tempfile.TemporaryDirectory(prefix="lfdlog-sweep-") as tmp:
+        dst = Path(tmp) / "rescored.mcap"
+        existing = None
+        if sessions_dir is not None:
+            kept = f"{src.stem}.{cell['cell_id'][:16]}.mcap"
+            target = Path(sessions_dir) / kept
+            if target.exists():
+                existing = target
+            else:
+                dst = target
+        summary = rescore(src, dst, session_id=sid, **_changes(cell))
+        if existing is not None:
+            problems = audit(existing, dst)
+            if problems:
+                raise InvalidInputError(f"{existing} exists and is not this cell's re-scoring ({problems[0]}): "
+                                        "left it alone; move it away to re-run the cell")
+    before, after = summary.efficacy_before, summary.efficacy_after
+    n = summary.n_demos
+    eff = lambda xs: (xs[-1] / n if xs and n else None)  # noqa: E731
+    return {
+        **{k: v for k, v in cell.items() if k != "path"},
+        "n_demos": n, "n_updates": len(after), "new_session": sid, "session_file": kept,
+        "suggestions_before": summary.suggestions_before, "suggestions_after": summary.suggestions_after,
+        "changed_suggestions": len(summary.changed_suggestions),
+        "efficacy_before": before[-1] if before else None, "efficacy_after": after[-1] if after else None,
+        "efficiency_before": eff(before), "efficiency_after": eff(after),
+        "efficacy_curve_before": [float(x) for x in before], "efficacy_curve_after": [float(x) for x in after],
+    }

@@ -1,0 +1,161 @@
+"""A sweep's folder: its spec, its results as one Parquet dataset, a DuckDB view.
+
+::
+
+    DIR/spec.json            the validated spec (canonical JSON); a re-run must match it
+    DIR/results/part-*.parquet   rows, one file per batch of finished cells
+    DIR/sessions/            re-scored sessions, when the spec keeps them
+    DIR/sweep.duckdb         a view ``results`` over the Parquet files
+    DIR/.lock                held (flock) by the one sweep writing DIR
+
+Each part file is written beside its place under a hidden temporary name, synced and
+linked in (``os.link`` never replaces a file), so a part is either whole or absent; a
+killed run leaves at most a hidden temporary file, which the next run removes. Rows are
+never rewritten: a re-run only adds parts for the cells that have none.
+"""
+
+from __future__ import annotations
+
+import fcntl
+import os
+import time
+from collections.abc import Sequence
+from pathlib import Path
+from typing import Any
+
+import pyarrow as pa
+import pyarrow.parquet as pq
+
+from ..errors import InvalidInputError
+
+RESULTS = "results"
+SPEC = "spec.json"
+VIEW = "sweep.duckdb"
+LOCK = ".lock"
+
+_F, _I, _S, _B = pa.float64(), pa.int64(), pa.string(), pa.bool_()
+_COMMON = [("cell_id", _S), ("kind", _S)]
+SCHEMAS = {
+    "experiment": pa.schema(_COMMON + [
+        ("task", _S), ("rule", _S), ("source", _S), ("seed", _I), ("weights", pa.list_(_F)), ("formula", _S),
+        ("normalisation", _S), ("k_range", pa.list_(_I)), ("k_grow", _I), ("reg", _F), ("max_demos", _I),
+        ("initial_point", _I), ("task_hash", _S), ("library_hash", _S), ("proxy_hash", _S),
+        ("n_demos", _I), ("efficacy", _F), ("efficiency", _F), ("reached", _B), ("oracle", _B),
+        ("points", pa.list_(_I)), ("efficacy_curve", pa.list_(_F)), ("k_curve", pa.list_(_I)),
+    ]),
+    "rescore": pa.schema(_COMMON + [
+        ("study", _S), ("file", _S), ("participant", _S), ("group", _S), ("phase", _S), ("trial", _I),
+        ("weights", pa.list_(_F)), ("formula", _S), ("normalisation", _S), ("rule", _S), ("k_range", pa.list_(_I)),
+        ("k_grow", _I), ("reg", _F), ("source_sha256", _S),
+        ("n_demos", _I), ("n_updates", _I), ("new_session", _S), ("session_file", _S),
+        ("suggestions_before", pa.list_(_I)), ("suggestions_after", pa.list_(_I)), ("changed_suggestions", _I),
+        ("efficacy_before", _F), ("efficacy_after", _F), ("efficiency_before", _F), ("efficiency_after", _F),
+        ("efficacy_curve_before", pa.list_(_F)), ("efficacy_curve_after", pa.list_(_F)),
+    ]),
+}
+
+
+class SweepFolder:
+    """The folder of one sweep; ``lock()`` before writing."""
+
+    def __init__(self, path: str | Path) -> None:
+        self.path = Path(path)
+        self.results = self.path / RESULTS
+        self._lock_fh: Any = None
+        self._n = 0
+
+    def lock(self) -> None:
+        """Take the folder's lock, or refuse: another sweep is writing here."""
+        self.results.mkdir(parents=True, exist_ok=True)
+        fh = open(self.path / LOCK, "a+")
+        try:
+            fcntl.flock(fh, fcntl.LOCK_EX | fcntl.LOCK_NB)
+        except BlockingIOError:
+            fh.close()
+            raise InvalidInputError(f"{self.path}: another sweep is writing this folder; wait for it or choose another --out") from None
+        self._lock_fh = fh
+        for stale in self.results.glob(".part-*"):  # a killed run's half-written part: never part of the results
+            stale.unlink()
+
+    def unlock(self) -> None:
+        if self._lock_fh is not None:
+            self._lock_fh.close()
+            self._lock_fh = None
+
+    def check_spec(self, canonical: str) -> bool:
+        """Record the spec on the first run (True); a later run must bring the same spec (False)."""
+        target = self.path / SPEC
+        if target.exists():
+            if target.read_text(encoding="utf-8") != canonical:
+                raise InvalidInputError(f"{self.path} holds a sweep of another spec ({target}): a sweep folder keeps one "
+                                        "spec; choose a new --out, or run the spec it was made with")
+            return False
+        tmp = self.path / f".{SPEC}.{os.getpid()}"
+        tmp.write_text(canonical, encoding="utf-8")
+        try:
+            os.link(tmp, target)
+        except FileExistsError:
+            raise InvalidInputError(f"{target} appeared while this sweep started: left it alone") from None
+        finally:
+            tmp.unlink(missing_ok=True)
+        return True
+
+    def parts(self) -> list[Path]:
+        return sorted(self.results.glob("part-*.parquet"))
+
+    def finished(self) -> set[str]:
+        """The ids of the cells that have a row."""
+        done: set[str] = set()
+        for p in self.parts():
+            try:
+                done.update(pq.read_table(p, columns=["cell_id"]).column("cell_id").to_pylist())
+            except (pa.ArrowInvalid, OSError) as exc:
+                raise InvalidInputError(f"{p} is not a readable Parquet file ({exc}): it is not a part this tool wrote "
+                                        "whole; move it out of the folder") from None
+        return done
+
+    def write(self, kind: str, rows: Sequence[dict[str, Any]]) -> Path:
+        """A new part file with ``rows``, whole or not at all."""
+        table = pa.Table.from_pylist(list(rows), schema=SCHEMAS[kind])
+        self._n += 1
+        name = f"part-{time.strftime('%Y%m%dT%H%M%S', time.gmtime())}-{os.getpid()}-{self._n:06d}.parquet"
+        target = self.results / name
+        tmp = self.results / f".{name}.tmp"
+        try:
+            pq.write_table(table, tmp)
+            with open(tmp, "rb") as fh:
+                os.fsync(fh.fileno())
+            os.link(tmp, target)
+        finally:
+            tmp.unlink(missing_ok=True)
+        return target
+
+    def view(self) -> Path | None:
+        """``DIR/sweep.duckdb`` with the view ``results`` over the parts (made once; None
+        while there are no parts)."""
+        import duckdb
+
+        target = self.path / VIEW
+        if target.exists() or not self.parts():
+            return target if target.exists() else None
+        tmp = self.path / f".{VIEW}.{os.getpid()}"
+        glob = str((self.results / "part-*.parquet").resolve()).replace("'", "''")
+        with duckdb.connect(str(tmp)) as con:
+            con.execute(f"CREATE VIEW results AS SELECT * FROM read_parquet('{glob}', union_by_name = true)")
+        try:
+            os.link(tmp, target)
+        except FileExistsError:
+            pass  # another run made it: the same view
+        finally:
+            tmp.unlink(missing_ok=True)
+        return target
+
+
+def read_rows(path: str | Path) -> list[dict[str, Any]]:
+    """Every row of a sweep folder, sorted by cell id."""
+    folder = SweepFolder(path)
+    parts = folder.parts()
+    if not parts:
+        raise InvalidInputError(f"{path}: no results (no {RESULTS}/part-*.parquet): run the sweep first")
+    rows = [r for p in parts for r in pq.read_table(p).to_pylist()]
+    return sorted(rows, key=lambda r: r["cell_id"])

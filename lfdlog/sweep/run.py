@@ -1,0 +1,205 @@
+"""Running a sweep on Dask: inputs hashed, finished cells skipped, the rest fanned out,
+rows written as they come back.
+
+``run_sweep(spec, out)`` starts a ``LocalCluster`` (one single-threaded worker process
+per core; Dask's nanny sets ``OMP_NUM_THREADS`` and friends to 1 and the cells cap BLAS
+with threadpoolctl too) or joins an existing scheduler (``scheduler="tcp://host:8786"``).
+Experiment sweeps first make each demo library they need as its own task (from the
+cache folder when it holds it: a ``DemoCache`` on storage the workers share), hash
+what came back, and hand each (task, seed) group's task and demos to the workers by
+content (``Client.scatter``); re-scoring sweeps hand over session files by path, which
+the worker checks against the sha256 the sweep took. Rows come back as plain dicts and
+are written in batches (``batch`` rows or ``flush_s`` seconds, whichever first).
+"""
+
+from __future__ import annotations
+
+import os
+import sys
+import time
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+from ..errors import InvalidInputError
+from . import cells as C
+from .compute import build_library, experiment_cell, rescore_cell
+from .results import SweepFolder
+from .spec import SweepSpec
+
+
+@dataclass
+class SweepSummary:
+    cells: int = 0
+    skipped: int = 0  # finished before this run
+    computed: int = 0
+    failed: list[tuple[str, str]] = field(default_factory=list)  # (cell id, error)
+    parts: list[str] = field(default_factory=list)
+    dashboard: str = ""
+    elapsed_s: float = 0.0
+    compute_s: float = 0.0  # from the first cell submitted to the last row written
+
+
+def start_client(scheduler: str | None, workers: int | None, dashboard: str = "127.0.0.1:0"):
+    """A ``distributed.Client``: to ``scheduler`` if given, else to a new LocalCluster
+    of ``workers`` single-threaded processes (default: one per core)."""
+    from distributed import Client, LocalCluster
+
+    if scheduler:
+        try:
+            return Client(scheduler, timeout="20s")
+        except (OSError, TimeoutError) as exc:
+            raise InvalidInputError(f"no Dask scheduler answers at {scheduler}: {exc}") from None
+    n = workers or os.cpu_count() or 1
+    cluster = LocalCluster(n_workers=n, threads_per_worker=1, processes=True, host="127.0.0.1",
+                           dashboard_address=dashboard)
+    return Client(cluster)
+
+
+def _experiment_inputs(client, spec: SweepSpec, cache_folder: str | None, say: Callable[[str], None]):
+    """The tasks, each (task, seed) group's inputs (scattered) and the cells."""
+    from ..task_files import task_by_name
+
+    tasks = []
+    for name in spec.axes["task"]:
+        task = task_by_name(str(spec.base / name) if not _builtin(name) else name)
+        tasks.append(C.TaskInput(name, task, C.task_hash(task)))
+    needs = {(t.name, seed): C.library_needs(spec, seed) for t in tasks for seed in spec.axes["seed"]}
+    jobs = {}
+    for t in tasks:
+        for seed in spec.axes["seed"]:
+            for libname, settings in needs[(t.name, seed)].items():
+                key = (t.name, settings.source, settings.seed)
+                if key not in jobs:
+                    jobs[key] = client.submit(build_library, t.task.model_dump(mode="json"), settings.source, settings.seed,
+                                              cache_folder, key=f"library-{t.hash[:12]}-{settings.source}-{settings.seed}", pure=False)
+    t0 = time.perf_counter()
+    demos = dict(zip(jobs, client.gather(list(jobs.values()))))
+    say(f"{len(jobs)} demo libraries ready in {time.perf_counter() - t0:.1f} s")
+    lib_hash = {k: C.library_hash(d) for k, d in demos.items()}
+    hashes: dict[tuple[str, str, int], str] = {}
+    inputs = {}
+    by_name = {t.name: t for t in tasks}
+    for (tname, seed), libs in needs.items():
+        entry: dict[str, Any] = {"task": by_name[tname].task.model_dump(mode="json"), "task_hash": by_name[tname].hash,
+                                 "libraries": {}, "demos": {}}
+        for libname, settings in libs.items():
+            h = lib_hash[(tname, settings.source, settings.seed)]
+            hashes[(tname, libname, seed)] = h
+            entry["libraries"][libname] = {"source": settings.source, "seed": settings.seed, "hash": h}
+            entry["demos"][h] = demos[(tname, settings.source, settings.seed)]
+        inputs[(tname, seed)] = entry
+    cells = C.experiment_cells(spec, tasks, hashes)
+    return cells, inputs
+
+
+def _builtin(name: str) -> bool:
+    from learner.task import TASKS
+
+    return name in TASKS
+
+
+def run_sweep(
+    spec: SweepSpec,
+    out: str | Path,
+    scheduler: str | None = None,
+    workers: int | None = None,
+    cache_folder: str | Path | None = None,
+    batch: int = 50,
+    flush_s: float = 5.0,
+    progress: bool = True,
+    say: Callable[[str], None] = print,
+    client: Any = None,
+) -> SweepSummary:
+    """Run (or go on with) the sweep ``spec`` into the folder ``out``."""
+    from distributed import as_completed
+    from tqdm import tqdm
+
+    t_all = time.perf_counter()
+    folder = SweepFolder(out)
+    folder.path.mkdir(parents=True, exist_ok=True)
+    folder.lock()
+    own = client is None
+    summary = SweepSummary()
+    try:
+        folder.check_spec(spec.canonical())
+        if own:
+            client = start_client(scheduler, workers)
+        summary.dashboard = client.dashboard_link or ""
+        n_workers = len(client.scheduler_info().get("workers", {}))
+        say(f"dask: {client.scheduler.address} with {n_workers} workers; dashboard {summary.dashboard or 'none'}")
+        if spec.kind == "experiment":
+            cells, inputs = _experiment_inputs(client, spec, str(cache_folder) if cache_folder else None, say)
+        else:
+            study_id, sessions = C.study_sessions(spec)
+            if not sessions:
+                raise InvalidInputError(f"{spec.study}: no teaching sessions in phases {', '.join(spec.phases)}")
+            cells = C.rescore_cells(spec, study_id, sessions)
+            inputs = {}
+        summary.cells = len(cells)
+        ids = {c["cell_id"] for c in cells}
+        if len(ids) != len(cells):  # pragma: no cover - the axes are checked for duplicates
+            raise InvalidInputError("two cells of the sweep have one id: report this as a bug")
+        done = folder.finished()
+        stale = done - ids
+        if stale:
+            raise InvalidInputError(
+                f"{folder.path} holds rows of {len(stale)} cells this sweep does not have: their inputs changed (a task "
+                "file, a demo library, a session file, or the code's cell version): choose a new --out")
+        todo = [c for c in cells if c["cell_id"] not in done]
+        summary.skipped = len(cells) - len(todo)
+        say(f"{len(cells)} cells: {summary.skipped} finished before, {len(todo)} to compute")
+        sessions_dir = None
+        if spec.kind == "rescore" and spec.write_sessions:
+            sessions_dir = folder.path / "sessions"
+            sessions_dir.mkdir(exist_ok=True)
+        t0 = time.perf_counter()
+        futures = _submit(client, spec, todo, inputs, sessions_dir)
+        pending: list[dict[str, Any]] = []
+        last = time.perf_counter()
+
+        def flush() -> None:
+            nonlocal last
+            if pending:
+                summary.parts.append(folder.write(spec.kind, pending).name)
+                summary.computed += len(pending)
+                pending.clear()
+            last = time.perf_counter()
+
+        with tqdm(total=len(cells), initial=summary.skipped, unit="cell", desc="sweep", file=sys.stderr,
+                  disable=not progress) as bar:
+            for fut in as_completed(futures):
+                if fut.status == "error":
+                    exc = fut.exception()
+                    summary.failed.append((futures[fut], f"{type(exc).__name__}: {exc}"))
+                else:
+                    pending.append(fut.result())
+                fut.release()
+                bar.update(1)
+                if len(pending) >= batch or time.perf_counter() - last >= flush_s:
+                    flush()
+            flush()
+        summary.compute_s = time.perf_counter() - t0
+        folder.view()
+    finally:
+        if own and client is not None:
+            cluster = client.cluster
+            client.close()
+            if cluster is not None:
+                cluster.close()
+        folder.unlock()
+    summary.elapsed_s = time.perf_counter() - t_all
+    return summary
+
+
+def _submit(client, spec: SweepSpec, todo: list[dict[str, Any]], inputs: dict, sessions_dir: Path | None) -> dict:
+    """Futures of the cells (future -> cell id), in the order of the cells."""
+    if spec.kind == "experiment":
+        used = {(c["task"], c["seed"]) for c in todo}
+        # A list of one: scatter would split a dict into one future per value.
+        scattered = {k: client.scatter([v], hash=False)[0] for k, v in inputs.items() if k in used}
+        return {client.submit(experiment_cell, c, scattered[(c["task"], c["seed"])], key=f"cell-{c['cell_id']}", pure=False): c["cell_id"]
+                for c in todo}
+    out = str(sessions_dir) if sessions_dir is not None else None
+    return {client.submit(rescore_cell, c, out, key=f"cell-{c['cell_id']}", pure=False): c["cell_id"] for c in todo}
