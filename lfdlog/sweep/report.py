@@ -77,7 +77,8 @@ def ratios_over_tasks(rows: list[dict]) -> list[dict]:
     out = []
     for (task, source, setting), rs in groups.items():
         for h in heuristics:
-            c = paired_comparison(rs, ("entropy", source), (h, source))
+            with np.errstate(invalid="ignore", divide="ignore"):  # a heuristic with efficiency 0 has no ratio: NaN, said as such
+                c = paired_comparison(rs, ("entropy", source), (h, source))
             if c is None:
                 continue
             out.append({"task": task, "difficulty_mean_demos": difficulty[task], "source": source, "heuristic": h,
@@ -213,8 +214,10 @@ def write_report(sweep_dir: str | Path, out: str | Path | None = None) -> Path:
                           "| --- | --- | --- | --- | --- | --- | --- |"]
                 for r in ratios:
                     setting = ", ".join(f"{k} {_label(v)}" for k, v in r["setting"].items()) or "-"
+                    ratio = (f"{r['ratio']:.2f} [{r['lo']:.2f}, {r['hi']:.2f}]" if r["lo"] == r["lo"] else f"{r['ratio']:.2f} (no CI)") \
+                        if r["ratio"] == r["ratio"] and abs(r["ratio"]) != float("inf") else "none (heuristic efficiency 0)"
                     lines.append(f"| {r['task']} | {r['difficulty_mean_demos']:.2f} | {r['source']} | {r['heuristic']} | {setting} | "
-                                 f"{r['ratio']:.2f} [{r['lo']:.2f}, {r['hi']:.2f}] | {r['pairs']} |")
+                                 f"{ratio} | {r['pairs']} |")
                 _plot_ratios(ratios, tmp / "ratio-difficulty.png")
                 lines += ["", "![entropy / heuristic over difficulty](ratio-difficulty.png)", ""]
             else:

@@ -1,0 +1,252 @@
+"""Experiment sweeps on real Dask clusters: a 256-cell sweep on a LocalCluster and on a
+scheduler and two workers started here as separate processes give identical rows; the
+rows are the trials ``run_experiment`` computes; a sweep killed with SIGKILL goes on
+without computing a finished cell again; the folder refuses what it must; the report."""
+
+from __future__ import annotations
+
+import os
+import signal
+import socket
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+import pyarrow.parquet as pq
+import pytest
+
+from lfdlog.errors import InvalidInputError
+from lfdlog.sweep.results import SweepFolder, read_rows
+from lfdlog.sweep.run import run_sweep, start_client
+from lfdlog.sweep.spec import load_spec
+
+BIN = Path(sys.executable).parent
+# 4 rules x 2 sources x 2 seeds x 2 weightings x 8 initial points = 256 trials on a 2 x 4
+# grid with K 1..2 and 2 demos at most: a few tens of ms per trial.
+SPEC = """
+kind = "experiment"
+points = 8
+max_demos = 2
+[axes]
+task = ["tiny.toml"]
+rule = ["entropy", "heuristic", "random", "corners"]
+source = ["planner", "expert"]
+seed = [0, 1]
+weights = [[1, 1, 1], [1, 3, 1]]
+k_range = [[1, 2]]
+k_grow = [0]
+"""
+N_CELLS = 256
+
+
+@pytest.fixture(scope="module")
+def setup(tmp_path_factory):
+    from learner.task import maze_task
+    from lfdlog.task_files import save_task
+
+    root = tmp_path_factory.mktemp("sweep")
+    save_task(maze_task(rows=2, cols=4, name="maze-tiny"), root / "tiny.toml")
+    (root / "spec.toml").write_text(SPEC)
+    return {"root": root, "spec": root / "spec.toml", "cache": root / "cache"}
+
+
+@pytest.fixture(scope="module")
+def client():
+    c = start_client(None, 2)
+    yield c
+    cluster = c.cluster
+    c.close()
+    cluster.close()
+
+
+@pytest.fixture(scope="module")
+def local_run(setup, client):
+    out = setup["root"] / "local"
+    s = run_sweep(load_spec(setup["spec"]), out, cache_folder=setup["cache"], progress=False, say=lambda _m: None,
+                  client=client, batch=64)
+    return out, s
+
+
+def free_port() -> int:
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+def without_cell_order(rows):
+    return sorted(rows, key=lambda r: r["cell_id"])
+
+
+def test_local_cluster_runs_every_cell_once(local_run):
+    out, s = local_run
+    rows = read_rows(out)
+    assert s.cells == N_CELLS == s.computed == len(rows) and s.skipped == 0 and not s.failed
+    assert len({r["cell_id"] for r in rows}) == N_CELLS
+    assert {r["initial_point"] for r in rows} == set(range(8))
+    assert all(len(r["points"]) == r["n_demos"] == len(r["efficacy_curve"]) for r in rows)
+    assert all(np.isclose(r["efficiency"], r["efficacy"] / r["n_demos"]) for r in rows)
+    assert len({(r["library_hash"]) for r in rows}) == 4  # 2 sources x 2 seeds, by content
+    assert s.dashboard.startswith("http://127.0.0.1:")
+
+
+def test_rows_are_the_trials_run_experiment_computes(setup, local_run):
+    """The independent path: the experiment's own loop over the same libraries."""
+    from learner.loop import GuidanceSettings, LearnerSettings
+    from lfdlog.demo_cache import DemoCache
+    from lfdlog.experiment import libraries_for, run_experiment
+    from lfdlog.task_files import load_task
+
+    rows = read_rows(local_run[0])
+    task = load_task(setup["root"] / "tiny.toml")
+    cache = DemoCache(setup["cache"])
+    rules, sources = ["entropy", "heuristic", "random", "corners"], ["planner", "expert"]
+    libs = libraries_for(task, sources, rules, GuidanceSettings(), 1, cache.library)
+    trials = run_experiment(task, libs, rules, sources, list(range(8)), LearnerSettings(k_range=(1, 2), k_grow=0),
+                            GuidanceSettings(), max_demos=2, seed=1)
+    mine = {(r["rule"], r["source"], r["initial_point"]): r for r in rows if r["seed"] == 1 and r["weights"] == [1.0, 1.0, 1.0]}
+    assert len(mine) == len(trials) == 64
+    for t in trials:
+        r = mine[(t.rule, t.source, t.initial_point)]
+        assert (r["points"], r["efficacy_curve"], r["k_curve"], r["efficacy"], r["reached"]) == \
+               (t.points, t.efficacy_curve, t.k_curve, t.efficacy, t.reached)
+
+
+def test_a_scheduler_and_two_worker_processes_give_identical_rows(setup, local_run, tmp_path):
+    port = free_port()
+    procs = [subprocess.Popen([str(BIN / "dask"), "scheduler", "--host", "127.0.0.1", "--port", str(port), "--no-dashboard"],
+                              stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)]
+    try:
+        for _ in range(2):
+            procs.append(subprocess.Popen(
+                [str(BIN / "dask"), "worker", f"tcp://127.0.0.1:{port}", "--nthreads", "1", "--no-dashboard",
+                 "--local-directory", str(tmp_path / "workers")], stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL))
+        from distributed import Client
+
+        deadline = time.time() + 60
+        while True:  # the scheduler takes a moment to listen
+            try:
+                c = Client(f"tcp://127.0.0.1:{port}", timeout="2s")
+                break
+            except (OSError, TimeoutError):
+                if time.time() > deadline:
+                    raise
+                time.sleep(0.3)
+        with c:
+            c.wait_for_workers(2, timeout=60)
+            assert len(c.scheduler_info()["workers"]) == 2
+            out = tmp_path / "cluster"
+            s = run_sweep(load_spec(setup["spec"]), out, scheduler=c.scheduler.address, cache_folder=setup["cache"],
+                          progress=False, say=lambda _m: None)
+            pids = set(c.run(os.getpid).values())
+        assert s.computed == N_CELLS and not s.failed
+        assert pids.isdisjoint({os.getpid()}) and len(pids) == 2  # the cells ran in the two worker processes
+        assert without_cell_order(read_rows(out)) == without_cell_order(read_rows(local_run[0]))
+    finally:
+        for p in reversed(procs):
+            p.terminate()
+        for p in procs:
+            try:
+                p.wait(timeout=20)
+            except subprocess.TimeoutExpired:
+                p.kill()
+                p.wait()
+
+
+def part_stats(folder: Path) -> dict[str, tuple[int, int]]:
+    return {p.name: (p.stat().st_ino, p.stat().st_mtime_ns) for p in SweepFolder(folder).parts()}
+
+
+def test_killed_halfway_it_goes_on_without_computing_a_finished_cell(setup, local_run, client, tmp_path):
+    # The sweep process joins the module's cluster (its workers are warm) and is killed with SIGKILL.
+    out = tmp_path / "killed"
+    proc = subprocess.Popen(
+        [str(BIN / "lfdlog"), "sweep", "run", str(setup["spec"]), "--out", str(out), "--scheduler", client.scheduler.address,
+         "--cache", str(setup["cache"]), "--batch", "8", "--flush-s", "0.2", "--quiet"],
+        stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    try:
+        deadline = time.time() + 90
+        while not (out / "results").is_dir() or len(SweepFolder(out).parts()) < 3:
+            assert proc.poll() is None, "the sweep ended before it could be killed"
+            assert time.time() < deadline
+            time.sleep(0.02)
+    finally:
+        proc.send_signal(signal.SIGKILL)
+        proc.wait()
+    before = part_stats(out)
+    done = SweepFolder(out).finished()
+    assert 0 < len(done) < N_CELLS, "killed halfway"
+    s = run_sweep(load_spec(setup["spec"]), out, cache_folder=setup["cache"], progress=False, say=lambda _m: None,
+                  client=client)
+    assert s.skipped == len(done) and s.computed == N_CELLS - len(done) and not s.failed
+    after = part_stats(out)
+    assert {k: after[k] for k in before} == before  # the finished parts are the same files, untouched
+    assert not list((out / "results").glob(".part-*"))
+    assert without_cell_order(read_rows(out)) == without_cell_order(read_rows(local_run[0]))
+    again = run_sweep(load_spec(setup["spec"]), out, cache_folder=setup["cache"], progress=False, say=lambda _m: None,
+                      client=client)
+    assert again.computed == 0 and again.skipped == N_CELLS and part_stats(out) == after
+
+
+def test_the_folder_refuses_another_spec_changed_inputs_a_second_writer_and_a_damaged_part(setup, local_run, client, tmp_path):
+    import duckdb
+
+    out = local_run[0]
+    quiet = {"progress": False, "say": lambda _m: None, "client": client, "cache_folder": setup["cache"]}
+    other = setup["root"] / "other.toml"
+    other.write_text(SPEC.replace("[1, 3, 1]", "[1, 4, 1]"))
+    with pytest.raises(InvalidInputError, match="holds a sweep of another spec"):
+        run_sweep(load_spec(other), out, **quiet)
+    holder = SweepFolder(out)
+    holder.lock()
+    try:
+        with pytest.raises(InvalidInputError, match="another sweep is writing this folder"):
+            run_sweep(load_spec(setup["spec"]), out, **quiet)
+    finally:
+        holder.unlock()
+    # The same spec text over a changed task file: the cells' ids change, the old rows are not theirs.
+    small = tmp_path / "s"
+    small.mkdir()
+    from learner.task import maze_task
+    from lfdlog.task_files import save_task
+
+    save_task(maze_task(rows=2, cols=2, name="t"), small / "tiny.toml")
+    (small / "spec.toml").write_text("kind = 'experiment'\npoints = 2\nmax_demos = 1\n[axes]\ntask = ['tiny.toml']\n")
+    run_sweep(load_spec(small / "spec.toml"), small / "out", **quiet)
+    (small / "tiny.toml").unlink()
+    save_task(maze_task(rows=2, cols=2, goal_tolerance=0.03, name="t"), small / "tiny.toml")
+    with pytest.raises(InvalidInputError, match="inputs changed"):
+        run_sweep(load_spec(small / "spec.toml"), small / "out", **quiet)
+    # A part that is not Parquet.
+    (small / "out" / "results" / "part-zz.parquet").write_bytes(b"PAR1 not really")
+    with pytest.raises(InvalidInputError, match="not a readable Parquet file"):
+        SweepFolder(small / "out").finished()
+    # The DuckDB view reads the same rows.
+    con = duckdb.connect(str(out / "sweep.duckdb"), read_only=True)
+    n, eff = con.execute("SELECT count(*), avg(efficiency) FROM results WHERE rule = 'entropy'").fetchone()
+    rows = read_rows(out)
+    assert n == sum(r["rule"] == "entropy" for r in rows)
+    assert eff == pytest.approx(np.mean([r["efficiency"] for r in rows if r["rule"] == "entropy"]))
+    # Every part holds whole rows of the one schema.
+    assert sum(pq.read_metadata(p).num_rows for p in SweepFolder(out).parts()) == N_CELLS
+
+
+def test_report_tables_and_figures_match_the_rows_and_overwrite_nothing(local_run, tmp_path):
+    from learner.analysis import mean_ci
+    from lfdlog.cli import main
+
+    out = local_run[0]
+    target = tmp_path / "rep"
+    assert main(["sweep", "report", str(out), "--out", str(target)]) == 0
+    md = (target / "report.md").read_text()
+    rows = read_rows(out)
+    eff = [r["efficiency"] for r in rows if r["rule"] == "corners" and r["source"] == "expert"]
+    m, lo, hi = mean_ci(eff)
+    assert f"| expert | " in md and f"{m:.3f} [{lo:.3f}, {hi:.3f}] (n={len(eff)})" in md
+    assert "## Entropy / heuristic efficiency over task difficulty" in md and "| tiny.toml |" in md
+    for png in ("efficiency-axes.png", "ratio-difficulty.png"):
+        assert (target / png).read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+    first = (target / "report.md").stat().st_mtime_ns
+    assert main(["sweep", "report", str(out), "--out", str(target)]) == 2
+    assert (target / "report.md").stat().st_mtime_ns == first
