@@ -45,8 +45,9 @@ def run_cmd(args: argparse.Namespace) -> int:
     if args.scheduler and args.workers:
         raise InvalidInputError("--workers sets up a local cluster; an existing --scheduler has its own workers: give one")
     if args.dry_run:
-        print(f"{args.spec}: a valid {spec.kind} spec, {spec.n_settings()} settings per "
-              + ("task x initial point" if spec.kind == "experiment" else "session"))
+        from ..sweep.cells import count_cells
+
+        print(f"{args.spec}: a valid {spec.kind} spec of {count_cells(spec)} cells")
         return 0
     cache = args.cache or str(default_folder())
     s = run_sweep(spec, args.out, args.scheduler, args.workers, cache, args.batch, args.flush_s, progress=not args.quiet)

@@ -146,3 +146,16 @@ def rescore_cells(spec: SweepSpec, study_id: str, sessions: list[SourceSession])
             cell["path"] = str(s.path)  # where a worker reads it; not part of the id (the content is)
             out.append(cell)
     return out
+
+
+def count_cells(spec: SweepSpec) -> int:
+    """How many cells the spec makes, without making any input (a dry run)."""
+    from learner.task import TASKS
+
+    from ..task_files import task_by_name
+
+    if spec.kind == "rescore":
+        return len(study_sessions(spec)[1]) * spec.n_settings()
+    per_task = spec.n_settings() // len(spec.axes["task"])
+    return sum(len(initial_points(task_by_name(n if n in TASKS else str(spec.base / n)), spec.points)) * per_task
+               for n in spec.axes["task"])

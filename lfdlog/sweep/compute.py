@@ -37,6 +37,11 @@ def one_blas_thread() -> None:
         _LIMITS = threadpool_limits(limits=1)
 
 
+def forget() -> None:
+    """Drop this process's memo of fits (a benchmark starts each run cold)."""
+    _MEMOS.clear()
+
+
 def build_library(task_json: dict, source: str, seed: int, cache_folder: str | None) -> list[np.ndarray]:
     """The demos of one library, from ``cache_folder`` (a ``DemoCache``) or built."""
     from learner.task import task_from_dict

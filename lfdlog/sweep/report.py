@@ -13,6 +13,7 @@ an earlier report.
 from __future__ import annotations
 
 import json
+import math
 from pathlib import Path
 from typing import Any
 
@@ -142,14 +143,24 @@ def _plot_ratios(ratios: list[dict], path: Path) -> None:
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    fig, ax = plt.subplots(figsize=(6.5, 4))
-    for key in dict.fromkeys((r["source"], r["heuristic"]) for r in ratios):
-        rs = [r for r in ratios if (r["source"], r["heuristic"]) == key]
-        xs = [r["difficulty_mean_demos"] for r in rs]
+    fig, ax = plt.subplots(figsize=(7.5, 4.5))
+    def key(r: dict) -> tuple:
+        return (r["source"], r["heuristic"], ", ".join(f"{k} {_label(v)}" for k, v in r["setting"].items()))
+
+    series = list(dict.fromkeys(key(r) for r in ratios))
+    xs_all = sorted({r["difficulty_mean_demos"] for r in ratios})
+    step = 0.015 * ((xs_all[-1] - xs_all[0]) or 1.0)
+    for j, k in enumerate(series):  # side by side around each task's difficulty
+        rs = [r for r in ratios if key(r) == k and math.isfinite(r["ratio"])]
+        xs = [r["difficulty_mean_demos"] + (j - (len(series) - 1) / 2) * step for r in rs]
         lo = [r["ratio"] - r["lo"] if r["lo"] == r["lo"] else 0 for r in rs]
         hi = [r["hi"] - r["ratio"] if r["hi"] == r["hi"] else 0 for r in rs]
         ax.errorbar(xs, [r["ratio"] for r in rs], yerr=[lo, hi], marker="o", capsize=3, linestyle="none",
-                    label=f"{key[0]} demos, entropy / {key[1]}")
+                    label=f"{k[0]} demos, entropy / {k[1]}" + (f" ({k[2]})" if k[2] else ""))
+    tasks = {}
+    for r in ratios:
+        tasks.setdefault(r["difficulty_mean_demos"], set()).add(r["task"])
+    ax.set_xticks(list(tasks), [f"{'/'.join(sorted(t))}\n{d:.2f}" for d, t in tasks.items()], fontsize=8)
     ax.axhline(1.0, color="grey", lw=0.8)
     ax.set_xlabel("task difficulty: mean demos over all rules and sources")
     ax.set_ylabel("efficiency ratio (paired bootstrap 95 % CI)")
