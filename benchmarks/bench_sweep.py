@@ -53,20 +53,28 @@ def _cold(client) -> None:
 def direct(spec, cache: str) -> float:
     from distributed import Client
 
-    with Client(processes=False, n_workers=1, threads_per_worker=1, dashboard_address=None) as c:
+    with Client(processes=False, n_workers=1, threads_per_worker=1, dashboard_address=":0") as c:
         cells, inputs = _experiment_inputs(c, spec, cache, _quiet)
     compute.forget()
+    compute.one_blas_thread()  # as in a worker
     t = time.perf_counter()
     for cell in cells:
         compute.experiment_cell(cell, inputs[(cell["task"], cell["seed"])])
     return time.perf_counter() - t
 
 
-def swept(spec, cache: str, client, root: Path, label: str) -> float:
+def swept(spec, cache: str, client, root: Path, label: str) -> tuple[float, float]:
+    """The sweep's compute time (first cell submitted to last row written) and the time
+    its workers spent computing cells (Dask's task stream)."""
+    from distributed import get_task_stream
+
     _cold(client)
-    s = run_sweep(spec, root / f"{label}-{time.monotonic_ns()}", cache_folder=cache, progress=False, say=_quiet, client=client)
+    with get_task_stream(client=client) as ts:
+        s = run_sweep(spec, root / f"{label}-{time.monotonic_ns()}", cache_folder=cache, progress=False, say=_quiet, client=client)
     assert s.computed == s.cells and not s.failed, s.failed[:3]
-    return s.compute_s
+    busy = sum(x["stop"] - x["start"] for t in ts.data if str(t["key"]).startswith("cells-")
+               for x in t["startstops"] if x["action"] == "compute")
+    return s.compute_s, busy
 
 
 def external_cluster(root: Path):
@@ -117,11 +125,14 @@ def main() -> int:
                 run_sweep(spec, root / f"warm-{time.monotonic_ns()}", cache_folder=cache, progress=False, say=_quiet, client=c)
             n = len(_experiment_inputs(local1, spec, cache, _quiet)[0])
             times: dict[str, list[float]] = {k: [] for k in ("direct", "1 worker", "local 2", "external 2")}
+            busy: list[float] = []
             for _ in range(args.repeats):  # interleaved, so that the machine's load falls on every mode alike
                 times["direct"].append(direct(spec, cache))
-                times["1 worker"].append(swept(spec, cache, local1, root, "one"))
-                times["local 2"].append(swept(spec, cache, local2, root, "local"))
-                times["external 2"].append(swept(spec, cache, ext, root, "ext"))
+                t1, b1 = swept(spec, cache, local1, root, "one")
+                times["1 worker"].append(t1)
+                busy.append(b1)
+                times["local 2"].append(swept(spec, cache, local2, root, "local")[0])
+                times["external 2"].append(swept(spec, cache, ext, root, "ext")[0])
         finally:
             for c in (local1, local2):
                 cl = c.cluster
@@ -137,8 +148,13 @@ def main() -> int:
         for k in ("direct", "1 worker", "local 2", "external 2"):
             print(f"  {k:<11} {n / med[k]:7.1f} cells/s   {med[k] / n * 1000:7.1f} ms per cell   runs {[round(x, 2) for x in times[k]]}")
         over = (med["1 worker"] - med["direct"]) / med["direct"] * 100
-        print(f"overhead per cell of a sweep over the direct call: {(med['1 worker'] - med['direct']) / n * 1000:.2f} ms "
-              f"({over:+.1f} %; target < 5 %)")
+        print(f"1 worker vs direct, end to end: {(med['1 worker'] - med['direct']) / n * 1000:+.2f} ms per cell ({over:+.1f} %)")
+        # The same run's wall time less the time its worker spent inside the cells: what the
+        # sweep adds (scatter, scheduling, rows back, Parquet parts), free of the load's noise.
+        extra = [t - b for t, b in zip(times["1 worker"], busy)]
+        print(f"overhead per cell (1-worker sweep's wall time - its worker's time in the cells): "
+              f"{statistics.median(extra) / n * 1000:.2f} ms = {statistics.median(e / b * 100 for e, b in zip(extra, busy)):.1f} % "
+              f"of the cell time (target < 5 %); runs {[round(e, 2) for e in extra]} s")
         print(f"external 2-worker cluster / local 2-worker cluster, cells/s: {med['local 2'] / med['external 2']:.2f}; "
               f"local 2 workers / direct: {med['direct'] / med['local 2']:.2f}x")
         print(f"load average now {os.getloadavg()[0]:.1f}")

@@ -21,7 +21,7 @@ def register(sub: argparse._SubParsersAction) -> None:
     r.add_argument("--out", required=True, help="the sweep folder (created; a sweep interrupted there goes on)")
     r.add_argument("--scheduler", default=None, help="an existing Dask scheduler, e.g. tcp://HOST:8786 (default: a local cluster)")
     r.add_argument("--workers", type=positive_int, default=None, help="local cluster: worker processes (default: one per core)")
-    r.add_argument("--batch", type=positive_int, default=50, help="rows per Parquet part file at most (default 50)")
+    r.add_argument("--batch", type=positive_int, default=50, help="write a Parquet part once this many rows wait (default 50)")
     r.add_argument("--flush-s", type=float, default=5.0, help="write finished rows at least this often, in seconds (default 5)")
     r.add_argument("--dry-run", action="store_true", help="validate the spec and say how many settings it has; compute nothing")
     add_cache(r)

@@ -98,6 +98,21 @@ def experiment_cell(cell: dict[str, Any], inputs: dict[str, Any]) -> dict[str, A
     }
 
 
+def run_cells(kind: str, cells: list[dict[str, Any]], context: Any) -> list[dict[str, Any]]:
+    """A small group of cells in one task (one Dask task costs milliseconds; a tiny cell
+    not many more): each cell's row, or ``{"cell_id", "error"}`` for a cell that failed,
+    so one bad cell loses no other row. ``context``: the experiment group's inputs, or
+    the re-scoring's sessions folder."""
+    one = experiment_cell if kind == "experiment" else rescore_cell
+    out = []
+    for cell in cells:
+        try:
+            out.append(one(cell, context))
+        except Exception as exc:  # noqa: BLE001 - said per cell, as text, to the client
+            out.append({"cell_id": cell["cell_id"], "error": f"{type(exc).__name__}: {exc}"})
+    return out
+
+
 def _changes(cell: dict[str, Any]) -> dict[str, Any]:
     """rescore's keyword arguments for a cell (None: keep the session's)."""
     learner = {k: (tuple(cell[k]) if k == "k_range" else cell[k]) for k in ("k_range", "k_grow", "reg") if cell.get(k) is not None}

@@ -24,7 +24,7 @@ from typing import Any
 
 from ..errors import InvalidInputError
 from . import cells as C
-from .compute import build_library, experiment_cell, rescore_cell
+from .compute import build_library, run_cells
 from .results import SweepFolder
 from .spec import SweepSpec
 
@@ -155,7 +155,7 @@ def run_sweep(
             sessions_dir = folder.path / "sessions"
             sessions_dir.mkdir(exist_ok=True)
         t0 = time.perf_counter()
-        futures = _submit(client, spec, todo, inputs, sessions_dir)
+        futures = _submit(client, spec, todo, inputs, sessions_dir, max(1, n_workers))
         pending: list[dict[str, Any]] = []
         last = time.perf_counter()
 
@@ -169,14 +169,18 @@ def run_sweep(
 
         with tqdm(total=len(cells), initial=summary.skipped, unit="cell", desc="sweep", file=sys.stderr,
                   disable=not progress) as bar:
-            for fut in as_completed(futures):
-                if fut.status == "error":
-                    exc = fut.exception()
-                    summary.failed.append((futures[fut], f"{type(exc).__name__}: {exc}"))
-                else:
-                    pending.append(fut.result())
-                fut.release()
-                bar.update(1)
+            # Finished tasks in batches, their rows gathered in one round trip per batch.
+            for done_now in as_completed(futures).batches():
+                ok = [f for f in done_now if f.status == "finished"]
+                for fut, result in zip(ok, client.gather(ok)):
+                    pending += [r for r in result if "error" not in r]
+                    summary.failed += [(r["cell_id"], r["error"]) for r in result if "error" in r]
+                for fut in done_now:
+                    cids = futures.pop(fut)
+                    if fut.status != "finished":  # the whole task failed (not one of its cells)
+                        exc = fut.exception()
+                        summary.failed += [(cid, f"{type(exc).__name__}: {exc}") for cid in cids]
+                    bar.update(len(cids))
                 if len(pending) >= batch or time.perf_counter() - last >= flush_s:
                     flush()
             flush()
@@ -193,13 +197,28 @@ def run_sweep(
     return summary
 
 
-def _submit(client, spec: SweepSpec, todo: list[dict[str, Any]], inputs: dict, sessions_dir: Path | None) -> dict:
-    """Futures of the cells (future -> cell id), in the order of the cells."""
+def chunk_size(n_cells: int, n_workers: int) -> int:
+    """Cells per Dask task: up to 16, and at least 4 tasks per worker to balance the load."""
+    return max(1, min(16, n_cells // (4 * n_workers)))
+
+
+def _submit(client, spec: SweepSpec, todo: list[dict[str, Any]], inputs: dict, sessions_dir: Path | None,
+            n_workers: int) -> dict:
+    """Futures of groups of cells (future -> their cell ids), in the order of the cells;
+    a group never mixes (task, seed) inputs."""
+    size = chunk_size(len(todo), n_workers)
+    groups: dict[Any, list[dict[str, Any]]] = {}
+    for c in todo:
+        groups.setdefault((c["task"], c["seed"]) if spec.kind == "experiment" else None, []).append(c)
     if spec.kind == "experiment":
-        used = {(c["task"], c["seed"]) for c in todo}
         # A list of one: scatter would split a dict into one future per value.
-        scattered = {k: client.scatter([v], hash=False)[0] for k, v in inputs.items() if k in used}
-        return {client.submit(experiment_cell, c, scattered[(c["task"], c["seed"])], key=f"cell-{c['cell_id']}", pure=False): c["cell_id"]
-                for c in todo}
-    out = str(sessions_dir) if sessions_dir is not None else None
-    return {client.submit(rescore_cell, c, out, key=f"cell-{c['cell_id']}", pure=False): c["cell_id"] for c in todo}
+        context = {k: client.scatter([inputs[k]], hash=False)[0] for k in groups}
+    else:
+        context = {None: str(sessions_dir) if sessions_dir is not None else None}
+    out = {}
+    for k, cells in groups.items():
+        for i in range(0, len(cells), size):
+            part = cells[i : i + size]
+            fut = client.submit(run_cells, spec.kind, part, context[k], key=f"cells-{part[0]['cell_id']}-{len(part)}", pure=False)
+            out[fut] = [c["cell_id"] for c in part]
+    return out
