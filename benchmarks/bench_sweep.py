@@ -7,7 +7,7 @@ Run: ``.venv/bin/python benchmarks/bench_sweep.py [--case tiny|maze] [--repeats 
 worst case for overhead). ``maze``: 56 trials on the default maze (2 rules x 2 sources
 x 14 initial points, K 1..8 fixed, at most 4 demos; about a second per cell). The demo
 libraries are built or loaded before anything is timed; every run starts cold (no
-memoised fits) in warm processes (imports done). "direct" calls
+memoised fits) in warm processes (imports done), one cluster at a time. "direct" calls
 ``lfdlog.sweep.compute.experiment_cell`` on every cell in this process, one after the
 other; "1 worker" is the same work as a sweep (scatter, submit, compute, rows back,
 Parquet parts written) on a LocalCluster of one worker: their difference is the
@@ -118,31 +118,34 @@ def main() -> int:
         spec = parse_spec("kind = 'experiment'\n" + CASES[args.case], root)
         n = None
         print(f"case {args.case}; load average {os.getloadavg()[0]:.1f} on {os.cpu_count()} cores")
-        local1, local2 = start_client(None, 1), start_client(None, 2)
-        ext, procs = external_cluster(root)
-        try:
-            for c in (local1, local2, ext):  # warm: imports done, libraries in the cache
+        # One cluster alive at a time: a LocalCluster's scheduler runs in this process, and two
+        # of them (or a second client) share its event loop and slow each other down.
+        times: dict[str, list[float]] = {k: [] for k in ("direct", "1 worker", "local 2", "external 2")}
+        busy: list[float] = []
+        for mode in ("1 worker", "local 2", "external 2"):
+            procs: list = []
+            c = start_client(None, 1 if mode == "1 worker" else 2) if mode != "external 2" else None
+            if c is None:
+                c, procs = external_cluster(root)
+            try:
                 run_sweep(spec, root / f"warm-{time.monotonic_ns()}", cache_folder=cache, progress=False, say=_quiet, client=c)
-            n = len(_experiment_inputs(local1, spec, cache, _quiet)[0])
-            times: dict[str, list[float]] = {k: [] for k in ("direct", "1 worker", "local 2", "external 2")}
-            busy: list[float] = []
-            for _ in range(args.repeats):  # interleaved, so that the machine's load falls on every mode alike
-                times["direct"].append(direct(spec, cache))
-                t1, b1 = swept(spec, cache, local1, root, "one")
-                times["1 worker"].append(t1)
-                busy.append(b1)
-                times["local 2"].append(swept(spec, cache, local2, root, "local")[0])
-                times["external 2"].append(swept(spec, cache, ext, root, "ext")[0])
-        finally:
-            for c in (local1, local2):
+                n = len(_experiment_inputs(c, spec, cache, _quiet)[0])
+                for _ in range(args.repeats):
+                    t, b = swept(spec, cache, c, root, mode.replace(" ", "-"))
+                    times[mode].append(t)
+                    if mode == "1 worker":
+                        busy.append(b)
+            finally:
                 cl = c.cluster
                 c.close()
-                cl.close()
-            ext.close()
-            for p in reversed(procs):
-                p.terminate()
-            for p in procs:
-                p.wait(timeout=30)
+                if cl is not None:
+                    cl.close()
+                for p in reversed(procs):
+                    p.terminate()
+                for p in procs:
+                    p.wait(timeout=30)
+        for _ in range(args.repeats):
+            times["direct"].append(direct(spec, cache))
         med = {k: statistics.median(v) for k, v in times.items()}
         print(f"{n} cells, medians of {args.repeats} runs (s): " + ", ".join(f"{k} {v:.2f}" for k, v in med.items()))
         for k in ("direct", "1 worker", "local 2", "external 2"):
