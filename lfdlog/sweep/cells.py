@@ -12,7 +12,9 @@ Granularity: an experiment cell is one trial (task x rule x source x seed x sett
 initial point), a re-scoring cell one session under one setting. A trial is the unit
 with a row of its own and the unit of resumption; trials that share fits share them
 through a per-worker memo (``compute``), which is a cache of a pure function, so the
-grouping of cells onto workers never changes a row.
+grouping of cells onto workers never changes a row. A Dask task carries up to 16 cells
+of one (task, seed) group (``run.chunk_size``): a task costs milliseconds to schedule,
+a tiny cell not many more.
 """
 
 from __future__ import annotations

@@ -8,8 +8,9 @@ Experiment sweeps first make each demo library they need as its own task (from t
 cache folder when it holds it: a ``DemoCache`` on storage the workers share), hash
 what came back, and hand each (task, seed) group's task and demos to the workers by
 content (``Client.scatter``); re-scoring sweeps hand over session files by path, which
-the worker checks against the sha256 the sweep took. Rows come back as plain dicts and
-are written in batches (``batch`` rows or ``flush_s`` seconds, whichever first).
+the worker checks against the sha256 the sweep took. Cells go out in groups of up to
+16 per Dask task; rows come back as plain dicts, gathered per batch of finished tasks,
+and are written once ``batch`` rows wait or ``flush_s`` seconds have passed.
 """
 
 from __future__ import annotations
