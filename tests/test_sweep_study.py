@@ -87,7 +87,7 @@ def test_under_the_recorded_settings_every_session_repeats_and_the_copies_name_t
     s = run(spec(root, "same.toml", "write_sessions = true\n"), out, client)
     assert s.computed == 4 and not s.failed
     rows = read_rows(out)
-    assert {r["file"] for r in rows} == set(shas) and all(r["weights"] is None for r in rows)
+    assert {r["file"] for r in rows} == set(shas) and all(r["weights"] is None and r["simulated"] for r in rows)
     for r in rows:
         assert r["changed_suggestions"] == 0 and r["efficacy_curve_before"] == r["efficacy_curve_after"]
         new = out / "sessions" / r["session_file"]
@@ -139,7 +139,7 @@ def test_other_weights_move_suggestions_in_training_only_and_the_report_says_so(
     md = (tmp_path / "rep" / "report.md").read_text()
     for pid in ("P1", "P2"):
         assert f"| {pid} | " in md
-    assert "weights=0.05,20,0.05; formula=monotone" in md and "SIMULATIONS" in md
+    assert "weights=0.05,20,0.05; formula=monotone" in md and "8 of 8 rows re-score SIMULATED" in md
     assert (tmp_path / "rep" / "rescore-changes.png").read_bytes()[:4] == b"\x89PNG"
     assert {p.name: sha(p) for p in (root / "st" / "sessions").glob("*.mcap")} == shas
 

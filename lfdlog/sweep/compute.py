@@ -156,11 +156,15 @@ def rescore_cell(cell: dict[str, Any], sessions_dir: str | None) -> dict[str, An
             if problems:
                 raise InvalidInputError(f"{existing} exists and is not this cell's re-scoring ({problems[0]}): "
                                         "left it alone; move it away to re-run the cell")
+    from ..store import SessionReader
+
+    header = next(iter(SessionReader(src, warn=False).events()))
     before, after = summary.efficacy_before, summary.efficacy_after
     n = summary.n_demos
     eff = lambda xs: (xs[-1] / n if xs and n else None)  # noqa: E731
     return {
         **{k: v for k, v in cell.items() if k != "path"},
+        "simulated": "SIMULATED" in header.notes,  # lfdlog.study labels a simulated participant's sessions so
         "n_demos": n, "n_updates": len(after), "new_session": sid, "session_file": kept,
         "suggestions_before": summary.suggestions_before, "suggestions_after": summary.suggestions_after,
         "changed_suggestions": len(summary.changed_suggestions),

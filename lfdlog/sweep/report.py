@@ -236,7 +236,8 @@ def write_report(sweep_dir: str | Path, out: str | Path | None = None) -> Path:
         else:
             changes = rescore_changes(rows)
             data.update(changes=changes)
-            simulated = "" if not rows else " Sessions of a simulated study are SIMULATIONS: so are these numbers."
+            n_sim = sum(bool(r.get("simulated")) for r in rows)
+            simulated = f" {n_sim} of {len(rows)} rows re-score SIMULATED participants' sessions: those numbers are simulations." if n_sim else ""
             lines += ["", "## Suggestions and efficiency per participant under each setting", "",
                       "The teacher's recorded demos are replayed; only the learner's output is computed again (`lfdlog rescore`). "
                       "Efficiency = final efficacy / recorded demos, mean over the participant's sessions." + simulated, "",

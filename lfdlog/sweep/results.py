@@ -46,7 +46,7 @@ SCHEMAS = {
     "rescore": pa.schema(_COMMON + [
         ("study", _S), ("file", _S), ("participant", _S), ("group", _S), ("phase", _S), ("trial", _I),
         ("weights", pa.list_(_F)), ("formula", _S), ("normalisation", _S), ("rule", _S), ("k_range", pa.list_(_I)),
-        ("k_grow", _I), ("reg", _F), ("source_sha256", _S),
+        ("k_grow", _I), ("reg", _F), ("source_sha256", _S), ("simulated", _B),
         ("n_demos", _I), ("n_updates", _I), ("new_session", _S), ("session_file", _S),
         ("suggestions_before", pa.list_(_I)), ("suggestions_after", pa.list_(_I)), ("changed_suggestions", _I),
         ("efficacy_before", _F), ("efficacy_after", _F), ("efficiency_before", _F), ("efficiency_after", _F),
