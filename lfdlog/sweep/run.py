@@ -170,21 +170,23 @@ def run_sweep(
 
         with tqdm(total=len(cells), initial=summary.skipped, unit="cell", desc="sweep", file=sys.stderr,
                   disable=not progress) as bar:
-            # Finished tasks in batches, their rows gathered in one round trip per batch.
-            for done_now in as_completed(futures).batches():
-                ok = [f for f in done_now if f.status == "finished"]
-                for fut, result in zip(ok, client.gather(ok)):
-                    pending += [r for r in result if "error" not in r]
-                    summary.failed += [(r["cell_id"], r["error"]) for r in result if "error" in r]
-                for fut in done_now:
-                    cids = futures.pop(fut)
-                    if fut.status != "finished":  # the whole task failed (not one of its cells)
-                        exc = fut.exception()
-                        summary.failed += [(cid, f"{type(exc).__name__}: {exc}") for cid in cids]
-                    bar.update(len(cids))
-                if len(pending) >= batch or time.perf_counter() - last >= flush_s:
-                    flush()
-            flush()
+            try:
+                # Finished tasks in batches, their rows gathered in one round trip per batch.
+                for done_now in as_completed(futures).batches():
+                    ok = [f for f in done_now if f.status == "finished"]
+                    for fut, result in zip(ok, client.gather(ok)):
+                        pending += [r for r in result if "error" not in r]
+                        summary.failed += [(r["cell_id"], r["error"]) for r in result if "error" in r]
+                    for fut in done_now:
+                        cids = futures.pop(fut)
+                        if fut.status != "finished":  # the whole task failed (not one of its cells)
+                            exc = fut.exception()
+                            summary.failed += [(cid, f"{type(exc).__name__}: {exc}") for cid in cids]
+                        bar.update(len(cids))
+                    if len(pending) >= batch or time.perf_counter() - last >= flush_s:
+                        flush()
+            finally:  # rows that came back are kept, even when the run is interrupted
+                flush()
         summary.compute_s = time.perf_counter() - t0
         folder.view()
     finally:
