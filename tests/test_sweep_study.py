@@ -161,3 +161,12 @@ def test_a_worker_refuses_a_session_that_is_not_the_one_hashed(study, tmp_path):
     with pytest.raises(InvalidInputError, match="storage every worker shares"):
         rescore_cell(cell, None)
     assert SweepFolder(tmp_path).parts() == []
+
+
+def test_a_sweep_never_writes_into_the_study_it_reads(study):
+    root, shas = study
+    before = sorted(p.name for p in (root / "st").rglob("*"))
+    for out in (root / "st", root / "st" / "sessions", root / "st" / "x"):
+        with pytest.raises(InvalidInputError, match="overlaps the study folder"):
+            run(spec(root, "in.toml", ""), out, client=None)
+    assert sorted(p.name for p in (root / "st").rglob("*")) == before

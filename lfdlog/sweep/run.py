@@ -118,6 +118,11 @@ def run_sweep(
     from tqdm import tqdm
 
     t_all = time.perf_counter()
+    if spec.study is not None:
+        o, st = Path(out).resolve(), spec.study.resolve()
+        if o == st or st in o.parents or o in st.parents:
+            raise InvalidInputError(f"--out {out} overlaps the study folder {spec.study}: a sweep never writes into "
+                                    "the study it reads; choose a folder outside it")
     folder = SweepFolder(out)
     folder.path.mkdir(parents=True, exist_ok=True)
     folder.lock()
