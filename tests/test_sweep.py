@@ -198,6 +198,17 @@ def test_the_folder_refuses_another_spec_changed_inputs_a_second_writer_and_a_da
     other.write_text(SPEC.replace("[1, 3, 1]", "[1, 4, 1]"))
     with pytest.raises(InvalidInputError, match="holds a sweep of another spec"):
         run_sweep(load_spec(other), out, **quiet)
+    # Rows computed by other code (the learner changed since): a new folder, not a mix.
+    code = out / "code.sha256"
+    recorded = code.read_text()
+    code.unlink()
+    code.write_text("0" * 64 + "\n")
+    try:
+        with pytest.raises(InvalidInputError, match="computed by other lfdlog code"):
+            run_sweep(load_spec(setup["spec"]), out, **quiet)
+    finally:
+        code.unlink()
+        code.write_text(recorded)
     holder = SweepFolder(out)
     holder.lock()
     try:

@@ -59,6 +59,21 @@ def library_hash(demos: Iterable[np.ndarray]) -> str:
     return h.hexdigest()
 
 
+def code_hash() -> str:
+    """sha256 of the source of the code a cell runs: every module of ``learner`` and
+    ``lfdlog`` (its command-line layer aside), in path order. A sweep folder records it,
+    so a re-run after a code change is told to use a new folder instead of mixing rows."""
+    root = Path(__file__).resolve().parents[2]
+    h = hashlib.sha256()
+    for package in ("learner", "lfdlog"):
+        for path in sorted((root / package).rglob("*.py")):
+            rel = path.relative_to(root)
+            if rel.parts[:2] == ("lfdlog", "cli"):
+                continue
+            h.update(str(rel).encode() + b"\0" + path.read_bytes() + b"\0")
+    return h.hexdigest()
+
+
 def cell_id(cell: dict[str, Any]) -> str:
     return digest({"v": CELL_VERSION, **cell})[:32]
 

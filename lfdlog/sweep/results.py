@@ -30,6 +30,7 @@ from ..errors import InvalidInputError
 
 RESULTS = "results"
 SPEC = "spec.json"
+CODE = "code.sha256"  # the code that computed the folder's rows (lfdlog.sweep.cells.code_hash)
 VIEW = "sweep.duckdb"
 LOCK = ".lock"
 
@@ -99,6 +100,28 @@ class SweepFolder:
         finally:
             tmp.unlink(missing_ok=True)
         return True
+
+    def check_code(self, code: str) -> None:
+        """Record the code's hash on the first run; a later run must be the same code.
+        Rows of two code versions in one folder would read as one sweep."""
+        target = self.path / CODE
+        if target.exists():
+            recorded = target.read_text(encoding="utf-8").strip()
+            if recorded != code:
+                raise InvalidInputError(
+                    f"{self.path} holds rows computed by other lfdlog code (recorded {recorded[:16]}..., this is {code[:16]}...): "
+                    "a sweep folder keeps the rows of one code version; choose a new --out to run it with this code")
+            return
+        if self.parts():
+            raise InvalidInputError(f"{self.path} holds rows but no record of the code that computed them ({CODE}): choose a new --out")
+        tmp = self.path / f".{CODE}.{os.getpid()}"
+        tmp.write_text(code + "\n", encoding="utf-8")
+        try:
+            os.link(tmp, target)
+        except FileExistsError:
+            raise InvalidInputError(f"{target} appeared while this sweep started: left it alone") from None
+        finally:
+            tmp.unlink(missing_ok=True)
 
     def parts(self) -> list[Path]:
         return sorted(self.results.glob("part-*.parquet"))

@@ -130,6 +130,7 @@ def run_sweep(
     summary = SweepSummary()
     try:
         folder.check_spec(spec.canonical())
+        folder.check_code(C.code_hash())
         if own:
             client = start_client(scheduler, workers)
         summary.dashboard = client.dashboard_link or ""
