@@ -245,9 +245,10 @@ def test_the_service_survives_hostile_traffic_and_counts_it_by_reason(maze_libra
 
 def test_a_learner_failure_after_the_demo_is_recorded_is_reported_as_such(maze_libraries, tmp_path) -> None:
     task, _, libs = maze_libraries
-    # A covariance regularisation of 1e300 m^2 makes the fit overflow to NaN: the learner
-    # fails after DemonstrationRecorded is on disk.
-    live = Live(tmp_path, task, "fails001", learner=LearnerSettings(reg=1e300))
+    # More components than one demo has samples: the fit fails after DemonstrationRecorded
+    # is on disk (a reg of 1e300 m^2 did this once; settings now refuse it up front).
+    assert task.n_samples < 200
+    live = Live(tmp_path, task, "fails001", learner=LearnerSettings(k_range=(200, 200), k_cap=200))
     ar = ARClient(live.other, live.keys, log=live.log.append)
     try:
         ar.catch_up(timeout_s=5)
