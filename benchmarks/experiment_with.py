@@ -22,7 +22,7 @@ from learner.demos import LibrarySettings  # noqa: E402
 from learner.experiment import initial_points, trials_as_dicts  # noqa: E402
 from learner.loop import GuidanceSettings, LearnerSettings  # noqa: E402
 from learner.task import maze_task  # noqa: E402
-from lfdlog.cli.output import write_new_text  # noqa: E402
+from lfdlog.output import write_new_text  # noqa: E402
 from lfdlog.demo_cache import DemoCache, default_folder, load_library  # noqa: E402
 from lfdlog.experiment import libraries_for, run_experiment  # noqa: E402
 

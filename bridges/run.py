@@ -427,7 +427,7 @@ def _cmd_live(args: argparse.Namespace) -> int:
         except InvalidInputError as exc:
             raise InvalidInputError(f"--headset-key: {str(exc).removeprefix('--key: ')}") from None
     session = args.session_id or new_session_id()
-    from lfdlog.cli.output import refuse_existing
+    from lfdlog.output import refuse_existing
 
     if args.out:
         out = Path(args.out)

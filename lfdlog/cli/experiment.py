@@ -22,7 +22,7 @@ from .options import (
     settings_from_args,
     sources_list,
 )
-from .output import refuse_existing, staged_new, write_new_text
+from ..output import refuse_existing, staged_new, write_new_text
 
 
 def register(sub: argparse._SubParsersAction) -> None:

@@ -45,7 +45,7 @@ def run(args: argparse.Namespace) -> int:
     from ..errors import InvalidInputError
     from ..store import SessionReader
     from .integrity import warn_unless_intact
-    from .output import refuse_existing, refuse_source, staged_new, staged_new_folder
+    from ..output import refuse_existing, refuse_source, staged_new, staged_new_folder
 
     if args.format == "csv" and not args.out:
         raise InvalidInputError("--format csv needs --out FOLDER (a new folder for one CSV per kind)")

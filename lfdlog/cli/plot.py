@@ -1,5 +1,5 @@
 """``lfdlog plot``: the outcomes and the heatmap at a seq as a figure (PNG, SVG or PDF
-by the file suffix); never over an existing file (``cli.output.staged_new``)."""
+by the file suffix); never over an existing file (``lfdlog.output.staged_new``)."""
 
 from __future__ import annotations
 
@@ -22,7 +22,7 @@ def run(args: argparse.Namespace) -> int:
     from ..plots import figure_format, plot_session_state
     from ..replay import fold
     from ..store import SessionReader
-    from .output import refuse_existing, staged_new
+    from ..output import refuse_existing, staged_new
 
     try:
         fmt = figure_format(args.out)

@@ -20,7 +20,7 @@ def register(sub: argparse._SubParsersAction) -> None:
 
 def run(args: argparse.Namespace) -> int:
     from ..store import check_session, recover
-    from .output import refuse_existing, refuse_source
+    from ..output import refuse_existing, refuse_source
     from .verify import exit_code
 
     refuse_source(args.dst, args.src)

@@ -27,7 +27,7 @@ def run(args: argparse.Namespace) -> int:
     from ..rescore import audit, rescore
     from ..store import DAMAGED, file_sha256
     from .integrity import warn_unless_intact
-    from .output import refuse_existing, refuse_source
+    from ..output import refuse_existing, refuse_source
 
     if args.weights is not None and not args.weights.strip():
         raise InvalidInputError("--weights is empty: give alpha,beta,gamma (or leave the option out to audit)")

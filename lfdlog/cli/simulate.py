@@ -16,7 +16,7 @@ from .options import (
     settings_from_args,
     signer_from_args,
 )
-from .output import refuse_existing
+from ..output import refuse_existing
 
 
 def register(sub: argparse._SubParsersAction) -> None:

@@ -52,7 +52,7 @@ def run(args: argparse.Namespace) -> int:
 def _targets(args: argparse.Namespace) -> list[Path]:
     import tempfile
 
-    from .output import refuse_existing
+    from ..output import refuse_existing
 
     sources = {Path(f).resolve() for f in args.files}
     out = []
@@ -76,7 +76,7 @@ def _files(args: argparse.Namespace) -> int:
 
     from ..store import SessionReader
     from ..viewer import save_rrd
-    from .output import staged_new
+    from ..output import staged_new
 
     outs = []
     for path, target in zip(args.files, _targets(args)):
@@ -148,7 +148,7 @@ def _follow(args: argparse.Namespace) -> int:
     import subprocess
 
     from ..viewer import SessionLogger, default_blueprint, recording_for
-    from .output import refuse_existing, staged_new
+    from ..output import refuse_existing, staged_new
 
     path = Path(args.follow)
     if not (args.save or args.serve or args.spawn):

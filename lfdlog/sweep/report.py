@@ -17,7 +17,7 @@ import math
 from pathlib import Path
 from typing import Any
 
-from ..cli.output import staged_new_folder
+from ..output import staged_new_folder
 from .results import read_rows
 
 EXPERIMENT_AXES = ("task", "source", "seed", "weights", "formula", "normalisation", "k_range", "k_grow", "reg", "max_demos")

@@ -17,7 +17,7 @@ from collections.abc import Iterator
 from contextlib import contextmanager
 from pathlib import Path
 
-from ..errors import InvalidInputError
+from .errors import InvalidInputError
 
 
 def refuse_existing(path: str | Path) -> Path:
