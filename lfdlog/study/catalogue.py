@@ -15,10 +15,8 @@ truth; a catalogue can be thrown away and rebuilt). Tables:
 from __future__ import annotations
 
 import json
-import os
 from pathlib import Path
 
-from ..errors import InvalidInputError
 from ..events import payload
 from .collect import is_questionnaire, read_folder, rows
 from .plan import load_plan
@@ -28,9 +26,9 @@ def build_catalogue(study: str | Path, out: str | Path) -> dict[str, int]:
     """Write the catalogue of ``study`` to the new DuckDB file ``out``; row counts per table."""
     import duckdb
 
-    out = Path(out)
-    if out.exists():
-        raise InvalidInputError(f"{out} exists: a catalogue is written to a new file (delete it to rebuild)")
+    from ..output import refuse_existing, staged_new
+
+    out = refuse_existing(out)  # before the study is read: a catalogue is a new file
     plan = load_plan(study)
     files = read_folder(Path(study))
     trials, answers = rows(plan, files)
@@ -59,17 +57,14 @@ def build_catalogue(study: str | Path, out: str | Path) -> dict[str, int]:
                                          "answers", "text", "simulated"]),
     }
     casts = {"events": "file, session_id, seq::BIGINT AS seq, kind, time_ns::BIGINT AS time_ns, payload::JSON AS payload"}
-    tmp = out.with_name(f".{out.name}.partial")
-    tmp.unlink(missing_ok=True)
-    con = duckdb.connect(str(tmp))
-    try:
-        # Bulk inserts from data frames (row-by-row executemany takes ~40 s for a 24-participant study).
-        for table, df in frames.items():
-            con.register(f"_{table}", df)
-            con.execute(f"CREATE TABLE {table} AS SELECT {casts.get(table, '*')} FROM _{table}")
-            con.unregister(f"_{table}")
-        con.close()
-        os.link(tmp, out)
-    finally:
-        tmp.unlink(missing_ok=True)
+    with staged_new(out) as tmp:  # a temporary file of this process beside it, linked into place
+        con = duckdb.connect(str(tmp))
+        try:
+            # Bulk inserts from data frames (row-by-row executemany takes ~40 s for a 24-participant study).
+            for table, df in frames.items():
+                con.register(f"_{table}", df)
+                con.execute(f"CREATE TABLE {table} AS SELECT {casts.get(table, '*')} FROM _{table}")
+                con.unregister(f"_{table}")
+        finally:
+            con.close()
     return {"sessions": len(sessions), "events": len(events), "trials": len(trials), "answers": len(answers)}

@@ -258,24 +258,15 @@ def participants_csv(result: dict[str, Any]) -> str:
 
 
 def write_report(result: dict[str, Any], plan: StudyPlan, out: Path) -> list[Path]:
-    """Write the report into the new folder ``out`` (refused if it exists)."""
-    out = Path(out)
-    if out.exists():
-        from ..errors import InvalidInputError
+    """Write the report into the new folder ``out`` (refused if it exists or its folder
+    does not; written beside it and renamed into place: ``lfdlog.output``)."""
+    from ..output import staged_new_folder
 
-        raise InvalidInputError(f"{out} exists: reports are written to a new folder, choose another --out")
-    tmp = out.with_name(f".{out.name}.partial")
-    tmp.mkdir(parents=True)
-    try:
+    out = Path(out)
+    with staged_new_folder(out) as tmp:
         (tmp / "report.md").write_text(markdown(result, plan), encoding="utf-8")
         (tmp / "report.json").write_text(json.dumps(result, indent=1, default=float), encoding="utf-8")
         (tmp / "participants.csv").write_text(participants_csv(result), encoding="utf-8")
         figure(result, plan, tmp / "figure6.png")
         figure5(result, plan, tmp / "figure5.png")
-        tmp.rename(out)  # a folder: fails if ``out`` appeared meanwhile and is not empty
-    finally:
-        if tmp.exists():
-            for f in tmp.iterdir():
-                f.unlink()
-            tmp.rmdir()
     return [out / n for n in ("report.md", "report.json", "participants.csv", "figure6.png", "figure5.png")]
