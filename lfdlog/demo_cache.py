@@ -13,6 +13,9 @@ from __future__ import annotations
 import hashlib
 import json
 import os
+import time
+import warnings
+import zipfile
 from collections.abc import Mapping
 from dataclasses import asdict
 from pathlib import Path
@@ -52,13 +55,28 @@ class DemoCache:
         """The library for ``task`` and ``settings``: loaded if cached, else built and kept."""
         path = self.path(task, settings)
         if path.exists():
-            with np.load(path) as data:
-                return DemoLibrary(task, settings, [data[f"demo{i}"] for i in range(task.n_points)])
+            try:
+                with np.load(path) as data:
+                    return DemoLibrary(task, settings, [data[f"demo{i}"] for i in range(task.n_points)])
+            except (OSError, ValueError, KeyError, EOFError, zipfile.BadZipFile) as exc:
+                # A cut-off or damaged cache entry: kept aside (never deleted), and rebuilt.
+                aside = path.with_name(f"{path.name}.damaged-{os.getpid()}-{time.time_ns()}")
+                os.rename(path, aside)
+                warnings.warn(f"demo cache: {path.name} could not be read ({type(exc).__name__}: {exc}); moved to {aside.name} and rebuilt", stacklevel=2)
         library = DemoLibrary.build(task, settings)
         self.folder.mkdir(parents=True, exist_ok=True)
-        tmp = path.with_suffix(".tmp.npz")
-        np.savez_compressed(tmp, **{f"demo{i}": d for i, d in enumerate(library.demos)})
-        os.replace(tmp, path)
+        # A temporary file of this process (two processes may build the same library into
+        # one shared cache), linked into place; if another linked it first, its file stays
+        # (the same settings give the same demos).
+        tmp = path.with_name(f".{path.stem}.{os.getpid()}.tmp.npz")
+        try:
+            np.savez_compressed(tmp, **{f"demo{i}": d for i, d in enumerate(library.demos)})
+            try:
+                os.link(tmp, path)
+            except FileExistsError:
+                pass
+        finally:
+            tmp.unlink(missing_ok=True)
         return library
 
 

@@ -130,3 +130,28 @@ def test_planner_starts_closer_to_the_edge_than_the_radius() -> None:
     inner = path[1:-1]
     assert np.all(task.workspace.contains(path))
     assert np.all(task.workspace.contains(inner, margin=task.ee_radius - 1e-9))  # away from the start, the radius is kept
+
+
+def test_a_damaged_cache_entry_is_kept_aside_and_rebuilt(tmp_path) -> None:
+    """A cut-off .npz in the demo cache gave a traceback; it is now moved aside (never
+    deleted) and the library rebuilt, equal to a fresh one; no temporary file is left."""
+    import warnings
+
+    from learner.demos import LibrarySettings
+    from learner.task import maze_task
+    from lfdlog.demo_cache import DemoCache
+
+    task, settings = maze_task(rows=2, cols=2, name="tiny"), LibrarySettings(source="planner")
+    cache = DemoCache(tmp_path)
+    fresh = cache.library(task, settings)
+    path = cache.path(task, settings)
+    blob = path.read_bytes()
+    path.write_bytes(blob[: len(blob) // 2])
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always")
+        again = cache.library(task, settings)
+    assert any("could not be read" in str(w.message) for w in caught)
+    assert all(np.array_equal(a, b) for a, b in zip(fresh.demos, again.demos, strict=True))
+    names = sorted(p.name for p in tmp_path.iterdir())
+    assert path.name in names and any(".damaged-" in n for n in names) and not any(".tmp." in n for n in names), names
+    assert path.read_bytes() == blob
