@@ -396,3 +396,18 @@ def test_a_second_run_on_the_same_folder_at_once_is_refused(study, tmp_path):
             run_live_study(study["plan"], folder, recorder=None)  # type: ignore[arg-type]
     assert sorted(p.name for p in (folder / "sessions").iterdir()) == before and not (folder / "aborted").exists()
     assert run_study(study["plan"], folder, cache=study["cache"]).skipped  # free again
+
+
+def test_sessions_run_with_other_settings_than_the_plans_are_named(study, tmp_path):
+    """A session of the same study id but another seed, learner or session limit is not
+    the plan's (verify once checked only the group, phase, task and notes)."""
+    folder = _broken(study, tmp_path)
+    plan = folder / "plan.toml"
+    plan.write_text(plan.read_text().replace("seed = 0", "seed = 7").replace("k_max = 5", "k_max = 6").replace("max_demos = 5", "max_demos = 2"))
+    problems, _ = verify_study(folder)
+    text = "\n".join(problems)
+    assert "seed 0, the plan's is 7" in text
+    assert "learner settings differ from the plan's" in text and "'k_range': ((1, 5), (1, 6))" in text
+    assert "the plan stops a session at 2" in text
+    plan.write_text(plan.read_text().replace("seed = 7", "seed = 0").replace("k_max = 6", "k_max = 5").replace("max_demos = 2", "max_demos = 5"))
+    assert verify_study(folder)[0] == []

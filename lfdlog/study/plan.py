@@ -70,7 +70,9 @@ class StudyPlan(_Strict):
     study_id: str = Field(pattern=NAME)
     description: str = ""
     max_demos: int = Field(default=20, ge=1, le=60)
-    k_max: int = Field(default=8, ge=1, le=40)  # the learner's BIC range is 1..k_max
+    # The learner's first BIC range is 1..k_max; as in every session BIC grows it by 4
+    # while it picks the top, up to 40 (LearnerSettings.k_grow, k_cap): k_max is no cap.
+    k_max: int = Field(default=8, ge=1, le=40)
     seed: int = Field(default=0, ge=0, le=2**31 - 2)
     require_signed: bool = False  # study verify then names every session not signed (lfdlog.signing)
     # Demo qualities the simulated participants are drawn from (``participants.QUALITY``).

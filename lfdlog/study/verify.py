@@ -25,6 +25,7 @@ from __future__ import annotations
 
 from pathlib import Path
 
+from learner.loop import GuidanceSettings, LearnerSettings
 from learner.scoring import STOP_EFFICACY
 from learner.task import builtin_task
 
@@ -37,6 +38,7 @@ from ..events import (
     QuestionnaireAnswered,
 )
 from ..headset import check_drawn
+from ..mapping import guidance_config, learner_config
 from ..store import DAMAGED, check_session
 from .collect import SessionFile, is_questionnaire, read_folder
 from .plan import ABORTED_DIR, StudyPlan, load_plan, questionnaire_name, session_name
@@ -99,6 +101,17 @@ def _session(sf: SessionFile, plan: StudyPlan, display_of: dict[str, str], group
         out.append(f"{name}: not a session of study {plan.study_id!r} (its notes: {h.notes[:60]!r})")
     if h.guidance.display != display_of[pid]:
         out.append(f"{name}: the session's display is {h.guidance.display!r}, {pid}'s group {group_of[pid]!r} has {display_of[pid]!r}")
+    # The plan's settings: the seed, the learner and the guidance every session of it runs.
+    if h.seed != plan.seed:
+        out.append(f"{name}: seed {h.seed}, the plan's is {plan.seed}")
+    planned_learner = learner_config(LearnerSettings(k_range=(1, plan.k_max)))
+    if h.learner != planned_learner:
+        diff = {k: (getattr(h.learner, k), v) for k, v in planned_learner.model_dump().items() if getattr(h.learner, k) != v}
+        out.append(f"{name}: learner settings differ from the plan's (recorded, planned): {diff}")
+    planned_guidance = guidance_config(GuidanceSettings(display=display_of[pid]))
+    if h.guidance != planned_guidance:
+        diff = {k: (getattr(h.guidance, k), v) for k, v in planned_guidance.model_dump().items() if getattr(h.guidance, k) != v}
+        out.append(f"{name}: guidance settings differ from the plan's (recorded, planned): {diff}")
     if sf.state.ended is None:
         out.append(f"{name}: the session never ended")
     demos = [e for e in sf.events if isinstance(e, DemonstrationRecorded)]
@@ -121,6 +134,8 @@ def _session(sf: SessionFile, plan: StudyPlan, display_of: dict[str, str], group
         out.append(f"{name}: questionnaire answers inside a teaching session (the plan keeps them in their own files)")
     if not demos:
         out.append(f"{name}: no demonstrations")
+    if len(demos) > plan.max_demos:
+        out.append(f"{name}: {len(demos)} demonstrations, the plan stops a session at {plan.max_demos}")
     if not h.shown_events:
         out.append(f"{name}: records no GuidanceShown events, so what the teacher saw cannot be proven")
     return out + _protocol(sf, phase.guided, display_of[pid]) + _drawn(sf)
@@ -129,8 +144,10 @@ def _session(sf: SessionFile, plan: StudyPlan, display_of: dict[str, str], group
 def _drawn(sf: SessionFile) -> list[str]:
     """Where the headset reported what it drew (``HeadsetDrew``, a live session with a
     headset), that it drew what the service showed (``lfdlog.headset.check_drawn``)."""
-    if not any(isinstance(e, HeadsetDrew) for e in sf.events):
+    h = sf.state.header
+    if not any(isinstance(e, HeadsetDrew) for e in sf.events) and (h is None or h.headset_key is None):
         return []  # a simulated session, or no headset: GuidanceShown is the evidence
+    # A session that named a headset key expected its reports: none at all is a problem too.
     return [f"{sf.path.name}: {p}" for p in check_drawn(sf.events).problems]
 
 
