@@ -226,7 +226,7 @@ def run_headset(args: argparse.Namespace) -> int:
     # The address goes to stdout (a line a script or a person can take).
     print(f"headset page: {gateway.url}", flush=True)
     if key is not None:
-        print(f"headset page for the headset itself (it reports what it draws): {gateway.url}?role=headset", flush=True)
+        print(f"headset page for the headset itself (it reports what it draws; keep this link to the headset): {gateway.headset_url}", flush=True)
     stop = {"now": False}
     _stop_on_signals(lambda: stop.update(now=True))
     ended_at = None

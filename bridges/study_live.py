@@ -125,6 +125,7 @@ class LiveRecorder:
                 self.zs.close()
                 raise
             print(f"headset page: {self.headset.url}", flush=True)
+            print(f"headset page for the headset itself (it reports what it draws; keep this link to the headset): {self.headset.headset_url}", flush=True)
 
     # ------------------------------------------------------------------ processes
 

@@ -78,7 +78,7 @@ def test_calibration_is_recorded_and_places_the_grid_after_a_reload(system) -> N
     service, gateway, zs_robot, keys, libs, task, tmp = system
     driver = open_browser(tmp / "profile-calib")
     try:
-        driver.get(gateway.url + "?role=headset")
+        driver.get(gateway.headset_url)
         wait_for(driver, "return window.lfdHeadset.state.task !== null", 30, "the session header on the page")
         xr = driver.execute_script("return [!!navigator.xr, !document.getElementById('enter-ar').hidden]")
         print(f"headless chromium: navigator.xr {'present' if xr[0] else 'absent'}, Enter AR offered: {xr[1]}")
@@ -176,7 +176,7 @@ def test_a_gateway_without_a_key_sends_nothing_on(tmp_path, maze_libraries) -> N
     gateway.start(catch_up_timeout_s=5)
     driver = open_browser(tmp_path / "profile-nokey")
     try:
-        driver.get(gateway.url + "?role=headset")
+        driver.get(gateway.headset_url)
         wait_for(driver, "return window.lfdHeadset.state.task !== null", 30, "the session header on the page")
         driver.execute_script("const h = window.lfdHeadset; h.calibrate(h.placementFromPoints(arguments[0], arguments[1]))", P1, P2)
         refused = wait_for(driver, "return window.lfdHeadset.refused.length && window.lfdHeadset.refused", 30, "the refusal")

@@ -127,8 +127,27 @@ def test_reports_through_the_gateway_flood_and_oversize(tmp_path, maze_libraries
     calibration = {"type": "calibrated", "method": "hit-test", "position": [0.1, 0.7, -0.4], "orientation": [0, 0.6, 0, 0.8]}
     flood = {"type": "drew", "seq": 0, "display": "outcomes", "evaluation_seq": 0}
 
+    async def intrude() -> list[dict]:
+        """Pages without the headset's link: another site's (refused at the handshake),
+        one without the token and one with a wrong token (they only watch)."""
+        from websockets.exceptions import InvalidStatus
+
+        with pytest.raises(InvalidStatus) as refused:
+            async with connect(f"ws://127.0.0.1:{gw.port}/ws?token={gw.report_token}", origin="http://evil.example"):
+                pass
+        assert refused.value.response.status_code == 403
+        out = []
+        for path in ("/ws", "/ws?token=" + "x" * len(gw.report_token)):
+            async with connect(f"ws://127.0.0.1:{gw.port}{path}") as ws:
+                await ws.recv()
+                await ws.send(json.dumps({"type": "resume", "after": -1}))
+                await ws.recv()
+                await ws.send(json.dumps(calibration))
+                out.append(json.loads(await asyncio.wait_for(ws.recv(), 10.0)))
+        return out
+
     async def talk() -> list[dict]:
-        async with connect(f"ws://127.0.0.1:{gw.port}/ws") as ws:
+        async with connect(f"ws://127.0.0.1:{gw.port}/ws?token={gw.report_token}") as ws:
             await ws.recv()
             await ws.send(json.dumps({"type": "resume", "after": -1}))
             assert json.loads(await ws.recv())["kind"] == "SessionStarted"
@@ -150,6 +169,9 @@ def test_reports_through_the_gateway_flood_and_oversize(tmp_path, maze_libraries
         return refusals
 
     try:
+        watchers = asyncio.run(intrude())
+        assert [(r["type"], r["reason"]) for r in watchers] == [("refused", "not_headset")] * 2, watchers
+        assert gw.reports_sent["calibrated"] == 0
         refusals = asyncio.run(talk())
         assert {r["reason"] for r in refusals} == {"rate_limited"}
         deadline = time.time() + 10
@@ -164,6 +186,7 @@ def test_reports_through_the_gateway_flood_and_oversize(tmp_path, maze_libraries
         zs_service.close()
     # The calibration took one of the burst of 30; the flood refills at 10/s while it is read.
     assert 29 <= gw.reports_sent["drew"] <= 40 and gw.reports_refused["rate_limited"] == 100 - gw.reports_sent["drew"]
+    assert gw.reports_refused["not_headset"] == 2
     assert dict(service.dropped_by_reason) == {"refused": gw.reports_sent["drew"]}
     assert sum(isinstance(e, HeadsetCalibrated) for e in SessionReader(tmp_path / "gw2.mcap").events()) == 1
 

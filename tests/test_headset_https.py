@@ -89,7 +89,7 @@ def test_the_page_over_https_with_only_the_headsets_certificate_trusted(tls_syst
     pin = spki_sha256((lab / "headset.pem").read_bytes())
     driver = _browser(tmp / "profile-pinned", pin)
     try:
-        driver.get(good.url + "?role=headset")
+        driver.get(good.headset_url)
         wait_for(driver, "return window.lfdHeadset && window.lfdHeadset.state.task !== null", 30, "the session header over wss")
         assert driver.execute_script("return location.protocol") == "https:"
         assert driver.execute_script("return document.getElementById('conn').textContent") == "live"

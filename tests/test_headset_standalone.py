@@ -47,7 +47,15 @@ def test_lfdlog_headset_alone_follows_a_live_session(tmp_path, maze_libraries) -
                                           "--headset-key", str(public_path(key)), "--session-id", session, "--time-scale", "0.2",
                                           "--out", str(out), "--cache", str(cache.folder)], stdout=lerr, stderr=lerr)
         driver = open_browser(tmp_path / "profile-headset")
-        driver.get(f"http://127.0.0.1:{port}/?role=headset")
+        # The headset's own link (with its report token) is printed; a page without it only watches.
+        deadline, link = time.time() + 30, None
+        while link is None and time.time() < deadline:
+            link = next((line.split(": ", 1)[1] for line in (tmp_path / "headset.out").read_text().splitlines()
+                         if line.startswith("headset page for the headset itself")), None)
+            time.sleep(0.1)
+        assert link is not None, (tmp_path / "headset.out").read_text()
+        assert "token=" in link
+        driver.get(link)
         # A connection dropped mid-session: the page resumes, and reports what it draws again.
         wait_for(driver, "return window.lfdHeadset.state.success !== null", 240, "the first evaluation on the headset's page")
         driver.execute_script("window.lfdHeadset.dropSocket()")

@@ -19,12 +19,15 @@ connection's backlog and its live queue never overlap or miss one.
 from __future__ import annotations
 
 import asyncio
+import hmac
+import secrets
 import threading
 import time
 from collections import Counter
 from collections.abc import Callable
 from http import HTTPStatus
 from importlib.resources import files
+from urllib.parse import parse_qs, urlsplit
 
 import zenoh
 from websockets.asyncio.server import Server, ServerConnection, serve
@@ -59,6 +62,9 @@ class HeadsetGateway:
     def __init__(self, zs, keys: Keys, host: str = "127.0.0.1", port: int = 8765, ssl=None, log: Callable[[str], None] = print, key: HostKey | None = None) -> None:
         self.zs, self.keys, self.host, self.ssl, self.log = zs, keys, host, ssl, log
         self.key = key  # the headset host's key: it signs the pages' reports (None: reports are refused)
+        # Only a page opened with this token in its address (``headset_url``: the link the
+        # headset is given) may report; any other page on the port only watches.
+        self.report_token = secrets.token_urlsafe(18)
         self.reports_sent: Counter[str] = Counter()
         self.reports_refused: Counter[str] = Counter()
         self._report_t_ns = 0
@@ -88,8 +94,18 @@ class HeadsetGateway:
 
     @property
     def url(self) -> str:
+        """The page for anyone who watches (a coordinator): it reports nothing."""
         scheme = "https" if self.ssl else "http"
         return f"{scheme}://{self.host}:{self.port}/"
+
+    @property
+    def headset_url(self) -> str:
+        """The page for the headset itself: with the report token, its reports are signed."""
+        return f"{self.url}?role=headset&token={self.report_token}"
+
+    def _may_report(self, path: str) -> bool:
+        token = parse_qs(urlsplit(path).query).get("token", [""])[0]
+        return hmac.compare_digest(token.encode(), self.report_token.encode())
 
     def _serve_forever(self) -> None:
         loop = asyncio.new_event_loop()
@@ -156,6 +172,11 @@ class HeadsetGateway:
 
     def _http(self, connection: ServerConnection, request: Request) -> Response | None:
         if request.path.split("?", 1)[0] == "/ws":
+            # A browser names the page that opens a websocket: only this gateway's own page
+            # (same host and port) may, so another site the teacher visits cannot read or report.
+            origin, host = request.headers.get("Origin"), request.headers.get("Host", "")
+            if origin is not None and urlsplit(origin).netloc != host:
+                return connection.respond(HTTPStatus.FORBIDDEN, f"websocket from another origin ({origin[:80]}) refused\n")
             return None  # the websocket handshake goes on
         page = self._pages.get(request.path.split("?", 1)[0])
         if page is None:
@@ -182,7 +203,7 @@ class HeadsetGateway:
         backlog = self.messages[after + 1 :]
         self.clients.add(q)
         closed = asyncio.ensure_future(ws.wait_closed())
-        reader = asyncio.ensure_future(self._read_reports(ws))
+        reader = asyncio.ensure_future(self._read_reports(ws, self._may_report(ws.request.path if ws.request else "")))
         try:
             for text in backlog:
                 await ws.send(text)
@@ -210,13 +231,19 @@ class HeadsetGateway:
 
     # ------------------------------------------------------------------ reports in
 
-    async def _read_reports(self, ws: ServerConnection) -> None:
+    async def _read_reports(self, ws: ServerConnection, may_report: bool = False) -> None:
         """The page's reports (calibration, what it drew): checked, stamped, signed
         with the headset host's key and put on Zenoh for the service to record; each
-        connection within the service's rate bound (a flood stops here)."""
+        connection within the service's rate bound (a flood stops here). Only a page
+        opened with the report token (``headset_url``) may report."""
         bound = RateBound(HEADSET_BURST, HEADSET_RATE_HZ)
         try:
             async for text in ws:
+                if not may_report and self.key is not None:  # (without a key, report() says so)
+                    self.reports_refused[DropReason.NOT_HEADSET.value] += 1
+                    await ws.send(refused_message("report", DropReason.NOT_HEADSET.value,
+                                                  "this page was not opened with the headset's link (its report token): it only watches"))
+                    continue
                 if not bound.take():
                     self.reports_refused[DropReason.RATE_LIMITED.value] += 1
                     await ws.send(refused_message("report", DropReason.RATE_LIMITED.value, f"more than {HEADSET_BURST} reports at once or {HEADSET_RATE_HZ:g} a second"))

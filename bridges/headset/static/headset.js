@@ -17,7 +17,10 @@ const state = {
   startedSession: null, // the session whose SessionStarted the page applied last
 };
 // The headset itself reports what it drew; other viewers of the page (a coordinator) do not.
-const ROLE_HEADSET = new URLSearchParams(location.search).get("role") === "headset";
+const PARAMS = new URLSearchParams(location.search);
+const ROLE_HEADSET = PARAMS.get("role") === "headset";
+// The gateway signs reports only from a page opened with its report token (the headset's link).
+const REPORT_TOKEN = PARAMS.get("token") || "";
 const reports = [], refused = []; // what this page sent, and the gateway's refusals
 // What each render drew (read by the browser test and handy for a look in the console).
 const shown = [];
@@ -212,6 +215,7 @@ function setConn(text, cls) { const el = document.getElementById("conn"); el.tex
 
 function connect() {
   const url = new URL("ws", location.href); url.protocol = location.protocol === "https:" ? "wss:" : "ws:";
+  url.search = REPORT_TOKEN ? `?token=${encodeURIComponent(REPORT_TOKEN)}` : "";
   const ws = new WebSocket(url); socket = ws;
   ws.onopen = () => { ws.send(JSON.stringify({ type: "resume", after: state.lastN })); setConn("live", "live"); retryMs = 250; resendDrawn(); };
   ws.onmessage = (m) => {
