@@ -291,6 +291,7 @@ def test_the_access_list_lets_the_headset_put_only_its_reports(tmp_path) -> None
     svc = open_session([f"tcp/127.0.0.1:{port}"], [], str(tmp_path / "service-acl.json5"))
     got: list[str] = []
     svc.declare_subscriber("lfd/acl/**", lambda s: got.append(f"{s.key_expr}={s.payload.to_bytes().decode()}"))
+    svc.declare_subscriber("lfd/study/**", lambda s: got.append(f"{s.key_expr}={s.payload.to_bytes().decode()}"))
     ar = open_session([], [f"tcp/127.0.0.1:{port}"], str(tmp_path / "ar.json5"))
     robot = open_session([], [f"tcp/127.0.0.1:{port}"], str(tmp_path / "robot.json5"))
     try:
@@ -301,6 +302,8 @@ def test_the_access_list_lets_the_headset_put_only_its_reports(tmp_path) -> None
             ar.put("lfd/acl/headset/drew", b"ar")
             robot.put("lfd/acl/headset/calibration", b"robot")
             robot.put("lfd/acl/robot/demo", b"robot")
+            for who, peer in (("ar", ar), ("robot", robot)):  # a forged study cursor would move the headset
+                peer.put("lfd/study/s1/current", who.encode())
             time.sleep(0.1)
         assert set(got) == {"lfd/acl/headset/drew=ar", "lfd/acl/robot/demo=robot"}, sorted(set(got))
     finally:
