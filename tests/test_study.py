@@ -411,3 +411,19 @@ def test_sessions_run_with_other_settings_than_the_plans_are_named(study, tmp_pa
     assert "the plan stops a session at 2" in text
     plan.write_text(plan.read_text().replace("seed = 7", "seed = 0").replace("k_max = 6", "k_max = 5").replace("max_demos = 2", "max_demos = 5"))
     assert verify_study(folder)[0] == []
+
+
+def test_outputs_are_refused_inside_a_studys_sessions_folder(study, tmp_path, capsys):
+    """A report, catalogue or sweep written into STUDY/sessions made the study fail verify."""
+    folder = _broken(study, tmp_path)
+    sessions = folder / "sessions"
+    before = sorted(p.name for p in sessions.iterdir())
+    spec = tmp_path / "t.toml"
+    spec.write_text("kind = 'experiment'\npoints = 1\nmax_demos = 1\n[axes]\ntask = ['maze']\n")
+    for argv in (["study", "report", str(folder), "--out", str(sessions / "rep")],
+                 ["study", "catalogue", str(folder), "--out", str(sessions / "c.duckdb")],
+                 ["sweep", "run", str(spec), "--out", str(sessions / "sw")]):
+        assert main(argv) == 2, argv
+        assert "inside the sessions folder of the study" in capsys.readouterr().err
+    assert sorted(p.name for p in sessions.iterdir()) == before
+    assert verify_study(folder)[0] == []

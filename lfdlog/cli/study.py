@@ -202,17 +202,21 @@ def answer_cmd(args: argparse.Namespace) -> int:
 
 def report_cmd(args: argparse.Namespace) -> int:
     from ..study.collect import read_folder, rows
-    from ..study.plan import load_plan
+    from ..output import refuse_existing
+    from ..study.plan import load_plan, refuse_in_sessions
     from ..study.report import analyse, write_report
 
     t0 = time.monotonic()
     study = Path(args.study)
+    out = Path(args.out) if args.out else study / "report"
+    refuse_in_sessions(out, "the report")
+    refuse_existing(out)  # before the study is read
     plan = load_plan(study)
     trials, answers = rows(plan, read_folder(study))
     if not trials:
         raise InvalidInputError(f"{study} holds no finished teaching sessions to report on")
     result = analyse(plan, trials, answers)
-    written = write_report(result, plan, Path(args.out) if args.out else study / "report")
+    written = write_report(result, plan, out)
     print(f"wrote {', '.join(str(p) for p in written)} in {time.monotonic() - t0:.1f} s"
           + (" (SIMULATED participants)" if result["simulated"] else ""))
     return 0
@@ -235,7 +239,10 @@ def verify_cmd(args: argparse.Namespace) -> int:
 def catalogue_cmd(args: argparse.Namespace) -> int:
     from ..study.catalogue import build_catalogue
 
+    from ..study.plan import refuse_in_sessions
+
     out = Path(args.out) if args.out else Path(args.study) / "catalogue.duckdb"
+    refuse_in_sessions(out, "the catalogue")
     counts = build_catalogue(args.study, out)
     print(f"wrote {out}: " + json.dumps(counts))
     return 0

@@ -37,6 +37,17 @@ from .questionnaires import INSTRUMENTS
 PLAN_FILE = "plan.toml"
 SESSIONS_DIR = "sessions"
 ABORTED_DIR = "aborted"
+
+
+def refuse_in_sessions(out: str | Path, what: str = "this output") -> None:
+    """``InvalidInputError`` if ``out`` lies inside a study's ``sessions/`` folder (a
+    folder beside a ``plan.toml``): only the study's sessions go there, and a stray file
+    there fails ``study verify``."""
+    target = Path(out).resolve()
+    for folder in (target, *target.parents):
+        if folder.name == SESSIONS_DIR and (folder.parent / PLAN_FILE).is_file():
+            raise InvalidInputError(f"{out} is inside the sessions folder of the study {folder.parent}: only its sessions go there; "
+                                    f"write {what} elsewhere")
 TASKS = ("maze", "maze-transfer")
 NAME = r"^[A-Za-z0-9][A-Za-z0-9_-]{0,31}$"  # ids that are safe as parts of file names
 

@@ -196,8 +196,11 @@ def _plot_changes(changes: list[dict], path: Path) -> None:
 
 def write_report(sweep_dir: str | Path, out: str | Path | None = None) -> Path:
     """``report.md``, ``report.json`` and PNG figures in a new folder (default DIR/report)."""
-    rows = read_rows(sweep_dir)
+    from ..study.plan import refuse_in_sessions
+
     target = Path(out) if out else Path(sweep_dir) / "report"
+    refuse_in_sessions(target, "the report")
+    rows = read_rows(sweep_dir)
     kind = rows[0]["kind"]
     lines = [f"# Sweep report: {Path(sweep_dir).name}", "", f"{len(rows)} rows ({kind}); every number below is measured from them."]
     data: dict[str, Any] = {"kind": kind, "rows": len(rows)}

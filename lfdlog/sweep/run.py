@@ -118,6 +118,9 @@ def run_sweep(
     from tqdm import tqdm
 
     t_all = time.perf_counter()
+    from ..study.plan import refuse_in_sessions
+
+    refuse_in_sessions(out, "a sweep")
     if spec.study is not None:
         o, st = Path(out).resolve(), spec.study.resolve()
         if o == st or st in o.parents or o in st.parents:
