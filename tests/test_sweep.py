@@ -14,6 +14,7 @@ import time
 from pathlib import Path
 
 import numpy as np
+import pyarrow as pa
 import pyarrow.parquet as pq
 import pytest
 
@@ -231,7 +232,20 @@ def test_the_folder_refuses_another_spec_changed_inputs_a_second_writer_and_a_da
         run_sweep(load_spec(small / "spec.toml"), small / "out", **quiet)
     # A part that is not Parquet.
     (small / "out" / "results" / "part-zz.parquet").write_bytes(b"PAR1 not really")
-    with pytest.raises(InvalidInputError, match="not a readable Parquet file"):
+    with pytest.raises(InvalidInputError, match="not a readable Parquet part"):
+        SweepFolder(small / "out").finished()
+    with pytest.raises(InvalidInputError, match="not a readable Parquet part"):
+        read_rows(small / "out")  # the report's reader too (was pyarrow's traceback)
+    (small / "out" / "results" / "part-zz.parquet").unlink()
+    # A part copied under another name: its cells would count twice.
+    first = SweepFolder(small / "out").parts()[0]
+    (small / "out" / "results" / "part-zzcopy.parquet").write_bytes(first.read_bytes())
+    with pytest.raises(InvalidInputError, match="has rows in .* and part-zzcopy.parquet"):
+        read_rows(small / "out")
+    (small / "out" / "results" / "part-zzcopy.parquet").unlink()
+    # A Parquet file that is no part of a sweep.
+    pq.write_table(pa.table({"x": [1]}), small / "out" / "results" / "part-zzother.parquet")
+    with pytest.raises(InvalidInputError, match="no cell_id column"):
         SweepFolder(small / "out").finished()
     # The DuckDB view reads the same rows.
     con = duckdb.connect(str(out / "sweep.duckdb"), read_only=True)

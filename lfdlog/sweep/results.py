@@ -127,15 +127,8 @@ class SweepFolder:
         return sorted(self.results.glob("part-*.parquet"))
 
     def finished(self) -> set[str]:
-        """The ids of the cells that have a row."""
-        done: set[str] = set()
-        for p in self.parts():
-            try:
-                done.update(pq.read_table(p, columns=["cell_id"]).column("cell_id").to_pylist())
-            except (pa.ArrowInvalid, OSError) as exc:
-                raise InvalidInputError(f"{p} is not a readable Parquet file ({exc}): it is not a part this tool wrote "
-                                        "whole; move it out of the folder") from None
-        return done
+        """The ids of the cells that have a row (each in one part only)."""
+        return set(_cell_parts(self.parts()))
 
     def write(self, kind: str, rows: Sequence[dict[str, Any]]) -> Path:
         """A new part file with ``rows``, whole or not at all."""
@@ -174,11 +167,35 @@ class SweepFolder:
         return target
 
 
+def _read_part(p: Path, columns: list[str] | None = None) -> pa.Table:
+    try:
+        if "cell_id" not in pq.read_schema(p).names:
+            raise InvalidInputError(f"{p} has no cell_id column: it is not a part of a sweep; move it out of the folder")
+        return pq.read_table(p, columns=columns)
+    except (pa.ArrowInvalid, OSError, KeyError) as exc:
+        raise InvalidInputError(f"{p} is not a readable Parquet part ({type(exc).__name__}: {exc}): it is not a part this tool "
+                                "wrote whole; move it out of the folder") from None
+
+
+def _cell_parts(parts: Sequence[Path]) -> dict[str, Path]:
+    """Each finished cell's part; ``InvalidInputError`` if a cell has rows in two parts
+    (a part copied or written twice: one sweep would count its trials twice)."""
+    where: dict[str, Path] = {}
+    for p in parts:
+        for cid in _read_part(p, ["cell_id"]).column("cell_id").to_pylist():
+            if cid in where:
+                raise InvalidInputError(f"cell {cid} has rows in {where[cid].name} and {p.name}: a part was copied or written twice; "
+                                        "move one of them out of the folder")
+            where[cid] = p
+    return where
+
+
 def read_rows(path: str | Path) -> list[dict[str, Any]]:
-    """Every row of a sweep folder, sorted by cell id."""
+    """Every row of a sweep folder, sorted by cell id (each cell once)."""
     folder = SweepFolder(path)
     parts = folder.parts()
     if not parts:
         raise InvalidInputError(f"{path}: no results (no {RESULTS}/part-*.parquet): run the sweep first")
-    rows = [r for p in parts for r in pq.read_table(p).to_pylist()]
+    _cell_parts(parts)
+    rows = [r for p in parts for r in _read_part(p).to_pylist()]
     return sorted(rows, key=lambda r: r["cell_id"])
