@@ -95,3 +95,19 @@ def test_task_files_are_found_beside_the_spec(tmp_path):
     assert spec.axes["task"] == ["small.toml", "maze"] and spec.points is None
     assert math.prod(len(v) for v in spec.axes.values()) == 2
     assert "unknown task 'small.toml'" in refused("kind = 'experiment'\n[axes]\ntask = ['small.toml']", tmp_path / "sub")
+
+
+def test_cells_not_only_settings_are_bounded(tmp_path):
+    """200 000 settings pass the spec's bound, but with 56 initial points each they make
+    11.2 million cells: refused before any folder or library is made."""
+    from lfdlog.cli import main
+
+    values = lambda n, f: ", ".join(f(i) for i in range(n))  # noqa: E731
+    spec = tmp_path / "big.toml"
+    spec.write_text("kind = 'experiment'\n[axes]\ntask = ['maze']\n"
+                    f"seed = [{values(10, str)}]\nreg = [{values(10, lambda i: str(1e-6 * (i + 1)))}]\n"
+                    f"k_grow = [{values(10, str)}]\nmax_demos = [{values(10, lambda i: str(i + 5))}]\n"
+                    f"weights = [{values(20, lambda i: f'[1, {i + 1}, 1]')}]\n")
+    assert main(["sweep", "run", str(spec), "--out", str(tmp_path / "out"), "--dry-run"]) == 2
+    assert main(["sweep", "run", str(spec), "--out", str(tmp_path / "out")]) == 2
+    assert not (tmp_path / "out").exists()

@@ -45,9 +45,9 @@ def run_cmd(args: argparse.Namespace) -> int:
     if args.scheduler and args.workers:
         raise InvalidInputError("--workers sets up a local cluster; an existing --scheduler has its own workers: give one")
     if args.dry_run:
-        from ..sweep.cells import count_cells
+        from ..sweep.cells import checked_size
 
-        print(f"{args.spec}: a valid {spec.kind} spec of {count_cells(spec)} cells")
+        print(f"{args.spec}: a valid {spec.kind} spec of {checked_size(spec)} cells")
         return 0
     cache = args.cache or str(default_folder())
     s = run_sweep(spec, args.out, args.scheduler, args.workers, cache, args.batch, args.flush_s, progress=not args.quiet)

@@ -165,6 +165,19 @@ def rescore_cells(spec: SweepSpec, study_id: str, sessions: list[SourceSession])
     return out
 
 
+def checked_size(spec: SweepSpec) -> int:
+    """``count_cells``, refused beyond ``spec.MAX_CELLS`` (the spec checks the settings;
+    the initial points or sessions multiply them)."""
+    from ..errors import InvalidInputError
+    from .spec import MAX_CELLS
+
+    n = count_cells(spec)
+    if n > MAX_CELLS:
+        raise InvalidInputError(f"{spec.source}: the spec makes {n} cells ({spec.n_settings()} settings x initial points or "
+                                f"sessions), more than {MAX_CELLS}: split the sweep")
+    return n
+
+
 def count_cells(spec: SweepSpec) -> int:
     """How many cells the spec makes, without making any input (a dry run)."""
     from learner.task import TASKS

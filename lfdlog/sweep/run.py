@@ -121,6 +121,7 @@ def run_sweep(
     from ..study.plan import refuse_in_sessions
 
     refuse_in_sessions(out, "a sweep")
+    C.checked_size(spec)  # before any folder is made or any library built
     if spec.study is not None:
         o, st = Path(out).resolve(), spec.study.resolve()
         if o == st or st in o.parents or o in st.parents:
