@@ -238,7 +238,8 @@ def test_the_viewer_logs_headset_events_as_text(recorded, tmp_path) -> None:
     for e in SessionReader(path).events():
         if isinstance(e, (HeadsetCalibrated, HeadsetDrew)):
             lines.append(SessionLogger._describe(e))
-    assert lines[0].startswith(": two-point in 'local' at (0.2, 0.75, -0.6) m") and any("of evaluation" in x for x in lines[1:])
+    # The calibration and the drawing come on two keys: their order in the file may vary.
+    assert any(x.startswith(": two-point in 'local' at (0.2, 0.75, -0.6) m") for x in lines) and any("of evaluation" in x for x in lines)
     assert main(["view", str(path), "--save", str(tmp_path / "s.rrd")]) == 0 and (tmp_path / "s.rrd").stat().st_size > 0
 
 
