@@ -134,6 +134,7 @@ def rescore(
         notes=f"re-scored from {header.session_id}",
         demo_source=header.demo_source,
         shown_events=header.shown_events,
+        headset_key=header.headset_key,  # the key the carried headset reports were accepted from
     )
     new_id = session_id or new_session_id()
     out: list[Envelope] = []

@@ -222,6 +222,7 @@ def test_replay_info_export_and_rescore_carry_the_headset_events(recorded, tmp_p
         return [(e.kind, payload(e)) for e in evs if isinstance(e, (HeadsetCalibrated, HeadsetDrew))]
 
     assert headset(derived) == headset(events)  # carried unchanged, signatures included
+    assert derived[0].headset_key == events[0].headset_key is not None  # and the key they were accepted from
     assert verify(tmp_path / "re.mcap")[1] is None
     assert check_drawn(derived).notes and not check_drawn(derived).problems  # a derived session: refers to its source
     assert main(["replay", str(path), "--json"]) == 0

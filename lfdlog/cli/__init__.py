@@ -57,5 +57,13 @@ def main(argv: Sequence[str] | None = None) -> int:
     except (LfdlogError, OSError) as exc:
         print(f"lfdlog {args.command}: error: {exc}", file=sys.stderr)
         return 2
+    except RecursionError:  # a TOML or JSON input nested thousands deep (the parsers recurse)
+        print(f"lfdlog {args.command}: error: an input file is nested too deeply to read (thousands of [ or {{): "
+              "it is no spec, plan or task this tool wrote", file=sys.stderr)
+        return 2
+    except KeyboardInterrupt:
+        print(f"lfdlog {args.command}: interrupted; what was written so far is kept (a sweep or a study run "
+              "goes on from there when run again)", file=sys.stderr)
+        return 130
     finally:
         warnings.showwarning = previous

@@ -8,6 +8,7 @@ import argparse
 import json
 import time
 from dataclasses import asdict
+from pathlib import Path
 
 from .options import (
     add_cache,
@@ -22,6 +23,7 @@ from .options import (
     settings_from_args,
     sources_list,
 )
+from ..errors import InvalidInputError
 from ..output import refuse_existing, staged_new, write_new_text
 
 
@@ -66,6 +68,8 @@ def run(args: argparse.Namespace) -> int:
     for out in (args.json, args.plot):
         if out:
             refuse_existing(out)  # before hours of work, not after
+    if args.json and args.plot and Path(args.json).resolve() == Path(args.plot).resolve():
+        raise InvalidInputError(f"--json and --plot name the same file ({args.json}): give each its own")
     report: dict = {
         "settings": {
             "tasks": [t.name for t in tasks], "rules": args.rules, "sources": args.sources, "seeds": args.seeds,

@@ -83,13 +83,17 @@ class SweepFolder:
             self._lock_fh.close()
             self._lock_fh = None
 
-    def check_spec(self, canonical: str) -> bool:
-        """Record the spec on the first run (True); a later run must bring the same spec (False)."""
+    def check_spec(self, canonical: str, record: bool = True) -> bool:
+        """Record the spec on the first run (True); a later run must bring the same spec
+        (False). ``record=False`` only compares (before a cluster starts: a run that
+        fails to start leaves no record)."""
         target = self.path / SPEC
         if target.exists():
             if target.read_text(encoding="utf-8") != canonical:
                 raise InvalidInputError(f"{self.path} holds a sweep of another spec ({target}): a sweep folder keeps one "
                                         "spec; choose a new --out, or run the spec it was made with")
+            return False
+        if not record:
             return False
         tmp = self.path / f".{SPEC}.{os.getpid()}"
         tmp.write_text(canonical, encoding="utf-8")
@@ -101,7 +105,7 @@ class SweepFolder:
             tmp.unlink(missing_ok=True)
         return True
 
-    def check_code(self, code: str) -> None:
+    def check_code(self, code: str, record: bool = True) -> None:
         """Record the code's hash on the first run; a later run must be the same code.
         Rows of two code versions in one folder would read as one sweep."""
         target = self.path / CODE
@@ -114,6 +118,8 @@ class SweepFolder:
             return
         if self.parts():
             raise InvalidInputError(f"{self.path} holds rows but no record of the code that computed them ({CODE}): choose a new --out")
+        if not record:
+            return
         tmp = self.path / f".{CODE}.{os.getpid()}"
         tmp.write_text(code + "\n", encoding="utf-8")
         try:

@@ -50,7 +50,7 @@ def start_client(scheduler: str | None, workers: int | None, dashboard: str = "1
     if scheduler:
         try:
             return Client(scheduler, timeout="20s")
-        except (OSError, TimeoutError) as exc:
+        except (OSError, TimeoutError, ValueError) as exc:  # ValueError: not an address (no port, bad scheme)
             raise InvalidInputError(f"no Dask scheduler answers at {scheduler}: {exc}") from None
     n = workers or os.cpu_count() or 1
     cluster = LocalCluster(n_workers=n, threads_per_worker=1, processes=True, host="127.0.0.1",
@@ -133,10 +133,13 @@ def run_sweep(
     own = client is None
     summary = SweepSummary()
     try:
-        folder.check_spec(spec.canonical())
-        folder.check_code(C.code_hash())
+        code = C.code_hash()
+        folder.check_spec(spec.canonical(), record=False)  # refused before a cluster starts...
+        folder.check_code(code, record=False)
         if own:
             client = start_client(scheduler, workers)
+        folder.check_spec(spec.canonical())  # ...recorded once one has
+        folder.check_code(code)
         summary.dashboard = client.dashboard_link or ""
         n_workers = len(client.scheduler_info().get("workers", {}))
         say(f"dask: {client.scheduler.address} with {n_workers} workers; dashboard {summary.dashboard or 'none'}")
