@@ -203,7 +203,10 @@ def test_the_live_study_verifies_signed_and_reports(live_study, capsys):
         assert main(["study", "answer", out, "--participant", p, "--after", "training", "--sus", "4,2,4,2,4,2,4,2,4,2", "--key", key]) == 0
     capsys.readouterr()
     assert main(["study", "verify", out, "--require-signed", "--key", key + ".pub"]) == 0
-    assert "intact, complete and as planned" in capsys.readouterr().out
+    said = capsys.readouterr().out
+    assert "intact, complete and as planned" in said
+    # The test's pages only watch (no headset link): verify says the headset reported nothing.
+    assert "named a headset but hold none of its reports" in said
     assert main(["study", "report", out, "--out", str(live_study["root"] / "report")]) == 0
     md = (live_study["root"] / "report" / "report.md").read_text()
     assert "SIMULATION" in md  # the simulated joystick teacher is labelled as such

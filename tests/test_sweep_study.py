@@ -167,6 +167,6 @@ def test_a_sweep_never_writes_into_the_study_it_reads(study):
     root, shas = study
     before = sorted(p.name for p in (root / "st").rglob("*"))
     for out in (root / "st", root / "st" / "sessions", root / "st" / "x"):
-        with pytest.raises(InvalidInputError, match="overlaps the study folder"):
+        with pytest.raises(InvalidInputError, match="overlaps the study folder|inside the sessions folder of the study"):
             run(spec(root, "in.toml", ""), out, client=None)
     assert sorted(p.name for p in (root / "st").rglob("*")) == before

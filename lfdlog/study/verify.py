@@ -144,11 +144,15 @@ def _session(sf: SessionFile, plan: StudyPlan, display_of: dict[str, str], group
 def _drawn(sf: SessionFile) -> list[str]:
     """Where the headset reported what it drew (``HeadsetDrew``, a live session with a
     headset), that it drew what the service showed (``lfdlog.headset.check_drawn``)."""
-    h = sf.state.header
-    if not any(isinstance(e, HeadsetDrew) for e in sf.events) and (h is None or h.headset_key is None):
-        return []  # a simulated session, or no headset: GuidanceShown is the evidence
-    # A session that named a headset key expected its reports: none at all is a problem too.
+    if not any(isinstance(e, HeadsetDrew) for e in sf.events):
+        return []  # a simulated session, or no headset reports: GuidanceShown is the evidence (a note says so)
     return [f"{sf.path.name}: {p}" for p in check_drawn(sf.events).problems]
+
+
+def _silent_headset(sf: SessionFile) -> bool:
+    """The header names a headset key but the session holds none of its reports."""
+    h = sf.state.header
+    return h is not None and h.headset_key is not None and not any(isinstance(e, HeadsetDrew) for e in sf.events)
 
 
 def _signature(name: str, verdict, require: bool, key: str | None) -> list[str]:
@@ -208,6 +212,11 @@ def verify_study(folder: str | Path, *, require_signed: bool = False, key: str |
     n_drawn = sum(any(isinstance(e, HeadsetDrew) for e in sf.events) for sf in files if sf.name is not None)
     if n_drawn:
         notes.append(f"{n_drawn} session(s) hold the headset's own reports of what it drew: checked against GuidanceShown")
+    silent = [sf.path.name for sf in files if sf.name is not None and _silent_headset(sf)]
+    if silent:
+        notes.append(f"{len(silent)} session(s) named a headset but hold none of its reports (no page opened with the headset's "
+                     f"link?): what the teacher saw rests on the service's GuidanceShown alone: {', '.join(silent[:6])}"
+                     + (" ..." if len(silent) > 6 else ""))
     aborted = sorted((study / ABORTED_DIR).glob("*")) if (study / ABORTED_DIR).is_dir() else []
     if aborted:
         notes.append(f"{len(aborted)} unfinished session(s) set aside in {ABORTED_DIR}/ by a resumed run (kept, not part of the study)")
