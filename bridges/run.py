@@ -20,6 +20,18 @@ from pathlib import Path
 HOSTS = ("service", "robot", "ar", "joystick")
 
 
+def stop_process(p: subprocess.Popen | None, timeout_s: float = 15.0) -> None:
+    """SIGTERM a host process that still runs; kill it if it has not ended in ``timeout_s``."""
+    if p is None or p.poll() is not None:
+        return
+    p.send_signal(signal.SIGTERM)
+    try:
+        p.wait(timeout=timeout_s)
+    except subprocess.TimeoutExpired:
+        p.kill()
+        p.wait()
+
+
 def _free_port() -> int:
     with socket.socket() as s:
         s.bind(("127.0.0.1", 0))
@@ -365,13 +377,7 @@ def launch(
     finally:
         # The service first (it finalizes the recording), then the others.
         for host in ("service", "joystick", "robot", "ar", "headset", "view"):
-            p = procs.get(host)
-            if p is not None and p.poll() is None:
-                p.send_signal(signal.SIGTERM)
-                try:
-                    p.wait(timeout=15)
-                except subprocess.TimeoutExpired:
-                    p.kill()
+            stop_process(procs.get(host))
         if previous is not None:
             signal.signal(signal.SIGTERM, previous)
         if key_dir is not None:

@@ -43,7 +43,7 @@ from lfdlog.errors import InvalidInputError, LfdlogError
 from lfdlog.wire import JoystickSample, WireError, decode_message
 
 from .keys import Keys, StudyKeys
-from .run import _free_port
+from .run import _free_port, stop_process
 from .study_wire import CursorPublisher, StudyCursor, study_gateway
 
 __all__ = ["HostFailed", "LiveRecorder", "StudyCursor", "make_recorder", "study_gateway"]
@@ -150,14 +150,7 @@ class LiveRecorder:
 
     def _stop_hosts(self) -> None:
         for host in ("joystick", "robot"):
-            p = self.procs.pop(host, None)
-            if p is not None and p.poll() is None:
-                p.send_signal(signal.SIGTERM)
-                try:
-                    p.wait(timeout=15)
-                except subprocess.TimeoutExpired:
-                    p.kill()
-                    p.wait()
+            stop_process(self.procs.pop(host, None))
 
     @staticmethod
     def first_point(planned) -> int:

@@ -27,6 +27,7 @@ import pyarrow as pa
 import pyarrow.parquet as pq
 
 from ..errors import InvalidInputError
+from ..output import write_new_text
 
 RESULTS = "results"
 SPEC = "spec.json"
@@ -95,14 +96,7 @@ class SweepFolder:
             return False
         if not record:
             return False
-        tmp = self.path / f".{SPEC}.{os.getpid()}"
-        tmp.write_text(canonical, encoding="utf-8")
-        try:
-            os.link(tmp, target)
-        except FileExistsError:
-            raise InvalidInputError(f"{target} appeared while this sweep started: left it alone") from None
-        finally:
-            tmp.unlink(missing_ok=True)
+        write_new_text(target, canonical)  # a racing first run: refused, its record left alone
         return True
 
     def check_code(self, code: str, record: bool = True) -> None:
@@ -120,14 +114,7 @@ class SweepFolder:
             raise InvalidInputError(f"{self.path} holds rows but no record of the code that computed them ({CODE}): choose a new --out")
         if not record:
             return
-        tmp = self.path / f".{CODE}.{os.getpid()}"
-        tmp.write_text(code + "\n", encoding="utf-8")
-        try:
-            os.link(tmp, target)
-        except FileExistsError:
-            raise InvalidInputError(f"{target} appeared while this sweep started: left it alone") from None
-        finally:
-            tmp.unlink(missing_ok=True)
+        write_new_text(target, code + "\n")
 
     def parts(self) -> list[Path]:
         return sorted(self.results.glob("part-*.parquet"))
