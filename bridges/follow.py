@@ -27,6 +27,8 @@ import time
 from collections import Counter
 from collections.abc import Callable
 
+import zenoh
+
 from lfdlog.codec import GENESIS_HASH, decode, digest, rule_of
 from lfdlog.errors import LfdlogError
 from lfdlog.events import Event
@@ -100,7 +102,13 @@ class EventFollower:
 
     def start_catch_up(self, timeout_s: float = 10.0) -> threading.Thread:
         """``catch_up`` on a background thread (hosts that must not wait for the service)."""
-        t = threading.Thread(target=self.catch_up, args=(timeout_s,), name=f"{self.name}-catch-up", daemon=True)
+        def run() -> None:
+            try:
+                self.catch_up(timeout_s)
+            except zenoh.ZError as exc:  # the host closed its Zenoh session while asking
+                self.log(f"{self.name}: stopped catching up: {exc}")
+
+        t = threading.Thread(target=run, name=f"{self.name}-catch-up", daemon=True)
         t.start()
         return t
 

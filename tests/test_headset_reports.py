@@ -156,6 +156,10 @@ def recorded(tmp_path_factory, maze_libraries):
             put(key, data)
         put(keys.headset_calibration, encode_message(good_cal))
         put(keys.headset_drew, encode_message(good_drawn))
+        # Zenoh keeps the order of puts on one key, not across keys: the good reports are
+        # recorded before the flood below, or its drawings could use up the signature
+        # checks' budget before the calibration is checked.
+        pump(lambda: service.session.state.calibration is not None and service.session.state.drawn is not None, "the headset's two reports")
         put(keys.headset_calibration, encode_message(good_cal))  # replayed
         n_flood = 200
         for i in range(n_flood):  # the headset's key, but a flood
