@@ -24,7 +24,7 @@ from learner.demos import LibrarySettings
 from learner.entropy import EntropyWeights
 from learner.loop import GuidanceSettings, LearnerSettings, Update
 from learner.scoring import Evaluation
-from learner.task import TaskSpec
+from learner.task import TaskSpec, task_from_dict
 from learner.tpgmm import TPGMM
 
 from .codec import trajectories_digest
@@ -53,6 +53,21 @@ def learner_config(settings: LearnerSettings) -> LearnerConfig:
 def learner_settings(config: LearnerConfig) -> LearnerSettings:
     """``LearnerSettings`` from the header; ``ValueError`` if the learner refuses them."""
     return LearnerSettings(**config.model_dump())
+
+
+def header_problems(header: Any) -> list[str]:
+    """What in a session header (``SessionStarted``) this version could not re-run: its
+    task, learner and guidance settings checked as the learner checks them (the header
+    schema only checks their types, so a forged ``k_cap = 10**9`` or an unknown
+    ``search`` is schema-valid). Empty when the session can be re-run."""
+    problems = []
+    for what, check in (("task", lambda: task_from_dict(header.task)), ("learner settings", lambda: learner_settings(header.learner)),
+                        ("guidance settings", lambda: guidance_settings(header.guidance))):
+        try:
+            check()
+        except (ValueError, TypeError) as exc:
+            problems.append(f"the header's {what} cannot be re-run: {exc}")
+    return problems
 
 
 def library_record(settings: LibrarySettings) -> dict[str, Any]:

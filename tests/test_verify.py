@@ -5,6 +5,7 @@ from __future__ import annotations
 
 from pathlib import Path
 
+from learner.task import maze_task
 from lfdlog.codec import GENESIS_HASH, digest
 from lfdlog.events import PhaseChanged, SessionEnded, SessionStarted
 from lfdlog.store import SessionReader, SessionWriter, verify
@@ -14,9 +15,12 @@ from .test_canonical import write_raw
 NOW = 1_765_700_000_000_000_000
 
 
-def session(path: Path) -> list[dict]:
+TASK = maze_task().model_dump(mode="json")
+
+
+def session(path: Path, **header) -> list[dict]:
     with SessionWriter(path, "s1") as w:
-        w.append(SessionStarted(tool_version="t", task={"name": "t"}), time_ns=NOW)
+        w.append(SessionStarted(tool_version="t", task=TASK, **header), time_ns=NOW)
         for i in range(3):
             w.append(PhaseChanged(phase="training", reason=f"step {i}"), time_ns=NOW + i)
         w.append(SessionEnded(reason="done", n_demos=0), time_ns=NOW + 9)
@@ -104,7 +108,7 @@ def test_a_clean_cut_at_a_record_boundary_is_cut_off_not_intact(tmp_path, capsys
     src = tmp_path / "s.mcap"
     sizes = []
     with SessionWriter(src, "s1") as w:
-        w.append(SessionStarted(tool_version="t", task={"name": "t"}), time_ns=NOW)
+        w.append(SessionStarted(tool_version="t", task=TASK), time_ns=NOW)
         for i in range(3):
             w.append(PhaseChanged(phase="training", reason=f"step {i}"), time_ns=NOW + i)
             sizes.append(src.stat().st_size)  # each append closes its chunk: a record boundary
@@ -141,3 +145,32 @@ def test_every_forgery_exits_1(tmp_path, capsys) -> None:
     path = tmp_path / "meta.mcap"
     write_raw(path, events, meta({**events[0], "participant": "x"}), rule=2)
     assert main(["verify", str(path)]) == 1
+
+
+def test_a_header_this_version_cannot_rerun_exits_5_and_info_says_why(tmp_path, capsys) -> None:
+    """The schema checks the header's types only: a forged learner setting (re-hashed, so
+    the chain holds) or an unknown task is named by verify (exit 5) and by info."""
+    from lfdlog.cli import main
+    from lfdlog.events import LearnerConfig
+
+    events = session(tmp_path / "s.mcap")
+    assert main(["verify", str(tmp_path / "s.mcap")]) == 0  # the control
+    cases = {
+        "k_cap": {**events[0], "learner": {**LearnerConfig().model_dump(mode="json"), "k_cap": 10**9}},
+        "search": {**events[0], "learner": {**LearnerConfig().model_dump(mode="json"), "search": "bogus"}},
+        "rule": {**events[0], "guidance": {**events[0]["guidance"], "rule": "oracle"}},
+        "task": {**events[0], "task": {"name": "t"}},
+    }
+    for name, header in cases.items():
+        forged = rechain([header] + events[1:])
+        path = tmp_path / f"{name}.mcap"
+        write_raw(path, forged, meta(forged[0]), rule=2)
+        capsys.readouterr()
+        assert verify(path)[1] is None  # intact as a file ...
+        assert main(["verify", str(path)]) == 5, name  # ... but not a session this version can re-run
+        out = capsys.readouterr().out
+        assert "cannot be re-run" in out and name in out, out
+    capsys.readouterr()
+    main(["info", str(tmp_path / "search.mcap")])
+    out = capsys.readouterr().out
+    assert "'bogus', unknown to this version" in out and "warning: the header's learner settings cannot be re-run" in out, out

@@ -13,6 +13,7 @@ def register(sub: argparse._SubParsersAction) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
+    from ..mapping import header_problems
     from ..replay import fold
     from ..store import SessionReader
     from .integrity import warn_unless_intact
@@ -34,8 +35,11 @@ def run(args: argparse.Namespace) -> int:
           f"heuristic reading {g.heuristic}, lookahead proxy {g.proxy}{' (oracle)' if proxy_is_teacher(h) else ''}, weights {tuple(g.weights)}")
     grow = f" growing by {lrn.k_grow} to {lrn.k_cap}" if lrn.k_grow else ""
     search = (f"warm-started (new components {','.join(map(str, lrn.warm_new))}, probe {lrn.warm_probe}, "
-              f"at most {lrn.warm_max_iter} steps, at the cap {lrn.warm_at_cap})") if lrn.search == "warm" else "from scratch"
+              f"at most {lrn.warm_max_iter} steps, at the cap {lrn.warm_at_cap})") if lrn.search == "warm" else (
+              "from scratch" if lrn.search == "scratch" else f"by the search {lrn.search!r}, unknown to this version")
     print(f"learner: K {lrn.k_range[0]}..{lrn.k_range[1]}{grow}, fits {search}, reg {lrn.reg:g} m^2, init {lrn.init}, {lrn.method}")
+    for problem in header_problems(h):
+        print(f"warning: {problem}")
     if h.headset_key is not None:
         print(f"headset: reports accepted only when signed by {h.headset_key}")
     if h.derived_from is not None:

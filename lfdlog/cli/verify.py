@@ -4,19 +4,23 @@
 Exit status: 0 intact and complete (and, with ``--key``, signed throughout by that key);
 3 cut off but consistent (no footer, no ``SessionEnded``, or a signed session whose last
 events are unsigned); 4 intact but not signed by ``--key`` (unsigned, or another key);
-1 damaged (an edit, a broken chain or signature, an insertion, bytes after the footer).
+1 damaged (an edit, a broken chain or signature, an insertion, bytes after the footer);
+5 intact but its header names a task, learner or guidance settings this
+version cannot re-run (the schema checks only their types: say, a forged ``k_cap`` of
+10**9 or an unknown fit ``search``); the header's problems are printed for a cut-off
+file too, which exits 3.
 """
 
 from __future__ import annotations
 
 import argparse
 
-EXIT_INTACT, EXIT_DAMAGED, EXIT_CUT_OFF, EXIT_NOT_SIGNED_BY_KEY = 0, 1, 3, 4
+EXIT_INTACT, EXIT_DAMAGED, EXIT_CUT_OFF, EXIT_NOT_SIGNED_BY_KEY, EXIT_NOT_RERUNNABLE = 0, 1, 3, 4, 5
 
 
 def register(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser(
-        "verify", help="check the whole session: exit 0 intact, 3 cut off, 4 not signed by --key, 1 damaged",
+        "verify", help="check the whole session: exit 0 intact, 3 cut off, 4 not signed by --key, 5 header cannot be re-run, 1 damaged",
         description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter,
     )
     p.add_argument("file")
@@ -32,8 +36,9 @@ def exit_code(status: str) -> int:
 
 
 def run(args: argparse.Namespace) -> int:
+    from ..mapping import header_problems
     from ..signing import public_key_from
-    from ..store import DAMAGED, check_session
+    from ..store import DAMAGED, INTACT, SessionReader, check_session
 
     key = public_key_from(args.key) if args.key else None
     v = check_session(args.file)
@@ -46,4 +51,7 @@ def run(args: argparse.Namespace) -> int:
         return EXIT_NOT_SIGNED_BY_KEY
     if key is not None:
         print(f"{args.file}: recorded by the host with key {key} (every event through seq {v.signed_through} signed)")
-    return exit_code(v.status)
+    problems = header_problems(SessionReader(args.file, warn=False).header())
+    for problem in problems:
+        print(f"{args.file}: {problem}")
+    return EXIT_NOT_RERUNNABLE if problems and v.status == INTACT else exit_code(v.status)
