@@ -39,6 +39,7 @@ from ..events import (
 )
 from ..headset import check_drawn
 from ..mapping import guidance_config, learner_config
+from ..mapping import header_problems
 from ..store import DAMAGED, check_session
 from .collect import SessionFile, is_questionnaire, read_folder
 from .plan import ABORTED_DIR, StudyPlan, load_plan, questionnaire_name, session_name
@@ -195,6 +196,7 @@ def verify_study(folder: str | Path, *, require_signed: bool = False, key: str |
         if sf.state.header is None:
             problems.append(f"{name}: holds no session")
             continue
+        problems += [f"{name}: {p}" for p in header_problems(sf.state.header)]
         sid = sf.state.session_id
         if sid in seen_ids:
             problems.append(f"{name}: the same session ({sid}) as {seen_ids[sid]}: a duplicated session")
