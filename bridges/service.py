@@ -232,7 +232,7 @@ class SessionService:
         with self.state_lock:
             event = self.headset.check(msg, self.kinds)
         # Through the session, so its state (and the state queryable) holds the report too.
-        self.session._append(event, None)
+        self.session.record_report(event)
 
     def handle(self, what: str, sample) -> None:
         """Process one inbound message: check its contract, then apply it. Nothing

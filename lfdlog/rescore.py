@@ -180,7 +180,7 @@ def _replay_into(
                 out.append(session.end(e.reason, time_ns=t, missed_samples=e.missed_samples, dropped_messages=e.dropped_messages))
             elif e.kind in HEADSET_KINDS:  # type: ignore[attr-defined]
                 # What the headset reported, kept as given (signed by it; seqs name the source's events).
-                out.append(session._append(type(e).model_validate(payload(e)), t))
+                out.append(session.record_report(type(e).model_validate(payload(e)), time_ns=t))
             elif e.kind in DEVICE_KINDS:  # type: ignore[attr-defined]
                 out.append(writer.append(type(e).model_validate(payload(e)), time_ns=t))
             if progress is not None:

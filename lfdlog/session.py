@@ -43,6 +43,8 @@ from .events import (
     DerivedFrom,
     Envelope,
     GuidanceShown,
+    HeadsetCalibrated,
+    HeadsetDrew,
     PhaseChanged,
     QuestionnaireAnswered,
     SessionEnded,
@@ -384,3 +386,13 @@ class TeachingSession:
         if answered.after_phase not in PHASES:
             raise InvalidInputError(f"a questionnaire comes after a phase {PHASES}, got {answered.after_phase!r}")
         return self._append(answered, time_ns)
+
+    def record_report(self, report: HeadsetCalibrated | HeadsetDrew, time_ns: int | None = None) -> Envelope:
+        """Record what the headset reported (its calibration, what it drew), as given: the
+        caller checked it (the service's ``ReportGate``: signed by the session's headset
+        key, not replayed, naming this session's events; rescore: copied from the source,
+        whose seqs and session its signature names)."""
+        self._check_open()
+        if not isinstance(report, (HeadsetCalibrated, HeadsetDrew)):
+            raise InvalidInputError(f"a headset report is a HeadsetCalibrated or HeadsetDrew, got {type(report).__name__}")
+        return self._append(report, time_ns)

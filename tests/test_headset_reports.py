@@ -385,3 +385,24 @@ def test_study_verify_checks_the_headsets_reports(recorded) -> None:
     assert len(problems) == 1 and problems[0].startswith("s.mcap: ") and "reported no drawing" in problems[0], problems
     no_reports = [e for e in events if not isinstance(e, HeadsetDrew)]
     assert _drawn(SessionFile(path=path, name=("P01", "training", "1"), events=no_reports)) == []
+
+
+def test_a_session_records_only_headset_reports_as_reports_and_not_after_its_end(tmp_path) -> None:
+    from lfdlog.errors import InvalidInputError
+    from lfdlog.events import PhaseChanged
+    from lfdlog.session import TeachingSession
+    from lfdlog.store import SessionWriter
+    from learner.task import maze_task
+
+    key = HostKey.generate()
+    cal = report_event(sign_report(key, "rep01", HeadsetCalibration.model_validate(two_point())), key.public_key)
+    with SessionWriter(tmp_path / "r.mcap", "rep01") as w:
+        session = TeachingSession.start(w, maze_task(), headset_key=key.public_key)
+        sealed = session.record_report(cal)
+        assert session.state.calibration == sealed and check_report_signature("rep01", sealed)
+        with pytest.raises(InvalidInputError, match="HeadsetCalibrated or HeadsetDrew, got PhaseChanged"):
+            session.record_report(PhaseChanged(phase="test", reason="x"))  # type: ignore[arg-type]
+        session.end("done")
+        with pytest.raises(InvalidInputError, match="ended"):
+            session.record_report(cal)
+    assert [e.kind for e in SessionReader(tmp_path / "r.mcap").events()].count("HeadsetCalibrated") == 1
