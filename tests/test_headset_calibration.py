@@ -188,3 +188,75 @@ def test_a_gateway_without_a_key_sends_nothing_on(tmp_path, maze_libraries) -> N
         zs_gateway.close()
         zs_service.close()
     assert not any(isinstance(e, HeadsetCalibrated) for e in _recorded(tmp_path / "nokey.mcap"))
+
+
+def test_a_placement_is_carried_into_the_next_session_of_a_study(tmp_path, maze_libraries) -> None:
+    """In a study run live the page stays open across sessions (the gateway follows the
+    study's cursor): the grid placed in one session is recorded again, by the headset, in
+    the next one, so each session says where its grid was; not a third time."""
+    from bridges.keys import StudyKeys
+    from bridges.study_wire import CursorPublisher, study_gateway
+
+    task = maze_libraries[0]
+    port, key = _free_port(), HostKey.generate()
+    zs_runner, zs_gateway = open_session([f"tcp/127.0.0.1:{port}"]), open_session(connect=[f"tcp/127.0.0.1:{port}"])
+    cursor = CursorPublisher(zs_runner, StudyKeys("carry01"))
+    where = dict(participant="P1", trial=1, display="heatmap", task="maze")
+    log: list[str] = []
+    services = []
+
+    def start(session_id: str, phase: str) -> SessionService:
+        service = SessionService(zs_runner, Keys(session_id), tmp_path / f"{session_id}.mcap", task, log=log.append,
+                                 headset_key=key.public_key, shown_events=True, header={"phase": phase})
+        services.append(service)
+        cursor.publish(session_id=session_id, phase=phase, state="running", **where)
+        return service
+
+    def pump(service: SessionService, until, what: str) -> None:
+        deadline = time.time() + 30
+        while not until():
+            assert time.time() < deadline, f"timed out waiting for {what}; log: {log[-5:]}"
+            try:
+                item = service.inbox.get(timeout=0.1)
+            except Exception:  # noqa: BLE001 - queue.Empty
+                continue
+            service.handle(*item)
+
+    gateway = driver = None
+    try:
+        first = start("carry0001", "baseline")
+        gateway = study_gateway(zs_gateway, "carry01", log=log.append, key=key)
+        driver = open_browser(tmp_path / "profile-carry")
+        driver.get(gateway.headset_url)
+        wait_for(driver, "return window.lfdHeadset.state.startedSession === 'carry0001'", 30, "the first session on the page")
+        assert driver.execute_script("const h = window.lfdHeadset; return h.calibrate(h.placementFromPoints(arguments[0], arguments[1]))", P1, P2)
+        pump(first, lambda: first.session.state.calibration is not None, "the first session's calibration")
+        wait_for(driver, "return window.lfdHeadset.state.calibration", 30, "the calibration back on the page")
+        first.close("session over")
+        cursor.publish(session_id="carry0001", phase="baseline", state="ended", **where)
+
+        second = start("carry0002", "training")
+        wait_for(driver, "return window.lfdHeadset.state.startedSession === 'carry0002'", 30, "the second session on the page")
+        pump(second, lambda: second.session.state.calibration is not None, "the carried calibration in the second session")
+        carried = second.session.state.calibration
+        time.sleep(1.0)  # anything more the page would send
+        pump(second, lambda: second.inbox.empty(), "the rest")
+        second.close("session over")
+    finally:
+        if driver is not None:
+            driver.quit()
+        if gateway is not None:
+            gateway.close()
+        cursor.close()
+        for service in services:
+            if not service.session.ended:
+                service.close("test over")
+        zs_gateway.close()
+        zs_runner.close()
+    firsts = [e for e in _recorded(tmp_path / "carry0001.mcap") if isinstance(e, HeadsetCalibrated)]
+    seconds = [e for e in _recorded(tmp_path / "carry0002.mcap") if isinstance(e, HeadsetCalibrated)]
+    assert len(firsts) == 1 and len(seconds) == 1, (firsts, seconds)  # carried once, not echoed back and forth
+    assert seconds[0] == carried and seconds[0].public_key == key.public_key
+    for field in ("method", "reference_space", "position", "orientation", "points"):
+        assert getattr(seconds[0], field) == getattr(firsts[0], field), field
+    assert seconds[0].time_ns > firsts[0].time_ns
