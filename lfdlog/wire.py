@@ -65,6 +65,7 @@ class DropReason(StrEnum):
     NOT_HEADSET = "not_headset"  # a headset report not signed by the session's headset key
     REPLAYED = "replayed"  # a headset report not newer than the last one accepted
     RATE_LIMITED = "rate_limited"  # headset reports beyond their rate bound
+    SUPERSEDED = "superseded"  # a headset page's report after another headset page connected
     INTERNAL_ERROR = "internal_error"  # a bug on our side; logged with the message
 
 

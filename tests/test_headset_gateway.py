@@ -168,7 +168,22 @@ def test_reports_through_the_gateway_flood_and_oversize(tmp_path, maze_libraries
             assert json.loads(await ws.recv())["n_known"] == 2
         return refusals
 
+    async def two_headsets() -> list[dict]:
+        """Two pages with the headset's link: the later one reports, the earlier only watches."""
+        async with connect(f"ws://127.0.0.1:{gw.port}/ws?token={gw.report_token}") as first:
+            await first.recv()
+            await first.send(json.dumps({"type": "resume", "after": -1}))
+            await first.recv()
+            async with connect(f"ws://127.0.0.1:{gw.port}/ws?token={gw.report_token}") as second:
+                await second.recv()
+                await second.send(json.dumps({"type": "resume", "after": -1}))
+                await second.recv()
+                await first.send(json.dumps(calibration))
+                return [json.loads(await asyncio.wait_for(first.recv(), 10.0))]
+
     try:
+        superseded = asyncio.run(two_headsets())
+        assert [(r["type"], r["reason"]) for r in superseded] == [("refused", "superseded")], superseded
         watchers = asyncio.run(intrude())
         assert [(r["type"], r["reason"]) for r in watchers] == [("refused", "not_headset")] * 2, watchers
         assert gw.reports_sent["calibrated"] == 0
@@ -186,7 +201,7 @@ def test_reports_through_the_gateway_flood_and_oversize(tmp_path, maze_libraries
         zs_service.close()
     # The calibration took one of the burst of 30; the flood refills at 10/s while it is read.
     assert 29 <= gw.reports_sent["drew"] <= 40 and gw.reports_refused["rate_limited"] == 100 - gw.reports_sent["drew"]
-    assert gw.reports_refused["not_headset"] == 2
+    assert gw.reports_refused["not_headset"] == 2 and gw.reports_refused["superseded"] == 1
     assert dict(service.dropped_by_reason) == {"refused": gw.reports_sent["drew"]}
     assert sum(isinstance(e, HeadsetCalibrated) for e in SessionReader(tmp_path / "gw2.mcap").events()) == 1
 

@@ -68,6 +68,10 @@ class HeadsetGateway:
         self.reports_sent: Counter[str] = Counter()
         self.reports_refused: Counter[str] = Counter()
         self._report_t_ns = 0
+        # One headset per session: of the pages opened with the report token, only the one
+        # that connected last reports (a reload or a reconnect takes over at once, before
+        # the old connection times out); an earlier one is told so and only watches.
+        self._reporters = 0
         self.port = port
         self.messages: list[str] = []  # loop thread only
         self.clients: set[asyncio.Queue[str | None]] = set()
@@ -203,7 +207,10 @@ class HeadsetGateway:
         backlog = self.messages[after + 1 :]
         self.clients.add(q)
         closed = asyncio.ensure_future(ws.wait_closed())
-        reader = asyncio.ensure_future(self._read_reports(ws, self._may_report(ws.request.path if ws.request else "")))
+        may_report = self._may_report(ws.request.path if ws.request else "")
+        if may_report:
+            self._reporters += 1
+        reader = asyncio.ensure_future(self._read_reports(ws, may_report, self._reporters))
         try:
             for text in backlog:
                 await ws.send(text)
@@ -231,11 +238,12 @@ class HeadsetGateway:
 
     # ------------------------------------------------------------------ reports in
 
-    async def _read_reports(self, ws: ServerConnection, may_report: bool = False) -> None:
+    async def _read_reports(self, ws: ServerConnection, may_report: bool = False, reporter: int = 0) -> None:
         """The page's reports (calibration, what it drew): checked, stamped, signed
         with the headset host's key and put on Zenoh for the service to record; each
         connection within the service's rate bound (a flood stops here). Only a page
-        opened with the report token (``headset_url``) may report."""
+        opened with the report token (``headset_url``) may report, and of those only
+        the latest (``reporter`` numbers them): two headsets would mix their reports."""
         bound = RateBound(HEADSET_BURST, HEADSET_RATE_HZ)
         try:
             async for text in ws:
@@ -243,6 +251,11 @@ class HeadsetGateway:
                     self.reports_refused[DropReason.NOT_HEADSET.value] += 1
                     await ws.send(refused_message("report", DropReason.NOT_HEADSET.value,
                                                   "this page was not opened with the headset's link (its report token): it only watches"))
+                    continue
+                if may_report and reporter != self._reporters:
+                    self.reports_refused[DropReason.SUPERSEDED.value] += 1
+                    await ws.send(refused_message("report", DropReason.SUPERSEDED.value,
+                                                  "another page opened with the headset's link connected later and reports now: this one only watches"))
                     continue
                 if not bound.take():
                     self.reports_refused[DropReason.RATE_LIMITED.value] += 1

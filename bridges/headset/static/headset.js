@@ -221,7 +221,11 @@ function connect() {
   ws.onmessage = (m) => {
     const msg = JSON.parse(m.data);
     if (msg.type === "hello") { state.session = msg.session_id; state.nKnown = msg.n_known; return; }
-    if (msg.type === "refused") { refused.push(msg); console.warn("the gateway refused a report", msg); return; }
+    if (msg.type === "refused") {
+      refused.push(msg); console.warn("the gateway refused a report", msg);
+      if (msg.reason === "superseded") setConn("watching: another headset page reports now", "lost");
+      return;
+    }
     if (msg.type !== "event" || msg.n <= state.lastN) return; // applied already
     if (msg.n !== state.lastN + 1) { ws.close(); return; } // a gap: resume from the last one
     apply(msg); state.lastN = msg.n; state.lastSeq = msg.seq;
