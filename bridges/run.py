@@ -38,8 +38,13 @@ def _free_port() -> int:
         return s.getsockname()[1]
 
 
-def _common(p: argparse.ArgumentParser) -> None:
-    p.add_argument("--session", required=True)
+def _common(p: argparse.ArgumentParser, study: bool = False) -> None:
+    if study:  # a robot or joystick host: one session, or every session of a study run live
+        which = p.add_mutually_exclusive_group(required=True)
+        which.add_argument("--session", help="the live session's id")
+        which.add_argument("--study", help="a study run live with --hosts remote: join its sessions one after another (its cursor)")
+    else:
+        p.add_argument("--session", required=True)
     p.add_argument("--listen", action="append", default=[], help="endpoint to listen on (repeatable)")
     p.add_argument("--connect", action="append", default=[], help="endpoint to connect to (repeatable)")
     p.add_argument("--config", default=None, help="a Zenoh JSON5 config file (auth, access control, TLS)")
@@ -112,12 +117,23 @@ def run_robot(args: argparse.Namespace) -> int:
     from .hosts import RobotHost, SimulatedEndEffector
     from .keys import Keys
 
-    task = _task(args.task)
+    def log(m: str) -> None:
+        print(m, file=sys.stderr, flush=True)
+
+    def robot(keys: Keys, task_name: str) -> RobotHost:
+        task = _task(task_name)
+        return RobotHost(zs, keys, SimulatedEndEffector(np.mean(task.grid_points(), axis=0), args.max_speed), log=log)
+
     zs = _open(args, "robot")
-    host = RobotHost(zs, Keys(args.session), SimulatedEndEffector(np.mean(task.grid_points(), axis=0), args.max_speed), log=lambda m: print(m, file=sys.stderr, flush=True))
     stop = {"now": False}
     _stop_on_signals(lambda: stop.update(now=True))
-    while not stop["now"]:
+    if args.study:
+        from .study_hosts import StudyHostFollower
+
+        host = StudyHostFollower(zs, args.study, lambda keys, cursor: robot(keys, cursor.task), log=log, name="robot")
+    else:
+        host = robot(Keys(args.session), args.task)
+    while not stop["now"] and not (args.study and host.done.is_set()):
         time.sleep(0.05)
     host.close()
     zs.close()
@@ -128,6 +144,8 @@ def run_joystick(args: argparse.Namespace) -> int:
     from .hosts import JoystickHost, SimulatedTeacher
     from .keys import Keys
 
+    if args.study:
+        return _joystick_for_study(args)
     zs = _open(args, "joystick")
     keys = Keys(args.session)
     js = JoystickHost(zs, keys, time_scale=args.time_scale)
@@ -152,7 +170,55 @@ def run_joystick(args: argparse.Namespace) -> int:
     return 0
 
 
-def _gamepad(js) -> int:
+def _joystick_for_study(args: argparse.Namespace) -> int:
+    """The joystick host of a study run live with ``--hosts remote``: it joins each session
+    the study's cursor names. With ``--script`` it replays the script into each session
+    once the robot host is there, then presses the done button (the teacher finished);
+    else the gamepad drives whichever session runs."""
+    from .hosts import JoystickHost
+    from .study_hosts import StudyHostFollower
+
+    if args.simulated:
+        print("joystick: a study's simulated teacher runs on the coordinator's machine (lfdlog study run --teacher simulated); "
+              "a host of its own takes --script FILE or a gamepad", file=sys.stderr)
+        return 2
+    if args.script and not Path(args.script).is_file():
+        print(f"joystick: no joystick script at {args.script}", file=sys.stderr)
+        return 2
+
+    def log(m: str) -> None:
+        print(m, file=sys.stderr, flush=True)
+
+    def play(js: JoystickHost, keys, cursor) -> None:
+        deadline = time.time() + 30
+        while time.time() < deadline and not any(r.ok is not None for r in zs.liveliness().get(keys.alive("robot"), timeout=1.0)):
+            time.sleep(0.1)  # the robot host joins the session too
+        time.sleep(args.wait)
+        n = js.play_script(args.script)
+        js.send((0.0, 0.0), (0, 0, 0, 1))  # the teacher is done with this session
+        log(f"joystick: replayed {n} samples into session {keys.session}, then done")
+
+    zs = _open(args, "joystick")
+    follower = StudyHostFollower(zs, args.study, lambda keys, cursor: JoystickHost(zs, keys, time_scale=args.time_scale), log=log,
+                                 on_session=play if args.script else None, name="joystick")
+    code = 0
+    try:
+        if args.script:
+            stop = {"now": False}
+            _stop_on_signals(lambda: stop.update(now=True))
+            while not stop["now"] and not follower.done.is_set():
+                time.sleep(0.05)
+        else:
+            code = _gamepad(lambda: follower.current()[0], until=follower.done.is_set)
+    finally:
+        follower.close()
+        zs.close()
+    return code
+
+
+def _gamepad(js, until=lambda: False) -> int:
+    """Read the gamepad into ``js`` (a ``JoystickHost``, or a function giving the current
+    one: None between a study's sessions) until stopped or ``until()``."""
     try:
         import pygame  # optional: SDL gamepads
     except ImportError:
@@ -166,11 +232,16 @@ def _gamepad(js) -> int:
     pad = pygame.joystick.Joystick(0)
     stop = {"now": False}
     _stop_on_signals(lambda: stop.update(now=True))
-    while not stop["now"]:
+    current = js if callable(js) else (lambda: js)
+    while not stop["now"] and not until():
         pygame.event.pump()
         axes = (pad.get_axis(0), -pad.get_axis(1))
         buttons = tuple(pad.get_button(i) for i in range(min(4, pad.get_numbuttons())))  # start, stop, discard, done (a study session)
-        js.send(axes, buttons)
+        host = current()
+        if host is None:
+            time.sleep(0.01)  # between sessions
+            continue
+        host.send(axes, buttons)
     return 0
 
 
@@ -495,11 +566,11 @@ def main(argv: list[str] | None = None) -> int:
     s.add_argument("--shown-events", action="store_true", help="record GuidanceShown after each evaluation")
     s.set_defaults(func=run_service)
     r = sub.add_parser("robot")
-    _common(r)
+    _common(r, study=True)
     r.add_argument("--max-speed", type=float, default=0.15)
     r.set_defaults(func=run_robot)
     j = sub.add_parser("joystick")
-    _common(j)
+    _common(j, study=True)
     j.add_argument("--simulated", action="store_true")
     j.add_argument("--script", default=None)
     j.add_argument("--demos", type=int, default=3)

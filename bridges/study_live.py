@@ -10,7 +10,9 @@ nothing overwritten); for each session it asks ``LiveRecorder.record``, which
   ``lfd/study/<study>/current`` and answered by a queryable there (late joiners);
 * starts the robot host and the joystick host (the simulated teacher of ``lfdlog live
   --simulated``, or a gamepad) as processes linked to this one on 127.0.0.1; they die
-  with this process (``PR_SET_PDEATHSIG``);
+  with this process (``PR_SET_PDEATHSIG``); or, with ``hosts="remote"``, waits for hosts
+  on machines of their own that follow the cursor (``bridges.study_hosts``) to join the
+  session, and leaves the session unfinished if one of them leaves during it;
 * ends the session when the service is done (stop rule, or the plan's ``max_demos``),
   the teacher's host finished (the simulated teacher stops), the teacher pressed the
   joystick's fourth button (done), or the coordinator typed ``done``; an interruption (Ctrl-C, SIGTERM) finalizes the file *without* ending the
@@ -38,6 +40,8 @@ from collections.abc import Callable
 from pathlib import Path
 from typing import Any, TextIO
 
+import zenoh
+
 from lfdlog.errors import InvalidInputError, LfdlogError
 
 from lfdlog.wire import JoystickSample, WireError, decode_message
@@ -49,6 +53,7 @@ from .study_wire import CursorPublisher, StudyCursor, study_gateway
 __all__ = ["HostFailed", "LiveRecorder", "StudyCursor", "make_recorder", "study_gateway"]
 
 TEACHERS = ("simulated", "gamepad", "script")
+HOSTS = ("local", "remote")  # robot and joystick hosts started here per session, or on their own machines following the cursor
 DONE_BUTTON = 3  # the joystick's fourth button (after start, stop, discard): the teacher ends the session
 
 
@@ -87,10 +92,21 @@ class LiveRecorder:
         headset_port: int | None = None,
         done_input: TextIO | None = None,
         session_timeout_s: float = 3600.0,
+        hosts: str = "local",
+        listen: list[str] | None = None,
+        host_timeout_s: float = 120.0,
         log: Callable[[str], None] = lambda m: print(m, file=sys.stderr, flush=True),
     ) -> None:
         from .net import open_session
 
+        if hosts not in HOSTS:
+            raise InvalidInputError(f"the hosts must be one of {', '.join(HOSTS)}, got {hosts!r}")
+        if hosts == "remote" and teacher != "gamepad":
+            raise InvalidInputError("with remote hosts the joystick host decides who teaches (a gamepad, or its own --script): "
+                                    f"--teacher {teacher} runs only with --hosts local")
+        if not 0 < host_timeout_s <= 3600:
+            raise InvalidInputError(f"the host timeout must be in (0, 3600] s, got {host_timeout_s}")
+        self.hosts, self.host_timeout_s = hosts, host_timeout_s
         if teacher not in TEACHERS:
             raise InvalidInputError(f"the teacher must be one of {', '.join(TEACHERS)}, got {teacher!r}")
         if (teacher == "script") != (script is not None):
@@ -106,10 +122,15 @@ class LiveRecorder:
         self.teacher, self.signer, self.time_scale, self.cache = teacher, signer, time_scale, cache
         self.done_input, self.session_timeout_s, self.log = done_input, session_timeout_s, log
         self.port = _free_port()
-        self.endpoint = f"tcp/127.0.0.1:{self.port}"
-        self.zs = open_session([self.endpoint], [])
+        self.endpoint = f"tcp/127.0.0.1:{self.port}"  # the local hosts connect here
+        self.listen = [self.endpoint, *(listen or [])]
+        self.zs = open_session(self.listen, [])
         self.cursor = CursorPublisher(self.zs, self.study_keys)
-        print(f"study zenoh: {self.endpoint}", flush=True)  # where another headset gateway joins (lfdlog headset --study)
+        # Where another headset gateway (lfdlog headset --study) or a remote host joins.
+        print(f"study zenoh: {' '.join(self.listen)}", flush=True)
+        if hosts == "remote":
+            print(f"hosts: start on their machines 'python -m bridges.run robot --study {study_id} --connect ENDPOINT' and "
+                  f"'python -m bridges.run joystick --study {study_id} --connect ENDPOINT' (ENDPOINT: one of the above others reach)", flush=True)
         self.headset = None
         self.headset_key: str | None = None  # the public key whose headset reports the sessions record
         self.procs: dict[str, subprocess.Popen] = {}
@@ -130,6 +151,9 @@ class LiveRecorder:
     # ------------------------------------------------------------------ processes
 
     def _start_hosts(self, planned, session_id: str) -> None:
+        if self.hosts == "remote":
+            self._wait_for_remote_hosts(Keys(session_id, self.study_keys.prefix), planned.name)
+            return
         env = dict(os.environ)
         root = str(Path(__file__).resolve().parents[1])
         env["PYTHONPATH"] = root + (os.pathsep + env["PYTHONPATH"] if env.get("PYTHONPATH") else "")
@@ -147,6 +171,20 @@ class LiveRecorder:
         for host, args in (("robot", robot), ("joystick", joystick)):
             self.procs[host] = subprocess.Popen(py + [host] + args, env=env, cwd=root, preexec_fn=_die_with_parent)
             time.sleep(0.3)
+
+    def _wait_for_remote_hosts(self, keys: Keys, name: str) -> None:
+        """Remote hosts join each session the cursor names (``bridges.study_hosts``): wait
+        for the robot's and the joystick's liveliness tokens on this session's keys."""
+        deadline, missing = time.time() + self.host_timeout_s, {"robot", "joystick"}
+        while missing and time.time() < deadline:
+            missing = {h for h in missing if not any(r.ok is not None for r in self.zs.liveliness().get(keys.alive(h), timeout=1.0))}
+            if missing:
+                time.sleep(0.2)
+        if missing:
+            raise HostFailed(f"no {' and no '.join(sorted(missing))} host joined {name} within {self.host_timeout_s:.0f} s: start them on "
+                             f"their machines with --study {self.study_keys.study} (the session is left unfinished and recorded again "
+                             "when the run resumes)")
+        self.log(f"study: the robot and joystick hosts joined {name}")
 
     def _stop_hosts(self) -> None:
         for host in ("joystick", "robot"):
@@ -192,6 +230,8 @@ class LiveRecorder:
             how, source, demo_source = f"live over Zenoh; a joystick script ({self.script.name})", "human", None  # type: ignore[union-attr]
         else:
             how, source, demo_source = "live over Zenoh; the participant at the joystick", "human", None
+            if self.hosts == "remote":
+                how += " (robot and joystick hosts on their own machines, following the study)"
         header = planned.header(how) | {"demo_source": demo_source}
         service = SessionService(self.zs, keys, path, task_of(planned.task), planned.learner, planned.guidance, max_demos=planned.max_demos,
                                  source=source, log=self.log, signer=self.signer, header=header, headset_key=self.headset_key)
@@ -213,6 +253,14 @@ class LiveRecorder:
                 done_button.set()
 
         done_sub = self.zs.declare_subscriber(keys.joystick, on_joystick)
+        left: list[str] = []  # remote hosts that left during the session
+
+        def on_alive(sample) -> None:
+            host = str(sample.key_expr).rsplit("/", 1)[-1]
+            if sample.kind == zenoh.SampleKind.DELETE and host in ("robot", "joystick"):
+                left.append(host)
+
+        alive_sub = self.zs.liveliness().declare_subscriber(keys.alive_all, on_alive) if self.hosts == "remote" else None
         try:
             self._start_hosts(planned, session_id)
             runner.start()
@@ -223,6 +271,9 @@ class LiveRecorder:
                     if proc.poll() not in (None, 0):
                         raise HostFailed(f"the {host} host exited with code {proc.returncode} during {planned.name}; the session "
                                          "is left unfinished (set aside and recorded again when the run resumes)")
+                if left:
+                    raise HostFailed(f"the {left[0]} host left during {planned.name}; the session is left unfinished "
+                                     "(set aside and recorded again when the run resumes)")
                 joystick = self.procs.get("joystick")
                 if teacher_done_at is None and joystick is not None and joystick.poll() is not None:
                     teacher_done_at = time.time()  # the teacher's host finished: its last demo is answered
@@ -251,12 +302,15 @@ class LiveRecorder:
         except BaseException:
             # Interrupted: finalize the file without ending the session (set aside on resume).
             service.stop()
-            runner.join(10.0)
+            if runner.ident is not None:  # (remote hosts that never joined: it never started)
+                runner.join(10.0)
             service.abandon()
             self._stop_hosts()
             raise
         finally:
             done_sub.undeclare()
+            if alive_sub is not None:
+                alive_sub.undeclare()
         self.cursor.publish(**where, state="ended")
         ended = service.session.state.ended
         return ended.reason if ended is not None else "not ended"

@@ -36,6 +36,12 @@ def register(sub: argparse._SubParsersAction) -> None:
                    help="live: the participant at a gamepad on this machine (default; its fourth button ends a session), the simulated "
                         "joystick teacher of 'lfdlog live --simulated', or a joystick script (--teacher-script)")
     r.add_argument("--teacher-script", default=None, metavar="FILE", help="live, --teacher script: JSON lines of axes and buttons replayed each session")
+    r.add_argument("--hosts", choices=("local", "remote"), default="local",
+                   help="live: start the robot and joystick hosts here for each session (local, default) or wait for hosts on their own "
+                        "machines that follow the study (remote: python -m bridges.run robot|joystick --study ID --connect ENDPOINT)")
+    r.add_argument("--host-timeout", type=float, default=120.0, metavar="S", help="live, --hosts remote: wait S seconds for the hosts to join a session (default 120)")
+    r.add_argument("--listen", action="append", default=[], metavar="ENDPOINT",
+                   help="live: also listen on this Zenoh endpoint (remote hosts and headsets connect to it, e.g. tcp/0.0.0.0:7447)")
     r.add_argument("--headset", type=int, default=None, metavar="PORT", help="live: serve the headset page for the whole study on PORT (0: any free port; the address is printed)")
     r.add_argument("--time-scale", type=float, default=1.0, help="live, simulated teacher: < 1 runs the joystick faster than real time")
     r.add_argument("--session-timeout", type=float, default=3600.0, metavar="S", help="live: end a session after S seconds (default 3600)")
@@ -142,7 +148,7 @@ def _run_live(args: argparse.Namespace, signer, on_session, t0: float) -> int:
     factory = _recorder_factory()
     options = {"teacher": args.teacher, "script": args.teacher_script, "signer": signer, "time_scale": args.time_scale, "cache": args.cache,
                "headset_port": args.headset, "done_input": sys.stdin if args.go == "prompt" else None,
-               "session_timeout_s": args.session_timeout}
+               "session_timeout_s": args.session_timeout, "hosts": args.hosts, "listen": args.listen, "host_timeout_s": args.host_timeout}
 
     def interrupt(*_: object) -> None:
         raise KeyboardInterrupt

@@ -1,0 +1,87 @@
+"""Hosts on machines of their own that follow a study run live from session to session.
+
+In a lab the joystick sits at the teacher's table and the robot's host beside the
+robot, not on the coordinator's machine. ``lfdlog study run --hosts remote`` starts no
+host itself: it puts each session's ``StudyCursor`` (``bridges.study_wire``) and waits for
+a robot and a joystick host to join that session. ``StudyHostFollower`` is what such a
+host runs (``python -m bridges.run robot --study ID --connect tcp/RUNNER:PORT``, the same
+for ``joystick``): on each ``running`` cursor it opens its host on that session's keys
+(closing the one before), on ``ended`` it closes it, on ``done`` it stops. A cursor that
+is malformed, of another study, or not newer than the last is refused with a log line
+(keeping other peers off the cursor key is the access-control list's job).
+"""
+
+from __future__ import annotations
+
+import threading
+from collections.abc import Callable
+from typing import Any
+
+from lfdlog.wire import WireError, decode_message
+
+from .keys import Keys, StudyKeys
+from .study_wire import StudyCursor
+
+
+class StudyHostFollower:
+    """Opens ``make_host(keys, cursor)`` for each running session of study ``study_id``;
+    the host it returns must have ``close()``. ``on_session`` (optional) runs on a thread
+    of its own with the new host, e.g. to replay a joystick script into that session."""
+
+    def __init__(self, zs, study_id: str, make_host: Callable[[Keys, StudyCursor], Any], log: Callable[[str], None] = print,
+                 on_session: Callable[[Any, Keys, StudyCursor], None] | None = None, name: str = "host") -> None:
+        self.zs, self.study, self.make_host, self.log, self.on_session, self.name = zs, StudyKeys(study_id), make_host, log, on_session, name
+        self.lock = threading.Lock()
+        self.cursor_n = 0
+        self.host: Any = None
+        self.session: str | None = None
+        self.sessions: list[str] = []  # every session this host joined, in order
+        self.done = threading.Event()
+        self._closed = False
+        self.sub = zs.declare_subscriber(self.study.current, lambda s: self.on_cursor(s.payload.to_bytes()))
+        for reply in zs.get(self.study.current, timeout=5.0):  # joined late: where is the study now?
+            if reply.ok is not None:
+                self.on_cursor(reply.ok.payload.to_bytes())
+
+    def on_cursor(self, data: bytes) -> None:
+        try:
+            cursor = decode_message(data, StudyCursor)
+        except WireError as exc:
+            self.log(f"{self.name}: refused a study cursor ({exc.reason.value}): {exc}")
+            return
+        if cursor.study_id != self.study.study:
+            self.log(f"{self.name}: refused a cursor of study {cursor.study_id!r} on {self.study.current}")
+            return
+        with self.lock:
+            if self._closed or cursor.n <= self.cursor_n:
+                return  # seen already (the query's answer and the put can both arrive)
+            self.cursor_n = cursor.n
+            if cursor.state == "running" and cursor.session_id != self.session:
+                self._close_host()
+                keys = Keys(cursor.session_id, self.study.prefix)
+                self.host, self.session = self.make_host(keys, cursor), cursor.session_id
+                self.sessions.append(cursor.session_id)
+                self.log(f"{self.name}: joined session {cursor.session_id} ({cursor.participant} {cursor.phase} trial {cursor.trial})")
+                if self.on_session is not None:
+                    threading.Thread(target=self.on_session, args=(self.host, keys, cursor), name=f"{self.name}-session", daemon=True).start()
+            elif cursor.state in ("ended", "done") and cursor.session_id == self.session:
+                self._close_host()
+            if cursor.state == "done":
+                self.done.set()
+
+    def _close_host(self) -> None:
+        if self.host is not None:
+            self.host.close()
+            self.log(f"{self.name}: left session {self.session}")
+        self.host, self.session = None, None
+
+    def current(self) -> tuple[Any, str | None]:
+        """The host of the running session (None between sessions) and its session id."""
+        with self.lock:
+            return self.host, self.session
+
+    def close(self) -> None:
+        self.sub.undeclare()
+        with self.lock:
+            self._closed = True
+            self._close_host()

@@ -1,0 +1,137 @@
+"""A study run live with its robot and joystick hosts on machines of their own
+(``lfdlog study run --hosts remote``; ``python -m bridges.run robot|joystick --study``):
+real processes over real Zenoh on 127.0.0.1. The hosts are started once, follow the
+study's cursor from session to session, and stop when the run does."""
+
+from __future__ import annotations
+
+import json
+import subprocess
+import sys
+import time
+
+from bridges.study_hosts import StudyHostFollower
+from lfdlog.events import SessionEnded
+from lfdlog.store import SessionReader, check_session
+
+from .test_bridges import free_port
+from .test_study_live import PLAN, lfdlog_cmd
+
+# One demo as a gamepad would send it: idle, start, 120 samples to the right, stop, idle.
+ROWS = [([0.0, 0.0], [0, 0, 0, 0])] * 30 + [([0.0, 0.0], [1, 0, 0, 0])] + [([1.0, 0.2], [0, 0, 0, 0])] * 120
+ROWS += [([0.0, 0.0], [0, 1, 0, 0])] + [([0.0, 0.0], [0, 0, 0, 0])] * 80
+
+
+def host(role: str, study: str, endpoint: str, *extra: str) -> subprocess.Popen:
+    return subprocess.Popen([sys.executable, "-m", "bridges.run", role, "--study", study, "--connect", endpoint, *extra],
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+
+
+def test_remote_hosts_follow_the_study_from_session_to_session(tmp_path):
+    script = tmp_path / "teacher.jsonl"
+    script.write_text("".join(json.dumps({"axes": a, "buttons": b}) + "\n" for a, b in ROWS))
+    plan = tmp_path / "p.toml"
+    plan.write_text(PLAN.replace("max_demos = 2", "max_demos = 5"))
+    out, port, robot_port = tmp_path / "study", free_port(), free_port()
+    endpoint = f"tcp/127.0.0.1:{port}"
+    run = subprocess.Popen(lfdlog_cmd("study", "run", str(plan), "--out", str(out), "--go", "auto", "--hosts", "remote", "--listen", endpoint,
+                                      "--stop-after", "2", "--unsigned", "--quiet"),
+                           stdin=subprocess.DEVNULL, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    hosts = []
+    try:
+        assert endpoint in run.stdout.readline()  # type: ignore[union-attr]  # "study zenoh: ..." : listening
+        hosts.append(host("robot", "live2", endpoint, "--listen", f"tcp/127.0.0.1:{robot_port}"))
+        hosts.append(host("joystick", "live2", endpoint, "--connect", f"tcp/127.0.0.1:{robot_port}", "--script", str(script),
+                          "--time-scale", "0.2", "--wait", "0.3"))
+        stdout, stderr = run.communicate(timeout=240)
+        assert run.returncode == 0, stderr[-3000:]
+        logs = []
+        for p in hosts:  # the run's last cursor says done: the hosts stop by themselves
+            _, err = p.communicate(timeout=30)
+            assert p.returncode == 0, err[-2000:]
+            logs.append(err)
+    finally:
+        for p in [run, *hosts]:
+            if p.poll() is None:
+                p.kill()
+    names = ["P1.baseline.1", "P1.training.1"]
+    ids = []
+    for name in names:
+        path = out / "sessions" / f"{name}.mcap"
+        assert check_session(path).status == "intact", name
+        events = list(SessionReader(path).events())
+        end = events[-1]
+        assert isinstance(end, SessionEnded) and end.reason.startswith("the teacher said done") and end.n_demos == 1, (name, end.reason)
+        assert "hosts on their own machines" in events[0].notes
+        assert any(e.kind == "RobotStateSampled" for e in events) and any(e.kind == "JoystickSampled" for e in events)
+        ids.append(events[0].session_id)
+    robot_log, joystick_log = logs
+    for sid in ids:  # each host joined each session once, in order, and left it
+        assert robot_log.count(f"robot: joined session {sid}") == 1 and joystick_log.count(f"joystick: joined session {sid}") == 1
+        assert f"robot: left session {sid}" in robot_log
+    assert robot_log.index(ids[0]) < robot_log.index(ids[1])
+
+
+def test_a_run_with_remote_hosts_that_never_come_leaves_the_session_unfinished(tmp_path):
+    plan = tmp_path / "p.toml"
+    plan.write_text(PLAN)
+    out = tmp_path / "study"
+    run = subprocess.run(lfdlog_cmd("study", "run", str(plan), "--out", str(out), "--go", "auto", "--hosts", "remote", "--host-timeout", "2",
+                                    "--unsigned"), stdin=subprocess.DEVNULL, capture_output=True, text=True, timeout=120)
+    assert run.returncode == 2 and "no joystick and no robot host joined P1.baseline.1.mcap within 2 s" in run.stderr, run.stderr[-2000:]
+    v = check_session(out / "sessions" / "P1.baseline.1.mcap")
+    assert v.status == "cut off" and not v.ended  # finalized, never ended: set aside when the run resumes
+    refused = subprocess.run(lfdlog_cmd("study", "run", str(plan), "--out", str(out), "--go", "auto", "--hosts", "remote", "--teacher", "simulated"),
+                             stdin=subprocess.DEVNULL, capture_output=True, text=True, timeout=60)
+    assert refused.returncode == 2 and "the joystick host decides who teaches" in refused.stderr, refused.stderr[-2000:]
+
+
+def test_a_host_follower_joins_running_sessions_and_refuses_hostile_cursors():
+    from bridges.keys import StudyKeys
+    from bridges.net import open_session
+    from bridges.study_wire import CursorPublisher, StudyCursor
+    from lfdlog.wire import encode_message
+
+    port = free_port()
+    runner, other = open_session([f"tcp/127.0.0.1:{port}"], []), open_session([], [f"tcp/127.0.0.1:{port}"])
+    opened: list[str] = []
+    closed: list[str] = []
+    logs: list[str] = []
+
+    class Host:
+        def __init__(self, keys) -> None:
+            self.session = keys.session
+            opened.append(keys.session)
+
+        def close(self) -> None:
+            closed.append(self.session)
+
+    pub = CursorPublisher(runner, StudyKeys("s1"))
+    where = dict(participant="P1", phase="baseline", trial=1, display="heatmap", task="maze")
+    try:
+        pub.publish(session_id="sess0001", state="running", **where)
+        time.sleep(0.3)
+        follower = StudyHostFollower(other, "s1", lambda keys, cursor: Host(keys), log=logs.append, name="robot")
+        try:
+            assert opened == ["sess0001"] and follower.current()[1] == "sess0001"  # joined late: asked the queryable
+            good = StudyCursor(study_id="s1", n=7, session_id="sess0666", state="running", **where)
+            for data in (b"{" * 50, encode_message(good.model_copy(update={"study_id": "s2"})),
+                         encode_message(good.model_copy(update={"n": 1})),  # older than the last
+                         encode_message(good)[:-1] + b', "x": 1}'):
+                other.put(StudyKeys("s1").current, data)
+            time.sleep(0.5)
+            assert opened == ["sess0001"] and sum("refused" in m for m in logs) == 3
+            pub.publish(session_id="sess0001", state="ended", **where)
+            pub.publish(session_id="sess0002", state="running", **where)
+            deadline = time.time() + 10
+            while opened != ["sess0001", "sess0002"] and time.time() < deadline:
+                time.sleep(0.05)
+            assert opened == ["sess0001", "sess0002"] and closed == ["sess0001"]
+            pub.publish(session_id="sess0002", state="done", **where)
+            assert follower.done.wait(10) and closed == ["sess0001", "sess0002"] and follower.current() == (None, None)
+        finally:
+            follower.close()
+    finally:
+        pub.close()
+        other.close()
+        runner.close()
