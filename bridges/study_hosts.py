@@ -59,7 +59,12 @@ class StudyHostFollower:
             if cursor.state == "running" and cursor.session_id != self.session:
                 self._close_host()
                 keys = Keys(cursor.session_id, self.study.prefix)
-                self.host, self.session = self.make_host(keys, cursor), cursor.session_id
+                try:
+                    host = self.make_host(keys, cursor)
+                except Exception as exc:  # noqa: BLE001 - say why and wait for the next session (the run sees no host join)
+                    self.log(f"{self.name}: cannot join session {cursor.session_id}: {type(exc).__name__}: {exc}")
+                    return
+                self.host, self.session = host, cursor.session_id
                 self.sessions.append(cursor.session_id)
                 self.log(f"{self.name}: joined session {cursor.session_id} ({cursor.participant} {cursor.phase} trial {cursor.trial})")
                 if self.on_session is not None:

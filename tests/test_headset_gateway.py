@@ -219,3 +219,21 @@ def test_hostile_report_frames(text, reason) -> None:
     with pytest.raises(WireError) as err:
         parse_report(text, 1)
     assert err.value.reason.value == reason, str(err.value)
+
+
+def test_a_reporting_gateway_beyond_this_machine_needs_https() -> None:
+    """The report token would cross the network in clear (and WebXR needs https beyond
+    localhost): a gateway with a key refuses to bind beyond loopback without TLS; a
+    watch-only gateway, or loopback, is fine."""
+    from bridges.headset.gateway import is_loopback
+    from lfdlog.errors import InvalidInputError
+    from lfdlog.signing import HostKey
+
+    key = HostKey.generate()
+    for host in ("0.0.0.0", "192.168.1.20", "::", "headset.lab"):
+        with pytest.raises(InvalidInputError, match="over plain http: its report token"):
+            HeadsetGateway(None, Keys("gw000009"), host=host, key=key)
+        HeadsetGateway(None, Keys("gw000009"), host=host)  # watch only: nothing to sign
+    for host in ("127.0.0.1", "127.0.0.2", "::1", "localhost"):
+        assert is_loopback(host)
+        HeadsetGateway(None, Keys("gw000009"), host=host, key=key)

@@ -100,6 +100,8 @@ def test_a_host_follower_joins_running_sessions_and_refuses_hostile_cursors():
 
     class Host:
         def __init__(self, keys) -> None:
+            if keys.session == "sess0bad":
+                raise ValueError("unknown task 'custom' on this machine")
             self.session = keys.session
             opened.append(keys.session)
 
@@ -127,8 +129,14 @@ def test_a_host_follower_joins_running_sessions_and_refuses_hostile_cursors():
             while opened != ["sess0001", "sess0002"] and time.time() < deadline:
                 time.sleep(0.05)
             assert opened == ["sess0001", "sess0002"] and closed == ["sess0001"]
-            pub.publish(session_id="sess0002", state="done", **where)
-            assert follower.done.wait(10) and closed == ["sess0001", "sess0002"] and follower.current() == (None, None)
+            pub.publish(session_id="sess0bad", state="running", **where)  # a host that cannot join says why and waits
+            deadline = time.time() + 10
+            while not any("cannot join session sess0bad" in m for m in logs) and time.time() < deadline:
+                time.sleep(0.05)
+            assert any("cannot join session sess0bad: ValueError: unknown task" in m for m in logs)
+            assert closed == ["sess0001", "sess0002"] and follower.current() == (None, None)
+            pub.publish(session_id="sess0bad", state="done", **where)
+            assert follower.done.wait(10) and opened == ["sess0001", "sess0002"]
         finally:
             follower.close()
     finally:

@@ -20,6 +20,7 @@ from __future__ import annotations
 
 import asyncio
 import hmac
+import ipaddress
 import secrets
 import threading
 import time
@@ -34,6 +35,7 @@ from websockets.asyncio.server import Server, ServerConnection, serve
 from websockets.exceptions import ConnectionClosed
 from websockets.http11 import Request, Response
 
+from lfdlog.errors import InvalidInputError
 from lfdlog.events import Event, SessionEnded
 from lfdlog.headset import sign_report
 from lfdlog.signing import HostKey
@@ -55,11 +57,26 @@ def static_text(name: str) -> str:
     return (files(__package__) / "static" / name).read_text(encoding="utf-8")
 
 
+def is_loopback(host: str) -> bool:
+    """Whether ``host`` (an address or name to bind) is this machine only."""
+    if host == "localhost":
+        return True
+    try:
+        return ipaddress.ip_address(host).is_loopback
+    except ValueError:
+        return False
+
+
 class HeadsetGateway:
     """Follows one session's events on ``zs`` and serves them to headset pages on
     ``host:port`` (port 0: any free one, see ``port`` once ``start`` returned)."""
 
     def __init__(self, zs, keys: Keys, host: str = "127.0.0.1", port: int = 8765, ssl=None, log: Callable[[str], None] = print, key: HostKey | None = None) -> None:
+        if key is not None and ssl is None and not is_loopback(host):
+            raise InvalidInputError(
+                f"the headset page on {host} over plain http: its report token (the link that lets a page report in the "
+                "headset's name) would cross the network in clear, and a headset's browser offers WebXR only over https "
+                "beyond localhost; give --tls DIR (lfdlog tls init DIR), or bind 127.0.0.1")
         self.zs, self.keys, self.host, self.ssl, self.log = zs, keys, host, ssl, log
         self.key = key  # the headset host's key: it signs the pages' reports (None: reports are refused)
         # Only a page opened with this token in its address (``headset_url``: the link the
