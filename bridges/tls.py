@@ -24,6 +24,7 @@ from collections.abc import Sequence
 from pathlib import Path
 
 from lfdlog.errors import InvalidInputError
+from lfdlog.output import check_folder_path, make_folder
 
 HOST_NAME = re.compile(r"[A-Za-z0-9_-]{1,64}")
 DEFAULT_HOSTS = ("service", "robot", "ar", "joystick", "headset", "router")
@@ -93,7 +94,7 @@ def make_lab(folder: str | Path, hosts: Sequence[str] = DEFAULT_HOSTS, ips: Sequ
     from cryptography.hazmat.primitives.asymmetric import ec
     from cryptography.x509.oid import ExtendedKeyUsageOID, NameOID
 
-    folder = Path(folder)
+    folder = check_folder_path(folder, "the TLS folder")
     if not 1 <= days <= 3650:
         raise InvalidInputError(f"certificates are valid for 1-3650 days, got {days}")
     files = [TlsFiles(folder, h) for h in hosts]
@@ -105,7 +106,7 @@ def make_lab(folder: str | Path, hosts: Sequence[str] = DEFAULT_HOSTS, ips: Sequ
     existing = [str(p) for p in targets if p.exists()]
     if existing:
         raise InvalidInputError(f"{', '.join(existing)} exist: lfdlog never overwrites a file, choose a new folder")
-    folder.mkdir(parents=True, exist_ok=True)
+    make_folder(folder, "the TLS folder")
     now = dt.datetime.now(dt.timezone.utc) - dt.timedelta(minutes=5)
     pem = lambda key: key.private_bytes(serialization.Encoding.PEM, serialization.PrivateFormat.PKCS8, serialization.NoEncryption())  # noqa: E731
 

@@ -26,6 +26,7 @@ from learner.demos import LIBRARY_VERSION, DemoLibrary, LibrarySettings
 from learner.task import TaskSpec
 
 from .errors import InvalidInputError
+from .output import check_folder_path
 
 
 def default_folder(environ: Mapping[str, str] = os.environ) -> Path:
@@ -46,7 +47,7 @@ class DemoCache:
     """Demo libraries kept in ``folder`` (created on first write)."""
 
     def __init__(self, folder: str | Path) -> None:
-        self.folder = Path(folder)
+        self.folder = check_folder_path(folder, "the demo cache folder")  # refused before a library is built, not after
 
     def path(self, task: TaskSpec, settings: LibrarySettings) -> Path:
         return self.folder / f"demos-{task.name}-{settings.source}-{cache_key(task, settings)}.npz"

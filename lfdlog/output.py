@@ -86,3 +86,37 @@ def write_new_text(path: str | Path, text: str) -> None:
     """Write ``text`` to the new file ``path`` (see ``staged_new``)."""
     with staged_new(path) as tmp:
         tmp.write_text(text, encoding="utf-8")
+
+
+def _blocking_file(path: Path) -> Path | None:
+    """The first of ``path`` and its ancestors that exists and is not a folder (None: none)."""
+    for p in (path, *path.parents):
+        if p.exists():
+            return None if p.is_dir() else p
+    return None
+
+
+def check_folder_path(path: str | Path, what: str) -> Path:
+    """``path`` as a Path, or ``InvalidInputError`` if it (or a folder above it) is a
+    file, so that no folder can be made there; said before any work, nothing is made."""
+    target = Path(path)
+    blocking = _blocking_file(target)
+    if blocking is not None:
+        where = "is a file" if blocking == target else f"cannot be made: {blocking} is a file"
+        raise InvalidInputError(f"{what} {target} {where}, not a folder: choose another path (or move the file away)")
+    return target
+
+
+def make_folder(path: str | Path, what: str) -> Path:
+    """Make the folder ``path`` and its parents if missing (an existing folder is kept);
+    ``InvalidInputError`` naming ``what`` and the path when a file is in the way or the
+    folder cannot be made, instead of a bare ``[Errno 17] File exists``."""
+    target = check_folder_path(path, what)
+    try:
+        target.mkdir(parents=True, exist_ok=True)
+    except (FileExistsError, NotADirectoryError):  # a file appeared in the way meanwhile
+        check_folder_path(target, what)
+        raise
+    except PermissionError:
+        raise InvalidInputError(f"cannot make {what} {target}: permission denied; choose a folder you can write") from None
+    return target

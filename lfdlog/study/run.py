@@ -39,6 +39,7 @@ from ..demo_cache import DemoCache, load_library
 from ..errors import InvalidInputError, LfdlogError
 from ..events import QuestionnaireAnswered
 from ..mapping import library_record
+from ..output import check_folder_path
 from ..replay import SessionState, fold
 from ..session import TeachingSession, new_session_id
 from ..signing import HostKey
@@ -65,7 +66,7 @@ def prepare(plan_path: str | Path, out: str | Path) -> StudyPlan:
     """The plan, copied into ``out/plan.toml`` (an existing copy must be identical)."""
     text = Path(plan_path).read_text(encoding="utf-8")
     plan = parse_plan(text, str(plan_path))
-    folder = Path(out)
+    folder = check_folder_path(out, "the study folder (--out)")
     target = folder / PLAN_FILE
     if target.exists():
         if target.read_text(encoding="utf-8") != text:

@@ -27,7 +27,7 @@ import pyarrow as pa
 import pyarrow.parquet as pq
 
 from ..errors import InvalidInputError
-from ..output import write_new_text
+from ..output import make_folder, write_new_text
 
 RESULTS = "results"
 SPEC = "spec.json"
@@ -68,7 +68,7 @@ class SweepFolder:
 
     def lock(self) -> None:
         """Take the folder's lock, or refuse: another sweep is writing here."""
-        self.results.mkdir(parents=True, exist_ok=True)
+        make_folder(self.results, "the sweep's results folder")
         fh = open(self.path / LOCK, "a+")
         try:
             fcntl.flock(fh, fcntl.LOCK_EX | fcntl.LOCK_NB)

@@ -24,6 +24,7 @@ from pathlib import Path
 from typing import Any
 
 from ..errors import InvalidInputError
+from ..output import check_folder_path, make_folder
 from . import cells as C
 from .compute import build_library, run_cells
 from .results import SweepFolder
@@ -127,8 +128,10 @@ def run_sweep(
         if o == st or st in o.parents or o in st.parents:
             raise InvalidInputError(f"--out {out} overlaps the study folder {spec.study}: a sweep never writes into "
                                     "the study it reads; choose a folder outside it")
+    if cache_folder is not None:
+        check_folder_path(cache_folder, "the demo cache folder (--cache)")
     folder = SweepFolder(out)
-    folder.path.mkdir(parents=True, exist_ok=True)
+    make_folder(folder.path, "the sweep folder (--out)")
     folder.lock()
     own = client is None
     summary = SweepSummary()
@@ -167,7 +170,7 @@ def run_sweep(
         sessions_dir = None
         if spec.kind == "rescore" and spec.write_sessions:
             sessions_dir = folder.path / "sessions"
-            sessions_dir.mkdir(exist_ok=True)
+            make_folder(sessions_dir, "the sweep's re-scored sessions folder")
         t0 = time.perf_counter()
         futures = _submit(client, spec, todo, inputs, sessions_dir, max(1, n_workers))
         pending: list[dict[str, Any]] = []
