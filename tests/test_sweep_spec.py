@@ -111,3 +111,41 @@ def test_cells_not_only_settings_are_bounded(tmp_path):
     assert main(["sweep", "run", str(spec), "--out", str(tmp_path / "out"), "--dry-run"]) == 2
     assert main(["sweep", "run", str(spec), "--out", str(tmp_path / "out")]) == 2
     assert not (tmp_path / "out").exists()
+
+
+def test_two_spellings_of_one_value_are_refused_naming_both(tmp_path):
+    """A task file named twice, a built-in task and its file, a rule and its default
+    reading, proportional weights: each would make the same cells twice."""
+    from learner.task import maze_task
+    from lfdlog.task_files import save_task
+
+    save_task(maze_task(rows=2, cols=3, name="small"), tmp_path / "t.json")
+    save_task(maze_task(), tmp_path / "maze.json")  # the built-in maze, as a file
+    (tmp_path / "sub").mkdir()
+    (tmp_path / "link.json").symlink_to(tmp_path / "t.json")
+
+    def one(axis: str, values: str) -> str:
+        return refused(f"kind = 'experiment'\n[axes]\ntask = ['maze']\n{axis} = {values}".replace("task = ['maze']\ntask", "task"),
+                       tmp_path)
+
+    msg = one("task", "['t.json', './t.json', 'sub/../t.json']")
+    assert '"t.json" and "./t.json" are the same task file' in msg and '"t.json" and "sub/../t.json"' in msg, msg
+    assert str((tmp_path / "t.json").resolve()) in msg and msg.startswith("s.toml: 2 problems")
+    assert '"t.json" and "link.json" are the same task file' in one("task", "['t.json', 'link.json']")
+    msg = one("task", "['maze', 'maze.json']")
+    assert '"maze" and "maze.json" are the same task (equal content' in msg, msg
+    msg = one("rule", "['entropy', 'heuristic', 'heuristic-ring']")
+    assert '"heuristic" and "heuristic-ring" are one rule (heuristic, reading ring)' in msg, msg
+    msg = one("weights", "[[1, 1, 1], [2, 2, 2], [1, 4, 1]]")
+    assert "[1.0, 1.0, 1.0] and [2.0, 2.0, 2.0] are one weighting" in msg and "[1.0, 4.0, 1.0]" not in msg, msg
+    # distinct values stay distinct: another reading, another task, other ratios
+    spec = parse_spec("kind = 'experiment'\n[axes]\ntask = ['maze', 't.json']\nrule = ['heuristic', 'heuristic-radius', "
+                      "'lookahead', 'lookahead-planner']\nweights = [[1, 1, 1], [1, 1.000001, 1]]", tmp_path)
+    assert len(spec.axes["rule"]) == 4 and len(spec.axes["weights"]) == 2
+    # a re-scoring's weights too
+    assert "are one weighting" in refused("kind = 'rescore'\n[axes]\nweights = [[1, 1, 1], [3, 3, 3]]", tmp_path)
+
+
+def test_a_task_file_that_does_not_load_is_refused_with_the_spec(tmp_path):
+    (tmp_path / "bad.json").write_text("{not json")
+    assert "'bad.json': " in refused("kind = 'experiment'\n[axes]\ntask = ['bad.json']", tmp_path)

@@ -28,7 +28,9 @@ Two kinds::
 An axis left out takes one value: the learner's default for an experiment, the
 session's own setting for a re-scoring (a null in the results). ``parse_spec`` returns
 a ``SweepSpec`` or raises ``InvalidInputError`` listing every problem (unknown key or
-axis, bad or duplicate value, empty axis, too many cells). Expanding it into cells
+axis, bad or duplicate value, two spellings of one value (a task file named twice, a
+built-in task and its file, a rule and its default reading, proportional weights),
+empty axis, too many cells). Expanding it into cells
 needs the inputs (``lfdlog.sweep.cells``).
 """
 
@@ -139,6 +141,56 @@ def _check_value(axis: str, v: Any, base: Path) -> str | None:
     raise AssertionError(axis)  # pragma: no cover - axes are checked before values
 
 
+def _identities(axis: str, v: Any, base: Path) -> list[tuple[Any, str]]:
+    """What ``v`` resolves to, as (key, what two values with that key are), most
+    specific first: two spellings of one value make the same cells twice."""
+    if axis == "task":
+        from learner.task import TASKS
+
+        from ..task_files import task_by_name
+
+        out: list[tuple[Any, str]] = []
+        if v not in TASKS:
+            out.append((("file", str((base / v).resolve())), f"the same task file ({(base / v).resolve()})"))
+        task = task_by_name(v if v in TASKS else str(base / v))  # InvalidInputError: said by the caller
+        content = json.dumps(task.model_dump(mode="json"), sort_keys=True, separators=(",", ":"))
+        return out + [(("content", content), f"the same task (equal content, named {task.name!r})")]
+    if axis == "rule":
+        from learner.loop import GuidanceSettings, rule_settings
+
+        g = rule_settings(v, GuidanceSettings())
+        reading = {"heuristic": f", reading {g.heuristic}", "lookahead": f", proxy {g.proxy}"}.get(g.rule, "")
+        return [((g.rule, g.heuristic if g.rule == "heuristic" else "", g.proxy if g.rule == "lookahead" else ""),
+                 f"one rule ({g.rule}{reading})")]
+    if axis == "weights":  # eq. 2 divides by the weights' sum: only their ratios matter
+        s = sum(v)
+        return [(tuple(round(w / s, 12) for w in v), "one weighting (only the ratios of the weights matter: eq. 2 divides by their sum)")]
+    return []
+
+
+def _same_values(axis: str, spellings: list[str], base: Path) -> list[str]:
+    """Problems: pairs of distinct values of ``axis`` (JSON spellings) that resolve to
+    one value (a task file named twice, a built-in task and its file, a rule and its
+    default reading, proportional weights)."""
+    problems = []
+    seen: dict[Any, str] = {}
+    for k in spellings:
+        v = json.loads(k)
+        try:
+            identities = _identities(axis, v, base)
+        except (InvalidInputError, ValueError, OSError) as exc:
+            problems.append(f"{v!r}: {exc}")
+            continue
+        for key, what in identities:
+            if key in seen:
+                problems.append(f"{seen[key]} and {k} are {what}: give it once")
+                break
+        else:
+            for key, _ in identities:
+                seen[key] = k
+    return problems
+
+
 def _normal(axis: str, v: Any) -> Any:
     if axis == "weights":
         return [float(w) for w in v]
@@ -189,6 +241,7 @@ def parse_spec(text: str, base: str | Path = ".", source: str = "spec") -> Sweep
         keys = [json.dumps(v) for v in good]
         for k in sorted({k for k in keys if keys.count(k) > 1}):
             problems.append(f"axes.{axis}: {k} is given {keys.count(k)} times")
+        problems.extend(f"axes.{axis}: {why}" for why in _same_values(axis, list(dict.fromkeys(keys)), base))
         axes[axis] = good
     points: int | None = None
     study: Path | None = None
