@@ -5,6 +5,7 @@ without computing a finished cell again; the folder refuses what it must; the re
 
 from __future__ import annotations
 
+import json
 import os
 import signal
 import socket
@@ -89,6 +90,14 @@ def test_local_cluster_runs_every_cell_once(local_run):
     assert all(len(r["points"]) == r["n_demos"] == len(r["efficacy_curve"]) for r in rows)
     assert all(np.isclose(r["efficiency"], r["efficacy"] / r["n_demos"]) for r in rows)
     assert len({(r["library_hash"]) for r in rows}) == 4  # 2 sources x 2 seeds, by content
+    # Every row says what computed it (lfdlog.sweep.columns), in the DuckDB view too.
+    import duckdb
+
+    with duckdb.connect(str(out / "sweep.duckdb"), read_only=True) as con:
+        ran = con.execute("SELECT learner_search, learner_k_range, learner_k_grow, learner_warm_new, guidance_rule, "
+                          "rule, count(*) FROM results GROUP BY ALL ORDER BY rule").fetchall()
+    assert ran == [("warm", [1, 2], 0, [0, 3, 6], g, r, 64) for r, g in
+                   (("corners", "corners"), ("entropy", "entropy"), ("heuristic", "heuristic"), ("random", "random"))]
     assert s.dashboard.startswith("http://127.0.0.1:")
 
 
@@ -205,7 +214,7 @@ def test_the_folder_refuses_another_spec_changed_inputs_a_second_writer_and_a_da
     code.unlink()
     code.write_text("0" * 64 + "\n")
     try:
-        with pytest.raises(InvalidInputError, match="computed by other lfdlog code"):
+        with pytest.raises(InvalidInputError, match="computed by other code"):
             run_sweep(load_spec(setup["spec"]), out, **quiet)
     finally:
         code.unlink()
@@ -270,6 +279,12 @@ def test_report_tables_and_figures_match_the_rows_and_overwrite_nothing(local_ru
     m, lo, hi = mean_ci(eff)
     assert f"| expert | " in md and f"{m:.3f} [{lo:.3f}, {hi:.3f}] (n={len(eff)})" in md
     assert "## Entropy / heuristic efficiency over task difficulty" in md and "| tiny.toml |" in md
+    # What computed the rows: the folder's code hash and each setting with its rows.
+    assert (out / "code.sha256").read_text().strip() in md
+    assert f"| learner_search | warm ({N_CELLS}) |" in md and f"| learner_k_range | 1,2 ({N_CELLS}) |" in md
+    assert "| guidance_rule | " in md and f"entropy ({N_CELLS // 4})" in md
+    data = json.loads((target / "report.json").read_text())
+    assert data["settings"]["learner_warm_new"] == {"0,3,6": N_CELLS}
     for png in ("efficiency-axes.png", "ratio-difficulty.png"):
         assert (target / png).read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
     first = (target / "report.md").stat().st_mtime_ns

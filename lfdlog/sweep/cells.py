@@ -37,7 +37,7 @@ from learner.task import TaskSpec
 from ..learning import proxy_key, proxy_settings
 from .spec import SweepSpec
 
-CELL_VERSION = 1  # bump when a cell's computation or its row changes meaning
+CELL_VERSION = 2  # bump when a cell's computation or its row changes meaning (2: the settings columns)
 
 
 def digest(value: Any) -> str:
@@ -56,21 +56,6 @@ def library_hash(demos: Iterable[np.ndarray]) -> str:
         a = np.ascontiguousarray(d, dtype="<f8")
         h.update(json.dumps(list(a.shape)).encode())
         h.update(a.tobytes())
-    return h.hexdigest()
-
-
-def code_hash() -> str:
-    """sha256 of the source of the code a cell runs: every module of ``learner`` and
-    ``lfdlog`` (its command-line layer aside), in path order. A sweep folder records it,
-    so a re-run after a code change is told to use a new folder instead of mixing rows."""
-    root = Path(__file__).resolve().parents[2]
-    h = hashlib.sha256()
-    for package in ("learner", "lfdlog"):
-        for path in sorted((root / package).rglob("*.py")):
-            rel = path.relative_to(root)
-            if rel.parts[:2] == ("lfdlog", "cli"):
-                continue
-            h.update(str(rel).encode() + b"\0" + path.read_bytes() + b"\0")
     return h.hexdigest()
 
 

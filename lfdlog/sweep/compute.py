@@ -20,9 +20,10 @@ import numpy as np
 
 from learner.demos import DemoLibrary, LibrarySettings
 from learner.entropy import EntropyWeights
-from learner.loop import GuidanceSettings, LearnerSettings
+from learner.loop import GuidanceSettings, LearnerSettings, rule_settings
 
 from ..errors import InvalidInputError
+from .columns import settings_columns
 
 _LIMITS: object | None = None
 _MEMOS: OrderedDict[tuple, Any] = OrderedDict()
@@ -84,14 +85,25 @@ def _memo(cell: dict[str, Any], inputs: dict[str, Any]):
 def experiment_cell(cell: dict[str, Any], inputs: dict[str, Any]) -> dict[str, Any]:
     """One trial as a row: the cell's settings and hashes, then the trial's results."""
     from ..experiment import run_trial
+    from ..learning import proxy_key
+    from ..mapping import library_record
 
     one_blas_thread()
     if inputs["task_hash"] != cell["task_hash"]:
         raise InvalidInputError(f"cell {cell['cell_id']}: its inputs are of task {inputs['task_hash'][:12]}, "
                                 f"not {cell['task_hash'][:12]}")
-    t = run_trial(_memo(cell, inputs), cell["rule"], cell["source"], cell["initial_point"], cell["max_demos"], cell["seed"])
+    memo = _memo(cell, inputs)
+    t = run_trial(memo, cell["rule"], cell["source"], cell["initial_point"], cell["max_demos"], cell["seed"])
+    guidance = rule_settings(cell["rule"], memo.guidance)  # what run_trial ran with
+
+    def library(name: str) -> dict:
+        lib = inputs["libraries"][name]
+        return library_record(LibrarySettings(source=lib["source"], seed=lib["seed"]))
+
+    proxy = library(proxy_key(guidance)) if guidance.rule == "lookahead" else None
     return {
         **cell,
+        **settings_columns(memo.learner, guidance, library(cell["source"]), proxy),
         "n_demos": int(t.n_demos), "efficacy": float(t.efficacy), "efficiency": float(t.efficiency),
         "reached": bool(t.reached), "oracle": bool(t.oracle), "points": [int(p) for p in t.points],
         "efficacy_curve": [float(x) for x in t.efficacy_curve], "k_curve": [int(k) for k in t.k_curve],
@@ -127,8 +139,10 @@ def rescore_cell(cell: dict[str, Any], sessions_dir: str | None) -> dict[str, An
     """One re-scored session as a row. With ``sessions_dir`` the new session is kept
     there (``<source stem>.<cell id>.mcap``); a file of that name left by an interrupted
     run is kept if its derived events are the ones this cell computes, else refused."""
+    from ..learning import proxy_settings
+    from ..mapping import guidance_settings, learner_settings, library_record
     from ..rescore import audit, rescore
-    from ..store import file_sha256
+    from ..store import SessionReader, file_sha256
 
     one_blas_thread()
     src = Path(cell["path"])
@@ -156,14 +170,16 @@ def rescore_cell(cell: dict[str, Any], sessions_dir: str | None) -> dict[str, An
             if problems:
                 raise InvalidInputError(f"{existing} exists and is not this cell's re-scoring ({problems[0]}): "
                                         "left it alone; move it away to re-run the cell")
-    from ..store import SessionReader
-
-    header = next(iter(SessionReader(src, warn=False).events()))
+        header = next(iter(SessionReader(src, warn=False).events()))
+        ran = next(iter(SessionReader(dst, warn=False).events()))  # the new header: the settings the re-scoring ran with
+    guidance = guidance_settings(ran.guidance)
+    proxy = library_record(proxy_settings(guidance, ran.seed)) if guidance.rule == "lookahead" else None
     before, after = summary.efficacy_before, summary.efficacy_after
     n = summary.n_demos
     eff = lambda xs: (xs[-1] / n if xs and n else None)  # noqa: E731
     return {
         **{k: v for k, v in cell.items() if k != "path"},
+        **settings_columns(learner_settings(ran.learner), guidance, ran.demo_source, proxy),
         "simulated": "SIMULATED" in header.notes,  # lfdlog.study labels a simulated participant's sessions so
         "n_demos": n, "n_updates": len(after), "new_session": sid, "session_file": kept,
         "suggestions_before": summary.suggestions_before, "suggestions_after": summary.suggestions_after,

@@ -7,7 +7,8 @@ are trials of the same seed and initial point under the same setting), the tasks
 ordered by their measured difficulty (mean demos over all rules and sources).
 Re-scoring sweeps: per participant and setting, how many suggestions changed and how
 the efficiency moved. Written into a new folder (``staged_new_folder``): never over
-an earlier report.
+an earlier report. Both say first what computed the rows: the code's hash and the
+values of every ``learner_*`` and ``guidance_*`` column, with their row counts.
 """
 
 from __future__ import annotations
@@ -110,6 +111,33 @@ def rescore_changes(rows: list[dict]) -> list[dict]:
     return out
 
 
+def settings_used(rows: list[dict]) -> dict[str, dict[str, int]]:
+    """Each settings column (``lfdlog.sweep.columns``) -> its values (as labels) -> rows;
+    a column the rows do not have (a part written before it existed) is "absent"."""
+    from .columns import fields
+
+    out: dict[str, dict[str, int]] = {}
+    for name, _type in fields():
+        counts: dict[str, int] = {}
+        for r in rows:
+            v = _label(r[name]) if name in r else "absent"
+            counts[v] = counts.get(v, 0) + 1
+        out[name] = dict(sorted(counts.items(), key=lambda kv: -kv[1]))
+    return out
+
+
+def _settings_lines(used: dict[str, dict[str, int]], code: str) -> list[str]:
+    lines = ["", "## What computed these rows", "",
+             f"Code {code or 'not recorded'} (`code.sha256`: the learner and the lfdlog modules that compute cells). "
+             "The learner's and the guidance settings each row ran with (its `learner_*` and `guidance_*` columns; "
+             "the demo libraries' settings are in `library_settings`, `proxy_library_settings`):", "",
+             "| setting | value (rows) |", "| --- | --- |"]
+    for name, counts in used.items():
+        if name.startswith(("learner_", "guidance_")):
+            lines.append(f"| {name} | " + "; ".join(f"{v} ({n})" for v, n in counts.items()) + " |")
+    return lines + [""]
+
+
 def _plot_axes(tables: dict[str, list[dict]], path: Path) -> None:
     import matplotlib
 
@@ -203,7 +231,11 @@ def write_report(sweep_dir: str | Path, out: str | Path | None = None) -> Path:
     rows = read_rows(sweep_dir)
     kind = rows[0]["kind"]
     lines = [f"# Sweep report: {Path(sweep_dir).name}", "", f"{len(rows)} rows ({kind}); every number below is measured from them."]
-    data: dict[str, Any] = {"kind": kind, "rows": len(rows)}
+    code_file = Path(sweep_dir) / "code.sha256"
+    code = code_file.read_text(encoding="utf-8").strip() if code_file.is_file() else ""
+    used = settings_used(rows)
+    lines += _settings_lines(used, code)
+    data: dict[str, Any] = {"kind": kind, "rows": len(rows), "code_sha256": code, "settings": used}
     with staged_new_folder(target) as tmp:
         if kind == "experiment":
             tables = along_axes(rows)

@@ -28,10 +28,11 @@ import pyarrow.parquet as pq
 
 from ..errors import InvalidInputError
 from ..output import make_folder, write_new_text
+from .columns import fields as settings_fields
 
 RESULTS = "results"
 SPEC = "spec.json"
-CODE = "code.sha256"  # the code that computed the folder's rows (lfdlog.sweep.cells.code_hash)
+CODE = "code.sha256"  # the code that computed the folder's rows (lfdlog.sweep.code.code_hash)
 VIEW = "sweep.duckdb"
 LOCK = ".lock"
 
@@ -44,7 +45,7 @@ SCHEMAS = {
         ("initial_point", _I), ("task_hash", _S), ("library_hash", _S), ("proxy_hash", _S),
         ("n_demos", _I), ("efficacy", _F), ("efficiency", _F), ("reached", _B), ("oracle", _B),
         ("points", pa.list_(_I)), ("efficacy_curve", pa.list_(_F)), ("k_curve", pa.list_(_I)),
-    ]),
+    ] + settings_fields()),
     "rescore": pa.schema(_COMMON + [
         ("study", _S), ("file", _S), ("participant", _S), ("group", _S), ("phase", _S), ("trial", _I),
         ("weights", pa.list_(_F)), ("formula", _S), ("normalisation", _S), ("rule", _S), ("k_range", pa.list_(_I)),
@@ -53,7 +54,7 @@ SCHEMAS = {
         ("suggestions_before", pa.list_(_I)), ("suggestions_after", pa.list_(_I)), ("changed_suggestions", _I),
         ("efficacy_before", _F), ("efficacy_after", _F), ("efficiency_before", _F), ("efficiency_after", _F),
         ("efficacy_curve_before", pa.list_(_F)), ("efficacy_curve_after", pa.list_(_F)),
-    ]),
+    ] + settings_fields()),
 }
 
 
@@ -107,8 +108,9 @@ class SweepFolder:
             recorded = target.read_text(encoding="utf-8").strip()
             if recorded != code:
                 raise InvalidInputError(
-                    f"{self.path} holds rows computed by other lfdlog code (recorded {recorded[:16]}..., this is {code[:16]}...): "
-                    "a sweep folder keeps the rows of one code version; choose a new --out to run it with this code")
+                    f"{self.path} holds rows computed by other code (the modules that compute cells, lfdlog.sweep.code: recorded "
+                    f"{recorded[:16]}..., this is {code[:16]}...): a sweep folder keeps the rows of one code version; choose a new "
+                    "--out to run it with this code")
             return
         if self.parts():
             raise InvalidInputError(f"{self.path} holds rows but no record of the code that computed them ({CODE}): choose a new --out")

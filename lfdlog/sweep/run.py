@@ -26,6 +26,7 @@ from typing import Any
 from ..errors import InvalidInputError
 from ..output import check_folder_path, make_folder
 from . import cells as C
+from .code import code_hash
 from .compute import build_library, run_cells
 from .results import SweepFolder
 from .spec import SweepSpec
@@ -136,7 +137,7 @@ def run_sweep(
     own = client is None
     summary = SweepSummary()
     try:
-        code = C.code_hash()
+        code = code_hash()
         folder.check_spec(spec.canonical(), record=False)  # refused before a cluster starts...
         folder.check_code(code, record=False)
         if own:

@@ -1,0 +1,165 @@
+"""What computed a sweep's rows: the code hash covers the learner and the lfdlog modules
+that cells import (checked against the modules a process really loads while computing
+real cells), and every row carries the settings it ran with, as plain columns."""
+
+from __future__ import annotations
+
+import json
+import pickle
+import shutil
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+from lfdlog.sweep.code import ROOTS, SOURCE_ROOT, code_hash, hashed_files, import_closure
+
+DATA = Path(__file__).resolve().parent / "data"
+GOLDEN = DATA / "golden_session.mcap"
+
+
+def test_the_hash_covers_the_learner_and_what_cells_import_not_the_rest() -> None:
+    names = import_closure()
+    files = {p.relative_to(SOURCE_ROOT).as_posix() for p in hashed_files()}
+    assert {p.relative_to(SOURCE_ROOT).as_posix() for p in (SOURCE_ROOT / "learner").rglob("*.py")} <= files
+    for inside in ("lfdlog.sweep.compute", "lfdlog.sweep.cells", "lfdlog.sweep.columns", "lfdlog.experiment", "lfdlog.rescore",
+                   "lfdlog.session", "lfdlog.mapping", "lfdlog", "lfdlog.sweep"):
+        assert inside in names, inside
+    for outside in ("lfdlog.viewer", "lfdlog.cli", "lfdlog.cli.sweep", "lfdlog.sweep.run", "lfdlog.sweep.report", "lfdlog.plots",
+                    "lfdlog.simulate", "lfdlog.study.run"):
+        assert outside not in names, outside
+    assert not any(f.startswith(("bridges/", "lfdlog/cli/")) for f in files)
+
+
+def _copy_tree(dst: Path) -> Path:
+    for package in ("lfdlog", "learner"):
+        shutil.copytree(SOURCE_ROOT / package, dst / package, ignore=shutil.ignore_patterns("__pycache__", "*.pyc"))
+    return dst
+
+
+def _edit(path: Path, old: str, new: str) -> None:
+    text = path.read_text()
+    assert old in text, (path, old)
+    path.write_text(text.replace(old, new, 1))
+
+
+def test_an_unrelated_change_keeps_the_hash_a_change_in_what_computes_cells_changes_it(tmp_path) -> None:
+    root = _copy_tree(tmp_path)
+    h0 = code_hash(root)
+    assert h0 == code_hash()  # a copy of the tree is the same code
+    for rel in ("lfdlog/viewer.py", "lfdlog/cli/sweep.py", "lfdlog/sweep/run.py", "lfdlog/sweep/report.py", "lfdlog/plots.py"):
+        with open(root / rel, "a") as fh:
+            fh.write("\n# an unrelated comment\n")
+        assert code_hash(root) == h0, rel
+    for rel in ("learner/loop.py", "learner/tpgmm.py", "lfdlog/experiment.py", "lfdlog/sweep/compute.py", "lfdlog/session.py",
+                "lfdlog/sweep/columns.py", "lfdlog/__init__.py"):
+        before = code_hash(root)
+        with open(root / rel, "a") as fh:
+            fh.write("\n# a change\n")
+        assert code_hash(root) != before, rel
+    # A module first imported inside a function is followed; one imported for type checking only is not.
+    compute = root / "lfdlog" / "sweep" / "compute.py"
+    _edit(compute, "    one_blas_thread()\n    if inputs[", "    from ..viewer import __name__ as _v  # noqa: F401\n\n    one_blas_thread()\n    if inputs[")
+    assert "lfdlog.viewer" in import_closure(ROOTS, root)
+    before = code_hash(root)
+    with open(root / "lfdlog" / "viewer.py", "a") as fh:
+        fh.write("\n# now it computes cells\n")
+    assert code_hash(root) != before
+    _edit(compute, "    from ..viewer import __name__ as _v  # noqa: F401\n", "")
+    _edit(compute, "from .columns import settings_columns\n",
+          "from .columns import settings_columns\nfrom typing import TYPE_CHECKING\nif TYPE_CHECKING:\n    from ..plots import x  # noqa: F401\n")
+    assert "lfdlog.viewer" not in import_closure(ROOTS, root) and "lfdlog.plots" not in import_closure(ROOTS, root)
+
+
+RUN_CELLS = r"""
+import json, pickle, sys
+with open(sys.argv[1], "rb") as fh:
+    cells, inputs, rescore = pickle.load(fh)
+ours = lambda: sorted(m for m in sys.modules if m.split(".")[0] in ("lfdlog", "learner"))
+assert ours() == [], ours()  # nothing of ours before the worker's module
+from lfdlog.sweep.compute import experiment_cell, run_cells
+rows = [experiment_cell(c, inputs) for c in cells] + run_cells("rescore", [rescore], None)
+print(json.dumps({"rows": rows, "modules": ours()}))
+"""
+
+
+@pytest.fixture(scope="module")
+def computed(tmp_path_factory):
+    """Real cells (entropy, heuristic-radius, lookahead; a re-scoring of the golden session)
+    computed in a fresh process; its rows and the modules of ours it loaded."""
+    from learner.task import maze_task
+    from lfdlog.store import file_sha256
+    from lfdlog.sweep import cells as C
+    from lfdlog.sweep.compute import build_library
+    from lfdlog.sweep.spec import parse_spec
+    from lfdlog.task_files import save_task, task_by_name
+
+    root = tmp_path_factory.mktemp("code")
+    save_task(maze_task(rows=2, cols=3, name="maze-tiny"), root / "tiny.toml")
+    spec = parse_spec("kind = 'experiment'\npoints = 2\nmax_demos = 2\n[axes]\ntask = ['tiny.toml']\n"
+                      "rule = ['entropy', 'heuristic-radius', 'lookahead']\nseed = [3]\nk_range = [[1, 2]]\nk_grow = [0]\n"
+                      "reg = [2e-6]\nweights = [[1, 2, 1]]", root)
+    task = task_by_name(str(root / "tiny.toml"))
+    t = C.TaskInput("tiny.toml", task, C.task_hash(task))
+    inputs = {"task": task.model_dump(mode="json"), "task_hash": t.hash, "libraries": {}, "demos": {}}
+    hashes = {}
+    for name, s in C.library_needs(spec, 3).items():
+        demos = build_library(task.model_dump(mode="json"), s.source, s.seed, str(root / "cache"))
+        h = hashes[("tiny.toml", name, 3)] = C.library_hash(demos)
+        inputs["libraries"][name] = {"source": s.source, "seed": s.seed, "hash": h}
+        inputs["demos"][h] = demos
+    cells = C.experiment_cells(spec, [t], hashes)
+    rescore = {"cell_id": "1" * 32, "path": str(GOLDEN), "source_sha256": file_sha256(GOLDEN), "weights": [1.0, 4.0, 1.0],
+               "formula": None, "normalisation": None, "rule": None, "k_range": None, "k_grow": None, "reg": None}
+    with open(root / "in.pkl", "wb") as fh:
+        pickle.dump((cells, inputs, rescore), fh)
+    (root / "run.py").write_text(RUN_CELLS)
+    done = subprocess.run([sys.executable, str(root / "run.py"), str(root / "in.pkl")], capture_output=True, text=True,
+                          timeout=300, cwd=root)
+    assert done.returncode == 0, done.stderr
+    return json.loads(done.stdout.splitlines()[-1])
+
+
+def test_every_module_of_ours_that_computing_cells_loads_is_hashed(computed) -> None:
+    loaded = set(computed["modules"])
+    assert "lfdlog.rescore" in loaded and "lfdlog.experiment" in loaded  # both kinds of cell ran
+    hashed = import_closure() | {m for m in loaded if m.split(".")[0] == "learner"}
+    assert loaded <= hashed, sorted(loaded - hashed)
+    assert all((SOURCE_ROOT / "learner").joinpath(*m.split(".")[1:]).with_suffix(".py").is_file()
+               or (SOURCE_ROOT / "learner").joinpath(*m.split(".")[1:], "__init__.py").is_file()
+               for m in loaded if m.startswith("learner"))
+
+
+def test_each_row_carries_the_settings_that_computed_it(computed) -> None:
+    from learner.loop import PROXY_SEED_OFFSET, GuidanceSettings, LearnerSettings, rule_settings
+    from lfdlog.mapping import guidance_config, learner_config
+    from lfdlog.store import SessionReader
+
+    rows = computed["rows"]
+    assert all("error" not in r for r in rows), rows
+    learner = learner_config(LearnerSettings(k_range=(1, 2), k_grow=0, reg=2e-6)).model_dump(mode="json")
+    assert {f"learner_{k}" for k in learner} | {"learner_search", "learner_warm_new", "learner_k_cap"} <= set(rows[0])
+    for r in rows[:-1]:
+        assert {k: r[f"learner_{k}"] for k in learner} == learner
+        g = rule_settings(r["rule"], GuidanceSettings(weights=GuidanceSettings().weights.__class__(1, 2, 1)))
+        assert {k: r[f"guidance_{k}"] for k in ("rule", "heuristic", "proxy", "formula", "normalisation", "display")} == \
+            {k: getattr(g, k) for k in ("rule", "heuristic", "proxy", "formula", "normalisation", "display")}
+        assert r["guidance_weights"] == [1.0, 2.0, 1.0] and r["learner_search"] == "warm"
+        lib = json.loads(r["library_settings"])
+        assert (lib["source"], lib["seed"]) == (r["source"], 3)
+        if r["rule"] == "lookahead":
+            proxy = json.loads(r["proxy_library_settings"])
+            assert (proxy["source"], proxy["seed"]) == ("planner", 3 + PROXY_SEED_OFFSET)
+        else:
+            assert r["proxy_library_settings"] == ""
+    assert {r["guidance_heuristic"] for r in rows[:-1] if r["rule"] == "heuristic-radius"} == {"radius"}
+    # The re-scoring: the golden session's own settings (a header from before the warm start:
+    # search scratch), with the cell's weights.
+    header = next(iter(SessionReader(GOLDEN, warn=False).events()))
+    r = rows[-1]
+    assert r["learner_search"] == "scratch" == header.learner.search
+    assert {k: r[f"learner_{k}"] for k in learner} == header.learner.model_dump(mode="json")
+    want = guidance_config(GuidanceSettings(**{**header.guidance.model_dump(), "weights": GuidanceSettings().weights.__class__(1, 4, 1)}))
+    assert {k: r[f"guidance_{k}"] for k in want.model_dump()} == want.model_dump(mode="json")
+    assert r["weights"] == [1.0, 4.0, 1.0] and r["k_range"] is None  # the axis: asked / as recorded
