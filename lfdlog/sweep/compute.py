@@ -11,6 +11,7 @@ Each worker process keeps BLAS to one thread (``lfdlog.experiment`` says why).
 
 from __future__ import annotations
 
+import functools
 import tempfile
 from collections import OrderedDict
 from pathlib import Path
@@ -82,11 +83,20 @@ def _memo(cell: dict[str, Any], inputs: dict[str, Any]):
     return memo
 
 
+@functools.lru_cache(maxsize=256)
+def _experiment_columns(learner: LearnerSettings, guidance: GuidanceSettings, library: LibrarySettings,
+                        proxy: LibrarySettings | None) -> dict[str, Any]:
+    """``settings_columns`` of a trial, kept per settings (0.3 ms a row otherwise; the
+    rows share the dict's values, which nothing changes)."""
+    from ..mapping import library_record
+
+    return settings_columns(learner, guidance, library_record(library), library_record(proxy) if proxy else None)
+
+
 def experiment_cell(cell: dict[str, Any], inputs: dict[str, Any]) -> dict[str, Any]:
     """One trial as a row: the cell's settings and hashes, then the trial's results."""
     from ..experiment import run_trial
     from ..learning import proxy_key
-    from ..mapping import library_record
 
     one_blas_thread()
     if inputs["task_hash"] != cell["task_hash"]:
@@ -96,14 +106,14 @@ def experiment_cell(cell: dict[str, Any], inputs: dict[str, Any]) -> dict[str, A
     t = run_trial(memo, cell["rule"], cell["source"], cell["initial_point"], cell["max_demos"], cell["seed"])
     guidance = rule_settings(cell["rule"], memo.guidance)  # what run_trial ran with
 
-    def library(name: str) -> dict:
+    def library(name: str) -> LibrarySettings:
         lib = inputs["libraries"][name]
-        return library_record(LibrarySettings(source=lib["source"], seed=lib["seed"]))
+        return LibrarySettings(source=lib["source"], seed=lib["seed"])
 
     proxy = library(proxy_key(guidance)) if guidance.rule == "lookahead" else None
     return {
         **cell,
-        **settings_columns(memo.learner, guidance, library(cell["source"]), proxy),
+        **_experiment_columns(memo.learner, guidance, library(cell["source"]), proxy),
         "n_demos": int(t.n_demos), "efficacy": float(t.efficacy), "efficiency": float(t.efficiency),
         "reached": bool(t.reached), "oracle": bool(t.oracle), "points": [int(p) for p in t.points],
         "efficacy_curve": [float(x) for x in t.efficacy_curve], "k_curve": [int(k) for k in t.k_curve],
