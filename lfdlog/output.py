@@ -93,6 +93,8 @@ def _blocking_file(path: Path) -> Path | None:
     for p in (path, *path.parents):
         if p.exists():
             return None if p.is_dir() else p
+        if p.is_symlink():  # a link to nothing: no folder can be made there either
+            return p
     return None
 
 
@@ -102,7 +104,8 @@ def check_folder_path(path: str | Path, what: str) -> Path:
     target = Path(path)
     blocking = _blocking_file(target)
     if blocking is not None:
-        where = "is a file" if blocking == target else f"cannot be made: {blocking} is a file"
+        kind = "a file" if blocking.exists() else "a broken link"
+        where = f"is {kind}" if blocking == target else f"cannot be made: {blocking} is {kind}"
         raise InvalidInputError(f"{what} {target} {where}, not a folder: choose another path (or move the file away)")
     return target
 

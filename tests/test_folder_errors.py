@@ -65,8 +65,16 @@ def test_the_helpers(a_file, tmp_path) -> None:
         make_folder(a_file, "the thing")
     with pytest.raises(InvalidInputError, match=f"cannot be made: {a_file} is a file"):
         make_folder(a_file / "x" / "y", "the thing")
+    (tmp_path / "dangling").symlink_to(tmp_path / "nowhere")
+    with pytest.raises(InvalidInputError, match="dangling is a broken link, not a folder"):
+        make_folder(tmp_path / "dangling" / "x", "the thing")
     with pytest.raises(InvalidInputError, match="the demo cache folder"):
         DemoCache(a_file)  # refused at once, before any library is built
+
+
+def test_an_empty_sweep_folder_is_refused(capsys) -> None:
+    err = _error(capsys, ["sweep", "run", str(SPEC), "--out", ""])
+    assert "--out is empty" in err, err
 
 
 def test_a_folder_that_cannot_be_written_is_said(tmp_path) -> None:

@@ -163,3 +163,14 @@ def test_each_row_carries_the_settings_that_computed_it(computed) -> None:
     want = guidance_config(GuidanceSettings(**{**header.guidance.model_dump(), "weights": GuidanceSettings().weights.__class__(1, 4, 1)}))
     assert {k: r[f"guidance_{k}"] for k in want.model_dump()} == want.model_dump(mode="json")
     assert r["weights"] == [1.0, 4.0, 1.0] and r["k_range"] is None  # the axis: asked / as recorded
+
+
+def test_the_report_counts_each_setting_and_says_absent_for_rows_without_it(computed) -> None:
+    from lfdlog.sweep.report import settings_used
+
+    rows = [r for r in computed["rows"][:-1]]
+    old = {k: v for k, v in rows[0].items() if not k.startswith(("learner_", "guidance_"))}  # a row of cell version 1
+    used = settings_used(rows + [old])
+    assert used["learner_search"] == {"warm": len(rows), "absent": 1}
+    assert used["guidance_heuristic"] == {"ring": len(rows) - 2, "radius": 2, "absent": 1}
+    assert used["learner_reg"] == {"2e-06": len(rows), "absent": 1}

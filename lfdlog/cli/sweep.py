@@ -40,6 +40,8 @@ def run_cmd(args: argparse.Namespace) -> int:
     from ..sweep.spec import load_spec
 
     spec = load_spec(args.spec)
+    if not args.out.strip():
+        raise InvalidInputError("--out is empty: name the sweep folder (an empty path would be the current folder)")
     if not (args.flush_s > 0 and args.flush_s == args.flush_s and args.flush_s != float("inf")):
         raise InvalidInputError(f"--flush-s must be a positive number of seconds, got {args.flush_s}")
     if args.scheduler and args.workers:
