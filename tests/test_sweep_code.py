@@ -110,8 +110,11 @@ def computed(tmp_path_factory):
         inputs["libraries"][name] = {"source": s.source, "seed": s.seed, "hash": h}
         inputs["demos"][h] = demos
     cells = C.experiment_cells(spec, [t], hashes)
-    rescore = {"cell_id": "1" * 32, "path": str(GOLDEN), "source_sha256": file_sha256(GOLDEN), "weights": [1.0, 4.0, 1.0],
-               "formula": None, "normalisation": None, "rule": None, "k_range": None, "k_grow": None, "reg": None}
+    from lfdlog.sweep.spec import RESCORE_AXES, SweepSpec
+
+    axes = {a: ([[1.0, 4.0, 1.0]] if a == "weights" else [None]) for a in RESCORE_AXES}
+    session = C.SourceSession(GOLDEN, "P01", "entropy", "training", 1, file_sha256(GOLDEN))
+    [rescore] = C.rescore_cells(SweepSpec("rescore", axes, root), "golden", [session])
     with open(root / "in.pkl", "wb") as fh:
         pickle.dump((cells, inputs, rescore), fh)
     (root / "run.py").write_text(RUN_CELLS)
@@ -146,6 +149,7 @@ def test_each_row_carries_the_settings_that_computed_it(computed) -> None:
         assert {k: r[f"guidance_{k}"] for k in ("rule", "heuristic", "proxy", "formula", "normalisation", "display")} == \
             {k: getattr(g, k) for k in ("rule", "heuristic", "proxy", "formula", "normalisation", "display")}
         assert r["guidance_weights"] == [1.0, 2.0, 1.0] and r["learner_search"] == "warm"
+        assert (r["task"], r["task_name"]) == ("tiny.toml", "maze-tiny")
         lib = json.loads(r["library_settings"])
         assert (lib["source"], lib["seed"]) == (r["source"], 3)
         if r["rule"] == "lookahead":
@@ -163,6 +167,7 @@ def test_each_row_carries_the_settings_that_computed_it(computed) -> None:
     want = guidance_config(GuidanceSettings(**{**header.guidance.model_dump(), "weights": GuidanceSettings().weights.__class__(1, 4, 1)}))
     assert {k: r[f"guidance_{k}"] for k in want.model_dump()} == want.model_dump(mode="json")
     assert r["weights"] == [1.0, 4.0, 1.0] and r["k_range"] is None  # the axis: asked / as recorded
+    assert (r["task_name"], r["session_seed"]) == (header.task["name"], header.seed)
 
 
 def test_the_report_counts_each_setting_and_says_absent_for_rows_without_it(computed) -> None:
@@ -174,3 +179,12 @@ def test_the_report_counts_each_setting_and_says_absent_for_rows_without_it(comp
     assert used["learner_search"] == {"warm": len(rows), "absent": 1}
     assert used["guidance_heuristic"] == {"ring": len(rows) - 2, "radius": 2, "absent": 1}
     assert used["learner_reg"] == {"2e-06": len(rows), "absent": 1}
+
+
+def test_every_value_of_a_row_has_its_column(computed) -> None:
+    """``pa.Table.from_pylist`` drops a key its schema lacks, silently: the schemas must
+    name every value a cell returns, and nothing a cell does not."""
+    from lfdlog.sweep.results import SCHEMAS
+
+    for r in computed["rows"]:
+        assert set(r) == set(SCHEMAS[r["kind"]].names), set(r) ^ set(SCHEMAS[r["kind"]].names)

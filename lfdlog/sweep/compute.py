@@ -114,6 +114,7 @@ def experiment_cell(cell: dict[str, Any], inputs: dict[str, Any]) -> dict[str, A
     return {
         **cell,
         **_experiment_columns(memo.learner, guidance, library(cell["source"]), proxy),
+        "task_name": memo.task.name,  # the task's own name (``task`` is the spec's: a name or a file)
         "n_demos": int(t.n_demos), "efficacy": float(t.efficacy), "efficiency": float(t.efficiency),
         "reached": bool(t.reached), "oracle": bool(t.oracle), "points": [int(p) for p in t.points],
         "efficacy_curve": [float(x) for x in t.efficacy_curve], "k_curve": [int(k) for k in t.k_curve],
@@ -190,6 +191,7 @@ def rescore_cell(cell: dict[str, Any], sessions_dir: str | None) -> dict[str, An
     return {
         **{k: v for k, v in cell.items() if k != "path"},
         **settings_columns(learner_settings(ran.learner), guidance, ran.demo_source, proxy),
+        "task_name": str(ran.task.get("name", "")), "session_seed": int(ran.seed),
         "simulated": "SIMULATED" in header.notes,  # lfdlog.study labels a simulated participant's sessions so
         "n_demos": n, "n_updates": len(after), "new_session": sid, "session_file": kept,
         "suggestions_before": summary.suggestions_before, "suggestions_after": summary.suggestions_after,

@@ -40,7 +40,7 @@ _F, _I, _S, _B = pa.float64(), pa.int64(), pa.string(), pa.bool_()
 _COMMON = [("cell_id", _S), ("kind", _S)]
 SCHEMAS = {
     "experiment": pa.schema(_COMMON + [
-        ("task", _S), ("rule", _S), ("source", _S), ("seed", _I), ("weights", pa.list_(_F)), ("formula", _S),
+        ("task", _S), ("task_name", _S), ("rule", _S), ("source", _S), ("seed", _I), ("weights", pa.list_(_F)), ("formula", _S),
         ("normalisation", _S), ("k_range", pa.list_(_I)), ("k_grow", _I), ("reg", _F), ("max_demos", _I),
         ("initial_point", _I), ("task_hash", _S), ("library_hash", _S), ("proxy_hash", _S),
         ("n_demos", _I), ("efficacy", _F), ("efficiency", _F), ("reached", _B), ("oracle", _B),
@@ -49,7 +49,7 @@ SCHEMAS = {
     "rescore": pa.schema(_COMMON + [
         ("study", _S), ("file", _S), ("participant", _S), ("group", _S), ("phase", _S), ("trial", _I),
         ("weights", pa.list_(_F)), ("formula", _S), ("normalisation", _S), ("rule", _S), ("k_range", pa.list_(_I)),
-        ("k_grow", _I), ("reg", _F), ("source_sha256", _S), ("simulated", _B),
+        ("k_grow", _I), ("reg", _F), ("source_sha256", _S), ("simulated", _B), ("task_name", _S), ("session_seed", _I),
         ("n_demos", _I), ("n_updates", _I), ("new_session", _S), ("session_file", _S),
         ("suggestions_before", pa.list_(_I)), ("suggestions_after", pa.list_(_I)), ("changed_suggestions", _I),
         ("efficacy_before", _F), ("efficacy_after", _F), ("efficiency_before", _F), ("efficiency_after", _F),
