@@ -135,7 +135,7 @@ def _settings_lines(used: dict[str, dict[str, int]], code: str) -> list[str]:
     for name, counts in used.items():
         if name.startswith(("learner_", "guidance_")):
             lines.append(f"| {name} | " + "; ".join(f"{v} ({n})" for v, n in counts.items()) + " |")
-    return lines + [""]
+    return lines
 
 
 def _plot_axes(tables: dict[str, list[dict]], path: Path) -> None:
