@@ -27,11 +27,12 @@ import pyarrow as pa
 import pyarrow.parquet as pq
 
 from ..errors import InvalidInputError
-from ..output import write_new_text
+from ..output import make_folder, write_new_text
+from .columns import fields as settings_fields
 
 RESULTS = "results"
 SPEC = "spec.json"
-CODE = "code.sha256"  # the code that computed the folder's rows (lfdlog.sweep.cells.code_hash)
+CODE = "code.sha256"  # the code that computed the folder's rows (lfdlog.sweep.code.code_hash)
 VIEW = "sweep.duckdb"
 LOCK = ".lock"
 
@@ -39,21 +40,21 @@ _F, _I, _S, _B = pa.float64(), pa.int64(), pa.string(), pa.bool_()
 _COMMON = [("cell_id", _S), ("kind", _S)]
 SCHEMAS = {
     "experiment": pa.schema(_COMMON + [
-        ("task", _S), ("rule", _S), ("source", _S), ("seed", _I), ("weights", pa.list_(_F)), ("formula", _S),
+        ("task", _S), ("task_name", _S), ("rule", _S), ("source", _S), ("seed", _I), ("weights", pa.list_(_F)), ("formula", _S),
         ("normalisation", _S), ("k_range", pa.list_(_I)), ("k_grow", _I), ("reg", _F), ("max_demos", _I),
         ("initial_point", _I), ("task_hash", _S), ("library_hash", _S), ("proxy_hash", _S),
         ("n_demos", _I), ("efficacy", _F), ("efficiency", _F), ("reached", _B), ("oracle", _B),
         ("points", pa.list_(_I)), ("efficacy_curve", pa.list_(_F)), ("k_curve", pa.list_(_I)),
-    ]),
+    ] + settings_fields()),
     "rescore": pa.schema(_COMMON + [
         ("study", _S), ("file", _S), ("participant", _S), ("group", _S), ("phase", _S), ("trial", _I),
         ("weights", pa.list_(_F)), ("formula", _S), ("normalisation", _S), ("rule", _S), ("k_range", pa.list_(_I)),
-        ("k_grow", _I), ("reg", _F), ("source_sha256", _S), ("simulated", _B),
+        ("k_grow", _I), ("reg", _F), ("source_sha256", _S), ("simulated", _B), ("task_name", _S), ("session_seed", _I),
         ("n_demos", _I), ("n_updates", _I), ("new_session", _S), ("session_file", _S),
         ("suggestions_before", pa.list_(_I)), ("suggestions_after", pa.list_(_I)), ("changed_suggestions", _I),
         ("efficacy_before", _F), ("efficacy_after", _F), ("efficiency_before", _F), ("efficiency_after", _F),
         ("efficacy_curve_before", pa.list_(_F)), ("efficacy_curve_after", pa.list_(_F)),
-    ]),
+    ] + settings_fields()),
 }
 
 
@@ -68,7 +69,7 @@ class SweepFolder:
 
     def lock(self) -> None:
         """Take the folder's lock, or refuse: another sweep is writing here."""
-        self.results.mkdir(parents=True, exist_ok=True)
+        make_folder(self.results, "the sweep's results folder")
         fh = open(self.path / LOCK, "a+")
         try:
             fcntl.flock(fh, fcntl.LOCK_EX | fcntl.LOCK_NB)
@@ -107,8 +108,9 @@ class SweepFolder:
             recorded = target.read_text(encoding="utf-8").strip()
             if recorded != code:
                 raise InvalidInputError(
-                    f"{self.path} holds rows computed by other lfdlog code (recorded {recorded[:16]}..., this is {code[:16]}...): "
-                    "a sweep folder keeps the rows of one code version; choose a new --out to run it with this code")
+                    f"{self.path} holds rows computed by other code (the modules that compute cells, lfdlog.sweep.code: recorded "
+                    f"{recorded[:16]}..., this is {code[:16]}...): a sweep folder keeps the rows of one code version; choose a new "
+                    "--out to run it with this code")
             return
         if self.parts():
             raise InvalidInputError(f"{self.path} holds rows but no record of the code that computed them ({CODE}): choose a new --out")
