@@ -149,3 +149,19 @@ def test_two_spellings_of_one_value_are_refused_naming_both(tmp_path):
 def test_a_task_file_that_does_not_load_is_refused_with_the_spec(tmp_path):
     (tmp_path / "bad.json").write_text("{not json")
     assert "'bad.json': " in refused("kind = 'experiment'\n[axes]\ntask = ['bad.json']", tmp_path)
+
+
+def test_a_folder_pinned_to_another_spec_says_whether_removing_it_loses_rows(tmp_path) -> None:
+    from lfdlog.errors import InvalidInputError
+    from lfdlog.sweep.results import SweepFolder
+
+    folder = SweepFolder(tmp_path / "run")
+    folder.lock()
+    assert folder.check_spec('{"a": 1}')
+    with pytest.raises(InvalidInputError, match="holds no rows yet .* loses nothing"):
+        folder.check_spec('{"a": 2}')
+    (folder.results / "part-000001.parquet").write_bytes(b"")  # a part: removing the folder would lose rows
+    with pytest.raises(InvalidInputError) as err:
+        folder.check_spec('{"a": 2}')
+    assert "another spec" in str(err.value) and "loses nothing" not in str(err.value)
+    folder.unlock()

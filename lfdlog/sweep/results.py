@@ -92,8 +92,10 @@ class SweepFolder:
         target = self.path / SPEC
         if target.exists():
             if target.read_text(encoding="utf-8") != canonical:
+                empty = "" if self.parts() else (f"; it holds no rows yet (its first run computed no cell), so removing it "
+                                                 f"(rm -r {self.path}) loses nothing")
                 raise InvalidInputError(f"{self.path} holds a sweep of another spec ({target}): a sweep folder keeps one "
-                                        "spec; choose a new --out, or run the spec it was made with")
+                                        f"spec; choose a new --out, or run the spec it was made with{empty}")
             return False
         if not record:
             return False
