@@ -5,7 +5,9 @@ number of components (padded to the largest K with empty slots), so that choosin
 BIC costs one EM loop of slightly larger arrays instead of M loops: the cost of EM on
 data of this size is per-call overhead, not arithmetic. A model leaves the batch at
 the step where it converges, so each model's iterations are exactly those of a fit on
-its own.
+its own. The models share one data set (``SufficientStats``), or each has its own data
+set of the same size (``StackedStats``: the lookahead rule's predicted demos, one fit per
+candidate point, in one loop).
 
 The E-step works in the log domain. For stacked local vectors x (n, P d), the rows of
 ``z`` are the per-frame outer products x x^T, x itself and 1; a Gaussian per frame has
@@ -58,7 +60,7 @@ class SufficientStats:
         quad = np.einsum("ki,ki->k", prec_mu, means.reshape(M * K, l)).reshape(M, K) + logdet.sum(axis=-1)
         with np.errstate(divide="ignore"):
             const = np.log(priors) - 0.5 * (quad + P * d * LOG_2PI)  # -inf for empty slots
-        log_joint = (coef @ self.z).reshape(M, K, self.n)
+        log_joint = self._project(coef, M, K)
         log_joint += const[..., None]
         top = log_joint.max(axis=1)  # (M, n)
         log_joint -= top[:, None, :]
@@ -74,7 +76,7 @@ class SufficientStats:
         """Responsibility totals (M, K), weighted means (M, K, P, d), second moments (M, K, P, d, d)."""
         M, K, _ = resp.shape
         P, d = self.P, self.d
-        mom = resp.reshape(M * K, self.n) @ self.zt
+        mom = self._weigh(resp)
         nk = mom[:, -1].copy()
         mom /= np.maximum(nk, TINY)[:, None]
         return (
@@ -82,6 +84,52 @@ class SufficientStats:
             mom[:, self.q : self.q + self.l].reshape(M, K, P, d),
             mom[:, : self.q].reshape(M, K, P, d, d),
         )
+
+    def take(self, rows: np.ndarray) -> SufficientStats:
+        """The statistics of models ``rows`` of a batch: all share these data."""
+        return self
+
+    def _project(self, coef: np.ndarray, M: int, K: int) -> np.ndarray:
+        return (coef @ self.z).reshape(M, K, self.n)
+
+    def _weigh(self, resp: np.ndarray) -> np.ndarray:
+        M, K, n = resp.shape
+        return resp.reshape(M * K, n) @ self.zt
+
+
+class StackedStats(SufficientStats):
+    """The rows ``z`` of M data sets of the same size, x (M, n, P, d): model m of a batch
+    sees data set m (``fit_em`` over M fits on different data in one loop)."""
+
+    def __init__(self, x: np.ndarray) -> None:
+        M, n, P, d = x.shape
+        self.n, self.P, self.d, self.M = n, P, d, M
+        flat = x.reshape(M, n, P * d)
+        outer = (x[..., :, None] * x[..., None, :]).reshape(M, n, P * d * d)
+        self.zt = np.concatenate([outer, flat, np.ones((M, n, 1))], axis=2)  # (M, n, q + l + 1)
+        self.z = np.ascontiguousarray(np.swapaxes(self.zt[..., :-1], 1, 2))  # (M, q + l, n)
+        self.q = P * d * d
+        self.l = P * d
+
+    def take(self, rows: np.ndarray) -> StackedStats:
+        out = object.__new__(StackedStats)
+        out.__dict__.update(self.__dict__)
+        out.zt, out.z = self.zt[rows], self.z[rows]
+        out.M = len(out.zt)
+        return out
+
+    def _check(self, M: int) -> None:
+        if M != self.M:
+            raise ValueError(f"StackedStats holds {self.M} data sets, got parameters of {M} models")
+
+    def _project(self, coef: np.ndarray, M: int, K: int) -> np.ndarray:
+        self._check(M)
+        return np.matmul(coef.reshape(M, K, -1), self.z)
+
+    def _weigh(self, resp: np.ndarray) -> np.ndarray:
+        M, K, _ = resp.shape
+        self._check(M)
+        return np.matmul(resp, self.zt).reshape(M * K, -1)
 
 
 @dataclass
@@ -103,6 +151,9 @@ def fit_em(
     tol: float,
 ) -> list[EMResult]:
     """Run EM from each initial (priors (K_m,), means, covariances); one result per init.
+
+    ``stats`` is the data of every model (``SufficientStats``) or one data set per model
+    (``StackedStats`` with M = ``len(inits)``).
 
     After EM step s (1-based) a model stops when ``s > min_iter`` and its mean
     log-likelihood (of the parameters the step started from) rose by less than ``tol``,
@@ -147,7 +198,7 @@ def fit_em(
         if step == max_iter:
             done = done | True
         if np.any(done):
-            _, ll_final = stats.responsibilities(priors[done], means[done], covs[done])
+            _, ll_final = stats.take(np.flatnonzero(done)).responsibilities(priors[done], means[done], covs[done])
             for j, m in enumerate(active[done]):
                 k = ks[m]
                 row = np.flatnonzero(done)[j]
@@ -163,6 +214,7 @@ def fit_em(
             active, priors, means, covs, ll = active[keep], priors[keep], means[keep], covs[keep], ll[keep]
             if active.size == 0:
                 break
+            stats = stats.take(np.flatnonzero(keep))
             # Shrink the padding to the largest K still running.
             k_left = max(ks[m] for m in active)
             priors, means, covs = priors[:, :k_left], means[:, :k_left], covs[:, :k_left]

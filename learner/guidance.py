@@ -53,6 +53,8 @@ HEURISTIC_READINGS: tuple[str, ...] = ("ring", "radius")
 
 # Predicts the evaluation after adding a demo at grid index i to the current demos.
 Lookahead = Callable[[int], Evaluation]
+# The same for several grid indices at once (one evaluation per index, in order).
+LookaheadMany = Callable[[Sequence[int]], Sequence[Evaluation]]
 
 
 @dataclass
@@ -63,6 +65,9 @@ class GuidanceState:
     entropy : (G,) entropy map of the current evaluation.
     disagreement : gives (G,) the committee's disagreement per grid point (``disagreement`` rule).
     lookahead : predicts the evaluation after a demo at a grid index (``lookahead`` rule).
+    lookahead_many : the same for all candidate indices at once (their fits batched);
+        when given, the rule uses it instead of ``lookahead``, and it must give what
+        ``lookahead`` gives index by index.
     """
 
     task: TaskSpec
@@ -73,6 +78,7 @@ class GuidanceState:
     lookahead: Lookahead | None = None
     disagreement: Callable[[], np.ndarray] | None = None
     heuristic: str = "ring"  # the heuristic rule's reading of "within 4 cm" / "surrounded"
+    lookahead_many: LookaheadMany | None = None
 
     def candidates(self) -> np.ndarray:
         """Grid indices not demonstrated yet (all indices once every point has a demo)."""
@@ -241,12 +247,18 @@ def lookahead_candidates(state: GuidanceState, max_candidates: int) -> np.ndarra
 
 def suggest_lookahead(state: GuidanceState, max_candidates: int = 12) -> int:
     """The candidate whose predicted demo leaves the most grid points successful."""
-    if state.lookahead is None:
+    if state.lookahead is None and state.lookahead_many is None:
         raise ValueError("the lookahead rule needs a proxy teacher (GuidanceState.lookahead)")
     cand = lookahead_candidates(state, max_candidates)
+    if state.lookahead_many is not None:
+        evaluations = list(state.lookahead_many([int(i) for i in cand]))
+        if len(evaluations) != len(cand):
+            raise ValueError(f"lookahead_many gave {len(evaluations)} evaluations for {len(cand)} candidate points")
+    else:
+        evaluations = [state.lookahead(int(i)) for i in cand]  # type: ignore[misc]
     gain = np.full(state.task.n_points, -1.0)
-    for i in cand:
-        gain[i] = float(np.sum(state.lookahead(int(i)).success))
+    for i, ev in zip(cand, evaluations):
+        gain[i] = float(np.sum(ev.success))
     return best(cand, gain, state.entropy)
 
 

@@ -29,9 +29,10 @@ from .entropy import FORMULAS, NORMALISATIONS, EntropyWeights, Formula, Normalis
 from .guidance import HEURISTIC_READINGS, check_rule
 from .scoring import Evaluation, frames_for, score_trajectories, situation_frames
 from .task import TaskSpec
-from .tpgmm import REPRO_METHODS, TPGMM, select_by_bic_growing, select_by_bic_warm
+from .tpgmm import REPRO_METHODS, TPGMM, select_by_bic_growing, select_by_bic_warm, select_by_bic_warm_many
 
 SEARCHES: tuple[str, ...] = ("warm", "scratch")
+AT_CAP: tuple[str, ...] = ("merge", "scratch", "stay")
 WARM_PREDICTS: tuple[str, ...] = ("quick", "probe", "full")
 
 
@@ -121,8 +122,8 @@ class LearnerSettings:
             raise ValueError(
                 f"warm_new must be a non-empty increasing tuple of whole numbers in 0..k_cap ({self.k_cap}), got {new!r}"
             )
-        if self.warm_at_cap not in ("scratch", "stay"):
-            raise ValueError(f"warm_at_cap must be 'scratch' or 'stay', got {self.warm_at_cap!r}")
+        if self.warm_at_cap not in AT_CAP:
+            raise ValueError(f"warm_at_cap must be one of {AT_CAP}, got {self.warm_at_cap!r}")
         if self.warm_predict not in WARM_PREDICTS:
             raise ValueError(f"warm_predict must be one of {WARM_PREDICTS}, got {self.warm_predict!r}")
         if isinstance(self.warm_max_iter, bool) or not isinstance(self.warm_max_iter, int) or not 1 <= self.warm_max_iter <= 1000:
@@ -212,6 +213,32 @@ class Update:
     timings: dict[str, float] = field(default_factory=dict)
 
 
+def _warm_plan(
+    settings: LearnerSettings, previous: TPGMM, predicted: bool
+) -> tuple[list[int], int, int, int | None] | None:
+    """How a warm fit from ``previous`` goes: (new components tried, probe steps, EM steps
+    in all, the cap a merge keeps to or None); None: this fit is from scratch."""
+    room = settings.k_cap - previous.n_components
+    if settings.warm_at_cap == "merge":
+        new, k_cap = list(settings.warm_new), settings.k_cap
+    else:
+        new, k_cap = [j for j in settings.warm_new if j <= room] or [0], None
+        if settings.warm_at_cap == "scratch" and new[-1] < settings.warm_new[-1] and not predicted:
+            # The cap leaves no room for the new demo's components: re-choose K from
+            # scratch (the chain goes on from that fit).
+            return None
+    probe, steps = settings.warm_probe, settings.warm_max_iter
+    if predicted and settings.warm_predict != "full" and probe > 0:
+        steps = probe
+        if settings.warm_predict == "quick":
+            new = new[-1:]
+    return new, probe, steps, k_cap
+
+
+def _em_kwargs(settings: LearnerSettings) -> dict:
+    return {"reg": settings.reg, "tol": settings.tol, "max_iter": settings.max_iter}
+
+
 def fit_policy(
     demos: Sequence[np.ndarray],
     starts: np.ndarray,
@@ -227,21 +254,36 @@ def fit_policy(
     predicted : the last demo is a prediction (see ``LearnerSettings.warm_predict``).
     """
     frames = [frames_for(s, g) for s, g in zip(starts, goals)]
-    em = {"reg": settings.reg, "tol": settings.tol, "max_iter": settings.max_iter}
+    em = _em_kwargs(settings)
     if previous is not None and settings.search == "warm" and len(demos) > 1:
-        room = settings.k_cap - previous.n_components
-        new = [j for j in settings.warm_new if j <= room] or [0]
-        if settings.warm_at_cap == "scratch" and new[-1] < settings.warm_new[-1] and not predicted:
-            # The cap leaves no room for the new demo's components: re-choose K from
-            # scratch (the chain goes on from that fit).
-            return select_by_bic_growing(demos, frames, settings.k_range, settings.k_grow, settings.k_cap, init=settings.init, **em)
-        probe, steps = settings.warm_probe, settings.warm_max_iter
-        if predicted and settings.warm_predict != "full" and probe > 0:
-            steps = probe
-            if settings.warm_predict == "quick":
-                new = new[-1:]
-        return select_by_bic_warm(demos, frames, previous, new, probe, **{**em, "max_iter": steps})
+        plan = _warm_plan(settings, previous, predicted)
+        if plan is not None:
+            new, probe, steps, k_cap = plan
+            return select_by_bic_warm(demos, frames, previous, new, probe, k_cap, **{**em, "max_iter": steps})
     return select_by_bic_growing(demos, frames, settings.k_range, settings.k_grow, settings.k_cap, init=settings.init, **em)
+
+
+def fit_policy_many(
+    demo_sets: Sequence[Sequence[np.ndarray]],
+    starts: Sequence[np.ndarray],
+    goals: Sequence[np.ndarray],
+    settings: LearnerSettings,
+    previous: TPGMM | None,
+    predicted: bool = True,
+) -> list[tuple[TPGMM, dict[int, float]]]:
+    """``fit_policy`` of several demo sets that extend the demos of ``previous`` by one
+    demo each (the lookahead's predictions: ``starts[s]``, ``goals[s]`` (N_s, D) per set),
+    warm fits in one batched EM (``select_by_bic_warm_many``); where ``fit_policy``
+    would fit from scratch, one by one as it does."""
+    plan = None
+    if previous is not None and settings.search == "warm" and all(len(d) > 1 for d in demo_sets):
+        plan = _warm_plan(settings, previous, predicted)
+    if plan is None or len(demo_sets) < 2:
+        return [fit_policy(d, np.asarray(s), np.asarray(g), settings, previous, predicted) for d, s, g in zip(demo_sets, starts, goals)]
+    new, probe, steps, k_cap = plan
+    frame_sets = [[frames_for(a, b) for a, b in zip(s, g)] for s, g in zip(starts, goals)]
+    em = {**_em_kwargs(settings), "max_iter": steps}
+    return select_by_bic_warm_many(demo_sets, frame_sets, previous, new, probe, k_cap, **em)
 
 
 def evaluate_policy(model: TPGMM, task: TaskSpec, settings: LearnerSettings) -> Evaluation:
@@ -276,9 +318,35 @@ def assess(
     """
     t0 = time.perf_counter()
     model, bic = fit_policy(demos, np.asarray(starts), np.asarray(goals), learner, previous, predicted)
+    return _scored(task, model, bic, learner, guidance, time.perf_counter() - t0)
+
+
+def assess_many(
+    task: TaskSpec,
+    demo_sets: Sequence[Sequence[np.ndarray]],
+    starts: Sequence[np.ndarray],
+    goals: Sequence[np.ndarray],
+    learner: LearnerSettings,
+    guidance: GuidanceSettings,
+    previous: TPGMM | None,
+    predicted: bool = True,
+) -> list[Update]:
+    """``assess`` of several demo sets that extend the demos of ``previous`` by one
+    (predicted) demo each, the fits in one batch (``fit_policy_many``). Each Update's
+    ``fit_s`` is its share of the batch's fit time."""
+    t0 = time.perf_counter()
+    fits = fit_policy_many(demo_sets, starts, goals, learner, previous, predicted)
+    share = (time.perf_counter() - t0) / max(len(fits), 1)
+    return [_scored(task, model, bic, learner, guidance, share) for model, bic in fits]
+
+
+def _scored(
+    task: TaskSpec, model: TPGMM, bic: dict[int, float], learner: LearnerSettings, guidance: GuidanceSettings, fit_s: float
+) -> Update:
+    """The Update of a fitted model: evaluated over the grid, with its entropy map."""
     t1 = time.perf_counter()
     evaluation = evaluate_policy(model, task, learner)
     failure = failure_probability(evaluation, guidance.weights, guidance.normalisation, task.entropy_scale())
     ent = entropy_of(failure, guidance.formula, task.grid_shape)
     t2 = time.perf_counter()
-    return Update(model, bic, evaluation, failure, ent, timings={"fit_s": t1 - t0, "evaluate_s": t2 - t1})
+    return Update(model, bic, evaluation, failure, ent, timings={"fit_s": fit_s, "evaluate_s": t2 - t1})

@@ -29,7 +29,7 @@ import numpy as np
 
 from learner.demos import DemoLibrary, LibrarySettings
 from learner.guidance import GuidanceState, suggest
-from learner.loop import GuidanceSettings, LearnerSettings, Update, assess, disagreement, fit_policy, proxy_seed
+from learner.loop import GuidanceSettings, LearnerSettings, Update, assess, assess_many, disagreement, fit_policy, proxy_seed
 from learner.scoring import Evaluation
 from learner.task import TaskSpec
 from learner.tpgmm import TPGMM
@@ -200,6 +200,35 @@ class ChainAssess:
         return out
 
 
+    def many(self, seqs: Sequence[Sequence[ActiveDemo]]) -> list[Update]:
+        """``[self(demos) for demos in seqs]``, except that the sets which end in a
+        predicted demo after the same active demos (the lookahead's candidates) are
+        fitted in one batched EM (``learner.loop.assess_many``)."""
+        out: list[Update | None] = [None] * len(seqs)
+        groups: dict[tuple[Hashable, ...], list[int]] = {}
+        for n, demos in enumerate(seqs):
+            keys = tuple(self.key(d) for d in demos)
+            if self.updates is not None and keys in self.updates:
+                out[n] = self.updates[keys]
+            elif self.warm and len(demos) > 1 and is_prediction(demos[-1]):
+                groups.setdefault(keys[:-1], []).append(n)
+            else:
+                out[n] = self(demos)
+        for ns in groups.values():
+            previous = self.previous(seqs[ns[0]])
+            parts = [self._inputs(seqs[n]) for n in ns]
+            with one_blas_thread():
+                ups = assess_many(
+                    self.task, [p[0] for p in parts], [p[1] for p in parts], [p[2] for p in parts],
+                    self.learner, self.guidance, previous,
+                )
+            for n, u in zip(ns, ups):
+                out[n] = u
+                if self.updates is not None:
+                    self.updates[tuple(self.key(d) for d in seqs[n])] = u
+        return out  # type: ignore[return-value]
+
+
 def assess_in_order(task: TaskSpec, learner: LearnerSettings, guidance: GuidanceSettings) -> Assess:
     """``learner.loop.assess`` on the demos in the order given (a ``ChainAssess``)."""
     return ChainAssess(task, learner, guidance)
@@ -229,6 +258,13 @@ def guidance_state(
     def lookahead(i: int) -> Evaluation:
         return run([*demos, proxy_demo(task, proxy, i, proxy_key(guidance))]).evaluation  # type: ignore[arg-type]
 
+    # An Assess with a ``many`` method (ChainAssess) fits all candidates in one batch.
+    many = getattr(run, "many", None)
+
+    def lookahead_many(indices: Sequence[int]) -> list[Evaluation]:
+        label = proxy_key(guidance)
+        return [u.evaluation for u in many([[*demos, proxy_demo(task, proxy, i, label)] for i in indices])]  # type: ignore[misc, arg-type]
+
     def committee() -> np.ndarray:
         members = [run(demos[:k] + demos[k + 1 :]).evaluation.trajectories for k in range(len(demos))]
         return disagreement(current.evaluation.trajectories, members)
@@ -236,7 +272,7 @@ def guidance_state(
     demonstrated = [d.grid_index for d in demos]
     return GuidanceState(
         task, current.evaluation, current.entropy, demonstrated, rng, lookahead if proxy is not None else None, committee,
-        guidance.heuristic,
+        guidance.heuristic, lookahead_many if proxy is not None and many is not None else None,
     )
 
 
