@@ -6,13 +6,17 @@ import time
 from pathlib import Path
 
 from learner.demos import DemoLibrary
+from learner.loop import LearnerSettings
 from learner.task import TaskSpec
 from lfdlog.session import TeachingSession
 from lfdlog.store import SessionWriter
 
 
-def make_hour_session(path: Path, task: TaskSpec, lib: DemoLibrary, samples: int, demos: int) -> dict[str, float]:
-    """Joystick and robot samples at 100 Hz interleaved with ``demos`` demonstrations.
+def make_hour_session(
+    path: Path, task: TaskSpec, lib: DemoLibrary, samples: int, demos: int, learner: LearnerSettings | None = None
+) -> dict[str, float]:
+    """Joystick and robot samples at 100 Hz interleaved with ``demos`` demonstrations
+    (the learner's settings: ``learner``, default ``LearnerSettings()``).
 
     Returns the time spent appending samples and per demo (with its refit), in seconds.
     """
@@ -20,7 +24,7 @@ def make_hour_session(path: Path, task: TaskSpec, lib: DemoLibrary, samples: int
     t_samples = t_demos = 0.0
     k = 0
     with SessionWriter(path, f"bench-{path.stem}") as w:
-        session = TeachingSession.start(w, task)
+        session = TeachingSession.start(w, task, learner or LearnerSettings())
         for d in range(demos):
             t0 = time.perf_counter()
             for _ in range(per_demo // 2):

@@ -11,9 +11,10 @@ Two ways to fit (``LearnerSettings.search``):
   BIC picks its top (``select_by_bic_growing``); the fit depends only on the demo set.
 * ``warm``: the first fit as ``scratch``; every later fit starts from ``previous``, the
   fit of the same demos without the last one, with ``warm_new`` new components made
-  from the last demo (``select_by_bic_warm``), except where ``k_cap`` leaves no room for
-  them (``warm_at_cap``: then from scratch again). The fit of a demo sequence is thus
-  defined by its prefixes: deterministic given the order of the demos.
+  from the last demo (``select_by_bic_warm``); where ``k_cap`` leaves no room for them,
+  the closest old components are merged to make room (``warm_at_cap="merge"``; or
+  "scratch": from scratch again; "stay": no new components). The fit of a demo sequence
+  is thus defined by its prefixes: deterministic given the order of the demos.
 """
 
 from __future__ import annotations
@@ -64,9 +65,13 @@ class LearnerSettings:
         ``warm_probe`` steps; "probe" probes every candidate and stops there, with BIC's
         pick; "full" fits it as a taught demo.
     warm_at_cap : with ``search="warm"``, when ``k_cap`` leaves less room than the most
-        new components ``warm_new`` asks for: "scratch" (default) fits that demo set
-        from scratch (the next fits start from it); "stay" warm-starts with the room
-        left (at the cap, the old components alone).
+        new components ``warm_new`` asks for: "merge" (default) tries every ``warm_new``
+        all the same, each candidate's old components merged pair by pair (the closest
+        pair first, ``learner.merge``) until it fits within the cap, so the chain stays
+        warm and K at the cap; "scratch" (the default before "merge", and what a header
+        without the field means) fits that demo set from scratch (the next fits start
+        from it); "stay" warm-starts with the room left (at the cap, the old components
+        alone: they cannot take a new demo's shape, and efficacy fell over long sessions).
     """
 
     k_range: tuple[int, int] = (1, 8)
@@ -83,7 +88,7 @@ class LearnerSettings:
     warm_probe: int = 5
     warm_max_iter: int = 30
     warm_predict: str = "quick"
-    warm_at_cap: str = "scratch"
+    warm_at_cap: str = "merge"
 
     def __post_init__(self) -> None:
         # Bounds a forged or mistyped header cannot get past (K = 10**9 would allocate

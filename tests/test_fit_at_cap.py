@@ -185,3 +185,33 @@ def test_merge_is_recorded_and_an_old_header_means_scratch() -> None:
     assert LearnerConfig().warm_at_cap == "scratch"
     with pytest.raises(ValueError, match="warm_at_cap"):
         LearnerSettings(warm_at_cap="merged")
+
+
+def test_the_default_merges_and_a_header_without_the_field_keeps_scratch() -> None:
+    assert LearnerSettings().warm_at_cap == "merge"
+    old = LearnerConfig(search="warm")  # a warm session's header from before "merge"
+    assert learner_settings(old).warm_at_cap == "scratch"
+
+
+def test_a_session_that_merges_at_the_cap_rescores_to_its_own_events(maze_libraries, tmp_path) -> None:
+    from learner.loop import GuidanceSettings
+    from lfdlog.rescore import audit, rescore
+    from lfdlog.session import TeachingSession
+    from lfdlog.store import SessionReader, SessionWriter
+
+    task, _, libs = maze_libraries
+    lib = libs["expert"]
+    path = tmp_path / "merge.mcap"
+    settings = LearnerSettings(k_range=(1, 8), k_cap=14)
+    with SessionWriter(path, "merge001") as w:
+        s = TeachingSession.start(w, task, settings, GuidanceSettings(), seed=0, time_ns=1)
+        for n, i in enumerate((0, 27, 55, 13, 40)):
+            s.record_demonstration(lib.demo(i), source="expert", time_ns=10 + n)
+        s.end(time_ns=200)
+    events = list(SessionReader(path).events())
+    assert events[0].learner.warm_at_cap == "merge"
+    ks = [len(e.priors) for e in events if e.kind == "ModelFitted"]
+    assert max(ks) == 14 and ks[-2:] == [14, 14]  # at the cap, and it stayed there
+    again = tmp_path / "again.mcap"
+    rescore(path, again)
+    assert audit(path, again) == []

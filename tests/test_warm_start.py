@@ -208,7 +208,7 @@ def test_at_the_cap_the_fit_starts_again_from_scratch(reaching) -> None:
     # the from-scratch one (the chain goes on from it); "stay" keeps the old components.
     _, train, _, demos = reaching
     starts, goals = _situations(train)
-    settings = LearnerSettings(k_range=(1, 8), k_cap=14)
+    settings = LearnerSettings(k_range=(1, 8), k_cap=14, warm_at_cap="scratch")
     model, _ = fit_policy(demos[:1], starts[:1], goals[:1], settings)
     seen_scratch = False
     for n in range(2, 7):
