@@ -1,7 +1,9 @@
 """Guidance-loop speed: one update (BIC fit + 56 reproductions + scoring + entropy + next
 point) at 1, 5 and 10 demos, a lookahead suggestion, and the full simulation experiment.
 
-Run: ``.venv/bin/python benchmarks/bench_guidance.py [--repeats 15] [--skip-experiment]``
+Run: ``.venv/bin/python benchmarks/bench_guidance.py [--repeats 15] [--skip-experiment]
+[--lookahead-only]`` (``--lookahead-only``: the warm lookahead updates alone, batched and
+one by one, ``--repeats`` times each)
 
 Every update goes through the path a session takes (``lfdlog.learning.ChainAssess`` and
 ``respond``): ``fixed`` and ``growing`` fit from scratch (``search="scratch"``, K range
@@ -45,10 +47,12 @@ def load() -> str:
     return f"load average {' '.join(f'{x:.2f}' for x in os.getloadavg())}"
 
 
-def timed(task, guidance, learner, demos, repeats, proxy=None):
-    """Median wall time of ``respond`` (ms), median fit / evaluation ms, the last Update."""
-    run = ChainAssess(task, learner, guidance)
-    run.previous(demos)  # what the session already has: the fit without the last demo
+def timed(task, guidance, learner, demos, repeats, proxy=None, batched=True):
+    """Median wall time of ``respond`` (ms), median fit / evaluation ms, the last Update.
+    ``batched=False``: the lookahead's predictions one by one (an Assess without ``many``)."""
+    chain = ChainAssess(task, learner, guidance)
+    run = chain if batched else (lambda ds: chain(ds))
+    chain.previous(demos)  # what the session already has: the fit without the last demo
     rng = np.random.default_rng(0)
     respond(task, guidance, run, demos, True, rng, proxy)  # warm-up
     times, parts = [], []
@@ -61,11 +65,34 @@ def timed(task, guidance, learner, demos, repeats, proxy=None):
     return statistics.median(times) * 1e3, med, u
 
 
+def lookahead(task, libs, cache, repeats, labels) -> None:
+    """A lookahead suggestion at 5 demos: up to 12 extra fits, each with the proxy's
+    predicted demo (warm: in one batched EM, ChainAssess.many, and one by one)."""
+    starts, goals = task.situations()
+    idx = [int(i) for i in np.round(np.linspace(0, task.n_points - 1, 5))]
+    look = GuidanceSettings(rule="lookahead")
+    proxy = load_library(task, proxy_settings(look, 0), cache)
+    print("one lookahead update at 5 demos (independent proxy), ms; target < 100 ms")
+    for source, lib in libs.items():
+        demos = [ActiveDemo(k, source, i, lib.learning_data(i), starts[i], goals[i]) for k, i in enumerate(idx)]
+        one = {}
+        runs = [("growing", True)] if "growing" in labels else []
+        runs += [("warm", True), ("warm", False)] if "warm" in labels else []
+        for label, batched in runs:
+            total, med, u = timed(task, look, SETTINGS[label], demos, repeats, lambda: proxy, batched)
+            name = label if label == "growing" else ("warm, predictions batched" if batched else "warm, one by one")
+            one[name] = total
+            print(f"{source:<8} {name:<26} {total:7.1f} (suggests {u.suggestion})")
+        if "warm" in labels:
+            print(f"{source:<8} one by one / batched = {one['warm, one by one'] / one['warm, predictions batched']:.2f}x")
+
+
 def main() -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--repeats", type=int, default=15)
     parser.add_argument("--cache", default=None)
     parser.add_argument("--skip-experiment", action="store_true")
+    parser.add_argument("--lookahead-only", action="store_true")
     parser.add_argument("--jobs", type=int, default=2)
     args = parser.parse_args()
     task = maze_task()
@@ -74,6 +101,10 @@ def main() -> int:
     starts, goals = task.situations()
     guidance = GuidanceSettings()
     print(f"before: {load()}")
+    if args.lookahead_only:
+        lookahead(task, libs, cache, args.repeats, ("warm",))
+        print(f"after: {load()}")
+        return 0
     print("one guidance update (BIC fit, 56 reproductions, scoring, entropy, next point), ms")
     print(f"{'source':<8} {'demos':>5} {'fit':<8} {'median':>7} {'fit':>6} {'eval':>6} {'rule':>6} {'K':>3} {'tried':>5}")
     at5: dict[tuple[str, str], float] = {}
@@ -106,15 +137,7 @@ def main() -> int:
         times.append(time.perf_counter() - t0)
     print(f"planner 5 demos growing, fit + evaluation with BLAS' default threads: {statistics.median(times) * 1e3:.1f} ms")
 
-    # A lookahead suggestion: up to 12 extra fits, each with the proxy's predicted demo.
-    look = GuidanceSettings(rule="lookahead")
-    proxy = load_library(task, proxy_settings(look, 0), cache)
-    print("one lookahead update at 5 demos (independent proxy), ms; target < 100 ms")
-    for source, lib in libs.items():
-        demos = [ActiveDemo(k, source, i, lib.learning_data(i), starts[i], goals[i]) for k, i in enumerate(idx)]
-        for label in ("growing", "warm"):
-            total, med, u = timed(task, look, SETTINGS[label], demos, max(3, args.repeats // 3), lambda: proxy)
-            print(f"{source:<8} {label:<8} {total:7.1f} (suggests {u.suggestion})")
+    lookahead(task, libs, cache, max(3, args.repeats // 3), ("growing", "warm"))
     print(f"after: {load()}")
     if args.skip_experiment:
         return 0

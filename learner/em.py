@@ -112,6 +112,8 @@ class StackedStats(SufficientStats):
         self.l = P * d
 
     def take(self, rows: np.ndarray) -> StackedStats:
+        if len(rows) == self.M and np.array_equal(rows, np.arange(self.M)):
+            return self  # all of them (the last step of a batch that stops together): no copy
         out = object.__new__(StackedStats)
         out.__dict__.update(self.__dict__)
         out.zt, out.z = self.zt[rows], self.z[rows]

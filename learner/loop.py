@@ -291,9 +291,12 @@ def fit_policy_many(
     return select_by_bic_warm_many(demo_sets, frame_sets, previous, new, probe, k_cap, **em)
 
 
-def evaluate_policy(model: TPGMM, task: TaskSpec, settings: LearnerSettings) -> Evaluation:
-    """Reproduce from every grid point and score."""
-    A, b = situation_frames(task)
+def evaluate_policy(
+    model: TPGMM, task: TaskSpec, settings: LearnerSettings, frames: tuple[np.ndarray, np.ndarray] | None = None
+) -> Evaluation:
+    """Reproduce from every grid point and score (``frames``: ``situation_frames(task)``
+    if already at hand)."""
+    A, b = situation_frames(task) if frames is None else frames
     mean, _ = model.reproduce_batch(task.time_base(), A, b, method=settings.method)  # type: ignore[arg-type]
     return score_trajectories(task, mean, make_checker(task, settings.engine))
 
@@ -342,15 +345,24 @@ def assess_many(
     t0 = time.perf_counter()
     fits = fit_policy_many(demo_sets, starts, goals, learner, previous, predicted)
     share = (time.perf_counter() - t0) / max(len(fits), 1)
-    return [_scored(task, model, bic, learner, guidance, share) for model, bic in fits]
+    frames = situation_frames(task)
+    for arr in frames:
+        arr.setflags(write=False)  # shared by every evaluation of the batch
+    return [_scored(task, model, bic, learner, guidance, share, frames) for model, bic in fits]
 
 
 def _scored(
-    task: TaskSpec, model: TPGMM, bic: dict[int, float], learner: LearnerSettings, guidance: GuidanceSettings, fit_s: float
+    task: TaskSpec,
+    model: TPGMM,
+    bic: dict[int, float],
+    learner: LearnerSettings,
+    guidance: GuidanceSettings,
+    fit_s: float,
+    frames: tuple[np.ndarray, np.ndarray] | None = None,
 ) -> Update:
     """The Update of a fitted model: evaluated over the grid, with its entropy map."""
     t1 = time.perf_counter()
-    evaluation = evaluate_policy(model, task, learner)
+    evaluation = evaluate_policy(model, task, learner, frames)
     failure = failure_probability(evaluation, guidance.weights, guidance.normalisation, task.entropy_scale())
     ent = entropy_of(failure, guidance.formula, task.grid_shape)
     t2 = time.perf_counter()
