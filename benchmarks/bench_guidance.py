@@ -67,7 +67,9 @@ def timed(task, guidance, learner, demos, repeats, proxy=None, batched=True):
 
 def lookahead(task, libs, cache, repeats, labels) -> None:
     """A lookahead suggestion at 5 demos: up to 12 extra fits, each with the proxy's
-    predicted demo (warm: in one batched EM, ChainAssess.many, and one by one)."""
+    predicted demo. Warm: in one batched EM (ChainAssess.many) and one by one (an Assess
+    without ``many``, the path before the batch), timed in alternation so that both see
+    the same load; the ratio is the median of the per-repeat ratios."""
     starts, goals = task.situations()
     idx = [int(i) for i in np.round(np.linspace(0, task.n_points - 1, 5))]
     look = GuidanceSettings(rule="lookahead")
@@ -75,16 +77,27 @@ def lookahead(task, libs, cache, repeats, labels) -> None:
     print("one lookahead update at 5 demos (independent proxy), ms; target < 100 ms")
     for source, lib in libs.items():
         demos = [ActiveDemo(k, source, i, lib.learning_data(i), starts[i], goals[i]) for k, i in enumerate(idx)]
-        one = {}
-        runs = [("growing", True)] if "growing" in labels else []
-        runs += [("warm", True), ("warm", False)] if "warm" in labels else []
-        for label, batched in runs:
-            total, med, u = timed(task, look, SETTINGS[label], demos, repeats, lambda: proxy, batched)
-            name = label if label == "growing" else ("warm, predictions batched" if batched else "warm, one by one")
-            one[name] = total
-            print(f"{source:<8} {name:<26} {total:7.1f} (suggests {u.suggestion})")
-        if "warm" in labels:
-            print(f"{source:<8} one by one / batched = {one['warm, one by one'] / one['warm, predictions batched']:.2f}x")
+        if "growing" in labels:
+            total, _, u = timed(task, look, SETTINGS["growing"], demos, repeats, lambda: proxy)
+            print(f"{source:<8} {'growing':<26} {total:7.1f} (suggests {u.suggestion})")
+        if "warm" not in labels:
+            continue
+        chain = ChainAssess(task, SETTINGS["warm"], look)
+        chain.previous(demos)
+        runs = {"warm, predictions batched": chain, "warm, one by one": lambda ds: chain(ds)}
+        times: dict[str, list[float]] = {name: [] for name in runs}
+        said = {}
+        for r in range(repeats + 1):
+            for name in (list(runs) if r % 2 else list(runs)[::-1]):
+                t0 = time.perf_counter()
+                u = respond(task, look, runs[name], demos, True, np.random.default_rng(0), lambda: proxy)
+                if r > 0:  # the first round warms up
+                    times[name].append(time.perf_counter() - t0)
+                said[name] = u.suggestion
+        for name, ts in times.items():
+            print(f"{source:<8} {name:<26} {statistics.median(ts) * 1e3:7.1f} (suggests {said[name]})")
+        ratio = statistics.median(b / a for a, b in zip(times["warm, predictions batched"], times["warm, one by one"]))
+        print(f"{source:<8} one by one / batched = {ratio:.2f}x (median of {repeats} paired repeats)")
 
 
 def main() -> int:
