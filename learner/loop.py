@@ -54,7 +54,7 @@ class LearnerSettings:
     search : "warm" (default) or "scratch"; see the module docstring. Sessions recorded
         before the option existed fitted from scratch (their headers lack the field).
     warm_new : with ``search="warm"``, the numbers of new components tried for each new
-        demo (BIC picks one; K never exceeds ``k_cap``, so at the cap only 0 is left).
+        demo (BIC picks one; K never exceeds ``k_cap``: see ``warm_at_cap``).
     warm_probe : with ``search="warm"``, EM steps every candidate gets before BIC picks
         one; only that one runs on to convergence (0: all run to convergence).
     warm_max_iter : with ``search="warm"``, the EM steps of a warm-started fit, probe
