@@ -280,6 +280,8 @@ def fit_policy_many(
     demo each (the lookahead's predictions: ``starts[s]``, ``goals[s]`` (N_s, D) per set),
     warm fits in one batched EM (``select_by_bic_warm_many``); where ``fit_policy``
     would fit from scratch, one by one as it does."""
+    if not len(demo_sets) == len(starts) == len(goals):
+        raise ValueError(f"got {len(demo_sets)} demo sets, {len(starts)} start sets and {len(goals)} goal sets: give one of each per set")
     plan = None
     if previous is not None and settings.search == "warm" and all(len(d) > 1 for d in demo_sets):
         plan = _warm_plan(settings, previous, predicted)

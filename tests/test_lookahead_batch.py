@@ -107,3 +107,18 @@ def test_the_lookahead_suggests_the_same_point_batched_or_one_by_one(maze_librar
         np.testing.assert_array_equal(u.evaluation.success, v.evaluation.success)
         for name in ("priors_", "means_", "covariances_"):
             np.testing.assert_allclose(getattr(u.model, name), getattr(v.model, name), rtol=0, atol=TOL)
+
+
+def test_bad_batches_are_refused_with_a_reason(reaching) -> None:
+    from learner.loop import fit_policy_many
+
+    train, demos = reaching
+    previous, _ = select_by_bic_growing(demos[:2], train[:2], (1, 8), 4, 40, reg=1e-6)
+    bad = demos[2].copy()
+    bad[5, 1] = np.nan
+    with pytest.raises(ValueError, match="demo 2 contains NaN"):
+        select_by_bic_warm_many([[*demos[:2], demos[3]], [*demos[:2], bad]], [train[:3], train[:3]], previous, [3], reg=1e-6)
+    starts = np.array([f[0].b for f in train[:3]])
+    with pytest.raises(ValueError, match="2 demo sets, 1 start sets"):
+        fit_policy_many([demos[:3], demos[:3]], [starts], [starts, starts], LearnerSettings(), previous)
+    assert fit_policy_many([], [], [], LearnerSettings(), previous) == []
