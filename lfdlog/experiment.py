@@ -59,6 +59,11 @@ class MemoAssess:
             self._data[key] = self.libraries[source].learning_data(i)
         return self._data[key]
 
+    def many(self, seqs: Sequence[Sequence[ActiveDemo]]) -> list[Update]:
+        """Several demo sets at once: the warm chain fits them in one batch (the
+        lookahead's predictions); from scratch, one by one through the memo."""
+        return self.chain.many(seqs) if self.chain.warm else [self(d) for d in seqs]
+
     def __call__(self, demos: Sequence[ActiveDemo]) -> Update:
         if self.chain.warm:
             return self.chain(demos)

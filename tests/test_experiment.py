@@ -216,3 +216,25 @@ def test_planner_demos_are_the_better_ones_for_the_heuristic(maze_libraries) -> 
     trials = run_experiment(task, libs, ["heuristic"], ["planner", "expert"], points, max_demos=12, jobs=2)
     demos = {s: np.mean([t.n_demos for t in trials if t.source == s]) for s in ("planner", "expert")}
     assert demos["planner"] < demos["expert"] - 0.3, demos
+
+
+def test_an_experiments_lookahead_trials_batch_their_predictions_with_the_same_result(maze_libraries, monkeypatch) -> None:
+    """MemoAssess.many (the warm chain's batched EM) gives the trials that the
+    predictions fitted one by one give."""
+    from learner.demos import LibrarySettings
+    from learner.loop import proxy_seed
+    from lfdlog.demo_cache import load_library
+    from lfdlog.experiment import MemoAssess
+    from lfdlog.learning import proxy_key
+
+    task, cache, libs = maze_libraries
+    g = GuidanceSettings()
+    libraries = {"planner": libs["planner"], proxy_key(g): load_library(task, LibrarySettings(source="planner", seed=proxy_seed(g, 0)), cache)}
+    calls = []
+    many = MemoAssess.many
+    monkeypatch.setattr(MemoAssess, "many", lambda self, seqs: calls.append(len(seqs)) or many(self, seqs))
+    batched = run_experiment(task, libraries, ["lookahead"], ["planner"], [0, 30], max_demos=3)
+    assert calls and max(calls) > 1  # the predictions went through the batch
+    monkeypatch.delattr(MemoAssess, "many")
+    alone = run_experiment(task, libraries, ["lookahead"], ["planner"], [0, 30], max_demos=3)
+    assert [(t.points, t.efficacy_curve) for t in batched] == [(t.points, t.efficacy_curve) for t in alone]
