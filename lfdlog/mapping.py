@@ -20,7 +20,7 @@ from typing import Any
 
 import numpy as np
 
-from learner.demos import LibrarySettings
+from learner.demos import MAX_SEED, LibrarySettings
 from learner.entropy import EntropyWeights
 from learner.loop import GuidanceSettings, LearnerSettings, Update
 from learner.scoring import Evaluation
@@ -29,6 +29,7 @@ from learner.tpgmm import TPGMM
 
 from .codec import trajectories_digest
 from .events import (
+    PHASES,
     EntropyMapComputed,
     GuidanceConfig,
     GuidanceSuggested,
@@ -67,7 +68,25 @@ def header_problems(header: Any) -> list[str]:
             check()
         except (ValueError, TypeError) as exc:
             problems.append(f"the header's {what} cannot be re-run: {exc}")
+    seed = header.seed
+    if isinstance(seed, bool) or not isinstance(seed, int) or not 0 <= seed <= MAX_SEED:
+        problems.append(f"the header's seed cannot be re-run: a whole number 0..{MAX_SEED} seeds the rules and demo libraries, got {seed!r}")
+    if header.phase not in PHASES:
+        problems.append(f"the header's phase cannot be re-run: one of {', '.join(PHASES)}, got {header.phase!r}")
+    if header.demo_source is not None and _depth(header.demo_source) > MAX_RECORD_DEPTH:
+        problems.append(f"the header's demo_source cannot be re-run: nested deeper than {MAX_RECORD_DEPTH} levels (demo-library settings are flat)")
     return problems
+
+
+MAX_RECORD_DEPTH = 8  # a header's free-form records (demo_source): library settings are 2 levels deep
+
+
+def _depth(x: Any, limit: int = MAX_RECORD_DEPTH + 1) -> int:
+    """How deep ``x`` nests (dicts and lists), counted up to ``limit``."""
+    if limit <= 0 or not isinstance(x, (dict, list, tuple)):
+        return 0
+    items = x.values() if isinstance(x, dict) else x
+    return 1 + max((_depth(v, limit - 1) for v in items), default=0)
 
 
 def library_record(settings: LibrarySettings) -> dict[str, Any]:

@@ -41,6 +41,7 @@ from .events import (
     SessionStarted,
     payload,
 )
+from .mapping import header_problems
 from .session import TeachingSession, new_session_id
 from .signing import HostKey
 from .store import DAMAGED, SessionReader, SessionWriter, check_session, file_sha256
@@ -136,6 +137,9 @@ def rescore(
         shown_events=header.shown_events,
         headset_key=header.headset_key,  # the key the carried headset reports were accepted from
     )
+    problems = header_problems(new_header)
+    if problems:
+        raise InvalidInputError(f"{src}: " + "; ".join(problems))
     new_id = session_id or new_session_id()
     out: list[Envelope] = []
     tmp = dst.with_name(f".{dst.name}.partial-{os.getpid()}")

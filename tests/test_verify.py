@@ -147,6 +147,21 @@ def test_every_forgery_exits_1(tmp_path, capsys) -> None:
     assert main(["verify", str(path)]) == 1
 
 
+def _nested(n: int) -> dict:
+    out: dict = {"source": "expert"}
+    for _ in range(n):
+        out = {"x": out}
+    return out
+
+
+def test_a_file_without_events_is_cut_off_not_an_error(tmp_path) -> None:
+    from lfdlog.cli import main
+
+    with SessionWriter(tmp_path / "empty.mcap", "s1"):
+        pass
+    assert main(["verify", str(tmp_path / "empty.mcap")]) == 3
+
+
 def test_a_header_this_version_cannot_rerun_exits_5_and_info_says_why(tmp_path, capsys) -> None:
     """The schema checks the header's types only: a forged learner setting (re-hashed, so
     the chain holds) or an unknown task is named by verify (exit 5) and by info."""
@@ -160,6 +175,9 @@ def test_a_header_this_version_cannot_rerun_exits_5_and_info_says_why(tmp_path, 
         "search": {**events[0], "learner": {**LearnerConfig().model_dump(mode="json"), "search": "bogus"}},
         "rule": {**events[0], "guidance": {**events[0]["guidance"], "rule": "oracle"}},
         "task": {**events[0], "task": {"name": "t"}},
+        "seed": {**events[0], "seed": -1},
+        "phase": {**events[0], "phase": "bogus"},
+        "demo_source": {**events[0], "demo_source": _nested(300)},
     }
     for name, header in cases.items():
         forged = rechain([header] + events[1:])
@@ -170,6 +188,8 @@ def test_a_header_this_version_cannot_rerun_exits_5_and_info_says_why(tmp_path, 
         assert main(["verify", str(path)]) == 5, name  # ... but not a session this version can re-run
         out = capsys.readouterr().out
         assert "cannot be re-run" in out and name in out, out
+        assert main(["rescore", str(path), "--out", str(tmp_path / f"{name}.re.mcap")]) == 2, name  # refused up front, a sentence
+        assert "cannot be re-run" in capsys.readouterr().err and not (tmp_path / f"{name}.re.mcap").exists()
     capsys.readouterr()
     main(["info", str(tmp_path / "search.mcap")])
     out = capsys.readouterr().out

@@ -36,6 +36,7 @@ def exit_code(status: str) -> int:
 
 
 def run(args: argparse.Namespace) -> int:
+    from ..errors import NotASessionError
     from ..mapping import header_problems
     from ..signing import public_key_from
     from ..store import DAMAGED, INTACT, SessionReader, check_session
@@ -51,7 +52,11 @@ def run(args: argparse.Namespace) -> int:
         return EXIT_NOT_SIGNED_BY_KEY
     if key is not None:
         print(f"{args.file}: recorded by the host with key {key} (every event through seq {v.signed_through} signed)")
-    problems = header_problems(SessionReader(args.file, warn=False).header())
+    try:
+        header = SessionReader(args.file, warn=False).header()
+    except NotASessionError:  # no events at all: cut off before the header (said above)
+        header = None
+    problems = [] if header is None else header_problems(header)
     for problem in problems:
         print(f"{args.file}: {problem}")
     return EXIT_NOT_RERUNNABLE if problems and v.status == INTACT else exit_code(v.status)
