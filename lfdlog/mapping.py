@@ -28,6 +28,7 @@ from learner.task import TaskSpec, task_from_dict
 from learner.tpgmm import TPGMM
 
 from .codec import trajectories_digest
+from .errors import InvalidInputError
 from .events import (
     PHASES,
     EntropyMapComputed,
@@ -76,6 +77,14 @@ def header_problems(header: Any) -> list[str]:
     if header.demo_source is not None and _depth(header.demo_source) > MAX_RECORD_DEPTH:
         problems.append(f"the header's demo_source cannot be re-run: nested deeper than {MAX_RECORD_DEPTH} levels (demo-library settings are flat)")
     return problems
+
+
+def header_task(header: Any) -> TaskSpec:
+    """The task of a session header, or ``InvalidInputError`` saying why it does not load."""
+    try:
+        return task_from_dict(header.task)
+    except (ValueError, TypeError) as exc:
+        raise InvalidInputError(f"the header's task does not load: {exc}") from None
 
 
 MAX_RECORD_DEPTH = 8  # a header's free-form records (demo_source): library settings are 2 levels deep

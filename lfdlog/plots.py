@@ -103,11 +103,14 @@ def session_figure(state, demos: Sequence[tuple[str, np.ndarray]] = (), title: s
     from matplotlib.patches import Polygon, Rectangle
 
     from learner.entropy import FORMULA_MAX
-    from learner.task import Ball, Box, task_from_dict
+    from learner.task import Ball, Box
+
+    from .errors import InvalidInputError
+    from .mapping import header_task
 
     if state.header is None:
-        raise ValueError("the session state has no header: nothing to draw")
-    task = task_from_dict(state.header.task)
+        raise InvalidInputError("the session state has no header: nothing to draw")
+    task = header_task(state.header)
     pts = task.grid_points()[:, :2]
     dx, dy = task.grid.spacing
     fig, (left, right, cax) = plt.subplots(1, 3, figsize=(9.5, 6.5), gridspec_kw={"width_ratios": [1, 1, 0.05]})

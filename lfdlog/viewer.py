@@ -38,10 +38,11 @@ import rerun.blueprint as rrb
 from learner.entropy import FORMULA_MAX
 from learner.gaussians import product_of_gaussians
 from learner.scoring import situation_frames
-from learner.task import Ball, Box, TaskSpec, task_from_dict
+from learner.task import Ball, Box, TaskSpec
 
 from .codec import trajectories_digest
-from .mapping import tpgmm
+from .errors import InvalidInputError
+from .mapping import header_task, tpgmm
 from .events import (
     DemonstrationDiscarded,
     DemonstrationRecorded,
@@ -267,7 +268,7 @@ class SessionLogger:
         kind = event.kind  # type: ignore[attr-defined]
         rec.log("events", rr.TextLog(f"[{event.seq}] {kind}{self._describe(event)}", level=rr.TextLogLevel.INFO))
         if isinstance(event, SessionStarted):
-            self.task = task_from_dict(event.task)
+            self.task = header_task(event)
             self.method = event.learner.method
             self.formula = event.guidance.formula
             self._log_task(self.task)
@@ -410,9 +411,9 @@ def save_rrd(events: Iterable[Envelope], path: str | Path, show_reproductions: b
     events = iter(events)
     first = next(events, None)
     if first is None:
-        raise ValueError("the session holds no events")
+        raise InvalidInputError("the session holds no events")
     rec = recording_for(first.session_id)
-    task = task_from_dict(first.task) if isinstance(first, SessionStarted) else None
+    task = header_task(first) if isinstance(first, SessionStarted) else None
     rec.save(str(path), default_blueprint=default_blueprint(task))
 
     def chained() -> Iterator[Envelope]:

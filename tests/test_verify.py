@@ -190,6 +190,11 @@ def test_a_header_this_version_cannot_rerun_exits_5_and_info_says_why(tmp_path, 
         assert "cannot be re-run" in out and name in out, out
         assert main(["rescore", str(path), "--out", str(tmp_path / f"{name}.re.mcap")]) == 2, name  # refused up front, a sentence
         assert "cannot be re-run" in capsys.readouterr().err and not (tmp_path / f"{name}.re.mcap").exists()
+    for command in (["plot", str(tmp_path / "task.mcap"), "--out", str(tmp_path / "t.png")],
+                    ["view", str(tmp_path / "task.mcap"), "--save", str(tmp_path / "t.rrd")]):
+        capsys.readouterr()
+        assert main(command) == 2, command  # a sentence, not a traceback
+        assert "the header's task does not load" in capsys.readouterr().err
     capsys.readouterr()
     main(["info", str(tmp_path / "search.mcap")])
     out = capsys.readouterr().out
