@@ -168,22 +168,7 @@ def test_reports_through_the_gateway_flood_and_oversize(tmp_path, maze_libraries
             assert json.loads(await ws.recv())["n_known"] == 2
         return refusals
 
-    async def two_headsets() -> list[dict]:
-        """Two pages with the headset's link: the later one reports, the earlier only watches."""
-        async with connect(f"ws://127.0.0.1:{gw.port}/ws?token={gw.report_token}") as first:
-            await first.recv()
-            await first.send(json.dumps({"type": "resume", "after": -1}))
-            await first.recv()
-            async with connect(f"ws://127.0.0.1:{gw.port}/ws?token={gw.report_token}") as second:
-                await second.recv()
-                await second.send(json.dumps({"type": "resume", "after": -1}))
-                await second.recv()
-                await first.send(json.dumps(calibration))
-                return [json.loads(await asyncio.wait_for(first.recv(), 10.0))]
-
     try:
-        superseded = asyncio.run(two_headsets())
-        assert [(r["type"], r["reason"]) for r in superseded] == [("refused", "superseded")], superseded
         watchers = asyncio.run(intrude())
         assert [(r["type"], r["reason"]) for r in watchers] == [("refused", "not_headset")] * 2, watchers
         assert gw.reports_sent["calibrated"] == 0
@@ -201,7 +186,7 @@ def test_reports_through_the_gateway_flood_and_oversize(tmp_path, maze_libraries
         zs_service.close()
     # The calibration took one of the burst of 30; the flood refills at 10/s while it is read.
     assert 29 <= gw.reports_sent["drew"] <= 40 and gw.reports_refused["rate_limited"] == 100 - gw.reports_sent["drew"]
-    assert gw.reports_refused["not_headset"] == 2 and gw.reports_refused["superseded"] == 1
+    assert gw.reports_refused["not_headset"] == 2
     assert dict(service.dropped_by_reason) == {"refused": gw.reports_sent["drew"]}
     assert sum(isinstance(e, HeadsetCalibrated) for e in SessionReader(tmp_path / "gw2.mcap").events()) == 1
 
@@ -237,3 +222,71 @@ def test_a_reporting_gateway_beyond_this_machine_needs_https() -> None:
     for host in ("127.0.0.1", "127.0.0.2", "::1", "localhost"):
         assert is_loopback(host)
         HeadsetGateway(None, Keys("gw000009"), host=host, key=key)
+
+
+def test_of_two_pages_with_the_headsets_link_the_one_opened_last_reports() -> None:
+    """A laptop that previews the headset's link takes reporting over while it is open and
+    hands it back when it closes; a page's reconnect keeps its place (two open pages do not
+    take turns); a page that names no id is a new page each time."""
+    from websockets.asyncio.client import connect
+
+    from lfdlog.signing import HostKey
+
+    port, keys = _free_port(), Keys("gw000010")
+    zs = open_session([f"tcp/127.0.0.1:{port}"])
+    gw = HeadsetGateway(zs, keys, port=0, key=HostKey.generate(), log=lambda m: None)
+    gw.start(catch_up_timeout_s=1)
+    calibration = {"type": "calibrated", "method": "hit-test", "position": [0.1, 0.7, -0.4], "orientation": [0, 0.6, 0, 0.8]}
+
+    async def page(page_id: str | None):
+        n = gw._n_connections_reporting
+        ws = await connect(f"ws://127.0.0.1:{gw.port}/ws?token={gw.report_token}")
+        await ws.recv()  # hello
+        await ws.send(json.dumps({"type": "resume", "after": -1} | ({"page": page_id} if page_id else {})))
+        while gw._n_connections_reporting == n:  # the gateway has taken its resume
+            await asyncio.sleep(0.01)
+        return ws
+
+    async def reports(ws) -> str:
+        """Send a calibration: 'sent', or the refusal's reason."""
+        before = gw.reports_sent["calibrated"]
+        await ws.send(json.dumps(calibration))
+        try:
+            return json.loads(await asyncio.wait_for(ws.recv(), 1.0))["reason"]
+        except TimeoutError:
+            assert gw.reports_sent["calibrated"] == before + 1
+            return "sent"
+
+    async def scenario() -> list[str]:
+        out = []
+        headset = await page("headset1")
+        laptop = await page("laptop1")
+        out += [await reports(headset), await reports(laptop)]  # the laptop, opened later, reports
+        await laptop.close()
+        await asyncio.sleep(0.2)
+        out.append(await reports(headset))  # handed back
+        other = await page("other1")
+        await headset.close()
+        headset = await page("headset1")  # the headset reconnects: it keeps its earlier place
+        out += [await reports(headset), await reports(other)]
+        anonymous = await page(None)
+        out.append(await reports(other))  # a page without an id is the newest
+        for ws in (headset, other, anonymous):
+            await ws.close()
+        return out
+
+    try:
+        got = asyncio.run(scenario())
+    finally:
+        gw.close()
+        zs.close()
+    assert got == ["superseded", "sent", "sent", "superseded", "sent", "superseded"], got
+    assert gw.reports_refused["superseded"] == 3 and gw.reports_sent["calibrated"] == 3
+
+
+@pytest.mark.parametrize("text", ['{"type": "resume", "page": "a/b"}', '{"type": "resume", "page": 5}', '{"type": "resume", "page": "' + "x" * 65 + '"}'])
+def test_a_resume_with_a_bad_page_id_is_refused(text) -> None:
+    from bridges.headset.messages import parse_resume_request
+
+    with pytest.raises(ValueError, match="page must be"):
+        parse_resume_request(text)

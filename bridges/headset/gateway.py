@@ -44,7 +44,7 @@ from lfdlog.wire import DropReason, HeadsetCalibration, WireError, encode_messag
 from ..follow import EventFollower
 from ..keys import Keys
 from .reports import HEADSET_BURST, HEADSET_RATE_HZ, RateBound
-from .messages import hello_message, page_message, parse_report, parse_resume, refused_message
+from .messages import hello_message, page_message, parse_report, parse_resume_request, refused_message
 
 STATIC = {"/": ("index.html", "text/html; charset=utf-8"), "/index.html": ("index.html", "text/html; charset=utf-8"), "/headset.js": ("headset.js", "text/javascript; charset=utf-8")}
 MAX_CLIENT_MESSAGE = 4096  # bytes: a client sends a resume request, then small reports
@@ -55,6 +55,9 @@ GOING_AWAY = ""  # queued to every client when the gateway stops (None: too slow
 def static_text(name: str) -> str:
     """A file of the page, from the package data."""
     return (files(__package__) / "static" / name).read_text(encoding="utf-8")
+
+
+MAX_PAGES = 1000  # page ids remembered (each a few dozen bytes)
 
 
 def is_loopback(host: str) -> bool:
@@ -85,10 +88,14 @@ class HeadsetGateway:
         self.reports_sent: Counter[str] = Counter()
         self.reports_refused: Counter[str] = Counter()
         self._report_t_ns = 0
-        # One headset per session: of the pages opened with the report token, only the one
-        # that connected last reports (a reload or a reconnect takes over at once, before
-        # the old connection times out); an earlier one is told so and only watches.
-        self._reporters = 0
+        # One headset per session: of the open pages with the report token, only the one
+        # opened last reports (a reload takes over at once, before the old connection
+        # times out); an earlier one is told so and only watches, and reports again when
+        # the later one closes. A page's reconnects keep the place it had when it was
+        # first seen (its resume names the page), so two open pages do not take turns.
+        self._reporting: dict[int, int] = {}  # loop thread only: open reporting connection -> its page's place
+        self._page_place: dict[str, int] = {}  # page id -> place (order first seen), the latest MAX_PAGES
+        self._n_places = self._n_connections_reporting = 0
         self.port = port
         self.messages: list[str] = []  # loop thread only
         self.clients: set[asyncio.Queue[str | None]] = set()
@@ -213,7 +220,7 @@ class HeadsetGateway:
         self.n_connections += 1
         await ws.send(hello_message(self.keys.session, len(self.messages)))
         try:
-            after = parse_resume(await asyncio.wait_for(ws.recv(), 10.0))
+            after, page = parse_resume_request(await asyncio.wait_for(ws.recv(), 10.0))
         except (ValueError, TimeoutError) as exc:
             await ws.close(1008, f"bad resume request: {exc}"[:120])
             return
@@ -225,9 +232,12 @@ class HeadsetGateway:
         self.clients.add(q)
         closed = asyncio.ensure_future(ws.wait_closed())
         may_report = self._may_report(ws.request.path if ws.request else "")
+        reporter = 0
         if may_report:
-            self._reporters += 1
-        reader = asyncio.ensure_future(self._read_reports(ws, may_report, self._reporters))
+            self._n_connections_reporting += 1
+            reporter = self._n_connections_reporting
+            self._reporting[reporter] = self._place_of(page)
+        reader = asyncio.ensure_future(self._read_reports(ws, may_report, reporter))
         try:
             for text in backlog:
                 await ws.send(text)
@@ -252,6 +262,7 @@ class HeadsetGateway:
             closed.cancel()
             reader.cancel()
             self.clients.discard(q)
+            self._reporting.pop(reporter, None)  # an earlier page with the token reports again
 
     # ------------------------------------------------------------------ reports in
 
@@ -260,7 +271,8 @@ class HeadsetGateway:
         with the headset host's key and put on Zenoh for the service to record; each
         connection within the service's rate bound (a flood stops here). Only a page
         opened with the report token (``headset_url``) may report, and of those only
-        the latest (``reporter`` numbers them): two headsets would mix their reports."""
+        the latest open one (``reporter``: its id, 0 for a page that reconnected
+        watching): two headsets would mix their reports."""
         bound = RateBound(HEADSET_BURST, HEADSET_RATE_HZ)
         try:
             async for text in ws:
@@ -269,7 +281,7 @@ class HeadsetGateway:
                     await ws.send(refused_message("report", DropReason.NOT_HEADSET.value,
                                                   "this page was not opened with the headset's link (its report token): it only watches"))
                     continue
-                if may_report and reporter != self._reporters:
+                if may_report and reporter != self._reporter():
                     self.reports_refused[DropReason.SUPERSEDED.value] += 1
                     await ws.send(refused_message("report", DropReason.SUPERSEDED.value,
                                                   "another page opened with the headset's link connected later and reports now: this one only watches"))
@@ -288,6 +300,22 @@ class HeadsetGateway:
                     await ws.send(reply)
         except ConnectionClosed:
             pass
+
+    def _place_of(self, page: str | None) -> int:
+        """The place of a page among those opened with the token: the order it was first
+        seen in (a page that names no id is new each time)."""
+        if page is not None and page in self._page_place:
+            return self._page_place[page]
+        self._n_places += 1
+        if page is not None:
+            self._page_place[page] = self._n_places
+            while len(self._page_place) > MAX_PAGES:
+                self._page_place.pop(next(iter(self._page_place)))
+        return self._n_places
+
+    def _reporter(self) -> int | None:
+        """The open reporting connection whose page was opened last (None: none open)."""
+        return max(self._reporting, key=lambda c: (self._reporting[c], c), default=None)
 
     def report(self, text: str | bytes) -> str | None:
         """Send one report frame on; the ``refused`` frame for the page when it breaks

@@ -11,6 +11,7 @@ Integers that may exceed 2**53 (``time_ns``) travel as decimal strings.
 from __future__ import annotations
 
 import json
+import re
 from typing import Any
 
 from learner.entropy import FORMULA_MAX
@@ -85,6 +86,13 @@ def hello_message(session_id: str, n_known: int) -> str:
 def parse_resume(text: str | bytes) -> int:
     """The client's first message ``{"type": "resume", "after": n}`` (n = -1: from the
     start); ``ValueError`` for anything else."""
+    return parse_resume_request(text)[0]
+
+
+def parse_resume_request(text: str | bytes) -> tuple[int, str | None]:
+    """``parse_resume``'s ``after`` and the optional ``"page"``: an id the page drew when
+    it loaded (1-64 of A-Z a-z 0-9 _ -), the same across its reconnects, so the gateway
+    can tell a reconnecting page from a newly opened one."""
     try:
         msg = json.loads(text)
     except (ValueError, UnicodeDecodeError) as exc:
@@ -94,7 +102,10 @@ def parse_resume(text: str | bytes) -> int:
     after = msg.get("after", -1)
     if not isinstance(after, int) or isinstance(after, bool) or not -1 <= after <= 10**9:
         raise ValueError(f"after must be an integer in [-1, 1e9], got {after!r}")
-    return after
+    page = msg.get("page")
+    if page is not None and not (isinstance(page, str) and re.fullmatch(r"[A-Za-z0-9_-]{1,64}", page)):
+        raise ValueError(f"page must be 1-64 characters of A-Z a-z 0-9 _ -, got {str(page)[:80]!r}")
+    return after, page
 
 
 # What a page may send after its resume request: ``type`` names the report.

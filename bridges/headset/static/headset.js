@@ -210,6 +210,9 @@ function render(msg) {
 // ---------------------------------------------------------------- the connection
 
 let socket = null, retryMs = 250;
+// This page's id, the same across its reconnects: of two pages opened with the headset's
+// link the gateway lets the one opened last report, and a reconnect does not change that.
+const PAGE_ID = Array.from(crypto.getRandomValues(new Uint8Array(12)), (b) => b.toString(16).padStart(2, "0")).join("");
 
 function setConn(text, cls) { const el = document.getElementById("conn"); el.textContent = text; el.className = cls; }
 
@@ -217,7 +220,7 @@ function connect() {
   const url = new URL("ws", location.href); url.protocol = location.protocol === "https:" ? "wss:" : "ws:";
   url.search = REPORT_TOKEN ? `?token=${encodeURIComponent(REPORT_TOKEN)}` : "";
   const ws = new WebSocket(url); socket = ws;
-  ws.onopen = () => { ws.send(JSON.stringify({ type: "resume", after: state.lastN })); setConn("live", "live"); retryMs = 250; resendDrawn(); };
+  ws.onopen = () => { ws.send(JSON.stringify({ type: "resume", after: state.lastN, page: PAGE_ID })); setConn("live", "live"); retryMs = 250; resendDrawn(); };
   ws.onmessage = (m) => {
     const msg = JSON.parse(m.data);
     if (msg.type === "hello") { state.session = msg.session_id; state.nKnown = msg.n_known; return; }
