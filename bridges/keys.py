@@ -116,3 +116,8 @@ class StudyKeys:
     @property
     def current(self) -> str:
         return "/".join((self.prefix, "study", self.study, "current"))
+
+    @property
+    def runner(self) -> str:
+        """The study run's liveliness token: remote hosts leave their session when it goes."""
+        return "/".join((self.prefix, "study", self.study, "runner"))

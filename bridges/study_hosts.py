@@ -6,16 +6,21 @@ host itself: it puts each session's ``StudyCursor`` (``bridges.study_wire``) and
 a robot and a joystick host to join that session. ``StudyHostFollower`` is what such a
 host runs (``python -m bridges.run robot --study ID --connect tcp/RUNNER:PORT``, the same
 for ``joystick``): on each ``running`` cursor it opens its host on that session's keys
-(closing the one before), on ``ended`` it closes it, on ``done`` it stops. A cursor that
+(closing the one before), on ``ended`` it closes it, on ``done`` it stops; when the run's
+liveliness token goes (the run was killed) it leaves the session and waits for the
+resumed run, whose cursors are newer by their start time. A cursor that
 is malformed, of another study, or not newer than the last is refused with a log line
 (keeping other peers off the cursor key is the access-control list's job).
 """
 
 from __future__ import annotations
 
+import secrets
 import threading
 from collections.abc import Callable
 from typing import Any
+
+import zenoh
 
 from lfdlog.wire import WireError, decode_message
 
@@ -32,13 +37,19 @@ class StudyHostFollower:
                  on_session: Callable[[Any, Keys, StudyCursor], None] | None = None, name: str = "host") -> None:
         self.zs, self.study, self.make_host, self.log, self.on_session, self.name = zs, StudyKeys(study_id), make_host, log, on_session, name
         self.lock = threading.Lock()
-        self.cursor_n = 0
+        self.cursor_n = (0, 0)  # the last cursor's (started_ns, n)
         self.host: Any = None
         self.session: str | None = None
         self.sessions: list[str] = []  # every session this host joined, in order
         self.done = threading.Event()
         self._closed = False
+        # Besides its role's token, each host says which instance it is (``<role>-<id>``), so
+        # the run can tell two robot hosts in one session apart (Zenoh merges equal tokens).
+        self.instance = f"{name}-{secrets.token_hex(4)}"
+        self._instance_token = None
         self.sub = zs.declare_subscriber(self.study.current, lambda s: self.on_cursor(s.payload.to_bytes()))
+        # The run went away (killed, or its machine lost): leave its session; a resumed run's cursors bring the next.
+        self.runner_sub = zs.liveliness().declare_subscriber(self.study.runner, self._on_runner)
         for reply in zs.get(self.study.current, timeout=5.0):  # joined late: where is the study now?
             if reply.ok is not None:
                 self.on_cursor(reply.ok.payload.to_bytes())
@@ -53,9 +64,9 @@ class StudyHostFollower:
             self.log(f"{self.name}: refused a cursor of study {cursor.study_id!r} on {self.study.current}")
             return
         with self.lock:
-            if self._closed or cursor.n <= self.cursor_n:
-                return  # seen already (the query's answer and the put can both arrive)
-            self.cursor_n = cursor.n
+            if self._closed or cursor.order() <= self.cursor_n:
+                return  # seen already (the query's answer and the put can both arrive), or older
+            self.cursor_n = cursor.order()
             if cursor.state == "running" and cursor.session_id != self.session:
                 self._close_host()
                 keys = Keys(cursor.session_id, self.study.prefix)
@@ -65,6 +76,7 @@ class StudyHostFollower:
                     self.log(f"{self.name}: cannot join session {cursor.session_id}: {type(exc).__name__}: {exc}")
                     return
                 self.host, self.session = host, cursor.session_id
+                self._instance_token = self.zs.liveliness().declare_token(keys.alive(self.instance))
                 self.sessions.append(cursor.session_id)
                 self.log(f"{self.name}: joined session {cursor.session_id} ({cursor.participant} {cursor.phase} trial {cursor.trial})")
                 if self.on_session is not None:
@@ -74,7 +86,17 @@ class StudyHostFollower:
             if cursor.state == "done":
                 self.done.set()
 
+    def _on_runner(self, sample) -> None:
+        if sample.kind == zenoh.SampleKind.DELETE:
+            with self.lock:
+                if self.host is not None:
+                    self.log(f"{self.name}: the study run went away; waiting for it to resume")
+                self._close_host()
+
     def _close_host(self) -> None:
+        if self._instance_token is not None:
+            self._instance_token.undeclare()
+            self._instance_token = None
         if self.host is not None:
             self.host.close()
             self.log(f"{self.name}: left session {self.session}")
@@ -87,6 +109,7 @@ class StudyHostFollower:
 
     def close(self) -> None:
         self.sub.undeclare()
+        self.runner_sub.undeclare()
         with self.lock:
             self._closed = True
             self._close_host()

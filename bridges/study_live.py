@@ -107,6 +107,7 @@ class LiveRecorder:
         if not 0 < host_timeout_s <= 3600:
             raise InvalidInputError(f"the host timeout must be in (0, 3600] s, got {host_timeout_s}")
         self.hosts, self.host_timeout_s = hosts, host_timeout_s
+        self.instances: set[str] | None = None  # the remote hosts of the running session, once they joined
         if teacher not in TEACHERS:
             raise InvalidInputError(f"the teacher must be one of {', '.join(TEACHERS)}, got {teacher!r}")
         if (teacher == "script") != (script is not None):
@@ -184,7 +185,21 @@ class LiveRecorder:
             raise HostFailed(f"no {' and no '.join(sorted(missing))} host joined {name} within {self.host_timeout_s:.0f} s: start them on "
                              f"their machines with --study {self.study_keys.study} (the session is left unfinished and recorded again "
                              "when the run resumes)")
+        time.sleep(0.5)  # a second host of a role joins about as fast as the first
+        instances = [str(r.ok.key_expr).rsplit("/", 1)[-1] for r in self.zs.liveliness().get(keys.alive_all, timeout=1.0) if r.ok is not None]
+        self._check_one_per_role(instances, name)
+        self.instances = set(instances)
         self.log(f"study: the robot and joystick hosts joined {name}")
+
+    @staticmethod
+    def _check_one_per_role(instances, name: str) -> None:
+        """Two robot hosts in one session would record every demo twice (two joysticks:
+        two teachers): refused, naming them."""
+        for role in ("robot", "joystick"):
+            two = sorted(i for i in instances if i.startswith(role + "-"))
+            if len(two) > 1:
+                raise HostFailed(f"{len(two)} {role} hosts joined {name} ({', '.join(two)}): one {role} host per session (each would "
+                                 "record the demos); stop the others (the session is left unfinished and recorded again when the run resumes)")
 
     def _stop_hosts(self) -> None:
         for host in ("joystick", "robot"):
@@ -253,12 +268,18 @@ class LiveRecorder:
                 done_button.set()
 
         done_sub = self.zs.declare_subscriber(keys.joystick, on_joystick)
-        left: list[str] = []  # remote hosts that left during the session
+        left: list[str] = []  # what went wrong with the remote hosts during the session
+        self.instances = None
 
         def on_alive(sample) -> None:
             host = str(sample.key_expr).rsplit("/", 1)[-1]
-            if sample.kind == zenoh.SampleKind.DELETE and host in ("robot", "joystick"):
-                left.append(host)
+            role = host.split("-", 1)[0]
+            if role not in ("robot", "joystick"):
+                return
+            if sample.kind == zenoh.SampleKind.DELETE:
+                left.append(f"the {role} host ({host}) left")
+            elif self.instances is not None and host not in self.instances and host != role:
+                left.append(f"a second {role} host ({host}) joined")
 
         alive_sub = self.zs.liveliness().declare_subscriber(keys.alive_all, on_alive) if self.hosts == "remote" else None
         try:
@@ -272,7 +293,7 @@ class LiveRecorder:
                         raise HostFailed(f"the {host} host exited with code {proc.returncode} during {planned.name}; the session "
                                          "is left unfinished (set aside and recorded again when the run resumes)")
                 if left:
-                    raise HostFailed(f"the {left[0]} host left during {planned.name}; the session is left unfinished "
+                    raise HostFailed(f"{left[0]} during {planned.name}: the session is left unfinished "
                                      "(set aside and recorded again when the run resumes)")
                 joystick = self.procs.get("joystick")
                 if teacher_done_at is None and joystick is not None and joystick.poll() is not None:

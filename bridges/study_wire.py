@@ -14,6 +14,7 @@ keeping other peers off the key is the access-control list's job.
 from __future__ import annotations
 
 import threading
+import time
 from collections.abc import Callable
 from typing import Annotated, Any, Literal
 
@@ -31,9 +32,15 @@ class StudyCursor(WireMessage):
     """``lfd/study/<study>/current``: the session of the study that runs now. ``n``
     counts the cursor's moves from 1 (a follower ignores one not newer than its last);
     ``state`` is ``running`` while the session records, ``ended`` after it, ``done``
-    when the run stops."""
+    when the run stops. One cursor is newer than another by (``started_ns``, ``n``)."""
+
+    def order(self) -> tuple[int, int]:
+        return self.started_ns, self.n
 
     study_id: Name
+    # When the run that puts it started (ns): a resumed run's cursors count n from 1 again,
+    # and are newer than the last run's by this; absent (0) in a cursor of no run.
+    started_ns: int = Field(default=0, ge=0, le=2**63 - 1)
     n: int = Field(ge=1, le=10**6)
     session_id: Name
     participant: Name
@@ -52,13 +59,15 @@ class CursorPublisher:
         self.last: bytes | None = None
         self.last_fields: dict[str, Any] | None = None
         self.n = 0
+        self.started_ns = time.time_ns()
         self.lock = threading.Lock()
         self.queryable = zs.declare_queryable(keys.current, self._on_query)
+        self.token = zs.liveliness().declare_token(keys.runner)  # remote hosts leave their session when it goes
 
     def publish(self, **fields: Any) -> StudyCursor:
         with self.lock:
             self.n += 1
-            cursor = StudyCursor(study_id=self.keys.study, n=self.n, **fields)
+            cursor = StudyCursor(study_id=self.keys.study, started_ns=self.started_ns, n=self.n, **fields)
             self.last = encode_message(cursor)
             self.last_fields = fields
         self.zs.put(self.keys.current, self.last)
@@ -72,6 +81,7 @@ class CursorPublisher:
 
     def close(self) -> None:
         self.queryable.undeclare()
+        self.token.undeclare()
 
 
 def _headset_gateway_class():
@@ -83,7 +93,7 @@ def _headset_gateway_class():
         def __init__(self, zs, study: StudyKeys, host: str = "127.0.0.1", port: int = 0, ssl=None, log: Callable[[str], None] = print, key=None) -> None:
             # Until the first cursor arrives it follows no session (a placeholder id).
             super().__init__(zs, Keys("waiting-for-the-study"), host=host, port=port, ssl=ssl, log=log, key=key)
-            self.study, self.cursor_n, self.cursors = study, 0, []
+            self.study, self.cursor_n, self.cursors = study, (0, 0), []
             self._retarget = threading.Lock()
             self._closed = False
 
@@ -109,9 +119,9 @@ def _headset_gateway_class():
                 self.log(f"headset: refused a cursor of study {cursor.study_id!r} on {self.study.current}")
                 return
             with self._retarget:
-                if self._closed or cursor.n <= self.cursor_n:
-                    return  # seen (the query's answer and the put can both arrive)
-                self.cursor_n = cursor.n
+                if self._closed or cursor.order() <= self.cursor_n:
+                    return  # seen (the query's answer and the put can both arrive), or older
+                self.cursor_n = cursor.order()
                 self.cursors.append(cursor)
                 if cursor.session_id != self.keys.session:
                     self._follow(Keys(cursor.session_id, self.keys.prefix))

@@ -143,3 +143,82 @@ def test_a_host_follower_joins_running_sessions_and_refuses_hostile_cursors():
         pub.close()
         other.close()
         runner.close()
+
+
+def test_hosts_leave_a_killed_runs_session_and_follow_the_resumed_run():
+    """A killed run's hosts leave its session when its liveliness token goes; the resumed
+    run counts its cursors from 1 again and is followed (newer by its start time), while a
+    replayed cursor of the killed run is not."""
+    from bridges.keys import StudyKeys
+    from bridges.net import open_session
+    from bridges.study_wire import CursorPublisher
+
+    port = free_port()
+    runner, other = open_session([f"tcp/127.0.0.1:{port}"], []), open_session([], [f"tcp/127.0.0.1:{port}"])
+    opened: list[str] = []
+    closed: list[str] = []
+
+    class Host:
+        def __init__(self, keys) -> None:
+            self.session = keys.session
+            opened.append(keys.session)
+
+        def close(self) -> None:
+            closed.append(self.session)
+
+    where = dict(participant="P1", phase="baseline", trial=1, display="heatmap", task="maze")
+    first = CursorPublisher(runner, StudyKeys("s1"))
+    follower = StudyHostFollower(other, "s1", lambda keys, cursor: Host(keys), log=lambda m: None)
+    second = None
+    try:
+        first.publish(session_id="sess0001", state="running", **where)
+        old = first.last
+        deadline = time.time() + 10
+        while opened != ["sess0001"] and time.time() < deadline:
+            time.sleep(0.05)
+        first.close()  # the run is killed: its token goes
+        while closed != ["sess0001"] and time.time() < deadline:
+            time.sleep(0.05)
+        assert closed == ["sess0001"] and follower.current() == (None, None)
+        second = CursorPublisher(runner, StudyKeys("s1"))  # the resumed run: n counts from 1 again
+        second.publish(session_id="sess0002", state="running", **where)
+        while opened != ["sess0001", "sess0002"] and time.time() < deadline:
+            time.sleep(0.05)
+        assert opened == ["sess0001", "sess0002"]
+        runner.put(StudyKeys("s1").current, old)  # the killed run's cursor, replayed
+        time.sleep(0.5)
+        assert opened == ["sess0001", "sess0002"] and follower.current()[1] == "sess0002"
+    finally:
+        follower.close()
+        if second is not None:
+            second.close()
+        other.close()
+        runner.close()
+
+
+def test_two_robot_hosts_in_one_session_are_refused(tmp_path):
+    """Two robot hosts following one study (one forgotten on another machine) would record
+    every demo twice: the run names them and leaves the session unfinished."""
+    script = tmp_path / "teacher.jsonl"
+    script.write_text("".join(json.dumps({"axes": a, "buttons": b}) + "\n" for a, b in ROWS))
+    plan = tmp_path / "p.toml"
+    plan.write_text(PLAN)
+    out, port, robot_port = tmp_path / "study", free_port(), free_port()
+    endpoint = f"tcp/127.0.0.1:{port}"
+    run = subprocess.Popen(lfdlog_cmd("study", "run", str(plan), "--out", str(out), "--go", "auto", "--hosts", "remote", "--listen", endpoint,
+                                      "--host-timeout", "30", "--unsigned"),
+                           stdin=subprocess.DEVNULL, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    hosts = []
+    try:
+        assert endpoint in run.stdout.readline()  # type: ignore[union-attr]
+        hosts.append(host("robot", "live2", endpoint, "--listen", f"tcp/127.0.0.1:{robot_port}"))
+        hosts.append(host("robot", "live2", endpoint))
+        hosts.append(host("joystick", "live2", endpoint, "--connect", f"tcp/127.0.0.1:{robot_port}", "--script", str(script), "--wait", "2"))
+        _, stderr = run.communicate(timeout=120)
+    finally:
+        for p in [run, *hosts]:
+            if p.poll() is None:
+                p.kill()
+    assert run.returncode == 2 and "2 robot hosts joined P1.baseline.1.mcap (robot-" in stderr, stderr[-2000:]
+    v = check_session(out / "sessions" / "P1.baseline.1.mcap")
+    assert v.status == "cut off" and not v.ended
