@@ -146,6 +146,8 @@ def run_joystick(args: argparse.Namespace) -> int:
 
     if args.study:
         return _joystick_for_study(args)
+    if args.script:
+        check_script(args.script)
     zs = _open(args, "joystick")
     keys = Keys(args.session)
     js = JoystickHost(zs, keys, time_scale=args.time_scale)
@@ -170,6 +172,38 @@ def run_joystick(args: argparse.Namespace) -> int:
     return 0
 
 
+def check_script(path: str) -> int:
+    """A joystick script's sample count, or ``InvalidInputError`` naming the first bad
+    line: JSON lines ``{"axes": [x, y], "buttons": [0/1, ...]}`` (axes finite in [-1, 1],
+    at most 8 buttons)."""
+    import math
+
+    from lfdlog.errors import InvalidInputError
+
+    try:
+        lines = Path(path).read_text(encoding="utf-8").splitlines()
+    except (OSError, UnicodeDecodeError) as exc:
+        raise InvalidInputError(f"joystick script {path}: cannot be read: {exc}") from None
+    n = 0
+    for i, line in enumerate(lines, 1):
+        if not line.strip():
+            continue
+        try:
+            row = json.loads(line)
+        except ValueError as exc:
+            raise InvalidInputError(f"joystick script {path}, line {i}: not JSON ({exc})") from None
+        axes, buttons = (row.get("axes"), row.get("buttons", [0, 0, 0])) if isinstance(row, dict) else (None, None)
+        if not (isinstance(axes, list) and len(axes) == 2 and all(isinstance(a, (int, float)) and not isinstance(a, bool)
+                                                                   and math.isfinite(a) and -1 <= a <= 1 for a in axes)):
+            raise InvalidInputError(f"joystick script {path}, line {i}: axes must be two numbers in [-1, 1], got {str(row)[:80]}")
+        if not (isinstance(buttons, list) and len(buttons) <= 8 and all(b in (0, 1) for b in buttons)):
+            raise InvalidInputError(f"joystick script {path}, line {i}: buttons must be up to 8 of 0/1, got {str(buttons)[:80]}")
+        n += 1
+    if n == 0:
+        raise InvalidInputError(f"joystick script {path}: holds no samples")
+    return n
+
+
 def _joystick_for_study(args: argparse.Namespace) -> int:
     """The joystick host of a study run live with ``--hosts remote``: it joins each session
     the study's cursor names. With ``--script`` it replays the script into each session
@@ -182,21 +216,24 @@ def _joystick_for_study(args: argparse.Namespace) -> int:
         print("joystick: a study's simulated teacher runs on the coordinator's machine (lfdlog study run --teacher simulated); "
               "a host of its own takes --script FILE or a gamepad", file=sys.stderr)
         return 2
-    if args.script and not Path(args.script).is_file():
-        print(f"joystick: no joystick script at {args.script}", file=sys.stderr)
-        return 2
+    if args.script:
+        check_script(args.script)  # every line, before any session: a bad one would stop the teacher mid-session
 
     def log(m: str) -> None:
         print(m, file=sys.stderr, flush=True)
 
     def play(js: JoystickHost, keys, cursor) -> None:
-        deadline = time.time() + 30
-        while time.time() < deadline and not any(r.ok is not None for r in zs.liveliness().get(keys.alive("robot"), timeout=1.0)):
-            time.sleep(0.1)  # the robot host joins the session too
-        time.sleep(args.wait)
-        n = js.play_script(args.script)
-        js.send((0.0, 0.0), (0, 0, 0, 1))  # the teacher is done with this session
-        log(f"joystick: replayed {n} samples into session {keys.session}, then done")
+        try:
+            deadline = time.time() + 30
+            while time.time() < deadline and not any(r.ok is not None for r in zs.liveliness().get(keys.alive("robot"), timeout=1.0)):
+                time.sleep(0.1)  # the robot host joins the session too
+            time.sleep(args.wait)
+            n = js.play_script(args.script)
+            js.send((0.0, 0.0), (0, 0, 0, 1))  # the teacher is done with this session
+            log(f"joystick: replayed {n} samples into session {keys.session}, then done")
+        except Exception as exc:  # noqa: BLE001 - the script changed under us, or Zenoh closed: leave the session
+            log(f"joystick: stopped teaching session {keys.session}: {type(exc).__name__}: {exc}")
+            follower.leave(keys.session)
 
     zs = _open(args, "joystick")
     follower = StudyHostFollower(zs, args.study, lambda keys, cursor: JoystickHost(zs, keys, time_scale=args.time_scale), log=log,
@@ -304,7 +341,9 @@ def run_headset(args: argparse.Namespace) -> int:
     else:
         gateway = HeadsetGateway(zs, Keys(args.session), host=args.host, port=args.port, ssl=ssl, log=log, key=key)
         gateway.start()
-    if args.host not in ("127.0.0.1", "localhost", "::1") and not args.tls:
+    from .net import is_loopback
+
+    if not is_loopback(args.host) and not args.tls:
         print(f"headset: listening beyond this machine on {args.host} without TLS: anyone on the network can watch", file=sys.stderr, flush=True)
     # The address goes to stdout (a line a script or a person can take).
     print(f"headset page: {gateway.url}", flush=True)
@@ -597,7 +636,13 @@ def main(argv: list[str] | None = None) -> int:
     rt.add_argument("--tls-name", default=None)
     rt.set_defaults(func=run_router)
     args = parser.parse_args(argv)
-    return int(args.func(args))
+    from lfdlog.errors import LfdlogError
+
+    try:
+        return int(args.func(args))
+    except LfdlogError as exc:  # bad input: a sentence, not a traceback
+        print(f"{parser.prog} {args.role}: error: {exc}", file=sys.stderr, flush=True)
+        return 2
 
 
 if __name__ == "__main__":

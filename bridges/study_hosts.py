@@ -102,6 +102,12 @@ class StudyHostFollower:
             self.log(f"{self.name}: left session {self.session}")
         self.host, self.session = None, None
 
+    def leave(self, session: str) -> None:
+        """Leave ``session`` now (this host cannot go on in it; the run sees it leave)."""
+        with self.lock:
+            if self.session == session:
+                self._close_host()
+
     def current(self) -> tuple[Any, str | None]:
         """The host of the running session (None between sessions) and its session id."""
         with self.lock:

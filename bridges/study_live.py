@@ -47,7 +47,7 @@ from lfdlog.errors import InvalidInputError, LfdlogError
 from lfdlog.wire import JoystickSample, WireError, decode_message
 
 from .keys import Keys, StudyKeys
-from .run import _free_port, stop_process
+from .run import _free_port, check_script, stop_process
 from .study_wire import CursorPublisher, StudyCursor, study_gateway
 
 __all__ = ["HostFailed", "LiveRecorder", "StudyCursor", "make_recorder", "study_gateway"]
@@ -95,9 +95,23 @@ class LiveRecorder:
         hosts: str = "local",
         listen: list[str] | None = None,
         host_timeout_s: float = 120.0,
+        config: str | None = None,
         log: Callable[[str], None] = lambda m: print(m, file=sys.stderr, flush=True),
     ) -> None:
-        from .net import open_session
+        from .net import endpoint_host, is_loopback, open_session
+
+        for endpoint in listen or []:
+            try:
+                host = endpoint_host(endpoint)
+            except ValueError as exc:
+                raise InvalidInputError(f"--listen: {exc}") from None
+            if not is_loopback(host) and config is None:
+                raise InvalidInputError(
+                    f"--listen {endpoint} reaches beyond this machine: any peer that reaches it could put demonstrations into the "
+                    "participant's session; give --config FILE, a Zenoh config with an access-control list and TLS "
+                    "(bridges/examples/service-acl.json5, lfdlog tls init), or listen on 127.0.0.1 behind a router that has them")
+        if config is not None and not Path(config).is_file():
+            raise InvalidInputError(f"--config: no Zenoh config file at {config}")
 
         if hosts not in HOSTS:
             raise InvalidInputError(f"the hosts must be one of {', '.join(HOSTS)}, got {hosts!r}")
@@ -112,8 +126,8 @@ class LiveRecorder:
             raise InvalidInputError(f"the teacher must be one of {', '.join(TEACHERS)}, got {teacher!r}")
         if (teacher == "script") != (script is not None):
             raise InvalidInputError("a joystick script goes with the script teacher (--teacher-script FILE), and only with it")
-        if script is not None and not Path(script).is_file():
-            raise InvalidInputError(f"no joystick script at {script}")
+        if script is not None:
+            check_script(script)  # every line now, not when a participant waits
         self.script = None if script is None else Path(script).resolve()
         if not 0 < time_scale <= 10:
             raise InvalidInputError(f"the time scale must be in (0, 10], got {time_scale}")
@@ -125,7 +139,10 @@ class LiveRecorder:
         self.port = _free_port()
         self.endpoint = f"tcp/127.0.0.1:{self.port}"  # the local hosts connect here
         self.listen = [self.endpoint, *(listen or [])]
-        self.zs = open_session(self.listen, [])
+        try:
+            self.zs = open_session(self.listen, [], config)
+        except (zenoh.ZError, ValueError, OSError) as exc:
+            raise InvalidInputError(f"the study run cannot open Zenoh on {' '.join(self.listen)}: {exc}") from None
         self.cursor = CursorPublisher(self.zs, self.study_keys)
         # Where another headset gateway (lfdlog headset --study) or a remote host joins.
         print(f"study zenoh: {' '.join(self.listen)}", flush=True)

@@ -146,7 +146,10 @@ def test_reports_through_the_gateway_flood_and_oversize(tmp_path, maze_libraries
                 out.append(json.loads(await asyncio.wait_for(ws.recv(), 10.0)))
         return out
 
+    took = {}
+
     async def talk() -> list[dict]:
+        t0 = time.monotonic()
         async with connect(f"ws://127.0.0.1:{gw.port}/ws?token={gw.report_token}") as ws:
             await ws.recv()
             await ws.send(json.dumps({"type": "resume", "after": -1}))
@@ -164,6 +167,7 @@ def test_reports_through_the_gateway_flood_and_oversize(tmp_path, maze_libraries
                 while True:
                     await asyncio.wait_for(ws.recv(), 10.0)
             assert closed.value.rcvd.code == 1009  # message too big
+            took["s"] = time.monotonic() - t0  # the connection's bucket lived no longer than this
         async with connect(f"ws://127.0.0.1:{gw.port}/ws") as ws:  # still serving
             assert json.loads(await ws.recv())["n_known"] == 2
         return refusals
@@ -185,7 +189,8 @@ def test_reports_through_the_gateway_flood_and_oversize(tmp_path, maze_libraries
         zs_gateway.close()
         zs_service.close()
     # The calibration took one of the burst of 30; the flood refills at 10/s while it is read.
-    assert 29 <= gw.reports_sent["drew"] <= 40 and gw.reports_refused["rate_limited"] == 100 - gw.reports_sent["drew"]
+    assert 29 <= gw.reports_sent["drew"] <= 29 + 10 * took["s"] + 1, (gw.reports_sent["drew"], took)
+    assert gw.reports_refused["rate_limited"] == 100 - gw.reports_sent["drew"]
     assert gw.reports_refused["not_headset"] == 2
     assert dict(service.dropped_by_reason) == {"refused": gw.reports_sent["drew"]}
     assert sum(isinstance(e, HeadsetCalibrated) for e in SessionReader(tmp_path / "gw2.mcap").events()) == 1
@@ -210,7 +215,7 @@ def test_a_reporting_gateway_beyond_this_machine_needs_https() -> None:
     """The report token would cross the network in clear (and WebXR needs https beyond
     localhost): a gateway with a key refuses to bind beyond loopback without TLS; a
     watch-only gateway, or loopback, is fine."""
-    from bridges.headset.gateway import is_loopback
+    from bridges.net import is_loopback
     from lfdlog.errors import InvalidInputError
     from lfdlog.signing import HostKey
 
@@ -219,7 +224,9 @@ def test_a_reporting_gateway_beyond_this_machine_needs_https() -> None:
         with pytest.raises(InvalidInputError, match="over plain http: its report token"):
             HeadsetGateway(None, Keys("gw000009"), host=host, key=key)
         HeadsetGateway(None, Keys("gw000009"), host=host)  # watch only: nothing to sign
-    for host in ("127.0.0.1", "127.0.0.2", "::1", "localhost"):
+    for host in ("", "0", "::", "127.1", "localhost.evil", "::ffff:10.0.0.1"):
+        assert not is_loopback(host), host
+    for host in ("127.0.0.1", "127.0.0.2", "::1", "[::1]", "localhost", "LOCALHOST", "localhost.", "::ffff:127.0.0.1"):
         assert is_loopback(host)
         HeadsetGateway(None, Keys("gw000009"), host=host, key=key)
 

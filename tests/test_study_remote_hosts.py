@@ -10,6 +10,8 @@ import subprocess
 import sys
 import time
 
+import pytest
+
 from bridges.study_hosts import StudyHostFollower
 from lfdlog.events import SessionEnded
 from lfdlog.store import SessionReader, check_session
@@ -222,3 +224,38 @@ def test_two_robot_hosts_in_one_session_are_refused(tmp_path):
     assert run.returncode == 2 and "2 robot hosts joined P1.baseline.1.mcap (robot-" in stderr, stderr[-2000:]
     v = check_session(out / "sessions" / "P1.baseline.1.mcap")
     assert v.status == "cut off" and not v.ended
+
+
+@pytest.mark.parametrize("listen, said", [
+    ("bogus", "is no Zenoh endpoint"),
+    ("tcp/0.0.0.0:7447", "reaches beyond this machine: any peer that reaches it could put demonstrations"),
+    ("tcp/192.168.7.7:7447", "reaches beyond this machine"),
+    ("tcp/127.0.0.1:99999", "cannot open Zenoh"),
+])
+def test_a_listen_endpoint_that_is_wrong_or_open_to_the_network_is_refused(tmp_path, listen, said):
+    plan = tmp_path / "p.toml"
+    plan.write_text(PLAN)
+    run = subprocess.run(lfdlog_cmd("study", "run", str(plan), "--out", str(tmp_path / "study"), "--go", "auto", "--hosts", "remote",
+                                    "--listen", listen, "--unsigned"), stdin=subprocess.DEVNULL, capture_output=True, text=True, timeout=60)
+    assert run.returncode == 2 and said in run.stderr and "Traceback" not in run.stderr, run.stderr[-2000:]
+    assert not (tmp_path / "study" / "sessions").exists() or not any((tmp_path / "study" / "sessions").iterdir())
+
+
+@pytest.mark.parametrize("text, said", [
+    ('{"axes": [0, 0]}\nnot json\n', "line 2: not JSON"),
+    ('{"axes": [0, NaN]}\n', "axes must be two numbers in [-1, 1]"),
+    ('{"axes": [0, 5]}\n', "axes must be two numbers"),
+    ('{"axes": [0, 0], "buttons": [2]}\n', "buttons must be up to 8 of 0/1"),
+    ("\n\n", "holds no samples"),
+])
+def test_a_bad_joystick_script_is_refused_before_any_session(tmp_path, text, said):
+    script = tmp_path / "s.jsonl"
+    script.write_text(text)
+    joystick = subprocess.run([sys.executable, "-m", "bridges.run", "joystick", "--study", "live2", "--script", str(script)],
+                              capture_output=True, text=True, timeout=60)
+    assert joystick.returncode == 2 and said in joystick.stderr and "Traceback" not in joystick.stderr, joystick.stderr[-2000:]
+    plan = tmp_path / "p.toml"
+    plan.write_text(PLAN)
+    run = subprocess.run(lfdlog_cmd("study", "run", str(plan), "--out", str(tmp_path / "study"), "--go", "auto", "--teacher", "script",
+                                    "--teacher-script", str(script), "--unsigned"), stdin=subprocess.DEVNULL, capture_output=True, text=True, timeout=60)
+    assert run.returncode == 2 and said in run.stderr, run.stderr[-2000:]

@@ -20,7 +20,6 @@ from __future__ import annotations
 
 import asyncio
 import hmac
-import ipaddress
 import secrets
 import threading
 import time
@@ -43,6 +42,7 @@ from lfdlog.wire import DropReason, HeadsetCalibration, WireError, encode_messag
 
 from ..follow import EventFollower
 from ..keys import Keys
+from ..net import is_loopback
 from .reports import HEADSET_BURST, HEADSET_RATE_HZ, RateBound
 from .messages import hello_message, page_message, parse_report, parse_resume_request, refused_message
 
@@ -58,16 +58,6 @@ def static_text(name: str) -> str:
 
 
 MAX_PAGES = 1000  # page ids remembered (each a few dozen bytes)
-
-
-def is_loopback(host: str) -> bool:
-    """Whether ``host`` (an address or name to bind) is this machine only."""
-    if host == "localhost":
-        return True
-    try:
-        return ipaddress.ip_address(host).is_loopback
-    except ValueError:
-        return False
 
 
 class HeadsetGateway:

@@ -41,7 +41,9 @@ def register(sub: argparse._SubParsersAction) -> None:
                         "machines that follow the study (remote: python -m bridges.run robot|joystick --study ID --connect ENDPOINT)")
     r.add_argument("--host-timeout", type=float, default=120.0, metavar="S", help="live, --hosts remote: wait S seconds for the hosts to join a session (default 120)")
     r.add_argument("--listen", action="append", default=[], metavar="ENDPOINT",
-                   help="live: also listen on this Zenoh endpoint (remote hosts and headsets connect to it, e.g. tcp/0.0.0.0:7447)")
+                   help="live: also listen on this Zenoh endpoint (remote hosts and headsets connect to it); beyond 127.0.0.1 only with --config")
+    r.add_argument("--config", default=None, metavar="FILE",
+                   help="live: a Zenoh JSON5 config for the run's session (access control, TLS); needed to listen beyond this machine")
     r.add_argument("--headset", type=int, default=None, metavar="PORT", help="live: serve the headset page for the whole study on PORT (0: any free port; the address is printed)")
     r.add_argument("--time-scale", type=float, default=1.0, help="live, simulated teacher: < 1 runs the joystick faster than real time")
     r.add_argument("--session-timeout", type=float, default=3600.0, metavar="S", help="live: end a session after S seconds (default 3600)")
@@ -148,7 +150,7 @@ def _run_live(args: argparse.Namespace, signer, on_session, t0: float) -> int:
     factory = _recorder_factory()
     options = {"teacher": args.teacher, "script": args.teacher_script, "signer": signer, "time_scale": args.time_scale, "cache": args.cache,
                "headset_port": args.headset, "done_input": sys.stdin if args.go == "prompt" else None,
-               "session_timeout_s": args.session_timeout, "hosts": args.hosts, "listen": args.listen, "host_timeout_s": args.host_timeout}
+               "session_timeout_s": args.session_timeout, "hosts": args.hosts, "listen": args.listen, "host_timeout_s": args.host_timeout, "config": args.config}
 
     def interrupt(*_: object) -> None:
         raise KeyboardInterrupt
