@@ -101,8 +101,13 @@ def _blocking_file(path: Path) -> Path | None:
 def check_folder_path(path: str | Path, what: str) -> Path:
     """``path`` as a Path, or ``InvalidInputError`` if it (or a folder above it) is a
     file, so that no folder can be made there; said before any work, nothing is made."""
+    if not str(path).strip():
+        raise InvalidInputError(f"{what}: an empty path (it would be the current folder): name the folder")
     target = Path(path)
-    blocking = _blocking_file(target)
+    try:
+        blocking = _blocking_file(target)
+    except OSError as exc:  # a name too long, a link loop
+        raise InvalidInputError(f"{what} {target}: {exc.strerror or exc}; choose another path") from None
     if blocking is not None:
         kind = "a file" if blocking.exists() else "a broken link"
         where = f"is {kind}" if blocking == target else f"cannot be made: {blocking} is {kind}"
@@ -122,4 +127,6 @@ def make_folder(path: str | Path, what: str) -> Path:
         raise
     except PermissionError:
         raise InvalidInputError(f"cannot make {what} {target}: permission denied; choose a folder you can write") from None
+    except OSError as exc:  # a name too long, a read-only or virtual file system, a link loop
+        raise InvalidInputError(f"cannot make {what} {target}: {exc.strerror or exc}; choose another path") from None
     return target

@@ -89,3 +89,21 @@ def test_a_folder_that_cannot_be_written_is_said(tmp_path) -> None:
             make_folder(locked / "x", "the thing")
     finally:
         locked.chmod(0o700)
+
+
+@pytest.mark.parametrize("command", ["sweep", "tls", "study"])
+def test_an_empty_folder_path_is_refused_not_the_current_folder(command, tmp_path, capsys, monkeypatch) -> None:
+    monkeypatch.chdir(tmp_path)
+    argv = {
+        "sweep": ["sweep", "run", str(SPEC), "--out", "", "--quiet"],
+        "tls": ["tls", "init", ""],
+        "study": ["study", "run", str(PLAN), "--out", " ", "--simulated", "--go", "auto"],
+    }[command]
+    err = _error(capsys, argv)
+    assert "empty" in err, err
+    assert sorted(p.name for p in tmp_path.iterdir() if p.name != "home") == []  # nothing made here
+
+
+def test_a_folder_that_cannot_be_made_is_a_sentence(tmp_path) -> None:
+    with pytest.raises(InvalidInputError, match="File name too long; choose another path"):
+        make_folder(tmp_path / ("n" * 300), "x")
