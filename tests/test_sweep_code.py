@@ -188,3 +188,14 @@ def test_every_value_of_a_row_has_its_column(computed) -> None:
 
     for r in computed["rows"]:
         assert set(r) == set(SCHEMAS[r["kind"]].names), set(r) ^ set(SCHEMAS[r["kind"]].names)
+
+
+def test_a_worker_that_runs_other_code_computes_nothing() -> None:
+    """The client sends the folder's code hash with every task; a worker whose own code
+    (everything the hash covers, imported first) hashes otherwise returns errors, no rows."""
+    from lfdlog.sweep.code import code_hash
+    from lfdlog.sweep.compute import run_cells, worker_code
+
+    assert worker_code() == code_hash()
+    rows = run_cells("experiment", [{"cell_id": "c1"}, {"cell_id": "c2"}], None, code="0" * 64)
+    assert [r["cell_id"] for r in rows] == ["c1", "c2"] and all("runs other code" in r["error"] for r in rows), rows

@@ -121,11 +121,35 @@ def experiment_cell(cell: dict[str, Any], inputs: dict[str, Any]) -> dict[str, A
     }
 
 
-def run_cells(kind: str, cells: list[dict[str, Any]], context: Any) -> list[dict[str, Any]]:
+_WORKER_CODE: str | None = None
+
+
+def worker_code() -> str:
+    """The hash of the code this process computes cells with (``lfdlog.sweep.code``):
+    every module the hash covers imported first, so what is hashed is what runs (a
+    worker imports lazily; a checkout that changes under a running sweep would otherwise
+    compute with newer code than it says). Once per process."""
+    global _WORKER_CODE
+    if _WORKER_CODE is None:
+        import importlib
+
+        from .code import code_hash, import_closure
+
+        for name in sorted(import_closure()):
+            importlib.import_module(name)
+        _WORKER_CODE = code_hash()
+    return _WORKER_CODE
+
+
+def run_cells(kind: str, cells: list[dict[str, Any]], context: Any, code: str | None = None) -> list[dict[str, Any]]:
     """A small group of cells in one task (one Dask task costs milliseconds; a tiny cell
     not many more): each cell's row, or ``{"cell_id", "error"}`` for a cell that failed,
     so one bad cell loses no other row. ``context``: the experiment group's inputs, or
-    the re-scoring's sessions folder."""
+    the re-scoring's sessions folder. ``code``: the sweep folder's code hash; a worker
+    that runs other code (another checkout on another machine) computes nothing."""
+    if code is not None and (mine := worker_code()) != code:
+        return [{"cell_id": c["cell_id"], "error": f"this worker runs other code (hash {mine[:16]}..., the sweep's {code[:16]}...): "
+                 "start the workers from the same version as the client"} for c in cells]
     one = experiment_cell if kind == "experiment" else rescore_cell
     out = []
     for cell in cells:

@@ -173,7 +173,7 @@ def run_sweep(
             sessions_dir = folder.path / "sessions"
             make_folder(sessions_dir, "the sweep's re-scored sessions folder")
         t0 = time.perf_counter()
-        futures = _submit(client, spec, todo, inputs, sessions_dir, max(1, n_workers))
+        futures = _submit(client, spec, todo, inputs, sessions_dir, max(1, n_workers), code)
         pending: list[dict[str, Any]] = []
         last = time.perf_counter()
 
@@ -223,7 +223,7 @@ def chunk_size(n_cells: int, n_workers: int) -> int:
 
 
 def _submit(client, spec: SweepSpec, todo: list[dict[str, Any]], inputs: dict, sessions_dir: Path | None,
-            n_workers: int) -> dict:
+            n_workers: int, code: str | None = None) -> dict:
     """Futures of groups of cells (future -> their cell ids), in the order of the cells;
     a group never mixes (task, seed) inputs."""
     size = chunk_size(len(todo), n_workers)
@@ -239,6 +239,6 @@ def _submit(client, spec: SweepSpec, todo: list[dict[str, Any]], inputs: dict, s
     for k, cells in groups.items():
         for i in range(0, len(cells), size):
             part = cells[i : i + size]
-            fut = client.submit(run_cells, spec.kind, part, context[k], key=f"cells-{part[0]['cell_id']}-{len(part)}", pure=False)
+            fut = client.submit(run_cells, spec.kind, part, context[k], code, key=f"cells-{part[0]['cell_id']}-{len(part)}", pure=False)
             out[fut] = [c["cell_id"] for c in part]
     return out
