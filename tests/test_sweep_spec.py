@@ -144,6 +144,14 @@ def test_two_spellings_of_one_value_are_refused_naming_both(tmp_path):
     assert len(spec.axes["rule"]) == 4 and len(spec.axes["weights"]) == 2
     # a re-scoring's weights too
     assert "are one weighting" in refused("kind = 'rescore'\n[axes]\nweights = [[1, 1, 1], [3, 3, 3]]", tmp_path)
+    # a renamed, re-described copy of a task is that task
+    save_task(maze_task(name="my-maze").model_copy(update={"description": "ours"}), tmp_path / "mine.json")
+    assert '"maze" and "mine.json" are the same task (equal content but for its name' in one("task", "['maze', 'mine.json']")
+    # in a re-scoring a bare rule keeps the session's own reading: not the default's spelling
+    from lfdlog.sweep.spec import _same_values
+
+    assert _same_values("rule", ['"heuristic"', '"heuristic-ring"'], tmp_path, "rescore") == []
+    assert _same_values("rule", ['"heuristic"', '"heuristic-ring"'], tmp_path, "experiment")
 
 
 def test_a_task_file_that_does_not_load_is_refused_with_the_spec(tmp_path):

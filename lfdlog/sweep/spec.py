@@ -141,7 +141,7 @@ def _check_value(axis: str, v: Any, base: Path) -> str | None:
     raise AssertionError(axis)  # pragma: no cover - axes are checked before values
 
 
-def _identities(axis: str, v: Any, base: Path) -> list[tuple[Any, str]]:
+def _identities(axis: str, v: Any, base: Path, kind: str = "experiment") -> list[tuple[Any, str]]:
     """What ``v`` resolves to, as (key, what two values with that key are), most
     specific first: two spellings of one value make the same cells twice."""
     if axis == "task":
@@ -153,11 +153,14 @@ def _identities(axis: str, v: Any, base: Path) -> list[tuple[Any, str]]:
         if v not in TASKS:
             out.append((("file", str((base / v).resolve())), f"the same task file ({(base / v).resolve()})"))
         task = task_by_name(v if v in TASKS else str(base / v))  # InvalidInputError: said by the caller
-        content = json.dumps(task.model_dump(mode="json"), sort_keys=True, separators=(",", ":"))
-        return out + [(("content", content), f"the same task (equal content, named {task.name!r})")]
+        # A renamed or re-described copy is the same task: its cells would be computed twice.
+        content = json.dumps(task.model_dump(mode="json", exclude={"name", "description"}), sort_keys=True, separators=(",", ":"))
+        return out + [(("content", content), f"the same task (equal content but for its name or description; named {task.name!r})")]
     if axis == "rule":
         from learner.loop import GuidanceSettings, rule_settings
 
+        if kind == "rescore" and v in ("heuristic", "lookahead"):
+            return []  # a bare rule keeps the session's own reading: not the default one
         g = rule_settings(v, GuidanceSettings())
         reading = {"heuristic": f", reading {g.heuristic}", "lookahead": f", proxy {g.proxy}"}.get(g.rule, "")
         return [((g.rule, g.heuristic if g.rule == "heuristic" else "", g.proxy if g.rule == "lookahead" else ""),
@@ -168,7 +171,7 @@ def _identities(axis: str, v: Any, base: Path) -> list[tuple[Any, str]]:
     return []
 
 
-def _same_values(axis: str, spellings: list[str], base: Path) -> list[str]:
+def _same_values(axis: str, spellings: list[str], base: Path, kind: str = "experiment") -> list[str]:
     """Problems: pairs of distinct values of ``axis`` (JSON spellings) that resolve to
     one value (a task file named twice, a built-in task and its file, a rule and its
     default reading, proportional weights)."""
@@ -177,7 +180,7 @@ def _same_values(axis: str, spellings: list[str], base: Path) -> list[str]:
     for k in spellings:
         v = json.loads(k)
         try:
-            identities = _identities(axis, v, base)
+            identities = _identities(axis, v, base, kind)
         except (InvalidInputError, ValueError, OSError) as exc:
             problems.append(f"{v!r}: {exc}")
             continue
@@ -241,7 +244,7 @@ def parse_spec(text: str, base: str | Path = ".", source: str = "spec") -> Sweep
         keys = [json.dumps(v) for v in good]
         for k in sorted({k for k in keys if keys.count(k) > 1}):
             problems.append(f"axes.{axis}: {k} is given {keys.count(k)} times")
-        problems.extend(f"axes.{axis}: {why}" for why in _same_values(axis, list(dict.fromkeys(keys)), base))
+        problems.extend(f"axes.{axis}: {why}" for why in _same_values(axis, list(dict.fromkeys(keys)), base, kind))
         axes[axis] = good
     points: int | None = None
     study: Path | None = None
