@@ -74,8 +74,10 @@ def gmr(
     _, logdet_ii = np.linalg.slogdet(s_ii)
     diff = x - mu_i[..., None, :]  # (..., K, T, i)
     maha = np.einsum("...ti,...ij,...tj->...t", diff, prec_ii, diff)
+    with np.errstate(divide="ignore"):  # a prior of 0 is a weight of 0 (log -inf)
+        log_prior = np.log(priors)
     log_h = (
-        np.log(priors)[..., None]
+        log_prior[..., None]
         - 0.5 * (maha + logdet_ii[..., None] + i_idx.size * LOG_2PI)
     )  # (..., K, T)
     log_h = log_h - logsumexp(log_h, axis=-2)[..., None, :]

@@ -35,6 +35,15 @@ def frames_for(start: np.ndarray, goal: np.ndarray) -> list[Frame]:
     return [Frame.translation(start), Frame.translation(goal)]
 
 
+def situation_bandwidth(task: TaskSpec) -> float:
+    """The bandwidth h (m) of the situation-weighted reproduction
+    (``reproduction="situation"``): the larger spacing of the test grid, so a demo's
+    components keep most of their weight (e^-1/2 or more) at the four neighbouring grid
+    points and little (e^-2, e^-4.5) two and three points away. A scale of the task
+    (where situations are asked for), not of any outcome."""
+    return float(max(task.grid.spacing))
+
+
 def situation_frames(task: TaskSpec) -> tuple[np.ndarray, np.ndarray]:
     """Frames of all test situations as arrays A (G, 2, D, D), b (G, 2, D)."""
     starts, goals = task.situations()

@@ -40,10 +40,17 @@ from .checks import as_finite_array, check_shape, check_spd
 from .em import EMResult, SufficientStats, fit_em
 from .gaussians import inv_small, product_from_precisions
 from .gmr import gmr
+from .situation import log_agreement, log_kernel, situation_priors
 
 InitMethod = Literal["time_bins", "kmeans"]
 ReproMethod = Literal["gmr_then_product", "product_then_gmr"]
 REPRO_METHODS: tuple[str, ...] = ("gmr_then_product", "product_then_gmr")
+# How GMR weighs the components (``TPGMM.reproduce_batch``, ``learner.situation``):
+# "time", the paper's h_k(t) from the priors and time alone; "situation", h_k(t, s) with
+# priors pi_k w_k(s), w_k a Gaussian kernel (bandwidth h) on how far component k's frames
+# disagree in situation s; "density", priors pi_k Z_k(s), the product's own normaliser.
+Reproduction = Literal["time", "situation", "density"]
+REPRODUCTIONS: tuple[str, ...] = ("time", "situation", "density")
 
 # Frames whose A is this badly conditioned are refused as singular.
 _MAX_COND = 1e12
@@ -383,6 +390,8 @@ class TPGMM:
         t: np.ndarray,
         frames: Sequence[Frame],
         method: ReproMethod = "gmr_then_product",
+        reproduction: Reproduction = "time",
+        bandwidth: float = math.inf,
     ) -> tuple[np.ndarray, np.ndarray]:
         """Reproduce one trajectory for new task ``frames``.
 
@@ -393,13 +402,23 @@ class TPGMM:
         method : ``"gmr_then_product"`` (GMR in each frame, mapped to global, then the
             product over frames) or ``"product_then_gmr"`` (product of each component's
             frame Gaussians, then GMR).
+        reproduction : ``"time"`` (the paper's GMR: weights h_k(t) from the priors
+            ``pi_k`` and time), ``"situation"`` (GMR with the situation's priors
+            ``pi_k w_k(s)``, ``w_k(s) = exp(-sum_j |m_kj - m_k|^2 / h^2)`` where the
+            ``m_kj`` are component k's spatial means seen from the P frames of the
+            situation and ``m_k`` their average; with a start and a goal translation
+            frame, ``|s - s_k|^2 / (2 h^2)``, ``s_k`` the start component k was fitted
+            on) or ``"density"`` (priors ``pi_k Z_k(s)``, ``Z_k`` the integral of the
+            product of its frame Gaussians); see ``learner.situation``.
+        bandwidth : h in the units of the data (metres), > 0; ``inf`` gives the
+            paper's GMR. Used with ``reproduction="situation"`` only.
 
         Returns
         -------
         mean (T, D), covariance (T, D, D) in the global frame.
         """
         A, b = stack_frames([frames])
-        mean, cov = self.reproduce_batch(t, A, b, method)
+        mean, cov = self.reproduce_batch(t, A, b, method, reproduction, bandwidth)
         return mean[0], cov[0]
 
     def reproduce_batch(
@@ -408,6 +427,8 @@ class TPGMM:
         A: np.ndarray | Sequence[Sequence[Frame]],
         b: np.ndarray | None = None,
         method: ReproMethod = "gmr_then_product",
+        reproduction: Reproduction = "time",
+        bandwidth: float = math.inf,
     ) -> tuple[np.ndarray, np.ndarray]:
         """Reproduce R situations at once.
 
@@ -417,7 +438,7 @@ class TPGMM:
         A : (R, P, D, D) frame orientations, or a sequence of R sequences of P ``Frame``
             (then ``b`` is omitted).
         b : (R, P, D) frame origins.
-        method : see ``reproduce``.
+        method, reproduction, bandwidth : see ``reproduce``.
 
         Returns
         -------
@@ -433,11 +454,18 @@ class TPGMM:
             raise ValueError(
                 f"reproduction frames have P={A.shape[1]}, D={A.shape[2]}; the model has P={P}, D={d - 1}"
             )
+        if method not in REPRO_METHODS:
+            raise ValueError(f"method must be one of {REPRO_METHODS}, got {method!r}")
+        if reproduction not in REPRODUCTIONS:
+            raise ValueError(f"reproduction must be one of {REPRODUCTIONS}, got {reproduction!r}")
+        if isinstance(bandwidth, bool) or not isinstance(bandwidth, (int, float, np.floating, np.integer)) or not bandwidth > 0:
+            raise ValueError(f"bandwidth must be a number of metres > 0 (inf: the paper's GMR), got {bandwidth!r}")
+        if reproduction != "time":
+            priors = self._situation_priors(A, a_inv, b, reproduction, float(bandwidth))
+            return self._situation_gmr(t, A, a_inv, b, method, priors)
         if method == "gmr_then_product":
             return self._gmr_then_product(t, a_inv, b)
-        if method == "product_then_gmr":
-            return self._product_then_gmr(t, A, a_inv, b)
-        raise ValueError(f"method must be one of {REPRO_METHODS}, got {method!r}")
+        return self._product_then_gmr(t, A, a_inv, b)
 
     def _gmr_then_product(self, t: np.ndarray, a_inv: np.ndarray, b: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         # GMR in each frame does not depend on the situation: do it once for all R.
@@ -457,6 +485,17 @@ class TPGMM:
         return mean, cov
 
     def _product_then_gmr(self, t: np.ndarray, A: np.ndarray, a_inv: np.ndarray, b: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        # Component k seen from frame j of situation r: N(A mu + b, A Sigma A^T); the
+        # product over the frames, then GMR with the priors pi_k.
+        _, _, mean_k, cov_k = self._components_in_situations(A, a_inv, b)  # (R, K, d), (R, K, d, d)
+        return gmr(self.priors_, mean_k, cov_k, t, reg=self.reg)
+
+    def _components_in_situations(
+        self, A: np.ndarray, a_inv: np.ndarray, b: np.ndarray
+    ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+        """Every component seen from every frame of R situations, in the global frame:
+        means (R, K, P, d), precisions (R, K, P, d, d), and their products over the
+        frames, means (R, K, d) and covariances (R, K, d, d)."""
         R, P, D, _ = A.shape
         d = D + 1
         a_full = np.zeros((R, P, d, d))
@@ -467,11 +506,49 @@ class TPGMM:
         full_inv = np.zeros_like(a_full)  # blkdiag(1, A)^-1 = blkdiag(1, A^-1)
         full_inv[..., 0, 0] = 1.0
         full_inv[..., 1:, 1:] = a_inv
-        # Component k seen from frame j of situation r: N(A mu + b, A Sigma A^T).
         prec = np.einsum("rpji,kpjl,rplm->rkpim", full_inv, self._precisions, full_inv, optimize=True)
         mu = np.einsum("rpij,kpj->rkpi", a_full, self.means_) + b_full[:, None]
-        mean_k, cov_k = product_from_precisions(mu, prec, axis=-3)  # (R, K, d), (R, K, d, d)
-        return gmr(self.priors_, mean_k, cov_k, t, reg=self.reg)
+        mean_k, cov_k = product_from_precisions(mu, prec, axis=-3)
+        return mu, prec, mean_k, cov_k
+
+    def situation_priors(
+        self, A: np.ndarray, b: np.ndarray, reproduction: Reproduction = "situation", bandwidth: float = math.inf
+    ) -> np.ndarray:
+        """The priors GMR uses in R situations (frames A (R, P, D, D), b (R, P, D)),
+        (R, K); see ``reproduce``."""
+        self._check_fitted()
+        if reproduction not in REPRODUCTIONS:
+            raise ValueError(f"reproduction must be one of {REPRODUCTIONS}, got {reproduction!r}")
+        A, b, a_inv = _check_frame_arrays(np.asarray(A), np.asarray(b), "situation frames")
+        if reproduction == "time":
+            return np.broadcast_to(self.priors_, (A.shape[0], self.n_components)).copy()
+        return self._situation_priors(A, a_inv, b, reproduction, bandwidth)
+
+    def _situation_priors(self, A: np.ndarray, a_inv: np.ndarray, b: np.ndarray, reproduction: str, bandwidth: float) -> np.ndarray:
+        mu, prec, mean_k, cov_k = self._components_in_situations(A, a_inv, b)
+        if reproduction == "density":
+            return situation_priors(self.priors_, log_agreement(mu, prec, mean_k, cov_k))
+        return situation_priors(self.priors_, log_kernel(mu[..., 1:], bandwidth))
+
+    def _situation_gmr(
+        self, t: np.ndarray, A: np.ndarray, a_inv: np.ndarray, b: np.ndarray, method: str, priors: np.ndarray
+    ) -> tuple[np.ndarray, np.ndarray]:
+        """GMR with priors (R, K) of each situation, in either order."""
+        if method == "product_then_gmr":
+            _, _, mean_k, cov_k = self._components_in_situations(A, a_inv, b)
+            return gmr(priors, mean_k, cov_k, t, reg=self.reg)
+        # GMR in each frame with the situation's priors (R, P, T, D), then the product
+        # over the frames as in ``_gmr_then_product``.
+        mean_l, cov_l = gmr(
+            priors[:, None], np.swapaxes(self.means_, 0, 1), np.swapaxes(self.covariances_, 0, 1), t, reg=self.reg
+        )
+        prec_l = inv_small(cov_l)
+        prec_g = np.einsum("rpji,rptjk,rpkl->rtil", a_inv, prec_l, a_inv, optimize=True)
+        origin = np.einsum("rpij,rpj->rpi", a_inv, b)
+        info = np.einsum("rptjk,rptk->rptj", prec_l, mean_l[..., :] + origin[:, :, None], optimize=True)
+        eta = np.einsum("rpji,rptj->rti", a_inv, info, optimize=True)
+        cov = inv_small(prec_g)
+        return np.einsum("rtij,rtj->rti", cov, eta), cov
 
 
 def _centred_stats(data: np.ndarray) -> tuple[np.ndarray, SufficientStats]:
