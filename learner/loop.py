@@ -27,9 +27,9 @@ import numpy as np
 from .collision import Engine, make_checker
 from .entropy import FORMULAS, NORMALISATIONS, EntropyWeights, Formula, Normalisation, entropy_of, failure_probability
 from .guidance import HEURISTIC_READINGS, check_rule
-from .scoring import Evaluation, frames_for, score_trajectories, situation_frames
+from .scoring import Evaluation, frames_for, score_trajectories, situation_bandwidth, situation_frames
 from .task import TaskSpec
-from .tpgmm import REPRO_METHODS, TPGMM, select_by_bic_growing, select_by_bic_warm
+from .tpgmm import REPRO_METHODS, REPRODUCTIONS, TPGMM, select_by_bic_growing, select_by_bic_warm
 
 SEARCHES: tuple[str, ...] = ("warm", "scratch")
 WARM_PREDICTS: tuple[str, ...] = ("quick", "probe", "full")
@@ -66,6 +66,14 @@ class LearnerSettings:
         new components ``warm_new`` asks for: "scratch" (default) fits that demo set
         from scratch (the next fits start from it); "stay" warm-starts with the room
         left (at the cap, the old components alone).
+    reproduction : how GMR weighs the components (``TPGMM.reproduce_batch``): "time"
+        (default, the paper's TP-GMM + GMR: h_k(t) from the priors and time),
+        "situation" (h_k(t, s): priors pi_k w_k(s), a Gaussian kernel on the distance
+        between the query's start and the start component k was fitted on, bandwidth
+        ``scoring.situation_bandwidth(task)``) or "density" (priors pi_k Z_k(s), the
+        product of the frames' Gaussians' own normaliser); see ``learner.situation``.
+        Sessions recorded before the option existed reproduced by time (their headers
+        lack the field).
     """
 
     k_range: tuple[int, int] = (1, 8)
@@ -83,6 +91,7 @@ class LearnerSettings:
     warm_max_iter: int = 30
     warm_predict: str = "quick"
     warm_at_cap: str = "scratch"
+    reproduction: str = "time"
 
     def __post_init__(self) -> None:
         # Bounds a forged or mistyped header cannot get past (K = 10**9 would allocate
@@ -108,6 +117,8 @@ class LearnerSettings:
             raise ValueError(f"init must be 'time_bins' or 'kmeans', got {self.init!r}")
         if self.method not in REPRO_METHODS:
             raise ValueError(f"method must be one of {REPRO_METHODS}, got {self.method!r}")
+        if self.reproduction not in REPRODUCTIONS:
+            raise ValueError(f"reproduction must be one of {REPRODUCTIONS}, got {self.reproduction!r}")
         if self.engine not in ("fast", "fcl"):
             raise ValueError(f"engine must be 'fast' or 'fcl', got {self.engine!r}")
         if self.search not in SEARCHES:
@@ -247,7 +258,10 @@ def fit_policy(
 def evaluate_policy(model: TPGMM, task: TaskSpec, settings: LearnerSettings) -> Evaluation:
     """Reproduce from every grid point and score."""
     A, b = situation_frames(task)
-    mean, _ = model.reproduce_batch(task.time_base(), A, b, method=settings.method)  # type: ignore[arg-type]
+    mean, _ = model.reproduce_batch(
+        task.time_base(), A, b, method=settings.method, reproduction=settings.reproduction,  # type: ignore[arg-type]
+        bandwidth=situation_bandwidth(task),
+    )
     return score_trajectories(task, mean, make_checker(task, settings.engine))
 
 

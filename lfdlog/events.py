@@ -82,6 +82,8 @@ class LearnerConfig(BaseModel):
     warm_max_iter: int = 30
     warm_predict: str = "quick"
     warm_at_cap: str = "scratch"
+    # Sessions before the situation-weighted GMR reproduced by time: absent means that.
+    reproduction: str = "time"
 
 
 class SessionStarted(Envelope):
