@@ -18,6 +18,7 @@ Two ways to fit (``LearnerSettings.search``):
 
 from __future__ import annotations
 
+import math
 import time
 from collections.abc import Sequence
 from dataclasses import dataclass, field
@@ -74,6 +75,9 @@ class LearnerSettings:
         product of the frames' Gaussians' own normaliser); see ``learner.situation``.
         Sessions recorded before the option existed reproduced by time (their headers
         lack the field).
+    bandwidth_scale : with ``reproduction="situation"``, the bandwidth in units of
+        ``situation_bandwidth(task)`` (default 1; the result depends on it, see the
+        README's "Efficacy drops"); absent in a header means 1.
     """
 
     k_range: tuple[int, int] = (1, 8)
@@ -92,6 +96,7 @@ class LearnerSettings:
     warm_predict: str = "quick"
     warm_at_cap: str = "scratch"
     reproduction: str = "time"
+    bandwidth_scale: float = 1.0
 
     def __post_init__(self) -> None:
         # Bounds a forged or mistyped header cannot get past (K = 10**9 would allocate
@@ -119,6 +124,9 @@ class LearnerSettings:
             raise ValueError(f"method must be one of {REPRO_METHODS}, got {self.method!r}")
         if self.reproduction not in REPRODUCTIONS:
             raise ValueError(f"reproduction must be one of {REPRODUCTIONS}, got {self.reproduction!r}")
+        scale = self.bandwidth_scale
+        if isinstance(scale, bool) or not isinstance(scale, (int, float)) or not (math.isfinite(scale) and 1e-3 <= scale <= 1e3):
+            raise ValueError(f"bandwidth_scale must be a number in 0.001..1000 (times the task's grid spacing), got {scale!r}")
         if self.engine not in ("fast", "fcl"):
             raise ValueError(f"engine must be 'fast' or 'fcl', got {self.engine!r}")
         if self.search not in SEARCHES:
@@ -260,7 +268,7 @@ def evaluate_policy(model: TPGMM, task: TaskSpec, settings: LearnerSettings) -> 
     A, b = situation_frames(task)
     mean, _ = model.reproduce_batch(
         task.time_base(), A, b, method=settings.method, reproduction=settings.reproduction,  # type: ignore[arg-type]
-        bandwidth=situation_bandwidth(task),
+        bandwidth=settings.bandwidth_scale * situation_bandwidth(task),
     )
     return score_trajectories(task, mean, make_checker(task, settings.engine))
 

@@ -75,8 +75,8 @@ def log_kernel(mu: np.ndarray, bandwidth: float) -> np.ndarray:
     """
     if math.isinf(bandwidth):
         return np.zeros(mu.shape[:-2])
-    spread = mu - mu.mean(axis=-2, keepdims=True)
-    return -np.einsum("...pi,...pi->...", spread, spread) / bandwidth**2
+    spread = (mu - mu.mean(axis=-2, keepdims=True)) / bandwidth
+    return -np.einsum("...pi,...pi->...", spread, spread)
 
 
 def situation_priors(priors: np.ndarray, log_w: np.ndarray) -> np.ndarray:

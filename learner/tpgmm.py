@@ -52,6 +52,8 @@ REPRO_METHODS: tuple[str, ...] = ("gmr_then_product", "product_then_gmr")
 Reproduction = Literal["time", "situation", "density"]
 REPRODUCTIONS: tuple[str, ...] = ("time", "situation", "density")
 
+# Situation bandwidths (data units) below this are refused: (distance / h)^2 would overflow.
+_MIN_BANDWIDTH = 1e-6
 # Frames whose A is this badly conditioned are refused as singular.
 _MAX_COND = 1e12
 
@@ -458,8 +460,8 @@ class TPGMM:
             raise ValueError(f"method must be one of {REPRO_METHODS}, got {method!r}")
         if reproduction not in REPRODUCTIONS:
             raise ValueError(f"reproduction must be one of {REPRODUCTIONS}, got {reproduction!r}")
-        if isinstance(bandwidth, bool) or not isinstance(bandwidth, (int, float, np.floating, np.integer)) or not bandwidth > 0:
-            raise ValueError(f"bandwidth must be a number of metres > 0 (inf: the paper's GMR), got {bandwidth!r}")
+        if isinstance(bandwidth, bool) or not isinstance(bandwidth, (int, float, np.floating, np.integer)) or not bandwidth >= _MIN_BANDWIDTH:
+            raise ValueError(f"bandwidth must be a number of metres > 0, at least {_MIN_BANDWIDTH:g} (inf: the paper's GMR), got {bandwidth!r}")
         if reproduction != "time":
             priors = self._situation_priors(A, a_inv, b, reproduction, float(bandwidth))
             return self._situation_gmr(t, A, a_inv, b, method, priors)

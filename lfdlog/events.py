@@ -84,6 +84,7 @@ class LearnerConfig(BaseModel):
     warm_at_cap: str = "scratch"
     # Sessions before the situation-weighted GMR reproduced by time: absent means that.
     reproduction: str = "time"
+    bandwidth_scale: float = 1.0  # with reproduction "situation": h in grid spacings
 
 
 class SessionStarted(Envelope):

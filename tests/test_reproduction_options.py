@@ -108,7 +108,7 @@ def test_each_start_follows_its_own_demo_where_the_time_gmr_mixes_both() -> None
         assert 0 < abs(paper[mid, 0]) < wall_x + radius
 
 
-@pytest.mark.parametrize("bad", [0.0, -0.1, float("nan"), True, "wide", None])
+@pytest.mark.parametrize("bad", [0.0, -0.1, 1e-300, float("nan"), float("-inf"), True, "wide", None])
 def test_a_bad_bandwidth_is_refused(bad) -> None:
     model = reaching_model()
     with pytest.raises(ValueError, match="bandwidth must be a number of metres > 0"):
@@ -124,6 +124,9 @@ def test_a_bad_reproduction_is_refused() -> None:
         LearnerSettings(reproduction="nearest")
     with pytest.raises(ValueError, match="reproduction must be one of"):
         learner_settings(LearnerConfig(reproduction="Situation"))
+    for scale in (0.0, -1.0, float("nan"), float("inf"), 1e9, True, "2"):
+        with pytest.raises(ValueError, match="bandwidth_scale must be a number in 0.001..1000"):
+            LearnerSettings(reproduction="situation", bandwidth_scale=scale)  # type: ignore[arg-type]
 
 
 def test_the_bandwidth_is_the_tasks_grid_spacing() -> None:
@@ -136,7 +139,9 @@ def test_a_header_without_the_reproduction_means_the_papers_gmr() -> None:
     old = LearnerConfig.model_validate({"k_range": (1, 8), "reg": 1e-6})
     assert learner_settings(old).reproduction == "time"
     assert LearnerSettings().reproduction == "time"
-    assert learner_settings(learner_config(LearnerSettings(reproduction="situation"))).reproduction == "situation"
+    assert learner_settings(old).bandwidth_scale == 1.0
+    again = learner_settings(learner_config(LearnerSettings(reproduction="situation", bandwidth_scale=4.0)))
+    assert (again.reproduction, again.bandwidth_scale) == ("situation", 4.0)
 
 
 def test_a_situation_session_rescores_to_its_own_events(maze_libraries, tmp_path) -> None:
