@@ -5,6 +5,14 @@ trial's demos in order and report: how far the components the previous fit had m
 to failure fail, how far they are from the new demo's point, and how much every
 reproduction moved.
 
+Then the attribution to the new demo's components (the slots after the old K): their
+GMR weight H_new(t) = sum of h_k(t) over them at the first colliding sample t* of each
+flipped point; the path change there split into the new components' share (the fit
+with them vs the same fit without them, priors renormalised) and the old components'
+moving (the fit without them vs the previous fit); whether the flipped points succeed
+again without them; and, on the same two fits, H_new under the situation-weighted
+GMR (``reproduction="situation"``) and the efficacy drop that reproduction gives.
+
 Run: ``.venv/bin/python benchmarks/efficacy_drops.py RUN.json [--max 60]``
 """
 
@@ -21,7 +29,11 @@ import numpy as np
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 from learner.demos import LibrarySettings  # noqa: E402
+from dataclasses import replace  # noqa: E402
+
+from learner.gaussians import LOG_2PI  # noqa: E402
 from learner.loop import LearnerSettings, evaluate_policy, fit_policy  # noqa: E402
+from learner.scoring import situation_bandwidth, situation_frames  # noqa: E402
 from learner.task import maze_task  # noqa: E402
 from learner.tpgmm import TPGMM  # noqa: E402
 from lfdlog.demo_cache import DemoCache, default_folder  # noqa: E402
@@ -43,6 +55,11 @@ def main() -> int:
     drops = [(t, k) for t in trials for k in range(1, len(t["efficacy_curve"])) if t["efficacy_curve"][k] < t["efficacy_curve"][k - 1] - 0.05]
     print(f"{len(drops)} drops of > 5 points in {len(trials)} trials ({len({id(t) for t, _ in drops})} trials); looking at {min(args.max, len(drops))}")
     cache, libs = DemoCache(default_folder()), {}
+    other = replace(settings, reproduction="situation" if settings.reproduction == "time" else "time")
+    A, b = situation_frames(task)
+    tb = task.time_base()
+    attr: dict[str, list[float]] = collections.defaultdict(list)
+    other_eff: list[tuple[float, float]] = []
     kinds: collections.Counter = collections.Counter()
     moved, distance, change, frozen = [], [], [], []
     scratch_fits = 0
@@ -85,6 +102,9 @@ def main() -> int:
                 np.concatenate([before.covariances_, after.covariances_[K:]]), reg=after.reg,
             )
             frozen.append((eb.efficacy, ea.efficacy, evaluate_policy(mix, task, settings).efficacy))
+        if after.n_components > K and flipped.size:
+            attribute(after, K, eb, ea, flipped, settings, other, task, A, b, tb, attr)
+            other_eff.append((evaluate_policy(before, task, other).efficacy, evaluate_policy(after, task, other).efficacy))
         path = np.linalg.norm(ea.trajectories - eb.trajectories, axis=-1).mean(axis=-1)
         change.append((path[flipped].mean() if flipped.size else np.nan, np.median(path)))
     print(f"{scratch_fits} of those drops came with a fit from scratch (at the K cap): left out")
@@ -103,7 +123,66 @@ def main() -> int:
             f"after the fit {f[:, 1].mean():.3f}, frozen {f[:, 2].mean():.3f}; the frozen mixture drops > 5 points in "
             f"{np.mean(f[:, 2] < f[:, 0] - 0.05) * 100:.0f} % of them"
         )
+    if attr:
+        q = {k: np.asarray(v) for k, v in attr.items()}
+        print(
+            f"attribution over {len(q['h_new'])} flipped points of {len(other_eff)} drops that added components, "
+            f"at each one's first colliding sample t* (medians [25th, 75th percentile]):"
+        )
+        for key, label, unit in [
+            ("h_new", f"new components' GMR weight H_new(t*), {settings.reproduction} reproduction", 1),
+            ("h_new_other", f"the same under {other.reproduction} reproduction", 1),
+            ("share_new", "path change at t* from the new components (fit with vs without them), mm", 1e3),
+            ("share_old", "path change at t* from the old components moving (without them vs previous fit), mm", 1e3),
+        ]:
+            v = q[key] * unit
+            print(f"  {label}: {np.median(v):.3f} [{np.percentile(v, 25):.3f}, {np.percentile(v, 75):.3f}]")
+        print(f"  flipped points that succeed again without the new components: {q['recovered'].mean() * 100:.0f} %")
+        e = np.array(other_eff)
+        print(
+            f"the same fits reproduced with reproduction={other.reproduction!r}: efficacy before {e[:, 0].mean():.3f}, "
+            f"after {e[:, 1].mean():.3f}; drops > 5 points in {np.mean(e[:, 1] < e[:, 0] - 0.05) * 100:.0f} % of them"
+        )
     return 0
+
+
+def time_weights(model: TPGMM, tb: np.ndarray, priors: np.ndarray) -> np.ndarray:
+    """GMR weights h_k(t) (..., K, T) of the time marginals (frame 0: time is the same
+    column in every frame) with priors (..., K)."""
+    mu = model.means_[:, 0, 0]
+    var = model.covariances_[:, 0, 0, 0]
+    with np.errstate(divide="ignore"):
+        log_h = np.log(priors)[..., None] - 0.5 * ((tb - mu[:, None]) ** 2 / var[:, None] + np.log(var)[:, None] + LOG_2PI)
+    log_h -= log_h.max(axis=-2, keepdims=True)
+    h = np.exp(log_h)
+    return h / h.sum(axis=-2, keepdims=True)
+
+
+def attribute(after, K, eb, ea, flipped, settings, other, task, A, b, tb, attr) -> None:
+    """Append, per flipped point, H_new(t*) under both reproductions, the path change at
+    t* split into the new components' share and the old ones' moving, and whether the
+    point succeeds without the new components."""
+    without = TPGMM.from_parameters(
+        after.priors_[:K] / after.priors_[:K].sum(), after.means_[:K], after.covariances_[:K], reg=after.reg
+    )
+    ew = evaluate_policy(without, task, settings)
+    situated = settings.reproduction == "situation"
+    p_sit = after.situation_priors(A[flipped], b[flipped], "situation", situation_bandwidth(task))  # (F, K)
+    h_time = time_weights(after, tb, after.priors_)  # (K, T)
+    h_sit = time_weights(after, tb, p_sit)  # (F, K, T)
+    from learner.collision import make_checker
+
+    hits = make_checker(task, settings.engine).collides(ea.trajectories[flipped])  # (F, T)
+    for n, i in enumerate(flipped):
+        if not hits[n].any():
+            continue
+        ts = int(np.argmax(hits[n]))
+        h_new_time, h_new_sit = h_time[K:, ts].sum(), h_sit[n, K:, ts].sum()
+        attr["h_new"].append(h_new_sit if situated else h_new_time)
+        attr["h_new_other"].append(h_new_time if situated else h_new_sit)
+        attr["share_new"].append(float(np.linalg.norm(ea.trajectories[i, ts] - ew.trajectories[i, ts])))
+        attr["share_old"].append(float(np.linalg.norm(ew.trajectories[i, ts] - eb.trajectories[i, ts])))
+        attr["recovered"].append(float(ew.success[i]))
 
 
 if __name__ == "__main__":

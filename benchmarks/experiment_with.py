@@ -3,7 +3,7 @@ with learner settings the command line does not offer, for ``compare_fits.py``.
 
 Run: ``.venv/bin/python benchmarks/experiment_with.py OUT.json field=value ...``
 (e.g. ``max_iter=30 warm_probe=5``; values are Python literals), optional
-``--rules entropy,heuristic --points N``.
+``--rules entropy,heuristic --points N --task maze-narrow`` (a built-in task).
 """
 
 from __future__ import annotations
@@ -21,7 +21,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 from learner.demos import LibrarySettings  # noqa: E402
 from learner.experiment import initial_points, trials_as_dicts  # noqa: E402
 from learner.loop import GuidanceSettings, LearnerSettings  # noqa: E402
-from learner.task import maze_task  # noqa: E402
+from learner.task import builtin_task  # noqa: E402
 from lfdlog.output import write_new_text  # noqa: E402
 from lfdlog.demo_cache import DemoCache, default_folder, load_library  # noqa: E402
 from lfdlog.experiment import libraries_for, run_experiment  # noqa: E402
@@ -35,11 +35,12 @@ def main() -> int:
     p.add_argument("--points", type=int, default=None)
     p.add_argument("--seeds", default="0,1,2")
     p.add_argument("--jobs", type=int, default=2)
+    p.add_argument("--task", default="maze", help="a built-in task (learner.task.TASKS)")
     args = p.parse_args()
     fields = {k: ast.literal_eval(v) for k, v in (f.split("=", 1) for f in args.fields)}
     learner = LearnerSettings(**fields)
     guidance = GuidanceSettings()
-    task = maze_task()
+    task = builtin_task(args.task)
     cache = DemoCache(default_folder())
     rules, sources = args.rules.split(","), ["planner", "expert"]
     rows = []
