@@ -527,10 +527,12 @@ class TPGMM:
         return self._situation_priors(A, a_inv, b, reproduction, bandwidth)
 
     def _situation_priors(self, A: np.ndarray, a_inv: np.ndarray, b: np.ndarray, reproduction: str, bandwidth: float) -> np.ndarray:
-        mu, prec, mean_k, cov_k = self._components_in_situations(A, a_inv, b)
         if reproduction == "density":
+            mu, prec, mean_k, cov_k = self._components_in_situations(A, a_inv, b)
             return situation_priors(self.priors_, log_agreement(mu, prec, mean_k, cov_k))
-        return situation_priors(self.priors_, log_kernel(mu[..., 1:], bandwidth))
+        # The kernel needs only the spatial means seen from each frame: A_j mu_kj + b_j.
+        views = np.einsum("rpij,kpj->rkpi", A, self.means_[..., 1:]) + b[:, None]
+        return situation_priors(self.priors_, log_kernel(views, bandwidth))
 
     def _situation_gmr(
         self, t: np.ndarray, A: np.ndarray, a_inv: np.ndarray, b: np.ndarray, method: str, priors: np.ndarray
