@@ -13,7 +13,7 @@ moving (the fit without them vs the previous fit); whether the flipped points su
 again without them; and, on the same two fits, H_new under the situation-weighted
 GMR (``reproduction="situation"``) and the efficacy drop that reproduction gives.
 
-Run: ``.venv/bin/python benchmarks/efficacy_drops.py RUN.json [--max 60]``
+Run: ``.venv/bin/python benchmarks/efficacy_drops.py RUN.json [--max 60] [--scale S]``
 """
 
 from __future__ import annotations
@@ -43,6 +43,7 @@ def main() -> int:
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     p.add_argument("run")
     p.add_argument("--max", type=int, default=100)
+    p.add_argument("--scale", type=float, default=None, help="bandwidth_scale of the situation reproduction compared (default: the run's)")
     args = p.parse_args()
     report = json.loads(Path(args.run).read_text())
     settings = LearnerSettings(**{k: tuple(v) if isinstance(v, list) else v for k, v in report["settings"]["learner"].items()})
@@ -55,6 +56,12 @@ def main() -> int:
     drops = [(t, k) for t in trials for k in range(1, len(t["efficacy_curve"])) if t["efficacy_curve"][k] < t["efficacy_curve"][k - 1] - 0.05]
     print(f"{len(drops)} drops of > 5 points in {len(trials)} trials ({len({id(t) for t, _ in drops})} trials); looking at {min(args.max, len(drops))}")
     cache, libs = DemoCache(default_folder()), {}
+    if args.scale is not None:
+        settings_scale = replace(settings, bandwidth_scale=args.scale)
+        if settings.reproduction == "situation" and args.scale != settings.bandwidth_scale:
+            print("--scale must be the run's own bandwidth_scale for a run with the situation reproduction")
+            return 1
+        settings = settings_scale
     other = replace(settings, reproduction="situation" if settings.reproduction == "time" else "time")
     A, b = situation_frames(task)
     tb = task.time_base()
@@ -167,7 +174,8 @@ def attribute(after, K, eb, ea, flipped, settings, other, task, A, b, tb, attr) 
     )
     ew = evaluate_policy(without, task, settings)
     situated = settings.reproduction == "situation"
-    p_sit = after.situation_priors(A[flipped], b[flipped], "situation", situation_bandwidth(task))  # (F, K)
+    sit = settings if settings.reproduction == "situation" else other
+    p_sit = after.situation_priors(A[flipped], b[flipped], "situation", sit.bandwidth_scale * situation_bandwidth(task))  # (F, K)
     h_time = time_weights(after, tb, after.priors_)  # (K, T)
     h_sit = time_weights(after, tb, p_sit)  # (F, K, T)
     from learner.collision import make_checker
