@@ -23,8 +23,9 @@ came. Two readings that let the situation weigh the components
 
 * ``"density"``: priors ``pi_k Z_k(s)`` (``log_agreement``), the model's density read
   literally. A component fitted on one demo is as narrow as that demo's path (a few mm
-  across it), so ``Z_k`` falls by e^100 and more within centimetres: the nearest demo's
-  components win at every time step, also at times they do not cover.
+  across it), so ``Z_k`` falls by e^100 to e^250 one grid spacing (3.2 cm) from its
+  start (a 4-demo maze fit): the nearest demo's components win at every time step,
+  also at times they do not cover.
 * ``"situation"``: priors ``pi_k w_k(s)`` with ``w_k`` a Gaussian kernel of bandwidth h
   on the same disagreement of the frames' views of component k's mean (``log_kernel``):
   with translation frames at the start and goal, ``|s - s_k|^2 / (2 h^2)`` where

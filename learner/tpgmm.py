@@ -458,10 +458,7 @@ class TPGMM:
             )
         if method not in REPRO_METHODS:
             raise ValueError(f"method must be one of {REPRO_METHODS}, got {method!r}")
-        if reproduction not in REPRODUCTIONS:
-            raise ValueError(f"reproduction must be one of {REPRODUCTIONS}, got {reproduction!r}")
-        if isinstance(bandwidth, bool) or not isinstance(bandwidth, (int, float, np.floating, np.integer)) or not bandwidth >= _MIN_BANDWIDTH:
-            raise ValueError(f"bandwidth must be a number of metres > 0, at least {_MIN_BANDWIDTH:g} (inf: the paper's GMR), got {bandwidth!r}")
+        _check_reproduction(reproduction, bandwidth)
         if reproduction != "time":
             priors = self._situation_priors(A, a_inv, b, reproduction, float(bandwidth))
             return self._situation_gmr(t, A, a_inv, b, method, priors)
@@ -519,9 +516,12 @@ class TPGMM:
         """The priors GMR uses in R situations (frames A (R, P, D, D), b (R, P, D)),
         (R, K); see ``reproduce``."""
         self._check_fitted()
-        if reproduction not in REPRODUCTIONS:
-            raise ValueError(f"reproduction must be one of {REPRODUCTIONS}, got {reproduction!r}")
+        _check_reproduction(reproduction, bandwidth)
         A, b, a_inv = _check_frame_arrays(np.asarray(A), np.asarray(b), "situation frames")
+        if A.shape[1:3] != (self.n_frames, self.n_dims):
+            raise ValueError(
+                f"situation frames have P={A.shape[1]}, D={A.shape[2]}; the model has P={self.n_frames}, D={self.n_dims}"
+            )
         if reproduction == "time":
             return np.broadcast_to(self.priors_, (A.shape[0], self.n_components)).copy()
         return self._situation_priors(A, a_inv, b, reproduction, bandwidth)
@@ -549,10 +549,17 @@ class TPGMM:
         prec_l = inv_small(cov_l)
         prec_g = np.einsum("rpji,rptjk,rpkl->rtil", a_inv, prec_l, a_inv, optimize=True)
         origin = np.einsum("rpij,rpj->rpi", a_inv, b)
-        info = np.einsum("rptjk,rptk->rptj", prec_l, mean_l[..., :] + origin[:, :, None], optimize=True)
+        info = np.einsum("rptjk,rptk->rptj", prec_l, mean_l + origin[:, :, None], optimize=True)
         eta = np.einsum("rpji,rptj->rti", a_inv, info, optimize=True)
         cov = inv_small(prec_g)
         return np.einsum("rtij,rtj->rti", cov, eta), cov
+
+
+def _check_reproduction(reproduction: str, bandwidth: float) -> None:
+    if reproduction not in REPRODUCTIONS:
+        raise ValueError(f"reproduction must be one of {REPRODUCTIONS}, got {reproduction!r}")
+    if isinstance(bandwidth, bool) or not isinstance(bandwidth, (int, float, np.floating, np.integer)) or not bandwidth >= _MIN_BANDWIDTH:
+        raise ValueError(f"bandwidth must be a number of metres > 0, at least {_MIN_BANDWIDTH:g} (inf: the paper's GMR), got {bandwidth!r}")
 
 
 def _centred_stats(data: np.ndarray) -> tuple[np.ndarray, SufficientStats]:

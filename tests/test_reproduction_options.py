@@ -118,6 +118,11 @@ def test_a_bad_bandwidth_is_refused(bad) -> None:
 def test_a_bad_reproduction_is_refused() -> None:
     model = reaching_model()
     frames = random_situations(1, np.random.default_rng(0))[0]
+    A, b = stack_frames([frames])
+    with pytest.raises(ValueError, match="bandwidth must be a number of metres > 0"):
+        model.situation_priors(A, b, "situation", 0.0)
+    with pytest.raises(ValueError, match="situation frames have P=1"):
+        model.situation_priors(A[:, :1], b[:, :1], "situation", 0.1)
     with pytest.raises(ValueError, match="reproduction must be one of .*'situation'.*got 'nearest'"):
         model.reproduce(T, frames, reproduction="nearest")  # type: ignore[arg-type]
     with pytest.raises(ValueError, match="reproduction must be one of"):
