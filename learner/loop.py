@@ -19,6 +19,7 @@ Two ways to fit (``LearnerSettings.search``):
 
 from __future__ import annotations
 
+import math
 import time
 from collections.abc import Sequence
 from dataclasses import dataclass, field
@@ -28,9 +29,9 @@ import numpy as np
 from .collision import Engine, make_checker
 from .entropy import FORMULAS, NORMALISATIONS, EntropyWeights, Formula, Normalisation, entropy_of, failure_probability
 from .guidance import HEURISTIC_READINGS, check_rule
-from .scoring import Evaluation, frames_for, score_trajectories, situation_frames
+from .scoring import Evaluation, frames_for, score_trajectories, situation_bandwidth, situation_frames
 from .task import TaskSpec
-from .tpgmm import REPRO_METHODS, TPGMM, select_by_bic_growing, select_by_bic_warm, select_by_bic_warm_many
+from .tpgmm import REPRO_METHODS, REPRODUCTIONS, TPGMM, select_by_bic_growing, select_by_bic_warm, select_by_bic_warm_many
 
 SEARCHES: tuple[str, ...] = ("warm", "scratch")
 AT_CAP: tuple[str, ...] = ("merge", "scratch", "stay")
@@ -72,6 +73,17 @@ class LearnerSettings:
         without the field means) fits that demo set from scratch (the next fits start
         from it); "stay" warm-starts with the room left (at the cap, the old components
         alone: they cannot take a new demo's shape, and efficacy fell over long sessions).
+    reproduction : how GMR weighs the components (``TPGMM.reproduce_batch``): "time"
+        (default, the paper's TP-GMM + GMR: h_k(t) from the priors and time),
+        "situation" (h_k(t, s): priors pi_k w_k(s), a Gaussian kernel on the distance
+        between the query's start and the start component k was fitted on, bandwidth
+        ``scoring.situation_bandwidth(task)``) or "density" (priors pi_k Z_k(s), the
+        product of the frames' Gaussians' own normaliser); see ``learner.situation``.
+        Sessions recorded before the option existed reproduced by time (their headers
+        lack the field).
+    bandwidth_scale : with ``reproduction="situation"``, the bandwidth in units of
+        ``situation_bandwidth(task)`` (default 1; the result depends on it, see the
+        README's "Efficacy drops"); absent in a header means 1.
     """
 
     k_range: tuple[int, int] = (1, 8)
@@ -89,6 +101,8 @@ class LearnerSettings:
     warm_max_iter: int = 30
     warm_predict: str = "quick"
     warm_at_cap: str = "merge"
+    reproduction: str = "time"
+    bandwidth_scale: float = 1.0
 
     def __post_init__(self) -> None:
         # Bounds a forged or mistyped header cannot get past (K = 10**9 would allocate
@@ -114,6 +128,11 @@ class LearnerSettings:
             raise ValueError(f"init must be 'time_bins' or 'kmeans', got {self.init!r}")
         if self.method not in REPRO_METHODS:
             raise ValueError(f"method must be one of {REPRO_METHODS}, got {self.method!r}")
+        if self.reproduction not in REPRODUCTIONS:
+            raise ValueError(f"reproduction must be one of {REPRODUCTIONS}, got {self.reproduction!r}")
+        scale = self.bandwidth_scale
+        if isinstance(scale, bool) or not isinstance(scale, (int, float)) or not (math.isfinite(scale) and 1e-3 <= scale <= 1e3):
+            raise ValueError(f"bandwidth_scale must be a number in 0.001..1000 (times the task's grid spacing), got {scale!r}")
         if self.engine not in ("fast", "fcl"):
             raise ValueError(f"engine must be 'fast' or 'fcl', got {self.engine!r}")
         if self.search not in SEARCHES:
@@ -299,7 +318,10 @@ def evaluate_policy(
     """Reproduce from every grid point and score (``frames``: ``situation_frames(task)``
     if already at hand)."""
     A, b = situation_frames(task) if frames is None else frames
-    mean, _ = model.reproduce_batch(task.time_base(), A, b, method=settings.method)  # type: ignore[arg-type]
+    mean, _ = model.reproduce_batch(
+        task.time_base(), A, b, method=settings.method, reproduction=settings.reproduction,  # type: ignore[arg-type]
+        bandwidth=settings.bandwidth_scale * situation_bandwidth(task),
+    )
     return score_trajectories(task, mean, make_checker(task, settings.engine))
 
 

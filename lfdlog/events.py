@@ -82,6 +82,9 @@ class LearnerConfig(BaseModel):
     warm_max_iter: int = 30
     warm_predict: str = "quick"
     warm_at_cap: str = "scratch"
+    # Sessions before the situation-weighted GMR reproduced by time: absent means that.
+    reproduction: str = "time"
+    bandwidth_scale: float = 1.0  # with reproduction "situation": h in grid spacings
 
 
 class SessionStarted(Envelope):
