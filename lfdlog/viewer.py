@@ -37,7 +37,7 @@ import rerun.blueprint as rrb
 
 from learner.entropy import FORMULA_MAX
 from learner.gaussians import product_of_gaussians
-from learner.scoring import situation_frames
+from learner.scoring import situation_bandwidth, situation_frames
 from learner.task import Ball, Box, TaskSpec
 
 from .codec import trajectories_digest
@@ -195,6 +195,7 @@ class SessionLogger:
         self.rec = recording
         self.task: TaskSpec | None = None
         self.method = "gmr_then_product"  # the session's reproduction order, from its header
+        self.reproduction = ("time", 1.0)  # and how GMR weighs the components (the option, its bandwidth scale)
         self.formula = "paper"
         self.show_reproductions = show_reproductions
         self.send_blueprint = send_blueprint
@@ -270,6 +271,7 @@ class SessionLogger:
         if isinstance(event, SessionStarted):
             self.task = header_task(event)
             self.method = event.learner.method
+            self.reproduction = (event.learner.reproduction, event.learner.bandwidth_scale)
             self.formula = event.guidance.formula
             self._log_task(self.task)
         elif isinstance(event, DemonstrationRecorded):
@@ -337,7 +339,9 @@ class SessionLogger:
         model = self.models.get(event.model_seq)
         if model is not None and self.show_reproductions:
             A, b = situation_frames(task)
-            mean, _ = tpgmm(model).reproduce_batch(task.time_base(), A, b, method=self.method)  # type: ignore[arg-type]
+            how, scale = self.reproduction
+            mean, _ = tpgmm(model).reproduce_batch(task.time_base(), A, b, method=self.method, reproduction=how,  # type: ignore[arg-type]
+                                                   bandwidth=scale * situation_bandwidth(task))
             if trajectories_digest(mean) != event.trajectories_sha256:
                 self.warnings.append(f"seq {event.seq}: recomputed reproductions differ from the recorded digest")
             self.rec.log("grid/reproductions", rr.LineStrips3D(list(lift(mean[..., :2], Z["reproductions"])), colors=colours, radii=0.0008))

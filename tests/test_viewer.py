@@ -281,3 +281,16 @@ def test_blueprint_looks_down_with_y_up_on_the_seq_timeline(tmp_path) -> None:
     flat = repr(text)
     assert "EyeControls3D:eye_up" in flat and "[0.0, 1.0, 0.0]" in flat
     assert "TimePanelBlueprint:timeline" in flat and "'seq'" in flat
+
+
+def test_the_viewer_reproduces_with_the_sessions_own_reproduction(tmp_path, maze_libraries) -> None:
+    """A session recorded with the situation-weighted GMR: the viewer's recomputed paths
+    match the recorded digests (with the paper's GMR they would not)."""
+    cache = maze_libraries[1]
+    path = tmp_path / "sit.mcap"
+    assert main(["simulate", "--out", str(path), "--max-demos", "2", "--reproduction", "situation", "--bandwidth-scale", "4",
+                 "--cache", str(cache.folder), "--unsigned", "--quiet"]) == 0
+    header = next(iter(SessionReader(path).events()))
+    assert header.learner.reproduction == "situation" and header.learner.bandwidth_scale == 4
+    logger = save_rrd(SessionReader(path).events(), tmp_path / "sit.rrd")
+    assert logger.warnings == [], logger.warnings

@@ -23,6 +23,7 @@ from learner.demos import EXPERT_STYLES, MAX_SEED, SOURCES, TIMINGS, LibrarySett
 from learner.entropy import FORMULAS, NORMALISATIONS, EntropyWeights
 from learner.guidance import HEURISTIC_READINGS, RULES
 from learner.loop import DISPLAYS, PROXIES, RULE_VARIANTS, SEARCHES, GuidanceSettings, LearnerSettings
+from learner.tpgmm import REPRODUCTIONS
 from learner.task import TASKS, TaskSpec
 
 from ..demo_cache import DemoCache, default_folder
@@ -148,6 +149,11 @@ def add_learner(p: argparse.ArgumentParser) -> None:
     p.add_argument("--reg", type=positive_float, default=d.reg, help="TP-GMM covariance regularisation in m^2 (default 1e-6)")
     p.add_argument("--search", choices=SEARCHES, default=d.search,
                    help=f"each fit after the first warm-started from the previous one, or from scratch (default {d.search})")
+    p.add_argument("--reproduction", choices=REPRODUCTIONS, default=d.reproduction,
+                   help=f"how GMR weighs the components: by time (the paper's), also by the start situation, or by the product's density "
+                        f"(default {d.reproduction}; README 'Efficacy drops')")
+    p.add_argument("--bandwidth-scale", type=positive_float, default=d.bandwidth_scale,
+                   help=f"with --reproduction situation: the kernel's bandwidth in the task's grid spacings (default {d.bandwidth_scale:g})")
 
 
 def add_guidance(p: argparse.ArgumentParser, *, rule: bool = True, display: bool = False, defaults: bool = True) -> None:
@@ -273,7 +279,7 @@ def settings_from_args(args: argparse.Namespace) -> Settings:
     the learner's defaults); refused values are ``InvalidInputError``."""
     task = task_by_name(args.task)
     try:
-        learner = LearnerSettings(**_given(args, "k_range", "k_grow", "reg", "search"))
+        learner = LearnerSettings(**_given(args, "k_range", "k_grow", "reg", "search", "reproduction", "bandwidth_scale"))
         guidance = GuidanceSettings(
             **({"weights": weights_from(args.weights)} if getattr(args, "weights", None) is not None else {}),
             **_given(args, "formula", "rule", "display", "normalisation", "heuristic", "proxy"),
