@@ -22,10 +22,8 @@ from typing import Any
 
 import zenoh
 
-from lfdlog.wire import WireError, decode_message
-
 from .keys import Keys, StudyKeys
-from .study_wire import StudyCursor
+from .study_wire import StudyCursor, read_cursor
 
 
 class StudyHostFollower:
@@ -55,13 +53,8 @@ class StudyHostFollower:
                 self.on_cursor(reply.ok.payload.to_bytes())
 
     def on_cursor(self, data: bytes) -> None:
-        try:
-            cursor = decode_message(data, StudyCursor)
-        except WireError as exc:
-            self.log(f"{self.name}: refused a study cursor ({exc.reason.value}): {exc}")
-            return
-        if cursor.study_id != self.study.study:
-            self.log(f"{self.name}: refused a cursor of study {cursor.study_id!r} on {self.study.current}")
+        cursor = read_cursor(data, self.study, self.log, self.name)
+        if cursor is None:
             return
         with self.lock:
             if self._closed or cursor.order() <= self.cursor_n:

@@ -51,6 +51,20 @@ class StudyCursor(WireMessage):
     state: Literal["running", "ended", "done"]
 
 
+def read_cursor(data: bytes, study: StudyKeys, log: Callable[[str], None], name: str) -> StudyCursor | None:
+    """A cursor put on ``study.current``, or None (said in ``log``) when it breaks its
+    contract or names another study; whether it is newer is the follower's to check."""
+    try:
+        cursor = decode_message(data, StudyCursor)
+    except WireError as exc:
+        log(f"{name}: refused a study cursor ({exc.reason.value}): {exc}")
+        return None
+    if cursor.study_id != study.study:
+        log(f"{name}: refused a cursor of study {cursor.study_id!r} on {study.current}")
+        return None
+    return cursor
+
+
 class CursorPublisher:
     """Puts the study's cursor and answers late joiners' queries with the last one."""
 
@@ -110,13 +124,8 @@ def _headset_gateway_class():
                     self.on_cursor(reply.ok.payload.to_bytes())
 
         def on_cursor(self, data: bytes) -> None:
-            try:
-                cursor = decode_message(data, StudyCursor)
-            except WireError as exc:
-                self.log(f"headset: refused a study cursor ({exc.reason.value}): {exc}")
-                return
-            if cursor.study_id != self.study.study:
-                self.log(f"headset: refused a cursor of study {cursor.study_id!r} on {self.study.current}")
+            cursor = read_cursor(data, self.study, self.log, "headset")
+            if cursor is None:
                 return
             with self._retarget:
                 if self._closed or cursor.order() <= self.cursor_n:
