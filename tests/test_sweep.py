@@ -290,3 +290,39 @@ def test_report_tables_and_figures_match_the_rows_and_overwrite_nothing(local_ru
     first = (target / "report.md").stat().st_mtime_ns
     assert main(["sweep", "report", str(out), "--out", str(target)]) == 2
     assert (target / "report.md").stat().st_mtime_ns == first
+
+
+def test_the_learners_fit_and_reproduction_options_are_axes(setup, client, tmp_path):
+    """search and reproduction as axes: every row says what it ran with, and each cell
+    equals the experiment's own loop under those settings (the independent path)."""
+    from learner.loop import GuidanceSettings, LearnerSettings
+    from lfdlog.demo_cache import DemoCache
+    from lfdlog.experiment import libraries_for, run_experiment
+    from learner.experiment import initial_points
+    from lfdlog.sweep.spec import parse_spec
+    from lfdlog.task_files import load_task
+
+    spec_text = ("kind = 'experiment'\npoints = 4\nmax_demos = 3\n[axes]\ntask = ['tiny.toml']\nrule = ['entropy']\n"
+                 "source = ['expert']\nk_range = [[1, 2]]\nk_grow = [0]\nsearch = ['warm', 'scratch']\n"
+                 "reproduction = ['time', 'situation']\nbandwidth_scale = [4]\n")
+    spec = parse_spec(spec_text, setup["root"])
+    s = run_sweep(spec, tmp_path / "opts", cache_folder=setup["cache"], progress=False, say=lambda _m: None, client=client)
+    assert s.computed == 16 and not s.failed, s.failed
+    rows = read_rows(tmp_path / "opts")
+    assert {(r["search"], r["reproduction"]) for r in rows} == {(a, b) for a in ("warm", "scratch") for b in ("time", "situation")}
+    assert all(r["learner_search"] == r["search"] and r["learner_reproduction"] == r["reproduction"] and r["bandwidth_scale"] == 4.0
+               for r in rows)
+    task = load_task(setup["root"] / "tiny.toml")
+    libs = libraries_for(task, ["expert"], ["entropy"], GuidanceSettings(), 0, DemoCache(setup["cache"]).library)
+    for search, reproduction in (("scratch", "situation"), ("warm", "time")):
+        learner = LearnerSettings(k_range=(1, 2), k_grow=0, search=search, reproduction=reproduction, bandwidth_scale=4.0)
+        trials = run_experiment(task, libs, ["entropy"], ["expert"], initial_points(task, 4), learner, GuidanceSettings(), max_demos=3, seed=0)
+        mine = {r["initial_point"]: r for r in rows if (r["search"], r["reproduction"]) == (search, reproduction)}
+        assert len(trials) == len(mine) == 4
+        for t in trials:
+            assert (mine[t.initial_point]["points"], mine[t.initial_point]["efficacy_curve"]) == (t.points, t.efficacy_curve)
+    # the options' values are checked with the spec
+    from lfdlog.errors import InvalidInputError
+
+    with pytest.raises(InvalidInputError, match="unknown search 'lukewarm'.*bandwidth_scale: expected a number"):
+        parse_spec(spec_text.replace("'scratch'", "'lukewarm'").replace("[4]", "[0]"), setup["root"])

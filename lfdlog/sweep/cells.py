@@ -35,7 +35,7 @@ from learner.loop import GuidanceSettings, rule_settings
 from learner.task import TaskSpec
 
 from ..learning import proxy_key, proxy_settings
-from .spec import SweepSpec
+from .spec import EXPERIMENT_DEFAULTS, LEARNER_OPTION_AXES, SweepSpec
 
 CELL_VERSION = 2  # bump when a cell's computation or its row changes meaning (2: the settings columns)
 
@@ -89,17 +89,18 @@ def experiment_cells(spec: SweepSpec, tasks: list[TaskInput], hashes: dict[tuple
     needed library's content hash."""
     a = spec.axes
     out = []
-    others = [a[k] for k in ("weights", "formula", "normalisation", "k_range", "k_grow", "reg", "max_demos")]
+    names = ("weights", "formula", "normalisation", "k_range", "k_grow", "reg", "max_demos", *LEARNER_OPTION_AXES)
+    # An axis a spec leaves out is its default (a spec parsed before the axis existed has none).
+    others = [a.get(k, EXPERIMENT_DEFAULTS.get(k)) for k in names]
     for t in tasks:
         points = initial_points(t.task, spec.points)
         for seed, source, rule in itertools.product(a["seed"], a["source"], a["rule"]):
             g = rule_settings(rule, GuidanceSettings())
             proxy = hashes[(t.name, proxy_key(g), seed)] if g.rule == "lookahead" else ""
-            for (weights, formula, norm, k_range, k_grow, reg, max_demos), p in itertools.product(itertools.product(*others), points):
+            for values, p in itertools.product(itertools.product(*others), points):
                 cell = {
                     "kind": "experiment", "task": t.name, "rule": rule, "source": source, "seed": seed,
-                    "weights": weights, "formula": formula, "normalisation": norm, "k_range": k_range, "k_grow": k_grow,
-                    "reg": reg, "max_demos": max_demos, "initial_point": p,
+                    **dict(zip(names, values)), "initial_point": p,
                     "task_hash": t.hash, "library_hash": hashes[(t.name, source, seed)], "proxy_hash": proxy,
                 }
                 cell["cell_id"] = cell_id(cell)

@@ -61,7 +61,8 @@ def _memo(cell: dict[str, Any], inputs: dict[str, Any]):
 
     from ..experiment import MemoAssess
 
-    learner = LearnerSettings(k_range=tuple(cell["k_range"]), k_grow=cell["k_grow"], reg=cell["reg"])  # type: ignore[arg-type]
+    options = {k: cell[k] for k in ("search", "warm_at_cap", "reproduction", "bandwidth_scale") if k in cell}
+    learner = LearnerSettings(k_range=tuple(cell["k_range"]), k_grow=cell["k_grow"], reg=cell["reg"], **options)  # type: ignore[arg-type]
     guidance = GuidanceSettings(weights=EntropyWeights(*cell["weights"]), formula=cell["formula"],
                                 normalisation=cell["normalisation"])
     names = tuple(sorted((n, lib["hash"]) for n, lib in inputs["libraries"].items()))

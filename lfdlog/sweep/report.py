@@ -21,8 +21,10 @@ from typing import Any
 from ..output import staged_new_folder
 from .results import read_rows
 
-EXPERIMENT_AXES = ("task", "source", "seed", "weights", "formula", "normalisation", "k_range", "k_grow", "reg", "max_demos")
-SETTING_AXES = ("weights", "formula", "normalisation", "k_range", "k_grow", "reg", "max_demos")
+EXPERIMENT_AXES = ("task", "source", "seed", "weights", "formula", "normalisation", "k_range", "k_grow", "reg", "max_demos",
+                   "search", "warm_at_cap", "reproduction", "bandwidth_scale")
+SETTING_AXES = ("weights", "formula", "normalisation", "k_range", "k_grow", "reg", "max_demos",
+                "search", "warm_at_cap", "reproduction", "bandwidth_scale")
 RESCORE_AXES = ("weights", "formula", "normalisation", "rule", "k_range", "k_grow", "reg")
 
 
@@ -46,14 +48,14 @@ def along_axes(rows: list[dict]) -> dict[str, list[dict]]:
     rules = list(dict.fromkeys(r["rule"] for r in rows))
     for axis in EXPERIMENT_AXES:
         try:
-            raw = sorted({json.dumps(r[axis]): r[axis] for r in rows}.values())
-        except TypeError:  # values of mixed types: keep them as they come
-            raw = list({json.dumps(r[axis]): r[axis] for r in rows}.values())
+            raw = sorted({json.dumps(r.get(axis)): r.get(axis) for r in rows}.values())
+        except TypeError:  # values of mixed types (or absent in older parts): keep them as they come
+            raw = list({json.dumps(r.get(axis)): r.get(axis) for r in rows}.values())
         values = list(dict.fromkeys(_label(v) for v in raw))
         table = []
         for v in values:
             for rule in rules:
-                eff = [r["efficiency"] for r in rows if _label(r[axis]) == v and r["rule"] == rule]
+                eff = [r["efficiency"] for r in rows if _label(r.get(axis)) == v and r["rule"] == rule]
                 if eff:
                     m, lo, hi = mean_ci(eff)
                     table.append({"value": v, "rule": rule, "trials": len(eff), "mean": m, "lo": lo, "hi": hi})
@@ -72,10 +74,10 @@ def ratios_over_tasks(rows: list[dict]) -> list[dict]:
     if "entropy" not in rules or not heuristics:
         return []
     difficulty = {t: float(np.mean([r["n_demos"] for r in rows if r["task"] == t])) for t in {r["task"] for r in rows}}
-    varying = [a for a in SETTING_AXES if len({_label(r[a]) for r in rows}) > 1]  # the setting column names only these
+    varying = [a for a in SETTING_AXES if len({_label(r.get(a)) for r in rows}) > 1]  # the setting column names only these
     groups: dict[tuple, list[dict]] = {}
     for r in rows:
-        groups.setdefault((r["task"], r["source"], tuple(_label(r[a]) for a in varying)), []).append(r)
+        groups.setdefault((r["task"], r["source"], tuple(_label(r.get(a)) for a in varying)), []).append(r)
     out = []
     for (task, source, setting), rs in groups.items():
         for h in heuristics:

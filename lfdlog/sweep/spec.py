@@ -46,7 +46,8 @@ from typing import Any
 from learner.demos import MAX_SEED, SOURCES
 from learner.entropy import FORMULAS, MAX_WEIGHT, NORMALISATIONS
 from learner.guidance import RULES
-from learner.loop import RULE_VARIANTS, LearnerSettings
+from learner.loop import AT_CAP, RULE_VARIANTS, SEARCHES, LearnerSettings
+from learner.tpgmm import REPRODUCTIONS
 
 from ..errors import InvalidInputError
 
@@ -55,7 +56,11 @@ MAX_CELLS = 2_000_000  # far beyond a study-scale sweep; a typo (an axis of 10^6
 MAX_AXIS_VALUES = 10_000
 _DEFAULT = LearnerSettings()
 
-EXPERIMENT_AXES = ("task", "rule", "source", "seed", "weights", "formula", "normalisation", "k_range", "k_grow", "reg", "max_demos")
+# The learner's fit and reproduction options (LearnerSettings): a warm vs scratch or a
+# reproduction comparison is paired on the same cells but for that axis.
+LEARNER_OPTION_AXES = ("search", "warm_at_cap", "reproduction", "bandwidth_scale")
+EXPERIMENT_AXES = ("task", "rule", "source", "seed", "weights", "formula", "normalisation", "k_range", "k_grow", "reg", "max_demos",
+                   *LEARNER_OPTION_AXES)
 RESCORE_AXES = ("weights", "formula", "normalisation", "rule", "k_range", "k_grow", "reg")
 TOP_KEYS = {
     "experiment": {"kind", "description", "points", "max_demos", "axes"},
@@ -64,6 +69,7 @@ TOP_KEYS = {
 EXPERIMENT_DEFAULTS: dict[str, Any] = {
     "rule": ["entropy"], "source": ["planner"], "seed": [0], "weights": [[1.0, 1.0, 1.0]], "formula": ["monotone"],
     "normalisation": ["task"], "k_range": [list(_DEFAULT.k_range)], "k_grow": [_DEFAULT.k_grow], "reg": [_DEFAULT.reg],
+    **{axis: [getattr(_DEFAULT, axis)] for axis in LEARNER_OPTION_AXES},
 }
 PHASES = ("baseline", "training", "retention", "transfer")
 
@@ -128,6 +134,11 @@ def _check_value(axis: str, v: Any, base: Path) -> str | None:
         return None if ok else f"expected a whole number {lo}..{hi}, got {v!r}"
     if axis == "reg":
         return None if _finite(v) and 0 < v <= 1 else f"expected a finite number of m^2 in (0, 1], got {v!r}"
+    if axis in ("search", "warm_at_cap", "reproduction"):
+        allowed = {"search": SEARCHES, "warm_at_cap": AT_CAP, "reproduction": REPRODUCTIONS}[axis]
+        return None if v in allowed else f"unknown {axis} {v!r}: choose from {', '.join(allowed)}"
+    if axis == "bandwidth_scale":
+        return None if _finite(v) and 0.001 <= v <= 1000 else f"expected a number of grid spacings in 0.001..1000, got {v!r}"
     if axis == "k_range":
         ok = (isinstance(v, list) and len(v) == 2 and all(isinstance(k, int) and not isinstance(k, bool) for k in v)
               and 1 <= v[0] <= v[1] <= _DEFAULT.k_cap)
@@ -197,7 +208,7 @@ def _same_values(axis: str, spellings: list[str], base: Path, kind: str = "exper
 def _normal(axis: str, v: Any) -> Any:
     if axis == "weights":
         return [float(w) for w in v]
-    if axis == "reg":
+    if axis in ("reg", "bandwidth_scale"):
         return float(v)
     return v
 
