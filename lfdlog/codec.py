@@ -178,7 +178,9 @@ def decode(data: bytes | dict[str, Any]) -> Event:
     try:
         return EVENT_TYPES[current["kind"]].model_validate(current)  # type: ignore[return-value]
     except ValidationError as exc:
-        raise CorruptEventError(f"invalid {current['kind']} event (seq {stored.get('seq')}): {exc}") from None
+        problems = "; ".join(f"{'.'.join(str(p) for p in e['loc']) or 'event'}: {e['msg']}" for e in exc.errors()[:5])
+        more = f" (and {exc.error_count() - 5} more)" if exc.error_count() > 5 else ""
+        raise CorruptEventError(f"invalid {current['kind']} event (seq {stored.get('seq')}): {problems}{more}") from None
 
 
 def trajectories_digest(traj: Any) -> str:

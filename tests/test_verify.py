@@ -199,3 +199,17 @@ def test_a_header_this_version_cannot_rerun_exits_5_and_info_says_why(tmp_path, 
     main(["info", str(tmp_path / "search.mcap")])
     out = capsys.readouterr().out
     assert "'bogus', unknown to this version" in out and "warning: the header's learner settings cannot be re-run" in out, out
+
+
+def test_an_event_of_the_wrong_types_is_named_field_by_field(tmp_path, capsys) -> None:
+    from lfdlog.cli import main
+
+    events = session(tmp_path / "s.mcap")
+    forged = rechain([{**events[0], "seed": "seven", "participant": 5}] + events[1:])
+    path = tmp_path / "types.mcap"
+    write_raw(path, forged, meta(forged[0]), rule=2)
+    capsys.readouterr()
+    assert main(["verify", str(path)]) == 1
+    out = capsys.readouterr().out
+    assert "invalid SessionStarted event (seq 0): seed: Input should be a valid integer" in out and "participant:" in out, out
+    assert "errors.pydantic.dev" not in out
