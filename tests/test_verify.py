@@ -211,5 +211,5 @@ def test_an_event_of_the_wrong_types_is_named_field_by_field(tmp_path, capsys) -
     capsys.readouterr()
     assert main(["verify", str(path)]) == 1
     out = capsys.readouterr().out
-    assert "invalid SessionStarted event (seq 0): seed: Input should be a valid integer" in out and "participant:" in out, out
+    assert "invalid SessionStarted event (seq 0): participant: Input should be a valid string; seed: Input should be a valid integer" in out, out
     assert "errors.pydantic.dev" not in out
