@@ -34,7 +34,7 @@ from dataclasses import replace  # noqa: E402
 from learner.gaussians import LOG_2PI  # noqa: E402
 from learner.loop import LearnerSettings, evaluate_policy, fit_policy  # noqa: E402
 from learner.scoring import situation_bandwidth, situation_frames  # noqa: E402
-from learner.task import maze_task  # noqa: E402
+from learner.task import builtin_task  # noqa: E402
 from learner.tpgmm import TPGMM  # noqa: E402
 from lfdlog.demo_cache import DemoCache, default_folder  # noqa: E402
 
@@ -50,9 +50,13 @@ def main() -> int:
     if settings.search != "warm":
         print("the run's fits were not warm-started: old components have no fixed slots to follow")
         return 1
-    task = maze_task()
+    if len(report["tasks"]) != 1:
+        print(f"a run of one built-in task, please (this one has {', '.join(report['tasks'])})")
+        return 1
+    (task_name,) = report["tasks"]
+    task = builtin_task(task_name)
     starts, goals = task.situations()
-    trials = report["tasks"]["maze"]["trials"]
+    trials = report["tasks"][task_name]["trials"]
     drops = [(t, k) for t in trials for k in range(1, len(t["efficacy_curve"])) if t["efficacy_curve"][k] < t["efficacy_curve"][k - 1] - 0.05]
     print(f"{len(drops)} drops of > 5 points in {len(trials)} trials ({len({id(t) for t, _ in drops})} trials); looking at {min(args.max, len(drops))}")
     cache, libs = DemoCache(default_folder()), {}
@@ -69,7 +73,7 @@ def main() -> int:
     other_eff: list[tuple[float, float]] = []
     kinds: collections.Counter = collections.Counter()
     moved, distance, change, frozen = [], [], [], []
-    scratch_fits = 0
+    scratch_fits = merged_fits = 0
     grid = task.grid_points()
     for t, k in drops[: args.max]:
         key = (t["source"], t["seed"])
@@ -85,6 +89,9 @@ def main() -> int:
         before, after = fits[-2], fits[-1]
         if min(bic) < before.n_components:  # this fit started from scratch (warm_at_cap): no slots to follow
             scratch_fits += 1
+            continue
+        if before.n_components + max(settings.warm_new) > settings.k_cap and settings.warm_at_cap == "merge":
+            merged_fits += 1  # old components may have been merged to make room: their slots moved
             continue
         eb, ea = evaluate_policy(before, task, settings), evaluate_policy(after, task, settings)
         if abs(ea.efficacy - t["efficacy_curve"][k]) > 1e-12:
@@ -114,7 +121,8 @@ def main() -> int:
             other_eff.append((evaluate_policy(before, task, other).efficacy, evaluate_policy(after, task, other).efficacy))
         path = np.linalg.norm(ea.trajectories - eb.trajectories, axis=-1).mean(axis=-1)
         change.append((path[flipped].mean() if flipped.size else np.nan, np.median(path)))
-    print(f"{scratch_fits} of those drops came with a fit from scratch (at the K cap): left out")
+    print(f"{scratch_fits} of those drops came with a fit from scratch (at the K cap), {merged_fits} with a fit near the cap "
+          "that may have merged old components (warm_at_cap merge: the slots moved): left out")
     c = np.array(change)
     print(
         f"largest shift of an old component's mean (any frame, x or y), median over drops: {np.median(moved) * 1e3:.2f} mm "

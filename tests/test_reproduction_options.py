@@ -180,3 +180,24 @@ def test_a_situation_session_rescores_to_its_own_events(maze_libraries, tmp_path
     assert len(situated) == len(paper) == 4
     # Not rounding: some point ends at least 1 mm elsewhere with the other reproduction.
     assert max(np.abs(np.subtract(a, b)).max() for a, b in zip(situated, paper)) > 1e-3
+
+
+def test_the_command_line_rescores_and_shows_the_reproduction(tmp_path, capsys) -> None:
+    from pathlib import Path
+
+    from lfdlog.cli import main
+    from lfdlog.store import SessionReader
+
+    example = Path(__file__).resolve().parents[1] / "sessions" / "example.mcap"
+    out = tmp_path / "sit.mcap"
+    assert main(["rescore", str(example), "--out", str(out), "--reproduction", "situation", "--bandwidth-scale", "4", "--quiet"]) == 0
+    header = next(iter(SessionReader(out).events()))
+    assert (header.learner.reproduction, header.learner.bandwidth_scale) == ("situation", 4.0)
+    capsys.readouterr()
+    assert main(["info", str(out)]) == 0
+    assert "GMR weighted by the start situation, bandwidth 4 grid spacings (not the paper's)" in capsys.readouterr().out
+    assert main(["info", str(example)]) == 0
+    assert "GMR by time (the paper's)" in capsys.readouterr().out
+    # a bandwidth without the reproduction that has one does nothing: refused
+    assert main(["simulate", "--out", str(tmp_path / "x.mcap"), "--bandwidth-scale", "4"]) == 2
+    assert "--bandwidth-scale applies to --reproduction situation only" in capsys.readouterr().err

@@ -16,6 +16,7 @@ from .options import (
     add_guidance,
     add_learner,
     cache_from_args,
+    describe_learner,
     library_settings,
     positive_int,
     rule_labels_list,
@@ -106,6 +107,7 @@ def run(args: argparse.Namespace) -> int:
         result.update(elapsed_s=time.perf_counter() - t0, points=points)
         report["tasks"][task.name] = {"trials": rows, "analysis": result}
         print_analysis(task.name, result, len(points), args.seeds, args.max_demos)
+        print(f"learner: {describe_learner(s.learner)}")
     report["elapsed_s"] = time.perf_counter() - t_all
     if args.json:
         write_new_text(args.json, json.dumps(report, indent=1))

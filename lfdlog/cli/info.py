@@ -17,6 +17,7 @@ def run(args: argparse.Namespace) -> int:
     from ..replay import fold
     from ..store import SessionReader
     from .integrity import warn_unless_intact
+    from .options import describe_learner
     from .verify import exit_code
 
     v = warn_unless_intact(args.file, "info")
@@ -33,11 +34,7 @@ def run(args: argparse.Namespace) -> int:
     g, lrn = h.guidance, h.learner
     print(f"guidance: rule {g.rule}, display {g.display}, entropy formula {g.formula}, normalisation {g.normalisation}, "
           f"heuristic reading {g.heuristic}, lookahead proxy {g.proxy}{' (oracle)' if proxy_is_teacher(h) else ''}, weights {tuple(g.weights)}")
-    grow = f" growing by {lrn.k_grow} to {lrn.k_cap}" if lrn.k_grow else ""
-    search = (f"warm-started (new components {','.join(map(str, lrn.warm_new))}, probe {lrn.warm_probe}, "
-              f"at most {lrn.warm_max_iter} steps, at the cap {lrn.warm_at_cap})") if lrn.search == "warm" else (
-              "from scratch" if lrn.search == "scratch" else f"by the search {lrn.search!r}, unknown to this version")
-    print(f"learner: K {lrn.k_range[0]}..{lrn.k_range[1]}{grow}, fits {search}, reg {lrn.reg:g} m^2, init {lrn.init}, {lrn.method}")
+    print(f"learner: {describe_learner(lrn)}")
     for problem in header_problems(h):
         print(f"warning: {problem}")
     if h.headset_key is not None:

@@ -152,8 +152,9 @@ def add_learner(p: argparse.ArgumentParser) -> None:
     p.add_argument("--reproduction", choices=REPRODUCTIONS, default=d.reproduction,
                    help=f"how GMR weighs the components: by time (the paper's), also by the start situation, or by the product's density "
                         f"(default {d.reproduction}; README 'Efficacy drops')")
-    p.add_argument("--bandwidth-scale", type=positive_float, default=d.bandwidth_scale,
-                   help=f"with --reproduction situation: the kernel's bandwidth in the task's grid spacings (default {d.bandwidth_scale:g})")
+    p.add_argument("--bandwidth-scale", type=positive_float, default=None,
+                   help=f"with --reproduction situation: the kernel's bandwidth in the task's grid spacings (default {d.bandwidth_scale:g}, "
+                        "fixed beforehand; 4 did best on the maze but was chosen after seeing the outcomes: README 'Efficacy drops')")
 
 
 def add_guidance(p: argparse.ArgumentParser, *, rule: bool = True, display: bool = False, defaults: bool = True) -> None:
@@ -269,6 +270,18 @@ def weights_from(text: str) -> EntropyWeights:
         raise InvalidInputError(f"--weights: {exc}") from None
 
 
+def describe_learner(lrn) -> str:
+    """The learner's settings in words (a ``LearnerSettings`` or the header's ``LearnerConfig``)."""
+    grow = f" growing by {lrn.k_grow} to {lrn.k_cap}" if lrn.k_grow else ""
+    search = (f"warm-started (new components {','.join(map(str, lrn.warm_new))}, probe {lrn.warm_probe}, "
+              f"at most {lrn.warm_max_iter} steps, at the cap {lrn.warm_at_cap})") if lrn.search == "warm" else (
+              "from scratch" if lrn.search == "scratch" else f"by the search {lrn.search!r}, unknown to this version")
+    how = {"time": "GMR by time (the paper's)", "density": "GMR weighted by the product's density (not the paper's)"}.get(
+        lrn.reproduction, f"GMR weighted by the start situation, bandwidth {lrn.bandwidth_scale:g} grid spacings (not the paper's)"
+        if lrn.reproduction == "situation" else f"the reproduction {lrn.reproduction!r}, unknown to this version")
+    return f"K {lrn.k_range[0]}..{lrn.k_range[1]}{grow}, fits {search}, reg {lrn.reg:g} m^2, init {lrn.init}, {lrn.method}, {how}"
+
+
 def _given(args: argparse.Namespace, *names: str) -> dict:
     """The options among ``names`` that the command has and were given (not None)."""
     return {n: getattr(args, n) for n in names if getattr(args, n, None) is not None}
@@ -278,6 +291,8 @@ def settings_from_args(args: argparse.Namespace) -> Settings:
     """Task, learner and guidance settings from the shared options (absent ones keep
     the learner's defaults); refused values are ``InvalidInputError``."""
     task = task_by_name(args.task)
+    if getattr(args, "bandwidth_scale", None) is not None and getattr(args, "reproduction", None) != "situation":
+        raise InvalidInputError("--bandwidth-scale applies to --reproduction situation only (the other reproductions have no kernel)")
     try:
         learner = LearnerSettings(**_given(args, "k_range", "k_grow", "reg", "search", "reproduction", "bandwidth_scale"))
         guidance = GuidanceSettings(

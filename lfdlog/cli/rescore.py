@@ -6,7 +6,10 @@ from __future__ import annotations
 import argparse
 import sys
 
-from .options import add_guidance, add_key, signer_from_args, weights_from
+from learner.loop import AT_CAP, SEARCHES
+from learner.tpgmm import REPRODUCTIONS
+
+from .options import add_guidance, add_key, positive_float, signer_from_args, weights_from
 
 
 def register(sub: argparse._SubParsersAction) -> None:
@@ -14,6 +17,11 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("src")
     p.add_argument("--out", required=True, help="the new session file (must not exist)")
     add_guidance(p, defaults=False)
+    # The learner's options a re-scoring may change (left out: as the session recorded them).
+    p.add_argument("--search", choices=SEARCHES, default=None, help="fit each demo set warm-started or from scratch")
+    p.add_argument("--warm-at-cap", choices=AT_CAP, default=None, help="warm fits at the K cap: merge, scratch or stay")
+    p.add_argument("--reproduction", choices=REPRODUCTIONS, default=None, help="GMR by time (the paper's), by situation, or by density")
+    p.add_argument("--bandwidth-scale", type=positive_float, default=None, help="with the situation reproduction: its bandwidth in grid spacings")
     p.add_argument("--allow-damaged", action="store_true", help="re-score a damaged source as far as it can be read")
     add_key(p)
     p.add_argument("--quiet", action="store_true", help="no progress bar")
@@ -33,6 +41,7 @@ def run(args: argparse.Namespace) -> int:
         raise InvalidInputError("--weights is empty: give alpha,beta,gamma (or leave the option out to audit)")
     weights = weights_from(args.weights).as_tuple() if args.weights is not None else None
     readings = {k: getattr(args, k) for k in ("normalisation", "heuristic", "proxy") if getattr(args, k) is not None}
+    learner = {k: getattr(args, k) for k in ("search", "warm_at_cap", "reproduction", "bandwidth_scale") if getattr(args, k) is not None}
     refuse_source(args.out, args.src)
     refuse_existing(args.out)
     verdict = warn_unless_intact(args.src, "rescore")
@@ -41,7 +50,7 @@ def run(args: argparse.Namespace) -> int:
     signer = signer_from_args(args)
     before = file_sha256(args.src)
     with tqdm(desc="re-scoring", unit="event", file=sys.stderr, disable=args.quiet) as bar:
-        summary = rescore(args.src, args.out, weights, args.formula, args.rule, guidance=readings, progress=bar.update,
+        summary = rescore(args.src, args.out, weights, args.formula, args.rule, learner=learner or None, guidance=readings, progress=bar.update,
                           allow_damaged=args.allow_damaged, signer=signer)
     if file_sha256(args.src) != before:  # the original is only read: this would be a bug
         raise LfdlogError(f"{args.src} changed while it was re-scored: report this as a bug")
@@ -56,7 +65,7 @@ def run(args: argparse.Namespace) -> int:
         print(f"{i + 1:>6} {eb:16.3f} {ea:7.3f} {str(sb):>17} {str(sa):>6}{mark}")
     changed = summary.changed_suggestions
     print(f"suggestions that differ: {len(changed)} of {len(summary.suggestions_before)}")
-    if weights is None and not (args.formula or args.rule or readings):
+    if weights is None and not (args.formula or args.rule or readings or learner):
         problems = audit(args.src, args.out)
         print("determinism audit: " + ("derived events identical to the original" if not problems else "; ".join(problems)))
         return 0 if not problems else 1
