@@ -31,7 +31,7 @@ from .entropy import FORMULAS, NORMALISATIONS, EntropyWeights, Formula, Normalis
 from .guidance import HEURISTIC_READINGS, check_rule
 from .scoring import Evaluation, frames_for, score_trajectories, situation_bandwidth, situation_frames
 from .task import TaskSpec
-from .tpgmm import REPRO_METHODS, REPRODUCTIONS, TPGMM, select_by_bic_growing, select_by_bic_warm, select_by_bic_warm_many
+from .tpgmm import MIN_BANDWIDTH, REPRO_METHODS, REPRODUCTIONS, TPGMM, select_by_bic_growing, select_by_bic_warm, select_by_bic_warm_many
 
 SEARCHES: tuple[str, ...] = ("warm", "scratch")
 AT_CAP: tuple[str, ...] = ("merge", "scratch", "stay")
@@ -140,11 +140,12 @@ class LearnerSettings:
         new = self.warm_new
         if (
             not isinstance(new, tuple) or not new
-            or any(isinstance(j, bool) or not isinstance(j, int) or not 0 <= j <= self.k_cap for j in new)
+            or any(isinstance(j, bool) or not isinstance(j, int) or not 0 <= j < self.k_cap for j in new)
             or list(new) != sorted(set(new))
         ):
+            # (k_cap new components would leave no room for any old one: never a candidate)
             raise ValueError(
-                f"warm_new must be a non-empty increasing tuple of whole numbers in 0..k_cap ({self.k_cap}), got {new!r}"
+                f"warm_new must be a non-empty increasing tuple of whole numbers in 0..k_cap - 1 ({self.k_cap - 1}), got {new!r}"
             )
         if self.warm_at_cap not in AT_CAP:
             raise ValueError(f"warm_at_cap must be one of {AT_CAP}, got {self.warm_at_cap!r}")
@@ -310,6 +311,16 @@ def fit_policy_many(
     frame_sets = [[frames_for(a, b) for a, b in zip(s, g)] for s, g in zip(starts, goals)]
     em = {**_em_kwargs(settings), "max_iter": steps}
     return select_by_bic_warm_many(demo_sets, frame_sets, previous, new, probe, k_cap, **em)
+
+
+def check_for_task(settings: LearnerSettings, task: TaskSpec) -> None:
+    """``ValueError`` when ``settings`` cannot run on ``task`` (what the settings alone
+    cannot know: the situation reproduction's bandwidth in metres)."""
+    if settings.reproduction == "situation":
+        h = settings.bandwidth_scale * situation_bandwidth(task)
+        if not h >= MIN_BANDWIDTH:
+            raise ValueError(f"bandwidth_scale {settings.bandwidth_scale:g} times this task's grid spacing is {h:.3g} m, "
+                             f"below the smallest bandwidth {MIN_BANDWIDTH:g} m")
 
 
 def evaluate_policy(

@@ -54,7 +54,7 @@ Reproduction = Literal["time", "situation", "density"]
 REPRODUCTIONS: tuple[str, ...] = ("time", "situation", "density")
 
 # Situation bandwidths (data units) below this are refused: (distance / h)^2 would overflow.
-_MIN_BANDWIDTH = 1e-6
+MIN_BANDWIDTH = 1e-6  # m: below it the kernel's square overflows
 # Frames whose A is this badly conditioned are refused as singular.
 _MAX_COND = 1e12
 
@@ -559,8 +559,8 @@ class TPGMM:
 def _check_reproduction(reproduction: str, bandwidth: float) -> None:
     if reproduction not in REPRODUCTIONS:
         raise ValueError(f"reproduction must be one of {REPRODUCTIONS}, got {reproduction!r}")
-    if isinstance(bandwidth, bool) or not isinstance(bandwidth, (int, float, np.floating, np.integer)) or not bandwidth >= _MIN_BANDWIDTH:
-        raise ValueError(f"bandwidth must be a number of metres > 0, at least {_MIN_BANDWIDTH:g} (inf: the paper's GMR), got {bandwidth!r}")
+    if isinstance(bandwidth, bool) or not isinstance(bandwidth, (int, float, np.floating, np.integer)) or not bandwidth >= MIN_BANDWIDTH:
+        raise ValueError(f"bandwidth must be a number of metres > 0, at least {MIN_BANDWIDTH:g} (inf: the paper's GMR), got {bandwidth!r}")
 
 
 def _centred_stats(data: np.ndarray) -> tuple[np.ndarray, SufficientStats]:

@@ -22,7 +22,7 @@ import numpy as np
 
 from learner.demos import MAX_SEED, LibrarySettings
 from learner.entropy import EntropyWeights
-from learner.loop import GuidanceSettings, LearnerSettings, Update
+from learner.loop import GuidanceSettings, LearnerSettings, Update, check_for_task
 from learner.scoring import Evaluation
 from learner.task import TaskSpec, task_from_dict
 from learner.tpgmm import TPGMM
@@ -63,12 +63,18 @@ def header_problems(header: Any) -> list[str]:
     schema only checks their types, so a forged ``k_cap = 10**9`` or an unknown
     ``search`` is schema-valid). Empty when the session can be re-run."""
     problems = []
+    loaded: dict[str, Any] = {}
     for what, check in (("task", lambda: task_from_dict(header.task)), ("learner settings", lambda: learner_settings(header.learner)),
                         ("guidance settings", lambda: guidance_settings(header.guidance))):
         try:
-            check()
+            loaded[what] = check()
         except (ValueError, TypeError) as exc:
             problems.append(f"the header's {what} cannot be re-run: {exc}")
+    if "task" in loaded and "learner settings" in loaded:
+        try:
+            check_for_task(loaded["learner settings"], loaded["task"])
+        except ValueError as exc:
+            problems.append(f"the header's learner settings cannot be re-run on its task: {exc}")
     seed = header.seed
     if isinstance(seed, bool) or not isinstance(seed, int) or not 0 <= seed <= MAX_SEED:
         problems.append(f"the header's seed cannot be re-run: a whole number 0..{MAX_SEED} seeds the rules and demo libraries, got {seed!r}")

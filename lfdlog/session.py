@@ -29,7 +29,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from learner.demos import to_time_base
-from learner.loop import GuidanceSettings, LearnerSettings
+from learner.loop import GuidanceSettings, LearnerSettings, check_for_task
 from learner.scoring import grid_indices
 from learner.task import TaskSpec, task_from_dict
 
@@ -109,6 +109,7 @@ class TeachingSession:
             self.task: TaskSpec = task_from_dict(header.task)
             self.learner: LearnerSettings = learner_settings(header.learner)
             self.guidance: GuidanceSettings = guidance_settings(header.guidance)
+            check_for_task(self.learner, self.task)
         except ValueError as exc:
             raise InvalidInputError(f"session settings refused: {exc}") from None
         if header.phase not in PHASES:

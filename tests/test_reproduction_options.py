@@ -201,3 +201,33 @@ def test_the_command_line_rescores_and_shows_the_reproduction(tmp_path, capsys) 
     # a bandwidth without the reproduction that has one does nothing: refused
     assert main(["simulate", "--out", str(tmp_path / "x.mcap"), "--bandwidth-scale", "4"]) == 2
     assert "--bandwidth-scale applies to --reproduction situation only" in capsys.readouterr().err
+
+
+def test_a_bandwidth_too_small_for_the_tasks_grid_is_refused_before_a_session(tmp_path) -> None:
+    """bandwidth_scale 0.001 passes the settings' own check, but on a grid 1 mm apart it
+    is below the smallest bandwidth the reproduction takes: said up front, not at the
+    first evaluation."""
+    from types import SimpleNamespace
+
+    from learner.loop import check_for_task
+    from lfdlog.errors import InvalidInputError
+    from lfdlog.mapping import guidance_config, header_problems, learner_config
+    from lfdlog.session import TeachingSession
+    from lfdlog.store import SessionWriter
+
+    from learner.task import task_from_dict
+
+    data = maze_task(rows=2, cols=2).model_dump(mode="json")
+    zone = data["start"]  # the grid of test points (the start zone varies)
+    zone["upper"] = [zone["lower"][0] + 0.001, zone["lower"][1] + 0.001]
+    task = task_from_dict(data)
+    assert max(task.grid.spacing) == pytest.approx(0.0005)
+    learner = LearnerSettings(reproduction="situation", bandwidth_scale=0.001)
+    with pytest.raises(ValueError, match="below the smallest bandwidth"):
+        check_for_task(learner, task)
+    check_for_task(LearnerSettings(reproduction="situation", bandwidth_scale=0.001), maze_task())  # 37.5 um: fine
+    header = SimpleNamespace(task=task.model_dump(mode="json"), learner=learner_config(learner), guidance=guidance_config(GuidanceSettings()),
+                             seed=0, phase="training", demo_source=None)
+    assert any("cannot be re-run on its task" in p for p in header_problems(header))
+    with SessionWriter(tmp_path / "s.mcap", "s1") as w, pytest.raises(InvalidInputError, match="below the smallest bandwidth"):
+        TeachingSession.start(w, task, learner)

@@ -173,3 +173,14 @@ def test_a_folder_pinned_to_another_spec_says_whether_removing_it_loses_rows(tmp
         folder.check_spec('{"a": 2}')
     assert "another spec" in str(err.value) and "loses nothing" not in str(err.value)
     folder.unlock()
+
+
+def test_an_option_crossed_with_values_it_does_not_act_with_is_refused(tmp_path) -> None:
+    base = "kind = 'experiment'\n[axes]\ntask = ['maze']\n"
+    msg = refused(base + "reproduction = ['time', 'situation']\nbandwidth_scale = [1, 4]\n", tmp_path)
+    assert "axes.bandwidth_scale: it acts only with reproduction 'situation'; crossed with reproduction 'time'" in msg, msg
+    msg = refused(base + "search = ['warm', 'scratch']\nwarm_at_cap = ['merge', 'scratch']\n", tmp_path)
+    assert "axes.warm_at_cap: it acts only with search 'warm'" in msg, msg
+    # one value each, or only the value they act with: fine
+    assert parse_spec(base + "reproduction = ['time', 'situation']\nbandwidth_scale = [4]\n", tmp_path)
+    assert parse_spec(base + "reproduction = ['situation']\nbandwidth_scale = [1, 2, 4]\n", tmp_path)

@@ -281,6 +281,12 @@ def parse_spec(text: str, base: str | Path = ".", source: str = "spec") -> Sweep
         for axis in names:
             if axis not in axes and axis not in raw:
                 axes[axis] = list(EXPERIMENT_DEFAULTS.get(axis, [20]))
+        # An option that only acts with another's value: crossed with the others it repeats cells.
+        for axis, needs, value in (("bandwidth_scale", "reproduction", "situation"), ("warm_at_cap", "search", "warm")):
+            others = [v for v in axes.get(needs, []) if v != value]
+            if len(axes.get(axis, [])) > 1 and others:
+                problems.append(f"axes.{axis}: it acts only with {needs} {value!r}; crossed with {needs} {others[0]!r} its "
+                                f"values would compute the same cells: sweep {axis} in a spec whose {needs} axis is [{value!r}]")
     else:
         s = data.get("study")
         if not isinstance(s, str) or not s:
