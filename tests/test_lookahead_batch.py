@@ -13,7 +13,7 @@ from learner.tpgmm import select_by_bic_growing, select_by_bic_warm, select_by_b
 from lfdlog.learning import ActiveDemo, ChainAssess, respond
 
 T = np.linspace(0.0, 1.0, 100)
-TOL = 1e-10  # parameters of the batch against one by one (measured: identical, 0.0)
+TOL = 1e-10  # parameters of the batch against one by one (measured: up to 4e-15 apart; the picked fit usually identical)
 
 
 def _same_fit(a, b, tol=TOL) -> None:
