@@ -11,28 +11,18 @@ ratio situation / time; the machine is shared, so compare ratios within one run.
 from __future__ import annotations
 
 import argparse
-import statistics
 import sys
-import time
 from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+
+from benchmarks._timing import median_ms  # noqa: E402
 
 from learner.demos import LibrarySettings  # noqa: E402
 from learner.loop import LearnerSettings, fit_policy  # noqa: E402
 from learner.scoring import situation_bandwidth, situation_frames  # noqa: E402
 from learner.task import maze_task  # noqa: E402
 from lfdlog.demo_cache import DemoCache, default_folder  # noqa: E402
-
-
-def median_ms(fn, repeats: int) -> float:
-    fn()
-    times = []
-    for _ in range(repeats):
-        t0 = time.perf_counter()
-        fn()
-        times.append(time.perf_counter() - t0)
-    return statistics.median(times) * 1e3
 
 
 def main() -> int:

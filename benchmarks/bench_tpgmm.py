@@ -11,15 +11,15 @@ in one process; the machine is shared, so compare ratios within one run.
 from __future__ import annotations
 
 import argparse
-import statistics
 import sys
-import time
 from pathlib import Path
 
 import numpy as np
 
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
+
+from benchmarks._timing import median_ms  # noqa: E402
 
 from learner.tpgmm import TPGMM, Frame, select_by_bic  # noqa: E402
 
@@ -31,16 +31,6 @@ def find(name: str) -> Path | None:
         if (folder / name).exists():
             return folder / name
     return None
-
-
-def median_ms(fn, repeats: int) -> float:
-    fn()  # warm-up
-    times = []
-    for _ in range(repeats):
-        t0 = time.perf_counter()
-        fn()
-        times.append(time.perf_counter() - t0)
-    return statistics.median(times) * 1e3
 
 
 def main() -> int:
