@@ -18,7 +18,6 @@ and linked in when complete, so a failure leaves no half-written session; with
 from __future__ import annotations
 
 from collections.abc import Callable
-import os
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -42,6 +41,7 @@ from .events import (
     payload,
 )
 from .mapping import header_problems
+from .output import staged_new
 from .session import TeachingSession, new_session_id
 from .signing import HostKey
 from .store import DAMAGED, SessionReader, SessionWriter, check_session, file_sha256
@@ -142,15 +142,8 @@ def rescore(
         raise InvalidInputError(f"{src}: " + "; ".join(problems))
     new_id = session_id or new_session_id()
     out: list[Envelope] = []
-    tmp = dst.with_name(f".{dst.name}.partial-{os.getpid()}")
-    try:
+    with staged_new(dst) as tmp:
         _replay_into(tmp, new_id, new_header, events, out, progress, signer)
-        try:
-            os.link(tmp, dst)
-        except FileExistsError:
-            raise InvalidInputError(f"{dst} appeared while it was being written: left it alone") from None
-    finally:
-        tmp.unlink(missing_ok=True)
     before = _per_update(events)
     after = _per_update(out)
     n_demos = sum(isinstance(e, DemonstrationRecorded) for e in events)

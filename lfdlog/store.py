@@ -57,6 +57,7 @@ from zstandard import ZstdError  # mcap's chunk decompressor: a damaged chunk ra
 from . import __version__
 from .codec import CANONICAL_RULE, check_chain, decode, raw, rule_of, seal_encoded
 from .errors import InvalidInputError, NewerVersionError, NotASessionError, WriterBusyError
+from .output import staged_new
 from .events import DEVICE_KINDS, EVENT_TYPES, GENESIS_HASH, ChainSigned, Envelope, Event, SessionStarted
 from .signing import ALGORITHM, HostKey, check_signature, head_message
 
@@ -710,8 +711,7 @@ def recover(src: str | Path, dst: str | Path) -> tuple[int, FileEnd | None, list
     if not items:
         raise NotASessionError(f"{src}: holds no readable events to recover")
     session_id = str(items[0].stored.get("session_id", ""))
-    tmp = dst.with_name(f".{dst.name}.partial-{os.getpid()}")
-    try:
+    with staged_new(dst) as tmp:
         with open(tmp, "xb") as fh:
             w = Writer(fh, compression=CompressionType.ZSTD)
             w.start(profile=PROFILE, library=f"lfdlog {__version__}")
@@ -733,10 +733,4 @@ def recover(src: str | Path, dst: str | Path) -> tuple[int, FileEnd | None, list
             w.finish()
             fh.flush()
             os.fsync(fh.fileno())
-        try:
-            os.link(tmp, dst)
-        except FileExistsError:
-            raise InvalidInputError(f"{dst} appeared while it was being written: left it alone") from None
-    finally:
-        tmp.unlink(missing_ok=True)
     return len(items), reader.end, reader.lost
