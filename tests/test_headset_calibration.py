@@ -33,6 +33,7 @@ from lfdlog.store import SessionReader
 from lfdlog.wire import DemoMessage, encode_message
 
 from .browser import wait_for
+from .service_pump import pump as handle_until
 from .test_headset_browser import open_browser
 
 YAW = 0.4
@@ -213,14 +214,7 @@ def test_a_placement_is_carried_into_the_next_session_of_a_study(tmp_path, maze_
         return service
 
     def pump(service: SessionService, until, what: str) -> None:
-        deadline = time.time() + 30
-        while not until():
-            assert time.time() < deadline, f"timed out waiting for {what}; log: {log[-5:]}"
-            try:
-                item = service.inbox.get(timeout=0.1)
-            except Exception:  # noqa: BLE001 - queue.Empty
-                continue
-            service.handle(*item)
+        handle_until(service, until, what, log, timeout_s=30)
 
     gateway = driver = None
     try:

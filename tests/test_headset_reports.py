@@ -26,6 +26,8 @@ from lfdlog.signing import HostKey
 from lfdlog.store import SessionReader, verify
 from lfdlog.wire import DropReason, HeadsetCalibration, HeadsetDrawReport, WireError, decode_message, encode_message
 
+from .service_pump import pump as handle_until
+
 NOW = 1_765_700_000_000_000_000
 YAW = 0.5  # rad
 P1 = (0.2, 0.75, -0.6)  # the grid's lower corner on a table 0.75 m up, in the headset's space
@@ -119,14 +121,7 @@ def recorded(tmp_path_factory, maze_libraries):
         peer.put(key, data, congestion_control=zenoh.CongestionControl.BLOCK)
 
     def pump(until, what: str) -> None:
-        deadline = time.time() + 60
-        while not until():
-            assert time.time() < deadline, f"timed out waiting for {what}; log: {log[-5:]}"
-            try:
-                item = service.inbox.get(timeout=0.1)
-            except Exception:  # noqa: BLE001 - queue.Empty
-                continue
-            service.handle(*item)
+        handle_until(service, until, what, log)
 
     try:
         deadline = time.time() + 30
