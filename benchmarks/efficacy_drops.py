@@ -29,7 +29,6 @@ import numpy as np
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 from learner.demos import LibrarySettings  # noqa: E402
-from dataclasses import replace  # noqa: E402
 
 from learner.gaussians import LOG_2PI  # noqa: E402
 from learner.loop import LearnerSettings, evaluate_policy, fit_policy  # noqa: E402
@@ -61,12 +60,12 @@ def main() -> int:
     print(f"{len(drops)} drops of > 5 points in {len(trials)} trials ({len({id(t) for t, _ in drops})} trials); looking at {min(args.max, len(drops))}")
     cache, libs = DemoCache(default_folder()), {}
     if args.scale is not None:
-        settings_scale = replace(settings, bandwidth_scale=args.scale)
+        settings_scale = settings.replace(bandwidth_scale=args.scale)
         if settings.reproduction == "situation" and args.scale != settings.bandwidth_scale:
             print("--scale must be the run's own bandwidth_scale for a run with the situation reproduction")
             return 1
         settings = settings_scale
-    other = replace(settings, reproduction="situation" if settings.reproduction == "time" else "time")
+    other = settings.replace(reproduction="situation" if settings.reproduction == "time" else "time")
     A, b = situation_frames(task)
     tb = task.time_base()
     attr: dict[str, list[float]] = collections.defaultdict(list)

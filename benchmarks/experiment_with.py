@@ -13,7 +13,6 @@ import ast
 import json
 import sys
 import time
-from dataclasses import asdict
 from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
@@ -51,7 +50,7 @@ def main() -> int:
         trials = run_experiment(task, libs, rules, sources, initial_points(task, args.points), learner, guidance, 20, seed, jobs=args.jobs)
         rows += [{**r, "task": task.name} for r in trials_as_dicts(trials)]
     elapsed = time.perf_counter() - t0
-    write_new_text(args.out, json.dumps({"settings": {"learner": asdict(learner)}, "elapsed_s": elapsed, "tasks": {task.name: {"trials": rows}}}))
+    write_new_text(args.out, json.dumps({"settings": {"learner": learner.model_dump(mode="json")}, "elapsed_s": elapsed, "tasks": {task.name: {"trials": rows}}}))
     print(f"{len(rows)} trials in {elapsed:.1f} s, learner {fields}: wrote {args.out}")
     return 0
 

@@ -20,7 +20,6 @@ import os
 import statistics
 import sys
 import time
-from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
@@ -38,7 +37,7 @@ from lfdlog.learning import ActiveDemo, ChainAssess  # noqa: E402
 def settings_of(variant: str) -> LearnerSettings:
     if variant == "from-scratch":
         return LearnerSettings(search="scratch")
-    return replace(LearnerSettings(), warm_at_cap=variant)
+    return LearnerSettings(warm_at_cap=variant)
 
 
 def session(task, lib, source: str, seed: int, n: int, learner: LearnerSettings) -> tuple[list[float], list[float], list[int]]:

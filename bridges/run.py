@@ -16,6 +16,7 @@ import sys
 import threading
 import time
 from pathlib import Path
+from typing import Any
 
 HOSTS = ("service", "robot", "ar", "joystick")
 
@@ -77,28 +78,44 @@ def _stop_on_signals(stop) -> None:
     signal.signal(signal.SIGINT, handler)
 
 
-def run_service(args: argparse.Namespace) -> int:
-    from learner.entropy import EntropyWeights
-    from learner.loop import GuidanceSettings
+def _service_header(args: argparse.Namespace):
+    """The header the service records: ``--header`` as given (what ``lfdlog live`` built
+    with ``lfdlog.mapping.session_header`` from its options), else a plain live session
+    of ``--task`` with the learner's default settings."""
+    from pydantic import ValidationError
 
+    from learner.settings import describe
+    from lfdlog.errors import InvalidInputError
+    from lfdlog.events import SessionStarted
+    from lfdlog.mapping import session_header
+
+    if args.header is None:
+        return session_header(_task(args.task), participant="live", condition=f"live {args.source}")
+    try:
+        return SessionStarted.model_validate_json(args.header)
+    except ValidationError as exc:
+        raise InvalidInputError(f"--header is not a session header this version records: {describe(exc)}") from None
+
+
+def run_service(args: argparse.Namespace) -> int:
     from .keys import Keys
     from .service import SessionService
 
+    header = _service_header(args)  # refused before Zenoh opens
     zs = _open(args, "service")
-    guidance = GuidanceSettings(weights=EntropyWeights.parse(args.weights), formula=args.formula, rule=args.rule, display=args.display)
     signer = None
     if args.key:
         from lfdlog.signing import load_key_file
 
         signer = load_key_file(args.key)
-    headset_key = None
     if args.headset_key:
         from lfdlog.signing import public_key_from
 
-        headset_key = public_key_from(args.headset_key)
-    service = SessionService(zs, Keys(args.session), args.out, _task(args.task), guidance=guidance, max_demos=args.demos,
-                             source=args.source, log=lambda m: print(m, file=sys.stderr, flush=True), signer=signer,
-                             headset_key=headset_key, shown_events=args.shown_events)
+        header = header.model_copy(update={"headset_key": public_key_from(args.headset_key), "shown_events": True})
+    elif args.shown_events:
+        header = header.model_copy(update={"shown_events": True})
+    service = SessionService(zs, Keys(args.session), args.out, None, max_demos=args.demos,
+                             source=args.source, log=lambda m: print(m, file=sys.stderr, flush=True), signer=signer, header=header)
     _stop_on_signals(service.stop)
     print(f"service: recording session {args.session} to {args.out}", file=sys.stderr, flush=True)
     try:
@@ -390,14 +407,11 @@ def launch(
     time_scale: float = 1.0,
     rrd: str | None = None,
     state_out: str | None = None,
-    rule: str = "entropy",
-    weights: str = "1,1,1",
-    formula: str = "paper",
+    header: Any = None,
     connect: list[str] | None = None,
     timeout_s: float = 600.0,
     cache: str | None = None,
     key: str | None = None,
-    display: str = "heatmap",
     headset_port: int | None = None,
     headset_host: str = "127.0.0.1",
     headset_linger_s: float = 0.0,
@@ -407,6 +421,10 @@ def launch(
 ) -> int:
     """Start service, robot host, AR client, the headset gateway (if ``headset_port`` is
     given; 0 = any free port) and joystick host; wait for the session to end.
+
+    ``header``: the session header the service records (``lfdlog.mapping.session_header``;
+    default a plain live session of ``task`` with the learner's default settings), handed
+    to it whole, so it records every setting it was given.
 
     The headset gateway gets a new host key for this session (in a private temporary
     folder, removed at the end) and the service its public key, so the service records
@@ -443,7 +461,8 @@ def launch(
         return args
 
     extra = {
-        "service": ["--out", out, "--demos", str(demos), "--rule", rule, "--weights", weights, "--formula", formula, "--display", display, "--source", "simulated" if simulated else "human"]
+        "service": ["--out", out, "--demos", str(demos), "--source", "simulated" if simulated else "human"]
+        + (["--header", header.model_dump_json()] if header is not None else [])
         + (["--key", key] if key else [])
         + (["--headset-key", headset_key, "--shown-events"] if headset_key else []),
         "robot": [],
@@ -497,23 +516,22 @@ def launch(
 
 def register_live(sub: argparse._SubParsersAction) -> None:
     """Add ``lfdlog live`` to lfdlog's command line (entry point group ``lfdlog.commands``)."""
-    from learner.loop import DISPLAYS
-    from lfdlog.cli.options import add_cache, add_guidance, add_key, add_task, positive_int, session_id
+    from lfdlog.cli.options import add_cache, add_guidance, add_key, add_learner, add_max_demos, add_task, session_id
 
     live = sub.add_parser("live", help="the live system over Zenoh: service, robot host, AR client and joystick as processes")
     live.add_argument("--out", default=None, help="session file (default sessions/<session_id>.mcap)")
-    live.add_argument("--demos", type=positive_int, default=3)
+    add_max_demos(live, default=3, deprecated_alias="--demos")
     live.add_argument("--simulated", action="store_true", help="a simulated teacher drives the joystick")
     live.add_argument("--script", default=None, help="replay a recorded joystick stream (JSON lines)")
     add_task(live)
-    add_guidance(live)
+    add_guidance(live, display=True)
+    add_learner(live)
     live.add_argument("--start", type=int, default=0, help="grid index of the simulated teacher's first demo")
     live.add_argument("--connect", action="append", default=[], help="also connect to this Zenoh endpoint (a router: tcp/HOST:7447)")
     live.add_argument("--rrd", default=None, help="the AR client also renders the headset view into this .rrd")
     live.add_argument("--time-scale", type=float, default=1.0, help="< 1 runs the simulated joystick faster than real time")
     live.add_argument("--session-id", type=session_id, default=None)
     add_key(live)
-    live.add_argument("--display", default="heatmap", choices=DISPLAYS, help="what the teacher is shown in training (default heatmap)")
     live.add_argument("--headset", type=int, default=None, metavar="PORT", help="also serve the headset page on PORT (0: any free port; the address is printed)")
     live.add_argument("--headset-host", default="127.0.0.1", help="address the headset page binds to (default 127.0.0.1)")
     live.add_argument("--headset-key", default=None, metavar="PUB", help="record the reports of a headset run on its own (lfdlog headset --key K): its public key, hex or K.pub")
@@ -526,6 +544,7 @@ def register_live(sub: argparse._SubParsersAction) -> None:
 
 def _cmd_live(args: argparse.Namespace) -> int:
     from lfdlog.cli.options import grid_index, key_path_from_args, signer_from_args, settings_from_args
+    from lfdlog.mapping import session_header
     from lfdlog.session import new_session_id
 
     settings = settings_from_args(args)  # refuse bad settings here, before any process starts
@@ -553,12 +572,16 @@ def _cmd_live(args: argparse.Namespace) -> int:
     refuse_existing(out)  # before any host starts
     if not args.simulated and not args.script:
         print("lfdlog live: a real gamepad needs the joystick host on its machine; here use --simulated or --script FILE")
+    simulated = args.simulated or not args.script
+    # The header the service records, whole: every learner and guidance setting given here.
+    header = session_header(settings.task, settings.learner, settings.guidance, participant="live",
+                            condition=f"live {'simulated' if simulated else 'human'}")
     rc = launch(
-        str(out.resolve()), args.demos, session, task=args.task, simulated=args.simulated or not args.script,
-        script=args.script, start=args.start, time_scale=args.time_scale, rrd=args.rrd, rule=args.rule,
-        weights=args.weights, formula=args.formula, connect=args.connect, cache=args.cache,
+        str(out.resolve()), args.max_demos, session, task=args.task, simulated=simulated,
+        script=args.script, start=args.start, time_scale=args.time_scale, rrd=args.rrd, header=header,
+        connect=args.connect, cache=args.cache,
         key=str(key.resolve()) if key else None,
-        display=args.display, headset_port=args.headset, headset_host=args.headset_host, headset_linger_s=args.linger, view_port=args.view, tls_dir=str(Path(args.tls).resolve()) if args.tls else None,
+        headset_port=args.headset, headset_host=args.headset_host, headset_linger_s=args.linger, view_port=args.view, tls_dir=str(Path(args.tls).resolve()) if args.tls else None,
         headset_key=headset_key,
     )
     print(f"live session {session} recorded in {out}" if rc == 0 else f"live session failed (service exit code {rc})")
@@ -595,10 +618,8 @@ def main(argv: list[str] | None = None) -> int:
     _common(s)
     s.add_argument("--out", required=True)
     s.add_argument("--demos", type=int, default=20)
-    s.add_argument("--rule", default="entropy")
-    s.add_argument("--weights", default="1,1,1")
-    s.add_argument("--formula", default="paper")
-    s.add_argument("--display", default="heatmap")
+    s.add_argument("--header", default=None, metavar="JSON",
+                   help="the session header to record (lfdlog live passes the one its options make; default: a live session of --task with the learner's defaults)")
     s.add_argument("--source", default="human")
     s.add_argument("--key", default=None, help="host key file that signs the session (default: unsigned)")
     s.add_argument("--headset-key", default=None, help="the headset host's public key (hex or .pub file): only its reports are recorded")

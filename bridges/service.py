@@ -33,7 +33,8 @@ from learner.loop import GuidanceSettings, LearnerSettings
 from learner.task import TaskSpec
 from lfdlog.codec import GENESIS_HASH
 from lfdlog.errors import InvalidInputError
-from lfdlog.events import DEVICE_KINDS, Envelope, SessionEnded
+from lfdlog.events import DEVICE_KINDS, Envelope, SessionEnded, SessionStarted
+from lfdlog.mapping import session_header
 from lfdlog.replay import SessionState
 from lfdlog.session import TeachingSession
 from lfdlog.signing import HostKey
@@ -98,7 +99,7 @@ class SessionService:
         zs,
         keys: Keys,
         out: str | Path,
-        task: TaskSpec,
+        task: TaskSpec | None,
         learner: LearnerSettings = LearnerSettings(),
         guidance: GuidanceSettings = GuidanceSettings(),
         max_demos: int = 20,
@@ -107,10 +108,19 @@ class SessionService:
         signer: HostKey | None = None,
         headset_key: str | None = None,
         shown_events: bool = False,
-        header: dict[str, Any] | None = None,
+        header: SessionStarted | dict[str, Any] | None = None,
     ) -> None:
-        """``header``: ``TeachingSession.start``'s header fields (a study's participant,
-        phase, condition, notes, ``shown_events``...); default a plain live session."""
+        """``header``: the session header (``lfdlog.mapping.session_header``; ``task``,
+        ``learner``, ``guidance``, ``headset_key`` and ``shown_events`` are then its own:
+        leave them out), or ``TeachingSession.start``'s header fields (a study's participant,
+        phase, condition, notes...) for a header of ``task``, ``learner`` and ``guidance``;
+        default a plain live session."""
+        if not isinstance(header, SessionStarted):
+            if task is None:
+                raise InvalidInputError("a session service needs a task, or a whole session header")
+            fields = {"participant": "live", "condition": f"live {source}", "shown_events": shown_events, "headset_key": headset_key} | dict(header or {})
+            header = session_header(task, learner, guidance, **fields)
+        headset_key = header.headset_key
         self.zs, self.keys, self.log = zs, keys, log
         # The headset host's ed25519 public key (hex): only reports it signed are recorded.
         self.headset_key = headset_key
@@ -133,8 +143,7 @@ class SessionService:
             "dropped_by_reason": dict(sorted(self.dropped_by_reason.items())),
             "learner_failures": self.learner_failures,
         }
-        fields = {"participant": "live", "condition": f"live {source}", "shown_events": shown_events, "headset_key": headset_key} | dict(header or {})
-        self.session = TeachingSession.start(self.events, task, learner, guidance, **fields)  # type: ignore[arg-type]
+        self.session = TeachingSession(self.events, header)
         self._publish_pending()
         self.subs = [
             zs.declare_subscriber(keys.joystick, lambda s: self.inbox.put(("joystick", s))),

@@ -43,6 +43,7 @@ from .errors import CorruptEventError, NewerVersionError, UnknownKindError
 from .events import EVENT_TYPES, GENESIS_HASH, Envelope, Event
 from .jcs import CANONICAL_RULE, jcs, jcs_with
 
+STORED = {"stored": True}  # the validation context of stored events
 Upcaster = Callable[[dict[str, Any]], dict[str, Any]]
 UPCASTERS: dict[tuple[str, int], Upcaster] = {}
 
@@ -176,7 +177,9 @@ def decode(data: bytes | dict[str, Any]) -> Event:
     stored = raw(data) if isinstance(data, (bytes, bytearray, memoryview)) else data
     current = upcast(stored)
     try:
-        return EVENT_TYPES[current["kind"]].model_validate(current)  # type: ignore[return-value]
+        # A stored header's settings are read for their types only (``learner.settings``):
+        # one this version cannot re-run still opens, and ``header_problems`` says why.
+        return EVENT_TYPES[current["kind"]].model_validate(current, context=STORED)  # type: ignore[return-value]
     except ValidationError as exc:
         problems = "; ".join(f"{'.'.join(str(p) for p in e['loc']) or 'event'}: {e['msg']}" for e in exc.errors()[:5])
         more = f" (and {exc.error_count() - 5} more)" if exc.error_count() > 5 else ""
@@ -201,6 +204,8 @@ def check_chain(stored: dict[str, Any], expected_seq: int, prev_hash: str, rule:
         return f"seq {expected_seq}: hash does not match its content (the event was altered)"
     return None
 
+
+from . import upcasts  # noqa: E402,F401  (registers the upcasters; it imports register_upcaster above)
 
 __all__ = [
     "CANONICAL_RULE",

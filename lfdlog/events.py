@@ -14,6 +14,8 @@ from typing import Annotated, Any, ClassVar, Literal, Union, get_args
 
 from pydantic import BaseModel, ConfigDict, Field
 
+from learner.settings import GuidanceSettings, LearnerSettings
+
 GENESIS_HASH = "0" * 64
 PHASES = ("baseline", "training", "retention", "transfer")
 DEMO_SOURCES = ("human", "planner", "expert", "simulated")
@@ -46,55 +48,22 @@ class DerivedFrom(BaseModel):
     session_id: str
 
 
-class GuidanceConfig(BaseModel):
-    """Entropy weights and formula, guidance rule and what the headset displays."""
-
-    model_config = ConfigDict(frozen=True, extra="forbid")
-
-    weights: tuple[float, float, float] = (1.0, 1.0, 1.0)
-    formula: str = "paper"
-    rule: str = "entropy"
-    display: str = "heatmap"
-    # Added in 0.2. A header without them was recorded by 0.1, which normalised by the
-    # grid maximum, read the heuristic's "within 4 cm" as a radius and used the planner
-    # library of the session's seed as the lookahead proxy: absent means that.
-    normalisation: str = "grid_max"
-    heuristic: str = "radius"
-    proxy: str = "planner"
-
-
-class LearnerConfig(BaseModel):
-    model_config = ConfigDict(frozen=True, extra="forbid")
-
-    k_range: tuple[int, int] = (1, 8)
-    k_grow: int = 0  # sessions before 0.2 never grew the range: absent means 0
-    k_cap: int = 40
-    reg: float = 1e-6
-    tol: float = 1e-5
-    max_iter: int = 99
-    init: str = "time_bins"
-    method: str = "gmr_then_product"
-    engine: str = "fast"
-    # Sessions before the warm start fitted every demo set from scratch: absent means that.
-    search: str = "scratch"
-    warm_new: tuple[int, ...] = (0, 3, 6)
-    warm_probe: int = 5
-    warm_max_iter: int = 30
-    warm_predict: str = "quick"
-    warm_at_cap: str = "scratch"
-    # Sessions before the situation-weighted GMR reproduced by time: absent means that.
-    reproduction: str = "time"
-    bandwidth_scale: float = 1.0  # with reproduction "situation": h in grid spacings
-
-
 class SessionStarted(Envelope):
-    """The session header: everything needed to re-run the session."""
+    """The session header: everything needed to re-run the session.
+
+    ``learner`` and ``guidance`` are the learner's own settings (``learner.settings``),
+    every field written out. Version 2: version 1 headers had their own settings types,
+    whose absent fields meant what earlier versions did; ``lfdlog.upcasts`` writes those
+    meanings out, so a header reads the same whichever version wrote it."""
+
+    SCHEMA_VERSION: ClassVar[int] = 2
 
     kind: Literal["SessionStarted"] = "SessionStarted"
+    schema_version: int = 2
     tool_version: str
     task: dict[str, Any]
-    learner: LearnerConfig = LearnerConfig()
-    guidance: GuidanceConfig = GuidanceConfig()
+    learner: LearnerSettings = LearnerSettings()
+    guidance: GuidanceSettings = GuidanceSettings()
     phase: str = "training"
     participant: str = ""
     condition: str = ""

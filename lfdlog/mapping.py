@@ -1,10 +1,8 @@
 """The one mapping between the learner's objects and lfdlog's events, both ways.
 
-* settings <-> header: ``learner_config``/``learner_settings`` (``LearnerSettings`` <->
-  ``LearnerConfig``) and ``guidance_config``/``guidance_settings`` (``GuidanceSettings``
-  <-> ``GuidanceConfig``), field by name (``dataclasses.fields``/``model_dump``), so a
-  field added to both sides needs no change here; the entropy weights are stored as the
-  tuple (alpha, beta, gamma).
+* settings -> header: ``session_header``, the one builder of a ``SessionStarted``; the
+  header holds the learner's own settings (``learner.settings``), so there is nothing to
+  convert; ``header_problems`` says what in a stored header this version cannot re-run.
 * a learner ``Update`` -> ``ModelFitted``, ``PolicyEvaluated``, ``EntropyMapComputed``,
   ``GuidanceSuggested`` (payloads; the log seals them and fills in seqs).
 * ``ModelFitted`` -> ``TPGMM`` (``tpgmm``) and ``PolicyEvaluated`` -> ``Evaluation``
@@ -15,46 +13,80 @@ Used by the session, rescore and the viewer. Numbers: metres, seconds, m^2.
 
 from __future__ import annotations
 
-from dataclasses import asdict, fields
+from dataclasses import asdict
 from typing import Any
 
 import numpy as np
 
 from learner.demos import MAX_SEED, LibrarySettings
-from learner.entropy import EntropyWeights
 from learner.loop import GuidanceSettings, LearnerSettings, Update, check_for_task
+from learner.settings import checked
 from learner.scoring import Evaluation
 from learner.task import TaskSpec, task_from_dict
 from learner.tpgmm import TPGMM
 
-from .codec import trajectories_digest
+from . import __version__
+from .codec import STORED, trajectories_digest
 from .errors import InvalidInputError
 from .events import (
     PHASES,
+    DerivedFrom,
     EntropyMapComputed,
-    GuidanceConfig,
     GuidanceSuggested,
-    LearnerConfig,
     ModelFitted,
     PolicyEvaluated,
+    SessionStarted,
 )
 
-
-def _shallow(settings: object) -> dict[str, Any]:
-    return {f.name: getattr(settings, f.name) for f in fields(settings)}  # type: ignore[arg-type]
+# ---------------------------------------------------------------------- settings -> header
 
 
-# ---------------------------------------------------------------------- settings <-> header
+def session_header(
+    task: TaskSpec | dict[str, Any],
+    learner: LearnerSettings = LearnerSettings(),
+    guidance: GuidanceSettings = GuidanceSettings(),
+    *,
+    tool_version: str | None = None,
+    phase: str = "training",
+    participant: str = "",
+    condition: str = "",
+    seed: int = 0,
+    derived_from: DerivedFrom | None = None,
+    notes: str = "",
+    time_ns: int | None = None,
+    demo_source: dict[str, Any] | None = None,
+    shown_events: bool = False,
+    headset_key: str | None = None,
+    stored: bool = False,
+) -> SessionStarted:
+    """The one way a session header is made (the session, rescore, the study and the
+    live service all come here): the task (a ``TaskSpec`` or its stored dict, as a
+    re-scored header carries it on), the learner's and the guidance's settings as given,
+    and who, when and how. ``tool_version`` defaults to this lfdlog's. ``stored``: the
+    settings are a stored header's, checked for their types only (``header_problems``
+    then says what cannot be re-run)."""
+    return SessionStarted.model_validate(dict(
+        time_ns=time_ns or 0,
+        tool_version=__version__ if tool_version is None else tool_version,
+        task=task if isinstance(task, dict) else task.model_dump(mode="json"),
+        learner=learner,
+        guidance=guidance,
+        phase=phase,
+        participant=participant,
+        condition=condition,
+        seed=seed,
+        derived_from=derived_from,
+        notes=notes,
+        demo_source=demo_source,
+        shown_events=shown_events,
+        headset_key=headset_key,
+    ), context=STORED if stored else None)
 
 
-def learner_config(settings: LearnerSettings) -> LearnerConfig:
-    """The stored (versioned) form of ``settings``: the same fields."""
-    return LearnerConfig(**_shallow(settings))
-
-
-def learner_settings(config: LearnerConfig) -> LearnerSettings:
-    """``LearnerSettings`` from the header; ``ValueError`` if the learner refuses them."""
-    return LearnerSettings(**config.model_dump())
+def learner_settings(stored: LearnerSettings) -> LearnerSettings:
+    """A stored header's learner settings checked as new ones are (a header is read for
+    its types only); ``ValueError`` naming what the learner refuses."""
+    return checked(stored)
 
 
 def header_problems(header: Any) -> list[str]:
@@ -110,14 +142,9 @@ def library_record(settings: LibrarySettings) -> dict[str, Any]:
     return asdict(settings)
 
 
-def guidance_config(settings: GuidanceSettings) -> GuidanceConfig:
-    return GuidanceConfig(**{**_shallow(settings), "weights": settings.weights.as_tuple()})
-
-
-def guidance_settings(config: GuidanceConfig) -> GuidanceSettings:
-    """``GuidanceSettings`` from the header; ``ValueError`` if the learner refuses them."""
-    data = config.model_dump()
-    return GuidanceSettings(**{**data, "weights": EntropyWeights(*data["weights"])})
+def guidance_settings(stored: GuidanceSettings) -> GuidanceSettings:
+    """A stored header's guidance settings checked as new ones are (``learner_settings``)."""
+    return checked(stored)
 
 
 # ---------------------------------------------------------------------- learner -> events

@@ -22,6 +22,10 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
+from pydantic import ValidationError
+
+from learner.settings import GuidanceSettings, LearnerSettings, describe
+
 from .errors import InvalidInputError
 from .events import (
     DERIVED_KINDS,
@@ -32,15 +36,14 @@ from .events import (
     DemonstrationRecorded,
     DerivedFrom,
     Envelope,
-    GuidanceConfig,
-    LearnerConfig,
     PhaseChanged,
     QuestionnaireAnswered,
     SessionEnded,
     SessionStarted,
     payload,
 )
-from .mapping import header_problems
+from .codec import STORED
+from .mapping import header_problems, session_header
 from .output import staged_new
 from .session import TeachingSession, new_session_id
 from .signing import HostKey
@@ -119,23 +122,20 @@ def rescore(
         raise InvalidInputError(f"{src}: does not start with a SessionStarted event")
     header: SessionStarted = events[0]
     changes = {"weights": tuple(weights) if weights is not None else None, "formula": formula, "rule": rule, **(guidance or {})}
-    new_guidance = GuidanceConfig(**{**header.guidance.model_dump(), **{k: v for k, v in changes.items() if v}})
-    new_learner = LearnerConfig(**{**header.learner.model_dump(), **(learner or {})})
-    new_header = SessionStarted(
-        time_ns=header.time_ns,
-        tool_version=header.tool_version,
-        task=header.task,
-        learner=new_learner,
-        guidance=new_guidance,
-        phase=header.phase,
-        participant=header.participant,
-        condition=header.condition,
-        seed=header.seed,
+    # Read for types as the header was (values are checked just below, with the header's).
+    try:
+        new_guidance = GuidanceSettings.model_validate(
+            {**header.guidance.model_dump(), **{k: v for k, v in changes.items() if v}}, context=STORED)
+        new_learner = LearnerSettings.model_validate({**header.learner.model_dump(), **(learner or {})}, context=STORED)
+    except ValidationError as exc:
+        raise InvalidInputError(f"{src}: the new settings are refused: {describe(exc)}") from None
+    new_header = session_header(
+        header.task, new_learner, new_guidance, time_ns=header.time_ns, tool_version=header.tool_version,
+        phase=header.phase, participant=header.participant, condition=header.condition, seed=header.seed,
         derived_from=DerivedFrom(file_sha256=file_sha256(src), session_id=header.session_id),
-        notes=f"re-scored from {header.session_id}",
-        demo_source=header.demo_source,
-        shown_events=header.shown_events,
+        notes=f"re-scored from {header.session_id}", demo_source=header.demo_source, shown_events=header.shown_events,
         headset_key=header.headset_key,  # the key the carried headset reports were accepted from
+        stored=True,
     )
     problems = header_problems(new_header)
     if problems:

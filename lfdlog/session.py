@@ -33,7 +33,6 @@ from learner.loop import GuidanceSettings, LearnerSettings, check_for_task
 from learner.scoring import grid_indices
 from learner.task import TaskSpec, task_from_dict
 
-from . import __version__
 from .errors import InvalidInputError
 from .events import (
     DEMO_SOURCES,
@@ -54,13 +53,12 @@ from .learning import ActiveDemo, Assess, ProxyTeacher, assess_in_order, proxy_l
 from .log import EventLog
 from .mapping import (
     entropy_map_computed,
-    guidance_config,
     guidance_settings,
     guidance_suggested,
-    learner_config,
     learner_settings,
     model_fitted,
     policy_evaluated,
+    session_header,
 )
 from .replay import SessionState, apply
 
@@ -152,21 +150,10 @@ class TeachingSession:
         constructor. ``shown_events`` records a ``GuidanceShown`` after each evaluation
         (a study's sessions do, so the audit can prove what the teacher saw);
         ``headset_key`` the headset host's public key whose reports it records."""
-        header = SessionStarted(
-            time_ns=time_ns or 0,
-            tool_version=__version__,
-            task=task.model_dump(mode="json"),
-            learner=learner_config(learner),
-            guidance=guidance_config(guidance),
-            phase=phase,
-            participant=participant,
-            condition=condition,
-            seed=seed,
-            derived_from=derived_from,
-            notes=notes,
-            demo_source=demo_source,
-            shown_events=shown_events,
-            headset_key=headset_key,
+        header = session_header(
+            task, learner, guidance, phase=phase, participant=participant, condition=condition, seed=seed,
+            derived_from=derived_from, notes=notes, time_ns=time_ns, demo_source=demo_source,
+            shown_events=shown_events, headset_key=headset_key,
         )
         return cls(log, header, **options)
 

@@ -214,3 +214,28 @@ def test_robot_host_killed_and_restarted(maze_libraries, tmp_path) -> None:
     assert joy == list(range(1, 121))  # every joystick sample recorded, across the robot's restart
     states = sum(len(e.t_ns) for e in events if e.kind == "RobotStateSampled")
     assert states >= 60  # the robot's states before the kill and after the restart
+
+
+def test_live_records_every_setting_it_was_given(maze_libraries, tmp_path) -> None:
+    """``lfdlog live`` hands the service the header its options make (real processes on
+    loopback, a simulated teacher): the recorded settings are those given, every one."""
+    import subprocess
+    import sys
+
+    from learner.settings import GuidanceSettings, LearnerSettings
+
+    _, cache, _ = maze_libraries
+    out = tmp_path / "live.mcap"
+    given = ["--weights", "1,2,0.5", "--formula", "paper", "--normalisation", "grid_max", "--heuristic", "radius",
+             "--proxy", "planner", "--rule", "heuristic", "--display", "single", "--k-range", "1,5", "--search", "scratch"]
+    cmd = [sys.executable, "-m", "lfdlog.cli", "live", "--simulated", "--max-demos", "1", "--time-scale", "0.1", "--out", str(out),
+           "--cache", str(cache.folder), "--unsigned", "--session-id", "set00001", "--linger", "0", *given,
+           "--settings", str(tmp_path / "s.toml")]
+    (tmp_path / "s.toml").write_text('[learner]\nwarm_at_cap = "stay"\nk_cap = 30\nk_range = [1, 3]\n')  # --k-range overrides it
+    done = subprocess.run(cmd, capture_output=True, text=True, timeout=300)
+    assert done.returncode == 0, done.stdout + done.stderr
+    header = next(iter(SessionReader(out).events()))
+    assert header.learner == LearnerSettings(k_range=(1, 5), search="scratch", warm_at_cap="stay", k_cap=30)
+    assert header.guidance == GuidanceSettings(weights=(1, 2, 0.5), formula="paper", normalisation="grid_max", heuristic="radius",
+                                               proxy="planner", rule="heuristic", display="single")
+    assert (header.participant, header.condition) == ("live", "live simulated")

@@ -11,8 +11,8 @@ from learner.loop import LearnerSettings, fit_policy
 from learner.merge import merge_costs, reduce_components
 from learner.synthetic import random_situations, reaching_model, sample_demos
 from learner.tpgmm import local_data, select_by_bic_growing, select_by_bic_warm, warm_inits
-from lfdlog.events import LearnerConfig
-from lfdlog.mapping import learner_config, learner_settings
+from lfdlog.mapping import learner_settings
+from lfdlog.upcasts import session_started_v1
 
 T = np.linspace(0.0, 1.0, 100)
 
@@ -181,15 +181,15 @@ def test_merged_fits_reproduce_the_truth_about_as_well_as_fits_from_scratch_at_t
 
 def test_merge_is_recorded_and_an_old_header_means_scratch() -> None:
     s = LearnerSettings(warm_at_cap="merge")
-    assert learner_settings(learner_config(s)) == s
-    assert LearnerConfig().warm_at_cap == "scratch"
+    assert learner_settings(s) == s
+    assert session_started_v1({"learner": {}})["learner"]["warm_at_cap"] == "scratch"
     with pytest.raises(ValueError, match="warm_at_cap"):
         LearnerSettings(warm_at_cap="merged")
 
 
 def test_the_default_merges_and_a_header_without_the_field_keeps_scratch() -> None:
     assert LearnerSettings().warm_at_cap == "merge"
-    old = LearnerConfig(search="warm")  # a warm session's header from before "merge"
+    old = LearnerSettings(**session_started_v1({"learner": {"search": "warm"}})["learner"])  # a warm session's header from before "merge"
     assert learner_settings(old).warm_at_cap == "scratch"
 
 

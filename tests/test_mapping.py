@@ -7,12 +7,10 @@ import numpy as np
 from learner.entropy import EntropyWeights
 from learner.loop import GuidanceSettings, LearnerSettings, assess
 from lfdlog.codec import trajectories_digest
-from lfdlog.events import GuidanceConfig, LearnerConfig
+from lfdlog.events import SessionStarted
 from lfdlog.mapping import (
     evaluation,
-    guidance_config,
     guidance_settings,
-    learner_config,
     learner_settings,
     model_fitted,
     policy_evaluated,
@@ -23,11 +21,12 @@ from lfdlog.mapping import (
 def test_settings_round_trip_through_the_header() -> None:
     learner = LearnerSettings(k_range=(2, 5), reg=3e-6, tol=1e-4, max_iter=50, init="kmeans", method="product_then_gmr", engine="fcl")
     guidance = GuidanceSettings(weights=EntropyWeights(1.0, 0.5, 0.25), formula="binary", rule="corners", display="single")
-    assert learner_settings(learner_config(learner)) == learner
-    assert guidance_settings(guidance_config(guidance)) == guidance
-    stored = GuidanceConfig.model_validate_json(guidance_config(guidance).model_dump_json())
-    assert stored.weights == (1.0, 0.5, 0.25) and guidance_settings(stored) == guidance
-    assert LearnerConfig.model_validate_json(learner_config(learner).model_dump_json()) == learner_config(learner)
+    header = SessionStarted(tool_version="t", task={}, learner=learner, guidance=guidance)
+    stored = header.model_dump(mode="json")
+    assert stored["guidance"]["weights"] == [1.0, 0.5, 0.25]  # the stored form every header has held
+    again = SessionStarted.model_validate_json(header.model_dump_json())
+    assert learner_settings(again.learner) == learner and guidance_settings(again.guidance) == guidance
+    assert again.learner is not learner and again == header
 
 
 def test_a_stored_fit_reproduces_what_was_scored(maze_libraries) -> None:

@@ -16,8 +16,9 @@ from learner.situation import log_agreement, log_kernel
 from learner.synthetic import random_situations, reaching_model
 from learner.task import maze_task
 from learner.tpgmm import TPGMM, stack_frames
-from lfdlog.events import LearnerConfig
-from lfdlog.mapping import learner_config, learner_settings
+from lfdlog.codec import STORED
+from lfdlog.mapping import learner_settings
+from lfdlog.upcasts import session_started_v1
 
 T = np.linspace(0.0, 1.0, 100)
 
@@ -128,9 +129,9 @@ def test_a_bad_reproduction_is_refused() -> None:
     with pytest.raises(ValueError, match="reproduction must be one of"):
         LearnerSettings(reproduction="nearest")
     with pytest.raises(ValueError, match="reproduction must be one of"):
-        learner_settings(LearnerConfig(reproduction="Situation"))
+        learner_settings(LearnerSettings.model_validate({"reproduction": "Situation"}, context=STORED))
     for scale in (0.0, -1.0, float("nan"), float("inf"), 1e9, True, "2"):
-        with pytest.raises(ValueError, match="bandwidth_scale must be a number in 0.001..1000"):
+        with pytest.raises(ValueError, match="bandwidth_scale:? must be a number"):
             LearnerSettings(reproduction="situation", bandwidth_scale=scale)  # type: ignore[arg-type]
 
 
@@ -141,11 +142,11 @@ def test_the_bandwidth_is_the_tasks_grid_spacing() -> None:
 
 
 def test_a_header_without_the_reproduction_means_the_papers_gmr() -> None:
-    old = LearnerConfig.model_validate({"k_range": (1, 8), "reg": 1e-6})
+    old = LearnerSettings(**session_started_v1({"learner": {"k_range": (1, 8), "reg": 1e-6}})["learner"])
     assert learner_settings(old).reproduction == "time"
     assert LearnerSettings().reproduction == "time"
     assert learner_settings(old).bandwidth_scale == 1.0
-    again = learner_settings(learner_config(LearnerSettings(reproduction="situation", bandwidth_scale=4.0)))
+    again = learner_settings(LearnerSettings(reproduction="situation", bandwidth_scale=4.0))
     assert (again.reproduction, again.bandwidth_scale) == ("situation", 4.0)
 
 
@@ -211,7 +212,7 @@ def test_a_bandwidth_too_small_for_the_tasks_grid_is_refused_before_a_session(tm
 
     from learner.loop import check_for_task
     from lfdlog.errors import InvalidInputError
-    from lfdlog.mapping import guidance_config, header_problems, learner_config
+    from lfdlog.mapping import header_problems
     from lfdlog.session import TeachingSession
     from lfdlog.store import SessionWriter
 
@@ -226,7 +227,7 @@ def test_a_bandwidth_too_small_for_the_tasks_grid_is_refused_before_a_session(tm
     with pytest.raises(ValueError, match="below the smallest bandwidth"):
         check_for_task(learner, task)
     check_for_task(LearnerSettings(reproduction="situation", bandwidth_scale=0.001), maze_task())  # 37.5 um: fine
-    header = SimpleNamespace(task=task.model_dump(mode="json"), learner=learner_config(learner), guidance=guidance_config(GuidanceSettings()),
+    header = SimpleNamespace(task=task.model_dump(mode="json"), learner=learner, guidance=GuidanceSettings(),
                              seed=0, phase="training", demo_source=None)
     assert any("cannot be re-run on its task" in p for p in header_problems(header))
     with SessionWriter(tmp_path / "s.mcap", "s1") as w, pytest.raises(InvalidInputError, match="below the smallest bandwidth"):

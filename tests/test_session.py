@@ -128,7 +128,12 @@ def test_bad_settings_are_refused_before_the_header(tmp_path) -> None:
         GuidanceSettings(weights=__import__("learner.entropy", fromlist=["EntropyWeights"]).EntropyWeights(-1, 1, 1))
     path = tmp_path / "s.mcap"
     with SessionWriter(path, "bad00002") as w:
-        header = SessionStarted(tool_version="t", task=maze_task().model_dump(mode="json"), guidance={"rule": "oracle"})
+        fields = {"tool_version": "t", "task": maze_task().model_dump(mode="json"), "guidance": {"rule": "oracle"}}
+        with pytest.raises(ValueError, match="unknown guidance rule"):
+            SessionStarted(**fields)  # a new header checks its settings' values
+        from lfdlog.codec import STORED
+
+        header = SessionStarted.model_validate(fields, context=STORED)  # as a stored one is read: types only
         with pytest.raises(InvalidInputError, match="unknown guidance rule"):
             TeachingSession(w, header)
         assert w.next_seq == 0

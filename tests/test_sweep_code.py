@@ -136,12 +136,11 @@ def test_every_module_of_ours_that_computing_cells_loads_is_hashed(computed) -> 
 
 def test_each_row_carries_the_settings_that_computed_it(computed) -> None:
     from learner.loop import PROXY_SEED_OFFSET, GuidanceSettings, LearnerSettings, rule_settings
-    from lfdlog.mapping import guidance_config, learner_config
     from lfdlog.store import SessionReader
 
     rows = computed["rows"]
     assert all("error" not in r for r in rows), rows
-    learner = learner_config(LearnerSettings(k_range=(1, 2), k_grow=0, reg=2e-6)).model_dump(mode="json")
+    learner = LearnerSettings(k_range=(1, 2), k_grow=0, reg=2e-6).model_dump(mode="json")
     assert {f"learner_{k}" for k in learner} | {"learner_search", "learner_warm_new", "learner_k_cap"} <= set(rows[0])
     for r in rows[:-1]:
         assert {k: r[f"learner_{k}"] for k in learner} == learner
@@ -164,7 +163,7 @@ def test_each_row_carries_the_settings_that_computed_it(computed) -> None:
     r = rows[-1]
     assert r["learner_search"] == "scratch" == header.learner.search
     assert {k: r[f"learner_{k}"] for k in learner} == header.learner.model_dump(mode="json")
-    want = guidance_config(GuidanceSettings(**{**header.guidance.model_dump(), "weights": GuidanceSettings().weights.__class__(1, 4, 1)}))
+    want = header.guidance.replace(weights=(1, 4, 1))
     assert {k: r[f"guidance_{k}"] for k in want.model_dump()} == want.model_dump(mode="json")
     assert r["weights"] == [1.0, 4.0, 1.0] and r["k_range"] is None  # the axis: asked / as recorded
     assert (r["task_name"], r["session_seed"]) == (header.task["name"], header.seed)

@@ -166,13 +166,12 @@ def test_a_header_this_version_cannot_rerun_exits_5_and_info_says_why(tmp_path, 
     """The schema checks the header's types only: a forged learner setting (re-hashed, so
     the chain holds) or an unknown task is named by verify (exit 5) and by info."""
     from lfdlog.cli import main
-    from lfdlog.events import LearnerConfig
 
     events = session(tmp_path / "s.mcap")
     assert main(["verify", str(tmp_path / "s.mcap")]) == 0  # the control
     cases = {
-        "k_cap": {**events[0], "learner": {**LearnerConfig().model_dump(mode="json"), "k_cap": 10**9}},
-        "search": {**events[0], "learner": {**LearnerConfig().model_dump(mode="json"), "search": "bogus"}},
+        "k_cap": {**events[0], "learner": {**events[0]["learner"], "k_cap": 10**9}},
+        "search": {**events[0], "learner": {**events[0]["learner"], "search": "bogus"}},
         "rule": {**events[0], "guidance": {**events[0]["guidance"], "rule": "oracle"}},
         "task": {**events[0], "task": {"name": "t"}},
         "seed": {**events[0], "seed": -1},

@@ -9,9 +9,9 @@ from learner.em import fit_em
 from learner.loop import GuidanceSettings, LearnerSettings, fit_policy
 from learner.synthetic import random_situations, reaching_model, sample_demos
 from learner.tpgmm import _centred_stats, local_data, select_by_bic_growing, select_by_bic_warm, warm_inits
-from lfdlog.events import LearnerConfig
 from lfdlog.learning import ActiveDemo, ChainAssess
-from lfdlog.mapping import learner_config, learner_settings
+from lfdlog.mapping import learner_settings
+from lfdlog.upcasts import session_started_v1
 
 T = np.linspace(0.0, 1.0, 100)
 
@@ -141,17 +141,17 @@ def test_a_header_without_the_search_means_a_fit_from_scratch() -> None:
     # Sessions recorded before the warm start lack the field: they fitted from scratch,
     # and re-scoring must do so too (tests/test_session.py re-scores 0.1's example to its
     # own events); new sessions record what they use.
-    old = LearnerConfig.model_validate({"k_range": (1, 8), "reg": 1e-6})
+    old = LearnerSettings(**session_started_v1({"learner": {"k_range": (1, 8), "reg": 1e-6}})["learner"])
     assert learner_settings(old).search == "scratch"
-    assert learner_config(LearnerSettings()).search == "warm"
-    assert learner_settings(learner_config(LearnerSettings())) == LearnerSettings()
-    assert learner_settings(learner_config(LearnerSettings(search="scratch"))).search == "scratch"
+    assert LearnerSettings().search == "warm"
+    assert learner_settings(LearnerSettings()) == LearnerSettings()
+    assert learner_settings(LearnerSettings(search="scratch")).search == "scratch"
 
 
 @pytest.mark.parametrize(
     "bad",
     [{"search": "lukewarm"}, {"warm_new": ()}, {"warm_new": (3, 0)}, {"warm_new": (0, 0)}, {"warm_new": (-1,)},
-     {"warm_new": (0, 41)}, {"warm_new": [0, 3]}, {"warm_new": (0, 2.5)}, {"warm_probe": -1}, {"warm_probe": 100},
+     {"warm_new": (0, 41)}, {"warm_new": "0,3"}, {"warm_new": (0, 2.5)}, {"warm_probe": -1}, {"warm_probe": 100},
      {"warm_probe": True}, {"warm_max_iter": 0}, {"warm_max_iter": 10**9}, {"warm_max_iter": 5, "warm_probe": 6}, {"warm_max_iter": 2.0},
      {"warm_predict": "fast"}, {"warm_at_cap": "grow"}],
 )

@@ -7,7 +7,6 @@ from __future__ import annotations
 import argparse
 import json
 import time
-from dataclasses import asdict
 from pathlib import Path
 
 from .options import (
@@ -74,8 +73,8 @@ def run(args: argparse.Namespace) -> int:
     report: dict = {
         "settings": {
             "tasks": [t.name for t in tasks], "rules": args.rules, "sources": args.sources, "seeds": args.seeds,
-            "max_demos": args.max_demos, "points": args.points, "learner": asdict(s.learner),
-            "guidance": {**asdict(s.guidance), "weights": list(s.guidance.weights.as_tuple())},
+            "max_demos": args.max_demos, "points": args.points, "learner": s.learner.model_dump(mode="json"),
+            "guidance": s.guidance.model_dump(mode="json"),
             "demo_source": {"timing": args.timing, "expert_style": args.expert_style},
         },
         "tasks": {},

@@ -9,7 +9,23 @@ from collections import Counter
 def register(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser("info", help="header, counts per kind, metrics and integrity of a session")
     p.add_argument("file")
+    p.add_argument("--settings", action="store_true",
+                   help="print only the session's learner and guidance settings, as a TOML settings file (for --settings FILE)")
     p.set_defaults(func=run)
+
+
+def print_settings(path: str) -> int:
+    """The header's settings as a settings file, nothing else (re-usable as it is)."""
+    from ..events import SessionStarted
+    from ..settings_file import settings_toml
+    from ..store import SessionReader
+
+    h = next(iter(SessionReader(path, warn=False).events()), None)
+    if not isinstance(h, SessionStarted):
+        print(f"{path}: no session header")
+        return 1
+    print(settings_toml(h.learner, h.guidance), end="")
+    return 0
 
 
 def run(args: argparse.Namespace) -> int:
@@ -20,6 +36,8 @@ def run(args: argparse.Namespace) -> int:
     from .options import describe_learner
     from .verify import exit_code
 
+    if args.settings:
+        return print_settings(args.file)
     v = warn_unless_intact(args.file, "info")
     reader = SessionReader(args.file, warn=False)
     events = list(reader.events())
@@ -33,8 +51,9 @@ def run(args: argparse.Namespace) -> int:
     print(f"task {task.get('name')!r}; phase {state.phase}; participant {h.participant!r}; condition {h.condition!r}; seed {h.seed}")
     g, lrn = h.guidance, h.learner
     print(f"guidance: rule {g.rule}, display {g.display}, entropy formula {g.formula}, normalisation {g.normalisation}, "
-          f"heuristic reading {g.heuristic}, lookahead proxy {g.proxy}{' (oracle)' if proxy_is_teacher(h) else ''}, weights {tuple(g.weights)}")
+          f"heuristic reading {g.heuristic}, lookahead proxy {g.proxy}{' (oracle)' if proxy_is_teacher(h) else ''}, weights {g.weights.as_tuple()}")
     print(f"learner: {describe_learner(lrn)}")
+    print(f"settings as a file for --settings FILE: lfdlog info {args.file} --settings")
     for problem in header_problems(h):
         print(f"warning: {problem}")
     if h.headset_key is not None:

@@ -141,15 +141,24 @@ def add_task(p: argparse.ArgumentParser) -> None:
     p.add_argument("--task", default="maze", help=f"built-in task ({', '.join(TASKS)}) or a .json/.toml task file")
 
 
+def add_settings_file(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--settings", default=None, metavar="FILE",
+                   help="learner and guidance settings from a TOML file of [learner] and [guidance] tables, keyed as the session "
+                        "header's fields ('lfdlog info SESSION --settings' prints a session's); the options given here override it")
+
+
 def add_learner(p: argparse.ArgumentParser) -> None:
+    """The learner's most used options (every field: ``--settings FILE``); they default to
+    None: unset, the settings file's value or the learner's default holds."""
     d = _DEFAULT_LEARNER
-    p.add_argument("--k-range", type=k_range, default=d.k_range, help="K tried by BIC, 'first,last' (default 1,8)")
-    p.add_argument("--k-grow", type=int, default=d.k_grow,
+    add_settings_file(p)
+    p.add_argument("--k-range", type=k_range, default=None, help="K tried by BIC, 'first,last' (default 1,8)")
+    p.add_argument("--k-grow", type=non_negative_int, default=None,
                    help=f"while BIC picks the top K, try this many more (up to {d.k_cap}); 0 keeps the range (default {d.k_grow})")
-    p.add_argument("--reg", type=positive_float, default=d.reg, help="TP-GMM covariance regularisation in m^2 (default 1e-6)")
-    p.add_argument("--search", choices=SEARCHES, default=d.search,
+    p.add_argument("--reg", type=positive_float, default=None, help="TP-GMM covariance regularisation in m^2 (default 1e-6)")
+    p.add_argument("--search", choices=SEARCHES, default=None,
                    help=f"each fit after the first warm-started from the previous one, or from scratch (default {d.search})")
-    p.add_argument("--reproduction", choices=REPRODUCTIONS, default=d.reproduction,
+    p.add_argument("--reproduction", choices=REPRODUCTIONS, default=None,
                    help=f"how GMR weighs the components: by time (the paper's), also by the start situation, or by the product's density "
                         f"(default {d.reproduction}; README 'Efficacy drops')")
     p.add_argument("--bandwidth-scale", type=positive_float, default=None,
@@ -159,10 +168,11 @@ def add_learner(p: argparse.ArgumentParser) -> None:
 
 def add_guidance(p: argparse.ArgumentParser, *, rule: bool = True, display: bool = False, defaults: bool = True) -> None:
     """``--rule`` (if ``rule``), ``--weights``, ``--formula``, ``--normalisation``,
-    ``--heuristic``, ``--proxy`` and ``--display`` (if ``display``); with
-    ``defaults=False`` they default to None (keep what is there)."""
+    ``--heuristic``, ``--proxy`` and ``--display`` (if ``display``). They default to None
+    (unset: the settings file's value, else the learner's default or, re-scoring, the
+    session's); ``defaults`` is kept for the callers that said False."""
     d = _DEFAULT_GUIDANCE
-    keep = lambda value: value if defaults else None  # noqa: E731
+    keep = lambda value: None  # noqa: E731
     if rule:
         p.add_argument("--rule", default=keep(d.rule), choices=RULES, help="guidance rule")
     p.add_argument("--weights", default=keep("1,1,1"), help="entropy weights alpha,beta,gamma (default 1,1,1)")
@@ -174,7 +184,27 @@ def add_guidance(p: argparse.ArgumentParser, *, rule: bool = True, display: bool
     p.add_argument("--proxy", default=keep(d.proxy), choices=PROXIES,
                    help=f"the lookahead rule's proxy teacher (default {d.proxy}; 'planner' on planner demos is an oracle)")
     if display:
-        p.add_argument("--display", default=d.display, choices=DISPLAYS, help="what the teacher is shown")
+        p.add_argument("--display", default=None, choices=DISPLAYS, help=f"what the teacher is shown (default {d.display})")
+
+
+class _DeprecatedAlias(argparse.Action):
+    """An old option name that still works and says which one replaces it."""
+
+    def __init__(self, *args, new: str = "", **kwargs) -> None:
+        self.new = new
+        super().__init__(*args, **kwargs)
+
+    def __call__(self, parser, namespace, values, option_string=None) -> None:
+        print(f"note: {option_string} is deprecated, use {self.new} (the same in every command)", file=sys.stderr)
+        setattr(namespace, self.dest, values)
+
+
+def add_max_demos(p: argparse.ArgumentParser, default: int = 20, deprecated_alias: str | None = None) -> None:
+    """``--max-demos``: the one name of the demo budget (``deprecated_alias`` still accepted, with a note)."""
+    p.add_argument("--max-demos", type=positive_int, default=default, help=f"stop after this many demos (default {default})")
+    if deprecated_alias:
+        p.add_argument(deprecated_alias, dest="max_demos", type=positive_int, action=_DeprecatedAlias, new="--max-demos",
+                       help="deprecated: --max-demos")
 
 
 def add_demo_source(p: argparse.ArgumentParser) -> None:
@@ -247,7 +277,7 @@ def add_simulated_teacher(p: argparse.ArgumentParser, *, display: bool = False) 
     add_source(p)
     add_demo_source(p)
     p.add_argument("--start", type=int, default=0, help="grid index of the first demo (default 0)")
-    p.add_argument("--max-demos", type=positive_int, default=20, help="stop after this many demos (default 20)")
+    add_max_demos(p)
     add_learner(p)
     add_seed(p)
     add_cache(p)
@@ -287,22 +317,42 @@ def _given(args: argparse.Namespace, *names: str) -> dict:
     return {n: getattr(args, n) for n in names if getattr(args, n, None) is not None}
 
 
+LEARNER_FLAGS = ("k_range", "k_grow", "reg", "search", "warm_at_cap", "reproduction", "bandwidth_scale")
+GUIDANCE_FLAGS = ("formula", "rule", "display", "normalisation", "heuristic", "proxy")
+
+
+def flag_layers(args: argparse.Namespace) -> tuple[dict, dict]:
+    """The learner and guidance fields the command line gave (unset options left out)."""
+    guidance = _given(args, *GUIDANCE_FLAGS)
+    if getattr(args, "weights", None) is not None:
+        guidance["weights"] = weights_from(args.weights)
+    return _given(args, *LEARNER_FLAGS), guidance
+
+
+def file_layers(args: argparse.Namespace) -> tuple[dict, dict]:
+    """The ``[learner]`` and ``[guidance]`` tables of ``--settings FILE`` (empty without)."""
+    if getattr(args, "settings", None) is None:
+        return {}, {}
+    from ..settings_file import read_settings_file
+
+    tables = read_settings_file(args.settings)
+    return tables["learner"], tables["guidance"]
+
+
 def settings_from_args(args: argparse.Namespace) -> Settings:
-    """Task, learner and guidance settings from the shared options (absent ones keep
-    the learner's defaults); refused values are ``InvalidInputError``."""
+    """Task, learner and guidance settings: the learner's defaults, under ``--settings
+    FILE``'s tables, under the options given; refused values are ``InvalidInputError``
+    naming the key."""
+    from ..settings_file import settings_with
+
     task = task_by_name(args.task)
-    if getattr(args, "bandwidth_scale", None) is not None and getattr(args, "reproduction", None) != "situation":
+    file_learner, file_guidance = file_layers(args)
+    flags_learner, flags_guidance = flag_layers(args)
+    where = f"--settings {args.settings} or the options" if getattr(args, "settings", None) else "the options"
+    learner = settings_with(_DEFAULT_LEARNER, file_learner, flags_learner, where=f"{where} [learner]")
+    guidance = settings_with(_DEFAULT_GUIDANCE, file_guidance, flags_guidance, where=f"{where} [guidance]")
+    if "bandwidth_scale" in flags_learner and learner.reproduction != "situation":
         raise InvalidInputError("--bandwidth-scale applies to --reproduction situation only (the other reproductions have no kernel)")
-    try:
-        learner = LearnerSettings(**_given(args, "k_range", "k_grow", "reg", "search", "reproduction", "bandwidth_scale"))
-        guidance = GuidanceSettings(
-            **({"weights": weights_from(args.weights)} if getattr(args, "weights", None) is not None else {}),
-            **_given(args, "formula", "rule", "display", "normalisation", "heuristic", "proxy"),
-        )
-    except InvalidInputError:
-        raise
-    except ValueError as exc:
-        raise InvalidInputError(str(exc)) from None
     return Settings(task, learner, guidance)
 
 

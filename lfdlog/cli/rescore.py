@@ -9,13 +9,14 @@ import sys
 from learner.loop import AT_CAP, SEARCHES
 from learner.tpgmm import REPRODUCTIONS
 
-from .options import add_guidance, add_key, positive_float, signer_from_args, weights_from
+from .options import add_guidance, add_key, add_settings_file, file_layers, flag_layers, positive_float, signer_from_args
 
 
 def register(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser("rescore", help="re-run a session's demonstrations with other settings into a new file")
     p.add_argument("src")
     p.add_argument("--out", required=True, help="the new session file (must not exist)")
+    add_settings_file(p)  # over the session's settings; the options given over the file
     add_guidance(p, defaults=False)
     # The learner's options a re-scoring may change (left out: as the session recorded them).
     p.add_argument("--search", choices=SEARCHES, default=None, help="fit each demo set warm-started or from scratch")
@@ -39,9 +40,11 @@ def run(args: argparse.Namespace) -> int:
 
     if args.weights is not None and not args.weights.strip():
         raise InvalidInputError("--weights is empty: give alpha,beta,gamma (or leave the option out to audit)")
-    weights = weights_from(args.weights).as_tuple() if args.weights is not None else None
-    readings = {k: getattr(args, k) for k in ("normalisation", "heuristic", "proxy") if getattr(args, k) is not None}
-    learner = {k: getattr(args, k) for k in ("search", "warm_at_cap", "reproduction", "bandwidth_scale") if getattr(args, k) is not None}
+    # The session's settings, under the settings file's tables, under the options given.
+    file_learner, file_guidance = file_layers(args)
+    flags_learner, flags_guidance = flag_layers(args)
+    learner = {**file_learner, **flags_learner}
+    guidance = {**file_guidance, **flags_guidance}
     refuse_source(args.out, args.src)
     refuse_existing(args.out)
     verdict = warn_unless_intact(args.src, "rescore")
@@ -50,7 +53,7 @@ def run(args: argparse.Namespace) -> int:
     signer = signer_from_args(args)
     before = file_sha256(args.src)
     with tqdm(desc="re-scoring", unit="event", file=sys.stderr, disable=args.quiet) as bar:
-        summary = rescore(args.src, args.out, weights, args.formula, args.rule, learner=learner or None, guidance=readings, progress=bar.update,
+        summary = rescore(args.src, args.out, learner=learner or None, guidance=guidance, progress=bar.update,
                           allow_damaged=args.allow_damaged, signer=signer)
     if file_sha256(args.src) != before:  # the original is only read: this would be a bug
         raise LfdlogError(f"{args.src} changed while it was re-scored: report this as a bug")
@@ -65,7 +68,7 @@ def run(args: argparse.Namespace) -> int:
         print(f"{i + 1:>6} {eb:16.3f} {ea:7.3f} {str(sb):>17} {str(sa):>6}{mark}")
     changed = summary.changed_suggestions
     print(f"suggestions that differ: {len(changed)} of {len(summary.suggestions_before)}")
-    if weights is None and not (args.formula or args.rule or readings or learner):
+    if not (guidance or learner or args.settings):
         problems = audit(args.src, args.out)
         print("determinism audit: " + ("derived events identical to the original" if not problems else "; ".join(problems)))
         return 0 if not problems else 1

@@ -60,7 +60,7 @@ def run(args: argparse.Namespace) -> int:
     print(f"demo library {args.source}: {task.n_points} demos ready in {time.perf_counter() - t0:.1f} s")
 
     print(f"task {task.name!r}: {task.n_points} test points ({task.grid_shape[0]} x {task.grid_shape[1]}), "
-          f"{args.source} demos, rule {s.guidance.rule}, entropy formula {args.formula}, weights {args.weights}")
+          f"{args.source} demos, rule {s.guidance.rule}, entropy formula {s.guidance.formula}, weights {','.join(f'{w:g}' for w in s.guidance.weights.as_tuple())}")
     # One random stream for the whole run (the random rule), as a trial has.
     session = TeachingSession.start(
         MemoryLog(new_session_id()), task, s.learner, s.guidance, seed=args.seed,

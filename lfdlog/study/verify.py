@@ -38,7 +38,6 @@ from ..events import (
     QuestionnaireAnswered,
 )
 from ..headset import check_drawn
-from ..mapping import guidance_config, learner_config
 from ..mapping import header_problems
 from ..store import DAMAGED, check_session
 from .collect import SessionFile, is_questionnaire, read_folder
@@ -105,11 +104,11 @@ def _session(sf: SessionFile, plan: StudyPlan, display_of: dict[str, str], group
     # The plan's settings: the seed, the learner and the guidance every session of it runs.
     if h.seed != plan.seed:
         out.append(f"{name}: seed {h.seed}, the plan's is {plan.seed}")
-    planned_learner = learner_config(LearnerSettings(k_range=(1, plan.k_max)))
+    planned_learner = LearnerSettings(k_range=(1, plan.k_max))
     if h.learner != planned_learner:
         diff = {k: (getattr(h.learner, k), v) for k, v in planned_learner.model_dump().items() if getattr(h.learner, k) != v}
         out.append(f"{name}: learner settings differ from the plan's (recorded, planned): {diff}")
-    planned_guidance = guidance_config(GuidanceSettings(display=display_of[pid]))
+    planned_guidance = GuidanceSettings(display=display_of[pid])
     if h.guidance != planned_guidance:
         diff = {k: (getattr(h.guidance, k), v) for k, v in planned_guidance.model_dump().items() if getattr(h.guidance, k) != v}
         out.append(f"{name}: guidance settings differ from the plan's (recorded, planned): {diff}")

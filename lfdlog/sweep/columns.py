@@ -2,7 +2,7 @@
 
 Every row carries the learner's settings and the guidance settings its trial or
 re-scoring ran with, one column per field of the session header's schema
-(``lfdlog.events.LearnerConfig`` as ``learner_<field>``, ``GuidanceConfig`` as
+(``learner.settings.LearnerSettings`` as ``learner_<field>``, ``GuidanceSettings`` as
 ``guidance_<field>``: ``learner_search``, ``learner_warm_new``, ``learner_k_cap``,
 ``guidance_heuristic``, ``guidance_proxy``...), taken from the very settings objects
 the computation used (an experiment trial's ``MemoAssess`` and ``rule_settings``; a
@@ -25,8 +25,6 @@ import pyarrow as pa
 
 from learner.loop import GuidanceSettings, LearnerSettings
 
-from ..events import GuidanceConfig, LearnerConfig
-from ..mapping import guidance_config, learner_config
 
 LEARNER = "learner_"
 GUIDANCE = "guidance_"
@@ -49,7 +47,7 @@ def _arrow(v: Any) -> pa.DataType:
     return pa.string()  # as JSON text (``_plain``)
 
 
-_DEFAULTS = {LEARNER: LearnerConfig().model_dump(mode="json"), GUIDANCE: GuidanceConfig().model_dump(mode="json")}
+_DEFAULTS = {LEARNER: LearnerSettings().model_dump(mode="json"), GUIDANCE: GuidanceSettings().model_dump(mode="json")}
 TYPES: dict[str, pa.DataType] = {p + k: _arrow(v) for p, d in _DEFAULTS.items() for k, v in d.items()}
 
 
@@ -72,7 +70,7 @@ def settings_columns(learner: LearnerSettings, guidance: GuidanceSettings, libra
     """The settings columns of one row: ``learner`` and ``guidance`` as they ran (the
     guidance with the trial's rule and reading), the libraries' settings as JSON text."""
     out: dict[str, Any] = {}
-    for prefix, config in ((LEARNER, learner_config(learner)), (GUIDANCE, guidance_config(guidance))):
+    for prefix, config in ((LEARNER, learner), (GUIDANCE, guidance)):
         for k, v in config.model_dump(mode="json").items():
             out[prefix + k] = _plain(prefix + k, v)
     for name, lib in zip(LIBRARIES, (library, proxy)):

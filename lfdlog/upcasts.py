@@ -1,0 +1,43 @@
+"""The upcasters: old stored payloads turned into the current schema's form.
+
+Each is registered with ``lfdlog.codec.register_upcaster`` and applied on decoding only:
+the stored bytes, and so every hash, stay as written (``codec.check_chain`` hashes the
+stored dict, never an upcast one).
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+from .codec import register_upcaster
+
+# What a version 1 header's learner and guidance settings meant where a field was absent:
+# the defaults of version 1's own settings types, written out once here so that a change
+# of today's defaults can never change the meaning of an old file.
+#   k_grow 0: sessions before 0.2 never grew the K range.
+#   search "scratch": sessions before the warm start fitted every demo set from scratch.
+#   warm_at_cap "scratch": the rule before "merge".
+#   reproduction "time", bandwidth_scale 1: before the situation-weighted GMR.
+#   formula "paper", normalisation "grid_max", heuristic "radius", proxy "planner": what
+#   0.1 did (the paper's formula, the grid maximum, "within 4 cm" as a radius, the
+#   planner library of the session's seed as the lookahead proxy).
+V1_LEARNER: dict[str, Any] = {
+    "k_range": [1, 8], "k_grow": 0, "k_cap": 40, "reg": 1e-6, "tol": 1e-5, "max_iter": 99, "init": "time_bins",
+    "method": "gmr_then_product", "engine": "fast", "search": "scratch", "warm_new": [0, 3, 6], "warm_probe": 5,
+    "warm_max_iter": 30, "warm_predict": "quick", "warm_at_cap": "scratch", "reproduction": "time", "bandwidth_scale": 1.0,
+}
+V1_GUIDANCE: dict[str, Any] = {
+    "weights": [1.0, 1.0, 1.0], "formula": "paper", "rule": "entropy", "display": "heatmap",
+    "normalisation": "grid_max", "heuristic": "radius", "proxy": "planner",
+}
+
+
+@register_upcaster("SessionStarted", 1)
+def session_started_v1(data: dict[str, Any]) -> dict[str, Any]:
+    """A version 1 header with its settings' old meanings written out (a field it holds
+    is kept as held; one that is not a table is left for validation to name)."""
+    for name, old in (("learner", V1_LEARNER), ("guidance", V1_GUIDANCE)):
+        held = data.get(name, {})
+        if isinstance(held, dict):
+            data[name] = {**old, **held}
+    return data
