@@ -1,9 +1,10 @@
 """Option groups shared by the commands, declared once, and ``settings_from_args``.
 
-``add_task``, ``add_learner`` (``--k-range``, ``--reg``), ``add_guidance``
-(``--rule``, ``--weights``, ``--formula``, optionally ``--display``), ``add_seed`` and
-``add_cache`` add the options; ``settings_from_args`` turns them into the learner's
-settings, refusing bad values as ``InvalidInputError``. Closed sets of values are
+``add_task``, ``add_learner`` (``--settings FILE``, ``--k-range``, ``--reg``...),
+``add_guidance`` (``--rule``, ``--weights``, ``--formula``, optionally ``--display``),
+``add_max_demos``, ``add_seed`` and ``add_cache`` add the options; ``settings_from_args``
+turns them into the learner's settings (its defaults, under the settings file, under the
+options given), refusing bad values as ``InvalidInputError`` naming the key. Closed sets of values are
 ``choices``: rules from ``learner.guidance.RULES``, formulas from
 ``learner.entropy.FORMULAS``, demo sources from ``learner.demos.SOURCES``, displays.
 ``LFDLOG_CACHE`` is read here (``cache_from_args``), nowhere else; so are the host
@@ -166,22 +167,21 @@ def add_learner(p: argparse.ArgumentParser) -> None:
                         "fixed beforehand; 4 did best on the maze but was chosen after seeing the outcomes: README 'Efficacy drops')")
 
 
-def add_guidance(p: argparse.ArgumentParser, *, rule: bool = True, display: bool = False, defaults: bool = True) -> None:
+def add_guidance(p: argparse.ArgumentParser, *, rule: bool = True, display: bool = False) -> None:
     """``--rule`` (if ``rule``), ``--weights``, ``--formula``, ``--normalisation``,
-    ``--heuristic``, ``--proxy`` and ``--display`` (if ``display``). They default to None
-    (unset: the settings file's value, else the learner's default or, re-scoring, the
-    session's); ``defaults`` is kept for the callers that said False."""
+    ``--heuristic``, ``--proxy`` and ``--display`` (if ``display``). They default to None:
+    unset, the settings file's value holds, else the learner's default (re-scoring: the
+    session's); the help says the learner's default."""
     d = _DEFAULT_GUIDANCE
-    keep = lambda value: None  # noqa: E731
     if rule:
-        p.add_argument("--rule", default=keep(d.rule), choices=RULES, help="guidance rule")
-    p.add_argument("--weights", default=keep("1,1,1"), help="entropy weights alpha,beta,gamma (default 1,1,1)")
-    p.add_argument("--formula", default=keep(d.formula), choices=FORMULAS, help=f"entropy formula (default {d.formula})")
-    p.add_argument("--normalisation", default=keep(d.normalisation), choices=NORMALISATIONS,
+        p.add_argument("--rule", default=None, choices=RULES, help=f"guidance rule (default {d.rule})")
+    p.add_argument("--weights", default=None, help="entropy weights alpha,beta,gamma (default 1,1,1)")
+    p.add_argument("--formula", default=None, choices=FORMULAS, help=f"entropy formula (default {d.formula})")
+    p.add_argument("--normalisation", default=None, choices=NORMALISATIONS,
                    help=f"entropy feature scales: fixed task scales or the paper's grid maximum (default {d.normalisation})")
-    p.add_argument("--heuristic", default=keep(d.heuristic), choices=HEURISTIC_READINGS,
+    p.add_argument("--heuristic", default=None, choices=HEURISTIC_READINGS,
                    help=f"the heuristic rule's reading of 'within 4 cm' / 'surrounded' (default {d.heuristic})")
-    p.add_argument("--proxy", default=keep(d.proxy), choices=PROXIES,
+    p.add_argument("--proxy", default=None, choices=PROXIES,
                    help=f"the lookahead rule's proxy teacher (default {d.proxy}; 'planner' on planner demos is an oracle)")
     if display:
         p.add_argument("--display", default=None, choices=DISPLAYS, help=f"what the teacher is shown (default {d.display})")

@@ -17,7 +17,7 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("src")
     p.add_argument("--out", required=True, help="the new session file (must not exist)")
     add_settings_file(p)  # over the session's settings; the options given over the file
-    add_guidance(p, defaults=False)
+    add_guidance(p)  # unset: as the session recorded them
     # The learner's options a re-scoring may change (left out: as the session recorded them).
     p.add_argument("--search", choices=SEARCHES, default=None, help="fit each demo set warm-started or from scratch")
     p.add_argument("--warm-at-cap", choices=AT_CAP, default=None, help="warm fits at the K cap: merge, scratch or stay")
