@@ -15,7 +15,7 @@ import math
 from typing import Annotated, Any
 
 import numpy as np
-from pydantic import BaseModel, BeforeValidator, ConfigDict, PlainSerializer, PlainValidator, ValidationError, ValidationInfo, WithJsonSchema, model_validator
+from pydantic import BaseModel, BeforeValidator, ConfigDict, Field, PlainSerializer, PlainValidator, ValidationError, ValidationInfo, WithJsonSchema, model_validator
 
 from .entropy import FORMULAS, NORMALISATIONS, EntropyWeights
 from .guidance import HEURISTIC_READINGS, check_rule
@@ -250,7 +250,8 @@ class GuidanceSettings(_Settings):
     proxy : the lookahead rule's proxy teacher, "independent" (default) or "planner".
     """
 
-    weights: Weights = EntropyWeights()
+    # (the schema's default in the stored form, a list, as the serialiser writes it)
+    weights: Weights = Field(default=EntropyWeights(), json_schema_extra={"default": [1.0, 1.0, 1.0]})
     formula: str = "monotone"  # entropy.Formula
     rule: str = "entropy"
     display: str = "heatmap"  # what the headset shows: "heatmap", "single" point, or "none"

@@ -24,7 +24,7 @@ from typing import Any
 
 from pydantic import ValidationError
 
-from learner.settings import GuidanceSettings, LearnerSettings, describe
+from learner.settings import GuidanceSettings, LearnerSettings, SettingsError, checked, describe
 
 from .errors import InvalidInputError
 from .events import (
@@ -127,8 +127,12 @@ def rescore(
         new_guidance = GuidanceSettings.model_validate(
             {**header.guidance.model_dump(), **{k: v for k, v in changes.items() if v}}, context=STORED)
         new_learner = LearnerSettings.model_validate({**header.learner.model_dump(), **(learner or {})}, context=STORED)
+        if learner or guidance or weights is not None or formula or rule:
+            checked(new_learner), checked(new_guidance)  # what was asked, named as such (not as the header's)
     except ValidationError as exc:
         raise InvalidInputError(f"{src}: the new settings are refused: {describe(exc)}") from None
+    except SettingsError as exc:
+        raise InvalidInputError(f"{src}: the new settings are refused: {exc}") from None
     new_header = session_header(
         header.task, new_learner, new_guidance, time_ns=header.time_ns, tool_version=header.tool_version,
         phase=header.phase, participant=header.participant, condition=header.condition, seed=header.seed,

@@ -212,3 +212,15 @@ def test_live_says_demos_is_deprecated_for_max_demos(capsys) -> None:
     assert parser.parse_args(["live", "--max-demos", "4"]).max_demos == 4
     assert parser.parse_args(["live"]).max_demos == 3
     assert parser.parse_args(["live", "--settings", "x.toml"]).settings == "x.toml"
+
+
+def test_rescore_names_a_bad_setting_of_its_file(tmp_path, capsys) -> None:
+    for text, words in (('[learner]\nk_cap = 1000\n', "the new settings are refused: k_cap must be at most 200"),
+                        ('[guidance]\nweights = "1,1,1"\n', "the new settings are refused: weights: must be three numbers"),
+                        ('[guidance]\nrules = "corners"\n', "unknown key 'rules' in [guidance]")):
+        (tmp_path / "bad.toml").write_text(text)
+        capsys.readouterr()
+        assert main(["rescore", str(V1_FILES[1]), "--out", str(tmp_path / "x.mcap"), "--settings", str(tmp_path / "bad.toml"),
+                     "--unsigned", "--quiet"]) == 2
+        assert words in capsys.readouterr().err
+        assert not (tmp_path / "x.mcap").exists()
