@@ -41,7 +41,7 @@ from pydantic import ValidationError
 
 from .errors import CorruptEventError, NewerVersionError, UnknownKindError
 from .events import EVENT_TYPES, GENESIS_HASH, Envelope, Event
-from .jcs import CANONICAL_RULE, jcs, jcs_with
+from .jcs import CANONICAL_RULE, MAX_EXACT_INT, jcs, jcs_with
 
 Upcaster = Callable[[dict[str, Any]], dict[str, Any]]
 UPCASTERS: dict[tuple[str, int], Upcaster] = {}
@@ -191,6 +191,68 @@ def trajectories_digest(traj: Any) -> str:
     return hashlib.sha256(np.ascontiguousarray(traj, dtype=np.float64).tobytes()).hexdigest()
 
 
+JSON_SCHEMA_DIALECT = "https://json-schema.org/draft/2020-12/schema"
+STORED_FORM = "x-lfdlog-stored-form"  # marks schemas that describe the stored form (below)
+
+
+def _greater_than(n: str) -> str:
+    """A regular expression of the decimal numerals (no sign, no leading zero) above ``n``."""
+    alts = [f"[1-9][0-9]{{{len(n)},}}"]  # more digits
+    for i, d in enumerate(n):
+        if d != "9":
+            low = str(int(d) + 1)
+            alts.append(n[:i] + (f"[{low}-9]" if low != "9" else "9") + (f"[0-9]{{{len(n) - i - 1}}}" if i < len(n) - 1 else ""))
+    return "|".join(alts)
+
+
+_BIG = _greater_than(str(2**53 - 1))  # rule 2 writes exactly these magnitudes as strings
+
+
+def _stored_integers(node: Any, rule: int) -> Any:
+    """``node`` (a JSON Schema) with each ``integer`` as ``rule`` stores it (see ``stored_schema``)."""
+    if isinstance(node, list):
+        return [_stored_integers(x, rule) for x in node]
+    if not isinstance(node, dict):
+        return node
+    out = {k: _stored_integers(v, rule) for k, v in node.items()}
+    if rule < 2 or out.get("type") != "integer":
+        return out
+    low, high = out.get("minimum"), out.get("maximum")
+    if (high is not None and high <= MAX_EXACT_INT) and (low is None or low >= -MAX_EXACT_INT):
+        return out  # never beyond the exact range: always a JSON integer
+    exact = {k: v for k, v in out.items() if k not in ("title", "description", "default")}
+    exact["minimum"] = max(-MAX_EXACT_INT, low) if low is not None else -MAX_EXACT_INT
+    exact["maximum"] = min(MAX_EXACT_INT, high) if high is not None else MAX_EXACT_INT
+    big = {"$ref": "#/$defs/StoredBigNatural" if low is not None and low >= 0 else "#/$defs/StoredBigInteger"}
+    # Bounds beyond the exact range (none today: time stamps are bounded by the store) stay unchecked in the string form.
+    kept = {k: out[k] for k in ("title", "description", "default") if k in out}
+    return {**kept, "anyOf": [exact, big]}
+
+
+def stored_form_of(schema: dict[str, Any], rule: int) -> dict[str, Any]:
+    """A model's JSON Schema with its integers as ``rule`` stores them (see ``stored_schema``)."""
+    out = _stored_integers(schema, rule)
+    if rule >= 2:
+        out.setdefault("$defs", {}).update(
+            StoredBigNatural={"type": "string", "pattern": f"^(?:{_BIG})$", "description": "an integer above 2**53 - 1, in decimal"},
+            StoredBigInteger={"type": "string", "pattern": f"^-?(?:{_BIG})$", "description": "an integer beyond +-(2**53 - 1), in decimal"},
+        )
+    return out
+
+
+def stored_schema(cls: type[Envelope], rule: int = CANONICAL_RULE) -> dict[str, Any]:
+    """The JSON Schema (2020-12) of ``cls``'s events *as stored* under ``rule``: the
+    pydantic model's schema, with every integer in the form the rule writes. Under rule
+    2 an integer is a JSON integer within ``|n| <= 2**53 - 1`` and a string of the
+    decimal digits beyond it (``"1765700000000000000"``), nothing else; under rule 1 a
+    JSON integer. It accepts what decoding accepts (fields with defaults may be absent)."""
+    schema = stored_form_of(cls.model_json_schema(), rule)
+    schema["type"] = "object"
+    schema["$schema"] = JSON_SCHEMA_DIALECT
+    schema[STORED_FORM] = f"canonical rule {rule}" + (": integers beyond 2**53 - 1 as decimal strings" if rule >= 2 else "")
+    return schema
+
+
 def check_chain(stored: dict[str, Any], expected_seq: int, prev_hash: str, rule: int = CANONICAL_RULE) -> str | None:
     """What is wrong with one stored event in the chain (hashed under ``rule``), or None."""
     if stored.get("seq") != expected_seq:
@@ -216,6 +278,8 @@ __all__ = [
     "rule_of",
     "seal",
     "seal_encoded",
+    "stored_form_of",
+    "stored_schema",
     "trajectories_digest",
     "upcast",
 ]

@@ -6,8 +6,9 @@ whose header carries the new settings and names its source (``derived_from``: th
 file's sha256 and session id). The learner's events are computed afresh. The source file
 is only read, never written.
 
-With the original settings the new derived events equal the original ones field for
-field (wall times excepted): ``audit`` checks exactly that.
+With the original settings the new derived events repeat the original ones: the same
+decisions exactly, the same numbers within a tolerance (``lfdlog.audit``; ``audit``
+lists the differences).
 
 A damaged source (``store.check_session``) is refused unless ``allow_damaged``; a
 cut-off one is re-scored as far as it goes. The new file is recorded beside its place
@@ -24,10 +25,8 @@ from typing import Any
 
 from .errors import InvalidInputError
 from .events import (
-    DERIVED_KINDS,
     DEVICE_KINDS,
     HEADSET_KINDS,
-    VOLATILE_FIELDS,
     DemonstrationDiscarded,
     DemonstrationRecorded,
     DerivedFrom,
@@ -185,36 +184,8 @@ def _replay_into(
 
 
 def audit(original: str | Path, rescored: str | Path) -> list[str]:
-    """Differences between the derived events of two sessions (empty: identical).
+    """The real differences between a session and its re-run (empty: the decisions are
+    identical and every number within the tolerance): ``lfdlog.audit.compare``."""
+    from .audit import compare
 
-    Compares each derived event's payload in order, wall-time fields excepted.
-    """
-    def derived(path: str | Path) -> list[dict[str, Any]]:
-        rows = []
-        # Cross-references are seqs within each file; signatures (one file may be signed,
-        # the other not) shift seqs, so they are compared as positions among the rest.
-        position: dict[int, int] = {}
-        for e in SessionReader(path, warn=False).events():
-            if e.kind == "ChainSigned":
-                continue
-            position[e.seq] = len(position)
-            if e.kind not in DERIVED_KINDS:
-                continue
-            p = payload(e)
-            for f in VOLATILE_FIELDS:
-                p.pop(f, None)
-            for ref in ("model_seq", "evaluation_seq", "entropy_seq"):
-                if ref in p:
-                    p[ref] = position.get(p[ref], -1)
-            rows.append(p)
-        return rows
-
-    a, b = derived(original), derived(rescored)
-    problems = []
-    if len(a) != len(b):
-        problems.append(f"{len(a)} derived events in the original, {len(b)} in the re-scored session")
-    for i, (x, y) in enumerate(zip(a, b)):
-        if x != y:
-            keys = sorted(k for k in set(x) | set(y) if x.get(k) != y.get(k))
-            problems.append(f"derived event {i} ({x.get('kind')}): fields differ: {', '.join(keys)}")
-    return problems
+    return compare(original, rescored).problems

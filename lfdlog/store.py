@@ -49,13 +49,15 @@ from pathlib import Path
 from typing import Any
 
 from mcap.exceptions import InvalidMagic, McapError
-from mcap.records import Channel, Footer, Message, Metadata
+from mcap.records import Channel, Footer, Message, Metadata, Schema
 from mcap.stream_reader import StreamReader
 from mcap.writer import CompressionType, Writer
 from zstandard import ZstdError  # mcap's chunk decompressor: a damaged chunk raises it
 
 from . import __version__
-from .codec import CANONICAL_RULE, check_chain, decode, raw, rule_of, seal_encoded
+from . import provenance
+from .audit import Tolerance
+from .codec import CANONICAL_RULE, check_chain, decode, raw, rule_of, seal_encoded, stored_schema
 from .errors import InvalidInputError, NewerVersionError, NotASessionError, WriterBusyError
 from .output import staged_new
 from .events import DEVICE_KINDS, EVENT_TYPES, GENESIS_HASH, ChainSigned, Envelope, Event, SessionStarted
@@ -111,10 +113,9 @@ def file_sha256(path: str | Path) -> str:
     return h.hexdigest()
 
 
-def _schema_bytes(kind: str) -> bytes:
-    schema = EVENT_TYPES[kind].model_json_schema()
-    schema["type"] = "object"
-    return json.dumps(schema, sort_keys=True).encode()
+def _schema_bytes(kind: str, rule: int = CANONICAL_RULE) -> bytes:
+    """The channel's JSON Schema: the kind's events as stored under ``rule`` (``codec.stored_schema``)."""
+    return json.dumps(stored_schema(EVENT_TYPES[kind], rule), sort_keys=True).encode()
 
 
 class SessionWriter:
@@ -181,7 +182,7 @@ class SessionWriter:
     def _channel(self, kind: str) -> int:
         ch = self._channels.get(kind)
         if ch is None:
-            schema = self._writer.register_schema(name=kind, encoding="jsonschema", data=_schema_bytes(kind))
+            schema = self._writer.register_schema(name=kind, encoding="jsonschema", data=_schema_bytes(kind, self.rule))
             ch = self._writer.register_channel(topic=TOPIC_PREFIX + kind, message_encoding="json", schema_id=schema)
             self._channels[kind] = ch
         return ch
@@ -204,6 +205,9 @@ class SessionWriter:
                     "session_id": self.session_id,
                     "canonical_rule": str(self.rule),
                     "header": data.decode(),
+                    # How the file is to be audited, and what computed it (unsigned: explains, proves nothing).
+                    "audit": Tolerance().record(),
+                    "environment": provenance.record(),
                 },
             )
         self._seq += 1
@@ -426,6 +430,7 @@ class SessionReader:
             raise InvalidInputError(f"{self.path}: no such session file")
         self.end: FileEnd | None = None
         self.metadata: dict[str, str] = {}
+        self.schemas: dict[str, tuple[str, bytes]] = {}  # kind -> its channel's (schema encoding, schema data)
         self.profile = ""
         self.warn = warn
         self.skip_damaged = skip_damaged
@@ -440,6 +445,7 @@ class SessionReader:
     def _stored(self) -> Iterator[StoredEvent]:
         size = self.path.stat().st_size
         channels: dict[int, str] = {}
+        schemas: dict[int, tuple[str, bytes]] = {}
         last_seq = -1
         with open(self.path, "rb") as raw_fh:
             fh = _Bounded(raw_fh, size)
@@ -452,6 +458,10 @@ class SessionReader:
                             if not record.topic.startswith(TOPIC_PREFIX):
                                 raise NotASessionError(f"{self.path}: channel {record.topic!r} is not an lfdlog channel")
                             channels[record.id] = record.topic[len(TOPIC_PREFIX) :]
+                            if record.schema_id in schemas:
+                                self.schemas[channels[record.id]] = schemas[record.schema_id]
+                        elif isinstance(record, Schema):
+                            schemas[record.id] = (record.encoding, bytes(record.data))
                         elif isinstance(record, Metadata) and record.name == "lfdlog":
                             self.metadata = dict(record.metadata)
                             self._check_format()
@@ -587,6 +597,7 @@ class Verdict:
     signed_through: int = -1
     n_signatures: int = 0
     recovered: bool = False
+    legacy_schemas: int = 0  # messages checked under the rule-2 reading of schemas that predate it (lfdlog.schemas)
 
     @property
     def status(self) -> str:
@@ -611,13 +622,19 @@ class Verdict:
         return (f"signed by ed25519 key {self.public_key} ({self.n_signatures} signatures, through seq {self.signed_through}"
                 + (f"; the {tail} events after it are not signed)" if tail > 1 else ")"))
 
+    def _schema_note(self) -> str:
+        if not self.legacy_schemas:
+            return ""
+        return (f" ({self.legacy_schemas} messages valid under their schema read the canonical-rule-2 way: "
+                "this file's schemas predate the decimal-string integers)")
+
     def describe(self) -> str:
         """One line: the status, with why, and the signature."""
         if self.problem is not None:
             return f"DAMAGED at {self.problem}; {self.n} events intact before it"
         span = f"{self.n} events, seq 0..{self.n - 1}"
         if self.status == INTACT:
-            return f"intact and complete, {span}, hash chain and schemas valid; {self.describe_signature()}"
+            return f"intact and complete, {span}, hash chain and schemas valid{self._schema_note()}; {self.describe_signature()}"
         if self.end is not None and not self.end.complete:
             why = self.end.describe()
         elif not self.ended:
@@ -628,7 +645,8 @@ class Verdict:
 
 
 def check_session(path: str | Path) -> Verdict:
-    """Check the whole session: seq, the hash chain and every event's schema; one
+    """Check the whole session: seq, the hash chain, every event's model and every message
+    against its channel's embedded JSON Schema (``lfdlog.schemas``); one
     ``SessionStarted`` first that matches the metadata record; nothing after
     ``SessionEnded`` but its signature; every ``ChainSigned`` signature, all by one key;
     in a finalized signed session, every event signed; nothing after the footer.
@@ -636,8 +654,11 @@ def check_session(path: str | Path) -> Verdict:
     A signed, finalized file with events after its last signature was extended after it
     was sealed (damaged), unless ``recover`` made it from a cut-off file (cut off).
     """
+    from .schemas import ChannelSchemas
+
     reader = SessionReader(path, warn=False)
     v = Verdict(0, None, None)
+    schemas = ChannelSchemas()
     prev, rule = GENESIS_HASH, 1
     session_id = ""
     try:
@@ -659,6 +680,8 @@ def check_session(path: str | Path) -> Verdict:
                     decode(item.stored)
                 except ValueError as exc:
                     problem = f"seq {n}: {exc}"
+            if problem is None:
+                problem = schemas.problem(n, item.kind, item.stored, reader.schemas.get(item.kind), rule)
             if problem is None and item.kind == "ChainSigned":
                 problem = _check_signature(item.stored, n, prev, session_id, v.public_key)
                 if problem is None:
@@ -675,6 +698,7 @@ def check_session(path: str | Path) -> Verdict:
     except ValueError as exc:
         v.problem = f"seq {v.n}: unreadable ({exc})"
     v.end = reader.end
+    v.legacy_schemas = schemas.legacy
     v.recovered = "recovered_from" in reader.metadata
     end = v.end
     if v.problem is not None:
@@ -711,6 +735,8 @@ def recover(src: str | Path, dst: str | Path) -> tuple[int, FileEnd | None, list
     if not items:
         raise NotASessionError(f"{src}: holds no readable events to recover")
     session_id = str(items[0].stored.get("session_id", ""))
+    # The copy's schemas describe its bytes: the stored form of the source's rule.
+    rule = rule_of(items[0].stored) if items[0].kind == "SessionStarted" else CANONICAL_RULE
     with staged_new(dst) as tmp:
         with open(tmp, "xb") as fh:
             w = Writer(fh, compression=CompressionType.ZSTD)
@@ -718,7 +744,7 @@ def recover(src: str | Path, dst: str | Path) -> tuple[int, FileEnd | None, list
             chans: dict[str, int] = {}
             for i, item in enumerate(items):
                 if item.kind not in chans:
-                    sid = w.register_schema(name=item.kind, encoding="jsonschema", data=_schema_bytes(item.kind))
+                    sid = w.register_schema(name=item.kind, encoding="jsonschema", data=_schema_bytes(item.kind, rule))
                     chans[item.kind] = w.register_channel(topic=TOPIC_PREFIX + item.kind, message_encoding="json", schema_id=sid)
                 seq = item.stored.get("seq", i)
                 w.add_message(chans[item.kind], log_time=item.log_time, data=item.data, publish_time=item.log_time,

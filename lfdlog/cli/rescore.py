@@ -1,5 +1,13 @@
 """``lfdlog rescore``: re-run a session's demonstrations with other settings into a new
-file (``lfdlog.rescore``); with the original settings, audit that the derived events repeat."""
+file (``lfdlog.rescore``); with the original settings, audit that the derived events repeat.
+
+The determinism audit (no setting changed; ``lfdlog.audit``): decisions (demo sets, K,
+per-point success, counts, suggestions, the end) must repeat exactly, numbers (fitted
+parameters, BIC, distances, entropy) within the tolerance the original records (else
+rel 1e-9, abs 1e-10). Exit status: 0 decisions identical and numbers within tolerance
+(or settings changed: no audit); 6 a decision differs (the first is named); 7 decisions
+identical but a number beyond the tolerance; 2 bad input.
+"""
 
 from __future__ import annotations
 
@@ -13,7 +21,9 @@ from .options import add_guidance, add_key, positive_float, signer_from_args, we
 
 
 def register(sub: argparse._SubParsersAction) -> None:
-    p = sub.add_parser("rescore", help="re-run a session's demonstrations with other settings into a new file")
+    p = sub.add_parser("rescore", help="re-run a session's demonstrations with other settings into a new file; "
+                       "audit exit: 0 reproduced, 6 a decision differs, 7 a number beyond tolerance",
+                       description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("src")
     p.add_argument("--out", required=True, help="the new session file (must not exist)")
     add_guidance(p, defaults=False)
@@ -32,7 +42,8 @@ def run(args: argparse.Namespace) -> int:
     from tqdm import tqdm
 
     from ..errors import InvalidInputError, LfdlogError
-    from ..rescore import audit, rescore
+    from ..audit import compare
+    from ..rescore import rescore
     from ..store import DAMAGED, file_sha256
     from .integrity import warn_unless_intact
     from ..output import refuse_existing, refuse_source
@@ -66,7 +77,10 @@ def run(args: argparse.Namespace) -> int:
     changed = summary.changed_suggestions
     print(f"suggestions that differ: {len(changed)} of {len(summary.suggestions_before)}")
     if weights is None and not (args.formula or args.rule or readings or learner):
-        problems = audit(args.src, args.out)
-        print("determinism audit: " + ("derived events identical to the original" if not problems else "; ".join(problems)))
-        return 0 if not problems else 1
+        report = compare(args.src, args.out)
+        lines = report.lines()
+        print("determinism audit: " + lines[0])
+        for line in lines[1:] + [f"  {p}" for p in report.problems[1:6]]:
+            print(line)
+        return report.exit_code
     return 0
