@@ -144,3 +144,17 @@ def jcs(value: Any) -> bytes:
     out: list[str] = []
     _write(value, out)
     return _utf8("".join(out))
+
+
+def exact_ints(value: Any) -> Any:
+    """``value`` (JSON-ready) with every integer beyond ``MAX_EXACT_INT`` as its decimal
+    string, as rule 2 stores it: a JSON reader that parses numbers as doubles
+    (JavaScript's ``JSON.parse``) keeps every integer exact."""
+    t = type(value)
+    if t is int:
+        return value if -MAX_EXACT_INT <= value <= MAX_EXACT_INT else str(value)
+    if t is list or t is tuple:
+        return [exact_ints(v) for v in value]
+    if t is dict:
+        return {k: exact_ints(v) for k, v in value.items()}
+    return value

@@ -11,7 +11,8 @@ are y-down); overlays sit a little above the plane so they draw over it:
   its start point (``demos/<id>/start``); cleared when the demo is discarded;
 * ``grid/outcome``: success (blue) or failure (red) per grid point, as on the headset;
   ``grid/reproductions``: the model's reproduced trajectory from every grid point
-  (recomputed from the stored model and checked against the stored digest);
+  (recomputed from the stored model and checked against the recorded evaluation:
+  ``reproductions_agree``);
 * ``guidance/entropy``: the entropy heatmap as filled cells on the absolute scale of
   the formula (0 .. ``learner.entropy.FORMULA_MAX``), its legend ``guidance/legend``;
   ``guidance/suggestion``: the suggested next point, ringed black and white so it
@@ -40,6 +41,7 @@ from learner.gaussians import product_of_gaussians
 from learner.scoring import situation_bandwidth, situation_frames
 from learner.task import Ball, Box, TaskSpec
 
+from .audit import Tolerance
 from .codec import trajectories_digest
 from .errors import InvalidInputError
 from .mapping import header_task, tpgmm
@@ -184,6 +186,20 @@ def default_blueprint(task: TaskSpec | None = None) -> rrb.Blueprint:
         rrb.SelectionPanel(state="collapsed"),
         rrb.TimePanel(timeline="seq", state="expanded"),
     )
+
+
+def reproductions_agree(task: TaskSpec, mean: np.ndarray, event: PolicyEvaluated, tol: Tolerance = Tolerance()) -> bool:
+    """Whether recomputed reproductions (G, T, D) are those ``event`` scored. Their
+    digest matches only under bit-identical arithmetic (the same CPU and BLAS kernel);
+    elsewhere they must decide the same (``lfdlog.audit``): each distance from the end
+    point to the goal within the audit's tolerance, the same counts outside the workspace."""
+    _, goals = task.situations()
+    if mean.shape[0] != len(event.d_goal) or mean.shape[0] != goals.shape[0]:
+        return False
+    d_goal = np.linalg.norm(mean[:, -1, :] - goals, axis=1)
+    outside = np.sum(~task.workspace.contains(mean), axis=1)
+    return (all(abs(a - b) <= tol.bound(a, b) for a, b in zip(d_goal.tolist(), event.d_goal))
+            and outside.tolist() == list(event.n_outside))
 
 
 class SessionLogger:
@@ -342,8 +358,9 @@ class SessionLogger:
             how, scale = self.reproduction
             mean, _ = tpgmm(model).reproduce_batch(task.time_base(), A, b, method=self.method, reproduction=how,  # type: ignore[arg-type]
                                                    bandwidth=scale * situation_bandwidth(task))
-            if trajectories_digest(mean) != event.trajectories_sha256:
-                self.warnings.append(f"seq {event.seq}: recomputed reproductions differ from the recorded digest")
+            if trajectories_digest(mean) != event.trajectories_sha256 and not reproductions_agree(task, mean, event):
+                self.warnings.append(f"seq {event.seq}: recomputed reproductions differ from the recorded ones "
+                                     "(distances to the goal beyond the audit's tolerance, or other counts outside the workspace)")
             self.rec.log("grid/reproductions", rr.LineStrips3D(list(lift(mean[..., :2], Z["reproductions"])), colors=colours, radii=0.0008))
 
     def _log_entropy(self, event: EntropyMapComputed) -> None:

@@ -1,8 +1,12 @@
 """``lfdlog export``: a session's events as JSON lines, or one CSV per kind, into new files.
 
-JSON lines (default) hold each event as the current schema decodes it, so integers are
-JSON integers (canonical rule 2 stores those beyond 2**53, e.g. ``time_ns``, as decimal
-strings); ``--stored`` writes the exact stored bytes instead (what the hashes cover).
+JSON lines (default) hold each event as the current schema decodes it (old versions
+upcast, every field present), with integers exact in any JSON reader: those beyond
+2**53 - 1 (``time_ns``, sample ``t_ns``) as strings of their decimal digits, as canonical
+rule 2 stores them, so JavaScript's ``JSON.parse`` does not round them; pandas'
+``read_json(lines=True)`` reads such a column back as exact int64. ``--stored`` writes
+the exact stored bytes instead (what the hashes cover). CSV cells holding lists or
+objects are JSON in the same form.
 CSV writes one file per kind into a new folder. Nothing is written over a file, nor
 onto the source: the output is staged beside its place and linked in when complete.
 """
@@ -19,6 +23,7 @@ from pathlib import Path
 from typing import Any, TextIO
 
 from ..events import EVENT_TYPES
+from ..jcs import exact_ints
 from .options import one_of
 
 
@@ -38,7 +43,7 @@ def _rows(reader: Any, kinds: list[str] | None, stored: bool) -> Any:
     for item in reader.stored():
         if kinds and item.kind not in kinds:
             continue
-        yield item.kind, item.data, (item.stored if stored else decode(item.stored).model_dump(mode="json"))
+        yield item.kind, item.data, (item.stored if stored else exact_ints(decode(item.stored).model_dump(mode="json")))
 
 
 def run(args: argparse.Namespace) -> int:
@@ -67,7 +72,7 @@ def run(args: argparse.Namespace) -> int:
         files: dict[str, tuple[TextIO, csv.DictWriter]] = {}
         try:
             for kind, _data, row in _rows(reader, args.kinds, args.stored):
-                flat = {k: (json.dumps(v) if isinstance(v, (list, dict)) else v) for k, v in row.items()}
+                flat = {k: (json.dumps(exact_ints(v)) if isinstance(v, (list, dict)) else v) for k, v in row.items()}
                 if kind not in files:
                     fh = open(Path(folder) / f"{kind}.csv", "x", newline="", encoding="utf-8")
                     files[kind] = (fh, csv.DictWriter(fh, fieldnames=list(flat)))
