@@ -6,7 +6,9 @@ differently (a dot product summed in another order, a fused multiply-add or not)
 every computed float may differ at rounding level. The audit therefore splits what a
 session records into:
 
-* **decisions**, compared exactly: the demo set of each fit (``demo_ids``), the K chosen
+* **decisions**, compared exactly: the demonstrations given (their samples, grid points
+  and sources, copied into a re-run: a difference means other inputs), discards and
+  phase changes, the demo set of each fit (``demo_ids``), the K chosen
   and the Ks tried (``n_components``, the keys of ``bic``), the EM's iteration count and
   convergence, per grid point success and the collision and outside counts, the number
   of demos, every setting copied into an event (weights, formula, rule, display,
@@ -62,8 +64,9 @@ RULE = "decisions-exact/numbers-within-tolerance/1"
 REL_TOL = 1e-9
 ABS_TOL = 1e-10
 
-# The events the audit compares: the learner's, what the display showed, the end.
-AUDITED_KINDS = (*DERIVED_KINDS, "GuidanceShown", "SessionEnded")
+# The events the audit compares: the teacher's demonstrations and phases (copied into a
+# re-run, so equal unless the inputs differ), the learner's, what the display showed, the end.
+AUDITED_KINDS = ("DemonstrationRecorded", "DemonstrationDiscarded", "PhaseChanged", *DERIVED_KINDS, "GuidanceShown", "SessionEnded")
 # Fields computed in floating point: compared within the tolerance.
 NUMBERS: dict[str, frozenset[str]] = {
     "ModelFitted": frozenset({"bic", "priors", "means", "covariances", "log_likelihood"}),
@@ -142,7 +145,8 @@ class AuditReport:
         if self.numbers:
             more = f" (and {len(self.numbers) - 1} more)" if len(self.numbers) > 1 else ""
             return f"decisions identical; numbers beyond tolerance: first {self.numbers[0]}{more}"
-        big = (f"largest difference {self.largest.diff:.2g} in {self.largest.where}, {100 * self.largest.ratio:.2g} % of its bound"
+        big = (f"largest difference {self.largest.diff:.2g} in {self.largest.where}" + (
+               f", {100 * self.largest.ratio:.2g} % of its bound" if math.isfinite(self.largest.ratio) else "")
                if self.largest and self.largest.diff > 0
                else "every number equal")
         return f"decisions identical; numbers within tolerance ({big})"
@@ -230,8 +234,9 @@ def _numbers(a: Any, b: Any, tol: Tolerance, path: str, worst: list[Any]) -> str
         return found
     if _is_number(a) and _is_number(b):
         diff, bound = abs(float(a) - float(b)), tol.bound(float(a), float(b))
-        if math.isfinite(diff) and diff / bound > worst[0]:
-            worst[0], worst[1], worst[2] = diff / bound, diff, path
+        ratio = diff / bound if bound > 0 else math.inf if diff > 0 else 0.0
+        if math.isfinite(diff) and ratio > worst[0]:
+            worst[0], worst[1], worst[2] = ratio, diff, path
         if not diff <= bound:
             return f"{path}: {a!r} in the original, {b!r} in the re-run (difference {diff:.3g} > {bound:.3g})"
         return None
