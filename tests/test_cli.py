@@ -84,8 +84,8 @@ def test_session_commands(tmp_path, capsys) -> None:
     cut.write_bytes(golden.read_bytes()[: len(blob) // 2])
     assert main(["recover", str(cut), str(tmp_path / "fixed.mcap")]) == 3  # consistent, but the session never ended
     assert "CUT OFF but consistent" in capsys.readouterr().out
-    assert main(["rescore", str(golden), "--out", str(tmp_path / "re.mcap")]) == 0
-    assert "derived events identical" in capsys.readouterr().out
+    assert main(["rescore", str(golden), "--out", str(tmp_path / "re.mcap")]) == 0  # recorded on another machine
+    assert "determinism audit: decisions identical; numbers within tolerance" in capsys.readouterr().out
     assert main(["rescore", str(golden), "--weights", "1,0,0", "--rule", "corners", "--out", str(tmp_path / "re2.mcap")]) == 0
     assert "suggestions that differ" in capsys.readouterr().out
     assert main(["export", str(golden), "--out", str(tmp_path / "ev.jsonl")]) == 0

@@ -99,15 +99,17 @@ def test_a_failed_export_leaves_nothing_behind(tmp_path) -> None:
     assert leftovers(tmp_path) == []
 
 
-def test_export_gives_big_integers_as_integers(tmp_path) -> None:
+def test_export_gives_big_integers_exactly_for_any_reader(tmp_path) -> None:
+    """Integers beyond 2**53 - 1 as decimal strings (rule 2's form: JSON.parse keeps them;
+    tests/test_export.py runs Node and pandas on it), smaller ones as JSON integers."""
     src = tmp_path / "s.mcap"
     small_session(src, samples=True)
     out = tmp_path / "ev.jsonl"
     assert main(["export", str(src), "--out", str(out)]) == 0
     rows = [json.loads(line) for line in out.read_text().splitlines()]
-    assert rows[0]["time_ns"] == NOW and isinstance(rows[0]["time_ns"], int)
+    assert rows[0]["time_ns"] == str(NOW) and rows[1]["seq"] == 1
     joy = next(r for r in rows if r["kind"] == "JoystickSampled")
-    assert joy["t_ns"] == [NOW, NOW + 1, NOW + 2]
+    assert joy["t_ns"] == [str(NOW), str(NOW + 1), str(NOW + 2)]
     stored = tmp_path / "stored.jsonl"
     assert main(["export", str(src), "--stored", "--out", str(stored)]) == 0
     assert json.loads(stored.read_text().splitlines()[0])["time_ns"] == str(NOW)  # the bytes the hash covers
@@ -116,7 +118,7 @@ def test_export_gives_big_integers_as_integers(tmp_path) -> None:
 
     with open(tmp_path / "csv" / "JoystickSampled.csv", newline="") as fh:
         first = next(csv.DictReader(fh))
-    assert json.loads(first["t_ns"]) == [NOW, NOW + 1, NOW + 2]
+    assert json.loads(first["t_ns"]) == [str(NOW), str(NOW + 1), str(NOW + 2)] and int(first["time_ns"]) > 2**53
 
 
 def test_recover_refuses_its_source_and_existing_files_and_skips_a_damaged_chunk(tmp_path, capsys) -> None:
