@@ -2,8 +2,11 @@
 
 A session file embeds, per channel, the JSON Schema of its kind's events as stored
 (``codec.stored_schema``). ``ChannelSchemas`` validates every stored message against the
-schema of the channel it came on, with the ``jsonschema`` package (draft 2020-12 unless
-the schema names another dialect), as any other reader of the file would.
+schema of the channel it came on, with ``jsonschema_rs`` (a JSON Schema validator in
+Rust; draft 2020-12 unless the schema names another dialect), as any other reader of the
+file would. Why not the pure-Python ``jsonschema`` package (the tests' reference, which
+checks the same messages independently): it took 20 ms for one 10-sample joystick batch
+against 0.02 ms, which would have made ``verify`` of a 10-minute live session take minutes.
 
 Files written under canonical rule 2 before the schemas described the stored form
 (their schemas lack ``codec.STORED_FORM``) call ``time_ns`` an integer while the file
@@ -17,9 +20,7 @@ from __future__ import annotations
 import json
 from typing import Any
 
-from jsonschema import exceptions as _errors
-from referencing.exceptions import Unresolvable  # jsonschema's $ref resolver
-from jsonschema.validators import Draft202012Validator, validator_for
+import jsonschema_rs
 
 from .codec import STORED_FORM, stored_form_of
 
@@ -35,11 +36,12 @@ class ChannelSchemas:
         key = (data, legacy)
         if key not in self._validators:
             schema = json.loads(data)
+            if not isinstance(schema, dict):
+                raise ValueError(f"a JSON Schema is an object, this is a {type(schema).__name__}")
             if legacy:
                 schema = stored_form_of(schema, 2)
-            cls = validator_for(schema, default=Draft202012Validator)
-            cls.check_schema(schema)
-            self._validators[key] = cls(schema)
+            # A schema that names no dialect is 2020-12: what pydantic writes (prefixItems for tuples).
+            self._validators[key] = jsonschema_rs.validator_for(schema) if "$schema" in schema else jsonschema_rs.Draft202012Validator(schema)
         return self._validators[key]
 
     def problem(self, n: int, kind: str, stored: dict[str, Any], schema: tuple[str, bytes] | None, rule: int) -> str | None:
@@ -50,14 +52,17 @@ class ChannelSchemas:
         if encoding != "jsonschema":
             return f"seq {n}: the {kind} channel's schema is {encoding!r}, not a JSON Schema"
         try:
-            error = _errors.best_match(self._validator(data, False).iter_errors(stored))
-            if error is None:
-                return None
-            if rule >= 2 and STORED_FORM.encode() not in data:
-                if _errors.best_match(self._validator(data, True).iter_errors(stored)) is None:
-                    self.legacy += 1
-                    return None
-        except (ValueError, _errors.SchemaError, Unresolvable) as exc:
+            validator = self._validator(data, False)
+        except ValueError as exc:  # not JSON, or not a usable JSON Schema (jsonschema_rs.ValidationError is one)
             return f"seq {n}: the {kind} channel's JSON Schema cannot be used ({str(exc).splitlines()[0]})"
-        where = "/".join(str(p) for p in error.absolute_path) or "the event"
+        try:
+            if validator.is_valid(stored):
+                return None
+            if rule >= 2 and STORED_FORM.encode() not in data and self._validator(data, True).is_valid(stored):
+                self.legacy += 1
+                return None
+            error = next(iter(validator.iter_errors(stored)))
+        except (ValueError, OverflowError) as exc:  # a value the validator cannot take (an integer beyond 64 bits)
+            return f"seq {n}: cannot be checked against its channel's JSON Schema ({str(exc).splitlines()[0]})"
+        where = "/".join(str(p) for p in error.instance_path) or "the event"
         return f"seq {n}: does not match its channel's JSON Schema at {where}: {error.message[:200]}"
