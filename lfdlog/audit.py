@@ -25,11 +25,12 @@ Why ``REL_TOL = 1e-9`` and ``ABS_TOL = 1e-10``: one float64 operation rounds by 
 n * 1.1e-16 of the terms' magnitudes; the fits here sum a few thousand samples (n ~ 1e3
 to 1e4: up to ~1e-12) and EM repeats that up to ``max_iter`` (99) times, each step
 contracting earlier differences, with covariances regularised by ``reg`` = 1e-6.
-Measured between two OpenBLAS kernels (Haswell, Sandybridge) and two machines on the
-shipped sessions: at most 3.3e-11 relative (BIC, log-likelihood, priors;
-``benchmarks/audit_portability.py``). 1e-9 leaves a margin of 30x over that and stays
-1e5 times below any difference a change of input makes (one weight or one demo moves
-these numbers by 1e-4 or more). A value that is zero up to rounding (a mean at the
+Measured between two OpenBLAS kernels (Haswell, Sandybridge), 1 and 2 threads and two
+machines on the shipped sessions (``benchmarks/audit_portability.py``): BIC and
+log-likelihoods ~3e-11 relative; the largest difference against its bound was a prior's,
+9.2e-12, 5.6 % of the bound. The bounds leave a margin of 18x over that; a change of
+input shows as a changed decision whatever the tolerance (another demo: other samples,
+demo sets, fits; another weight: the weights each entropy map records). A value that is zero up to rounding (a mean at the
 frame's origin, an entropy of a sure point) carries the noise of the terms it was
 summed from, whose scale is the data's (positions 0.1 to 1 m, entropies 0.1 to 1 nat;
 BIC and log-likelihoods, ~1e3, are never near zero): ``ABS_TOL`` is ``REL_TOL`` times
