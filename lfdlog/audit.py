@@ -191,11 +191,14 @@ def _rows(path: str | Path) -> tuple[list[tuple[int, dict[str, Any]]], dict[str,
     return rows, reader.metadata
 
 
-def _first_difference(a: Any, b: Any, path: str = "") -> str | None:
-    """Where two JSON values first differ exactly (``[i]`` / ``.key`` path), or None."""
+Difference = tuple[bool, str, str]  # (a decision?, where within the field: "[i]['k']", what)
+
+
+def _first_difference(a: Any, b: Any, path: str = "") -> tuple[str, str] | None:
+    """Where two JSON values first differ exactly (``[i]`` / ``['key']`` path) and how, or None."""
     if isinstance(a, list) and isinstance(b, list):
         if len(a) != len(b):
-            return f"{path} has {len(a)} entries, {len(b)} in the re-run"
+            return path, f" has {len(a)} entries in the original, {len(b)} in the re-run"
         for i, (x, y) in enumerate(zip(a, b)):
             d = _first_difference(x, y, f"{path}[{i}]")
             if d:
@@ -207,43 +210,42 @@ def _first_difference(a: Any, b: Any, path: str = "") -> str | None:
             if d:
                 return d
         return None
-    if a == b and type(a) is type(b) or (_is_number(a) and _is_number(b) and a == b):
+    if a == b and (type(a) is type(b) or (_is_number(a) and _is_number(b))):
         return None
-    return f"{path}: {a!r} in the original, {b!r} in the re-run"
+    return path, f": {a!r} in the original, {b!r} in the re-run"
 
 
 def _is_number(x: Any) -> bool:
     return isinstance(x, (int, float)) and not isinstance(x, bool)
 
 
-def _numbers(a: Any, b: Any, tol: Tolerance, path: str, worst: list[Any]) -> str | None:
+def _numbers(a: Any, b: Any, tol: Tolerance, path: str, worst: list[Any]) -> Difference | None:
     """Compare two number arrays (nested lists or dicts) within ``tol``: the first
-    structural difference (a decision: shapes, keys, None) or number beyond the bound."""
+    structural difference (a decision: shapes, keys, None), else the first number beyond
+    the bound; ``worst`` keeps the number closest to its bound."""
     if isinstance(a, list) and isinstance(b, list) or isinstance(a, dict) and isinstance(b, dict):
         if isinstance(a, dict) and set(a) != set(b):
-            return "!" + f"{path} has keys {sorted(a)} in the original, {sorted(b)} in the re-run"
+            return True, path, f" has keys {sorted(a)} in the original, {sorted(b)} in the re-run"
         if len(a) != len(b):
-            return "!" + f"{path} has {len(a)} entries, {len(b)} in the re-run"
-        items = zip(a, b) if isinstance(a, list) else ((a[k], b[k]) for k in sorted(a))
-        keys = range(len(a)) if isinstance(a, list) else (repr(k) for k in sorted(a))
+            return True, path, f" has {len(a)} entries in the original, {len(b)} in the re-run"
+        keys = list(range(len(a))) if isinstance(a, list) else sorted(a)
         found = None
-        for k, (x, y) in zip(keys, items):
-            d = _numbers(x, y, tol, f"{path}[{k}]", worst)
-            if d and (found is None or (d.startswith("!") and not found.startswith("!"))):
-                found = d
-                if d.startswith("!"):
-                    return d
+        for k in keys:
+            d = _numbers(a[k], b[k], tol, f"{path}[{k!r}]", worst)
+            if d and d[0]:
+                return d
+            found = found or d
         return found
     if _is_number(a) and _is_number(b):
         diff, bound = abs(float(a) - float(b)), tol.bound(float(a), float(b))
         ratio = diff / bound if bound > 0 else math.inf if diff > 0 else 0.0
         if math.isfinite(diff) and ratio > worst[0]:
-            worst[0], worst[1], worst[2] = ratio, diff, path
+            worst[:] = [ratio, diff, path]
         if not diff <= bound:
-            return f"{path}: {a!r} in the original, {b!r} in the re-run (difference {diff:.3g} > {bound:.3g})"
+            return False, path, f": {a!r} in the original, {b!r} in the re-run (difference {diff:.3g} > {bound:.3g})"
         return None
     d = _first_difference(a, b, path)
-    return None if d is None else "!" + d
+    return None if d is None else (True, *d)
 
 
 def compare(original: str | Path, rerun: str | Path, tolerance: Tolerance | None = None) -> AuditReport:
@@ -271,20 +273,16 @@ def compare(original: str | Path, rerun: str | Path, tolerance: Tolerance | None
             digests[1] += 1
         numbers = NUMBERS.get(kind, frozenset())
         for name in sorted(set(x) | set(y)):
-            where = f"{kind}.{name} at seq {seq}"
             if name in numbers:
                 local: list[Any] = [0.0, 0.0, ""]
                 d = _numbers(x.get(name), y.get(name), tol, "", local)
                 if local[1] > 0 and local[0] > worst[0]:
                     worst[:] = [local[0], local[1], f"{kind}.{name}{local[2]} at seq {seq}"]
-                if d and d.startswith("!"):
-                    report.decisions.append(f"{where}{d[1:]}")
-                elif d:
-                    report.numbers.append(f"{where}{d}")
             else:
-                d = _first_difference(x.get(name), y.get(name))
-                if d:
-                    report.decisions.append(f"{where}{d}")
+                exact = _first_difference(x.get(name), y.get(name))
+                d = None if exact is None else (True, *exact)
+            if d:
+                (report.decisions if d[0] else report.numbers).append(f"{kind}.{name}{d[1]} at seq {seq}{d[2]}")
     if len(a) != len(b):
         report.decisions.append(f"{len(a)} audited events in the original, {len(b)} in the re-run")
     if worst[1] > 0:

@@ -69,8 +69,8 @@ def test_one_changed_weight_fails_the_audit_naming_the_decision(other_kernel, tm
     rescore(other_kernel, changed, weights=(header.guidance.weights[0] + 0.5, *header.guidance.weights[1:]))
     report = compare(other_kernel, changed)
     assert report.exit_code == EXIT_DECISIONS_DIFFER
-    assert report.decisions[0].startswith("EntropyMapComputed.weights at seq ")
-    assert report.verdict().startswith("decisions differ: first EntropyMapComputed.weights at seq ")
+    assert report.decisions[0].startswith("EntropyMapComputed.weights[0] at seq ")
+    assert report.verdict().startswith("decisions differ: first EntropyMapComputed.weights[0] at seq ")
 
 
 def test_one_dropped_demo_fails_the_audit_naming_the_decision(other_kernel, tmp_path) -> None:
