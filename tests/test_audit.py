@@ -66,7 +66,8 @@ def test_a_session_from_another_kernel_audits_as_decisions_identical(other_kerne
 def test_one_changed_weight_fails_the_audit_naming_the_decision(other_kernel, tmp_path) -> None:
     header = SessionReader(other_kernel).header()
     changed = tmp_path / "w.mcap"
-    rescore(other_kernel, changed, weights=(header.guidance.weights[0] + 0.5, *header.guidance.weights[1:]))
+    w = header.guidance.weights.as_tuple()
+    rescore(other_kernel, changed, weights=(w[0] + 0.5, *w[1:]))
     report = compare(other_kernel, changed)
     assert report.exit_code == EXIT_DECISIONS_DIFFER
     assert report.decisions[0].startswith("EntropyMapComputed.weights[0] at seq ")
