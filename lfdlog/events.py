@@ -342,6 +342,26 @@ HEADSET_KINDS = frozenset({"HeadsetCalibrated", "HeadsetDrew"})
 # --- end of headset events ---
 
 
+class SessionRecovered(Envelope):
+    """Written by ``lfdlog recover`` after the events it copied from a cut-off or damaged
+    file, and signed by the recovering host's key when it has one: the chain itself, not
+    the file's unsigned metadata, says that this is a recovered copy. ``source_sha256``
+    and ``source_size``: the source file; ``last_seq``: the last seq copied (-1: none);
+    ``last_signed_seq``: the last seq a signature in the source covered (-1: none), so the
+    events after it are named as unsigned; ``source_end``: where the source ended;
+    ``lost``: damaged records skipped. Only a ``ChainSigned`` (the recovering host's) or
+    another ``SessionRecovered`` may follow it."""
+
+    kind: Literal["SessionRecovered"] = "SessionRecovered"
+    source_sha256: str
+    source_size: int = Field(ge=0)
+    source_end: str
+    last_seq: int = Field(ge=-1)
+    last_signed_seq: int = Field(ge=-1)
+    lost: tuple[str, ...] = ()
+    tool_version: str = ""
+
+
 # Spelled out (not Union[EVENT_CLASSES]) so type checkers narrow an event by its kind;
 # EVENT_CLASSES is read off it, so the two can never disagree.
 Event = Annotated[
@@ -362,6 +382,7 @@ Event = Annotated[
         QuestionnaireAnswered,
         HeadsetCalibrated,  # headset events
         HeadsetDrew,
+        SessionRecovered,  # written by recover
     ],
     Field(discriminator="kind"),
 ]

@@ -100,6 +100,8 @@ def public_path(path: str | Path) -> Path:
 def load_key_file(path: str | Path) -> HostKey:
     """The host key in ``path``; ``InvalidInputError`` if it is missing, readable by
     others (group or world), or not an ed25519 private key."""
+    if not str(path).strip():
+        raise InvalidInputError("the key file name is empty (an unset variable?): give a key file")
     p = Path(path)
     try:
         mode = p.stat().st_mode
@@ -126,6 +128,9 @@ def public_key_from(text: str) -> str:
     """A public key in hex from ``text``: 64 hex digits, or a file holding them (a
     ``.pub`` file from ``new_key_file``), or a PEM public or private key file."""
     value = text.strip().lower()
+    if not value:
+        # '' from an unset variable must never mean "no key": that turns the check off
+        raise InvalidInputError("--key is empty (an unset variable?): give 64 hex digits or a key file")
     if _HEX64.fullmatch(value):
         return value
     p = Path(text)
@@ -142,6 +147,17 @@ def public_key_from(text: str) -> str:
     if not isinstance(loaded, Ed25519PublicKey):
         raise InvalidInputError(f"{p}: not an ed25519 public key")
     return loaded.public_bytes(serialization.Encoding.Raw, serialization.PublicFormat.Raw).hex()
+
+
+def public_keys_from(texts: list[str] | None) -> list[str]:
+    """The accepted public keys (hex, in the order given, each once) of repeated ``--key``
+    values; None or [] gives []. An empty value is refused (see ``public_key_from``)."""
+    out: list[str] = []
+    for text in texts or []:
+        key = public_key_from(text)
+        if key not in out:
+            out.append(key)
+    return out
 
 
 def check_signature(public_key: str, message: bytes, signature: str) -> bool:

@@ -44,7 +44,7 @@ import threading
 import time
 import warnings
 from collections.abc import Iterable, Iterator
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
@@ -535,10 +535,11 @@ class SessionReader:
         raise NotASessionError(f"{self.path}: holds no events")
 
 
-def _check_session(item: StoredEvent, n: int, metadata: dict[str, str], ended: bool) -> str | None:
+def _check_session(item: StoredEvent, n: int, metadata: dict[str, str], ended: bool, recovered: bool = False) -> str | None:
     """What is wrong with event ``n`` as part of a whole session, or None: one
     ``SessionStarted`` first, matching the metadata record; nothing after ``SessionEnded``
-    but the signature over it."""
+    but the signature over it (and a recovery record); nothing after a ``SessionRecovered``
+    but its signature (and a later recovery record)."""
     if n == 0:
         if item.kind != "SessionStarted":
             return f"seq 0: the first event is {item.kind}, not SessionStarted"
@@ -548,7 +549,9 @@ def _check_session(item: StoredEvent, n: int, metadata: dict[str, str], ended: b
             return f"seq 0: the metadata names session {metadata.get('session_id')!r}, the header {item.stored.get('session_id')!r}"
     elif item.kind == "SessionStarted":
         return f"seq {n}: a second SessionStarted"
-    if ended and item.kind != "ChainSigned":
+    if recovered and item.kind not in ("ChainSigned", "SessionRecovered"):
+        return f"seq {n}: a {item.kind} event after SessionRecovered (a recovered copy ends with its recovery record)"
+    if ended and item.kind not in ("ChainSigned", "SessionRecovered"):
         return f"seq {n}: a {item.kind} event after SessionEnded"
     if item.stored.get("session_id") != (metadata.get("session_id") if metadata else item.stored.get("session_id")):
         return f"seq {n}: belongs to session {item.stored.get('session_id')!r}"
@@ -557,7 +560,8 @@ def _check_session(item: StoredEvent, n: int, metadata: dict[str, str], ended: b
 
 def _check_signature(stored: dict[str, Any], n: int, prev: str, session_id: str, key: str | None) -> str | None:
     """What is wrong with the ``ChainSigned`` event ``n``, or None: it signs the event
-    before it, with the file's one key, and the signature verifies."""
+    before it, with the file's one key (``key``; None: any key, as for the first
+    signature and a recovery record's), and the signature verifies."""
     if stored.get("signed_seq") != n - 1 or stored.get("signed_hash") != prev:
         return f"seq {n}: the signature names seq {stored.get('signed_seq')}, not the event before it"
     if stored.get("algorithm") != ALGORITHM:
@@ -576,8 +580,16 @@ INTACT, CUT_OFF, DAMAGED = "intact", "cut off", "damaged"
 class Verdict:
     """What ``check_session`` found. ``n``: events intact from seq 0; ``problem``: the
     first damage, or None; ``end``: where the file ended; ``ended``: a ``SessionEnded``
-    was read; ``public_key``: the key that signed (None: unsigned); ``signed_through``:
-    the last seq a signature covers (-1: none); ``recovered``: a copy made by ``recover``."""
+    was read; ``public_key``: the key that signed the recording (None: unsigned);
+    ``signed_through``: the last seq a recording signature covers (-1: none);
+    ``recoveries``: (seq, key or None) of each ``SessionRecovered`` record in the chain and
+    the key that signed it (a copy made by ``recover``; unsigned metadata never decides
+    it); ``kinds``: each event's kind by seq.
+
+    What a signature covers is decided by the chain alone: a recording signature covers
+    every event up to the head it signs; a recovery signature covers its recovery record
+    only (it vouches for the copy, not for the unsigned events it found). Every other
+    event is *unsigned* (``unsigned``, ``first_unsigned``), in every verdict."""
 
     n: int
     problem: str | None
@@ -586,7 +598,40 @@ class Verdict:
     public_key: str | None = None
     signed_through: int = -1
     n_signatures: int = 0
-    recovered: bool = False
+    recoveries: list[tuple[int, str | None]] = field(default_factory=list)
+    kinds: list[str] = field(default_factory=list)
+
+    @property
+    def recovered(self) -> bool:
+        return bool(self.recoveries)
+
+    def covered(self, seq: int, keys: Iterable[str] | None = None) -> bool:
+        """Whether event ``seq`` is covered by a signature of one of ``keys`` (hex; None:
+        any key). A ``ChainSigned`` event is itself a signature: always covered."""
+        accept = None if keys is None else {k.lower() for k in keys}
+        if self.kinds[seq] == "ChainSigned":
+            return True
+        if self.kinds[seq] == "SessionRecovered":
+            key = dict(self.recoveries).get(seq)
+            return key is not None and (accept is None or key in accept)
+        return seq <= self.signed_through and self.public_key is not None and (accept is None or self.public_key in accept)
+
+    def unsigned(self, keys: Iterable[str] | None = None) -> list[int]:
+        """The seqs of the events no signature of ``keys`` (None: any key) covers."""
+        keys = None if keys is None else list(keys)
+        return [s for s in range(len(self.kinds)) if not self.covered(s, keys)]
+
+    def first_unsigned(self, keys: Iterable[str] | None = None) -> str | None:
+        """The first event no signature of ``keys`` covers, as ``seq N (Kind)``, or None."""
+        left = self.unsigned(keys)
+        return None if not left else f"seq {left[0]} ({self.kinds[left[0]]})"
+
+    def _tail(self) -> list[int]:
+        """A signed recording's events after its last signature (recovery records and
+        signatures aside): what a recovered copy or an extension holds unsigned."""
+        if self.public_key is None:
+            return []
+        return [s for s in range(self.signed_through + 1, len(self.kinds)) if self.kinds[s] not in ("ChainSigned", "SessionRecovered")]
 
     @property
     def status(self) -> str:
@@ -596,7 +641,7 @@ class Verdict:
             return DAMAGED
         if self.end is None or not self.end.complete or not self.ended:
             return CUT_OFF
-        if self.public_key is not None and self.signed_through != self.n - 2:
+        if self._tail():
             return CUT_OFF  # only a recovered copy gets here (see check_session)
         return INTACT
 
@@ -605,11 +650,14 @@ class Verdict:
         return self.problem is None and self.public_key is not None and self.public_key == key.lower()
 
     def describe_signature(self) -> str:
-        if self.public_key is None:
-            return "unsigned"
-        tail = self.n - 1 - self.signed_through
-        return (f"signed by ed25519 key {self.public_key} ({self.n_signatures} signatures, through seq {self.signed_through}"
-                + (f"; the {tail} events after it are not signed)" if tail > 1 else ")"))
+        out = "unsigned"
+        if self.public_key is not None:
+            tail = self._tail()
+            out = (f"signed by ed25519 key {self.public_key} ({self.n_signatures} signatures, through seq {self.signed_through}"
+                   + (f"; the {len(tail)} events from seq {tail[0]} on are NOT signed)" if tail else ")"))
+        for seq, key in self.recoveries:
+            out += (f"; recovered (SessionRecovered at seq {seq}, " + (f"signed by key {key})" if key else "an UNSIGNED record: anyone could have written it)"))
+        return out
 
     def describe(self) -> str:
         """One line: the status, with why, and the signature."""
@@ -623,7 +671,7 @@ class Verdict:
         elif not self.ended:
             why = "finalized, but the session has no SessionEnded" + (" (a recovered copy)" if self.recovered else "")
         else:
-            why = "a recovered copy whose last events are not signed"
+            why = f"a recovered copy whose last events are not signed (from {self.first_unsigned()})"
         return f"CUT OFF but consistent: {span} valid; {why}; {self.describe_signature()}"
 
 
@@ -634,7 +682,9 @@ def check_session(path: str | Path) -> Verdict:
     in a finalized signed session, every event signed; nothing after the footer.
 
     A signed, finalized file with events after its last signature was extended after it
-    was sealed (damaged), unless ``recover`` made it from a cut-off file (cut off).
+    was sealed (damaged), unless its chain ends with a ``SessionRecovered`` record
+    (``recover`` made it from a cut-off file: cut off, its tail named unsigned). The
+    unsigned MCAP metadata decides nothing.
     """
     reader = SessionReader(path, warn=False)
     v = Verdict(0, None, None)
@@ -643,7 +693,7 @@ def check_session(path: str | Path) -> Verdict:
     try:
         for item in reader.stored():
             n = v.n
-            problem = _check_session(item, n, reader.metadata, v.ended)
+            problem = _check_session(item, n, reader.metadata, v.ended, v.recovered)
             if problem is None and n == 0:
                 rule = rule_of(item.stored)
                 session_id = str(item.stored.get("session_id"))
@@ -659,9 +709,12 @@ def check_session(path: str | Path) -> Verdict:
                     decode(item.stored)
                 except ValueError as exc:
                     problem = f"seq {n}: {exc}"
+            recovery = problem is None and item.kind == "ChainSigned" and n > 0 and v.kinds[n - 1] == "SessionRecovered"
             if problem is None and item.kind == "ChainSigned":
-                problem = _check_signature(item.stored, n, prev, session_id, v.public_key)
-                if problem is None:
+                problem = _check_signature(item.stored, n, prev, session_id, None if recovery else v.public_key)
+                if problem is None and recovery:
+                    v.recoveries[-1] = (n - 1, str(item.stored["public_key"]))
+                elif problem is None:
                     v.public_key, v.signed_through = str(item.stored["public_key"]), n - 1
                     v.n_signatures += 1
             if problem is not None:
@@ -669,13 +722,15 @@ def check_session(path: str | Path) -> Verdict:
                 break
             prev = item.stored["hash"]
             v.ended = v.ended or item.kind == "SessionEnded"
+            v.kinds.append(item.kind)
+            if item.kind == "SessionRecovered":
+                v.recoveries.append((n, None))
             v.n += 1
     except (NotASessionError, NewerVersionError):
         raise
     except ValueError as exc:
         v.problem = f"seq {v.n}: unreadable ({exc})"
     v.end = reader.end
-    v.recovered = "recovered_from" in reader.metadata
     end = v.end
     if v.problem is not None:
         return v
@@ -683,8 +738,8 @@ def check_session(path: str | Path) -> Verdict:
         v.problem = f"after seq {v.n - 1}: {end.reason}"
     elif end is not None and not end.complete and end.offset < end.size:
         v.problem = f"seq {v.n}: unreadable, the file is damaged or cut off here ({end.describe()})"
-    elif end is not None and end.complete and v.public_key is not None and v.signed_through != v.n - 2 and not v.recovered:
-        v.problem = (f"seq {v.signed_through + 2}: events after the last signature (seq {v.signed_through + 1}) in a "
+    elif end is not None and end.complete and v._tail() and not v.recovered:
+        v.problem = (f"seq {v._tail()[0]}: events after the last signature (seq {v.signed_through + 1}) in a "
                      "finalized session: the file was extended after it was sealed")
     return v
 
@@ -697,12 +752,45 @@ def verify(path: str | Path) -> tuple[int, str | None, FileEnd | None]:
     return v.n, v.problem, v.end
 
 
-def recover(src: str | Path, dst: str | Path) -> tuple[int, FileEnd | None, list[LostRecords]]:
+def _recovery_events(items: list[StoredEvent], src: Path, end: FileEnd | None, lost: list[LostRecords],
+                     signer: HostKey | None) -> list[tuple[str, int, int, bytes]]:
+    """The ``SessionRecovered`` record (and the recovering host's ``ChainSigned`` over it)
+    that ends a recovered copy, sealed onto the copied chain: (kind, seq, time, bytes)."""
+    from .events import SessionRecovered
+
+    last = items[-1].stored
+    last_seq = last.get("seq") if isinstance(last.get("seq"), int) else len(items) - 1
+    prev = last.get("hash") if isinstance(last.get("hash"), str) else GENESIS_HASH  # a broken chain stays broken
+    session_id = str(items[0].stored.get("session_id", ""))
+    try:
+        rule = rule_of(items[0].stored)
+    except ValueError:
+        rule = CANONICAL_RULE
+    signed = -1  # the last seq a recording signature in the source names (a claim; verify checks it)
+    for i, item in enumerate(items):
+        if item.kind == "ChainSigned" and (i == 0 or items[i - 1].kind != "SessionRecovered"):
+            signed = item.stored.get("signed_seq", signed) if isinstance(item.stored.get("signed_seq"), int) else signed
+    stamp = max(time.time_ns(), max(x.log_time for x in items))
+    record = SessionRecovered(source_sha256=file_sha256(src), source_size=src.stat().st_size, source_end=end.describe() if end else "",
+                              last_seq=last_seq, last_signed_seq=signed, lost=tuple(x.describe() for x in lost), tool_version=__version__)
+    sealed, data = seal_encoded(record, last_seq + 1, session_id, stamp, prev, rule)
+    out = [("SessionRecovered", last_seq + 1, stamp, data)]
+    if signer is not None:
+        sig = ChainSigned(signed_seq=last_seq + 1, signed_hash=sealed.hash, algorithm=ALGORITHM, public_key=signer.public_key,
+                          signature=signer.sign(head_message(session_id, last_seq + 1, sealed.hash)))
+        out.append(("ChainSigned", last_seq + 2, stamp, seal_encoded(sig, last_seq + 2, session_id, stamp, sealed.hash, rule)[1]))
+    return out
+
+
+def recover(src: str | Path, dst: str | Path, *, signer: HostKey | None = None) -> tuple[int, FileEnd | None, list[LostRecords]]:
     """Write a finalized copy of a (cut-off or damaged) session into the new file ``dst``:
     the same events, byte for byte, up to the last whole record; a damaged compressed
-    chunk is skipped (its events are lost, and the copy's chain shows the gap). Returns
-    (events copied, where the source ended, what was skipped). ``dst`` is written as a
-    temporary file beside it and linked into place when complete: never over a file."""
+    chunk is skipped (its events are lost, and the copy's chain shows the gap). The copy
+    ends with a ``SessionRecovered`` record naming the source's sha256 and where it was
+    cut, signed by ``signer`` (the recovering host) when given: the chain says it is a
+    recovered copy. Returns (events copied, where the source ended, what was skipped).
+    ``dst`` is written as a temporary file beside it and linked into place when complete:
+    never over a file."""
     src, dst = Path(src), Path(dst)
     if dst.exists() or dst.is_symlink():
         raise InvalidInputError(f"{dst} already exists: recover writes a new file")
@@ -711,6 +799,7 @@ def recover(src: str | Path, dst: str | Path) -> tuple[int, FileEnd | None, list
     if not items:
         raise NotASessionError(f"{src}: holds no readable events to recover")
     session_id = str(items[0].stored.get("session_id", ""))
+    appended = _recovery_events(items, src, reader.end, reader.lost, signer)
     with staged_new(dst) as tmp:
         with open(tmp, "xb") as fh:
             w = Writer(fh, compression=CompressionType.ZSTD)
@@ -725,11 +814,16 @@ def recover(src: str | Path, dst: str | Path) -> tuple[int, FileEnd | None, list
                               sequence=seq if isinstance(seq, int) and 0 <= seq < 2**32 else i)
                 if i == 0:
                     meta = dict(reader.metadata) or {"format_version": str(FORMAT_VERSION), "session_id": session_id, "header": item.data.decode()}
-                    meta["recovered_from"] = str(src)
+                    meta["recovered_from"] = str(src)  # for people only: verdicts read the chain's SessionRecovered
                     meta["recovered_end"] = reader.end.describe() if reader.end else ""
                     if reader.lost:
                         meta["recovered_lost"] = "; ".join(x.describe() for x in reader.lost)
                     w.add_metadata("lfdlog", meta)
+            for kind, seq, stamp, data in appended:
+                if kind not in chans:
+                    sid = w.register_schema(name=kind, encoding="jsonschema", data=_schema_bytes(kind))
+                    chans[kind] = w.register_channel(topic=TOPIC_PREFIX + kind, message_encoding="json", schema_id=sid)
+                w.add_message(chans[kind], log_time=stamp, data=data, publish_time=stamp, sequence=seq if 0 <= seq < 2**32 else 0)
             w.finish()
             fh.flush()
             os.fsync(fh.fileno())

@@ -136,8 +136,10 @@ def test_recover_refuses_its_source_and_existing_files_and_skips_a_damaged_chunk
     assert "lost seq " in captured.err and "Traceback" not in captured.err
     from lfdlog.store import SessionReader
 
-    seqs = [e.seq for e in SessionReader(fixed, warn=False).events()]
+    events = list(SessionReader(fixed, warn=False).events())
+    seqs = [e.seq for e in events if e.kind != "SessionRecovered"]
     assert seqs[-1] == 20 and len(seqs) < 21  # the events after the damaged chunk are kept
+    assert events[-1].kind == "SessionRecovered" and events[-1].lost  # the loss is named inside the chain
     assert leftovers(tmp_path) == []
 
 

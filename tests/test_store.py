@@ -161,8 +161,10 @@ def test_killed_writer_loses_nothing_it_appended(tmp_path) -> None:
     assert copied == len(seqs)
     assert verify(fixed)[1] is None
     with open(fixed, "rb") as fh:  # the plain reader opens the recovered file
-        assert sum(1 for _ in make_reader(fh).iter_messages()) == copied
-    assert [e.hash for e in SessionReader(fixed).events()] == [e.hash for e in SessionReader(path).events()]
+        assert sum(1 for _ in make_reader(fh).iter_messages()) == copied + 1  # and its SessionRecovered record
+    copy = list(SessionReader(fixed).events())
+    assert [e.hash for e in copy[:copied]] == [e.hash for e in SessionReader(path).events()]
+    assert [e.kind for e in copy[copied:]] == ["SessionRecovered"]  # the chain says it is a recovered copy (unsigned: no key given)
 
 
 def rewrite(src: Path, dst: Path, order, chunked: bool = True) -> None:

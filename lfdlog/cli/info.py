@@ -16,7 +16,7 @@ def run(args: argparse.Namespace) -> int:
     from ..mapping import header_problems
     from ..replay import fold
     from ..store import SessionReader
-    from .integrity import warn_unless_intact
+    from .integrity import unsigned_mark, unsigned_summary, warn_unless_intact
     from .options import describe_learner
     from .verify import exit_code
 
@@ -45,10 +45,11 @@ def run(args: argparse.Namespace) -> int:
     for kind, n in sorted(Counter(e.kind for e in events).items()):  # type: ignore[attr-defined]
         print(f"  {kind:<24} {n}")
     demos = state.demos
-    print(f"demonstrations: {len(demos)} recorded, {len(state.active_demos)} active")
+    late = sum(bool(unsigned_mark(v, d.seq)) for d in demos)
+    print(f"demonstrations: {len(demos)} recorded, {len(state.active_demos)} active" + (f" ({late} of them UNSIGNED)" if late else ""))
     if state.evaluation is not None:
         ev = state.evaluation
-        print(f"last evaluation: efficacy {ev.efficacy:.3f}, efficiency {ev.efficiency:.3f} with {ev.n_demos} demos")
+        print(f"last evaluation: efficacy {ev.efficacy:.3f}, efficiency {ev.efficiency:.3f} with {ev.n_demos} demos{unsigned_mark(v, ev.seq)}")
     if state.calibration is not None:
         from ..headset import check_report_signature
 
@@ -56,7 +57,7 @@ def run(args: argparse.Namespace) -> int:
         signer = h.derived_from.session_id if h.derived_from is not None else h.session_id  # carried unchanged into re-scored sessions
         signed = "signed by headset key " + c.public_key[:16] + "..." if check_report_signature(signer, c) else "its headset signature DOES NOT VERIFY"
         print(f"headset calibration: {c.method} in WebXR space {c.reference_space!r}, grid origin {tuple(round(x, 3) for x in c.position)} m, "
-              f"orientation {tuple(round(x, 4) for x in c.orientation)} (seq {c.seq}; {signed})")
+              f"orientation {tuple(round(x, 4) for x in c.orientation)} (seq {c.seq}; {signed}){unsigned_mark(v, c.seq)}")
     n_drawn = sum(e.kind == "HeadsetDrew" for e in events)  # type: ignore[attr-defined]
     if n_drawn:
         from ..headset import check_drawn
@@ -66,11 +67,14 @@ def run(args: argparse.Namespace) -> int:
             f"agrees with GuidanceShown for all {check.compared} evaluations" if check.ok else f"{len(check.problems)} of {check.compared} differ from GuidanceShown")
         print(f"headset drew: {n_drawn} reports; {verdict}")
     if state.ended is not None:
-        print(f"ended: {state.ended.reason}")
+        print(f"ended: {state.ended.reason}{unsigned_mark(v, state.ended.seq)}")
     else:
         print("ended: no SessionEnded event (still recording, or cut off)")
     print(f"file: {v.end.describe() if v.end else '?'}")
     print(f"integrity: {v.describe()}")
+    summary = unsigned_summary(v)
+    if summary:
+        print(summary)
     return exit_code(v.status)
 
 

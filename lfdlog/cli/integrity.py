@@ -23,3 +23,19 @@ def warn_unless_intact(path: str | Path, command: str) -> Verdict:
     elif v.status != INTACT:
         print(f"lfdlog {command}: warning: {path} is {v.describe()}; what follows ends at seq {v.n - 1}", file=sys.stderr)
     return v
+
+
+def unsigned_mark(v: Verdict, seq: int) -> str:
+    """`` (UNSIGNED ...)`` when event ``seq`` of a signed file is covered by no signature
+    (after the last recording signature, or past what the check read), else ''."""
+    if v.public_key is None or (seq < len(v.kinds) and v.covered(seq)):
+        return ""
+    return f" (UNSIGNED: seq {seq} is after the last signature, seq {v.signed_through + 1}; not evidence)"
+
+
+def unsigned_summary(v: Verdict) -> str | None:
+    """One line naming a signed file's unsigned events, or None."""
+    left = [s for s in v.unsigned() if v.kinds[s] != "SessionRecovered"] if v.public_key is not None else []
+    if not left:
+        return None
+    return f"UNSIGNED: {len(left)} event(s) from {v.first_unsigned()} on are covered by no signature: values from them are marked"

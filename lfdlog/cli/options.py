@@ -213,6 +213,8 @@ def add_key(p: argparse.ArgumentParser) -> None:
 def key_path_from_args(args: argparse.Namespace) -> Path | None:
     """The host key file: ``--key``, else ``$LFDLOG_KEY``, else ``~/.config/lfdlog/host.key``
     if it exists, else None (``--unsigned``: None)."""
+    if getattr(args, "key", None) == "":
+        raise InvalidInputError("--key is empty (an unset variable?): give the host key file, or --unsigned to record without one")
     if getattr(args, "unsigned", False):
         if getattr(args, "key", None):
             raise InvalidInputError("--key and --unsigned contradict each other: give one")

@@ -21,11 +21,14 @@ def register(sub: argparse._SubParsersAction) -> None:
 def run(args: argparse.Namespace) -> int:
     from ..replay import fold
     from ..store import SessionReader
-    from .integrity import warn_unless_intact
+    from .integrity import unsigned_mark, warn_unless_intact
 
-    warn_unless_intact(args.file, "replay")
+    v = warn_unless_intact(args.file, "replay")
     state = fold(SessionReader(args.file, warn=False).events(), until_seq=args.until_seq, until_time_ns=args.until_time_ns)
     summary = state.summary()
+    late = [seq for seq in range(state.last_seq + 1) if unsigned_mark(v, seq)]
+    if late:  # a signed file's events after its last signature: named, in the JSON too
+        summary["unsigned_seqs"] = late
     if args.json:
         json.dump(summary, sys.stdout, indent=1)
         print()
@@ -34,10 +37,12 @@ def run(args: argparse.Namespace) -> int:
     print(f"demonstrations: {[(d['demo_id'], d['grid_index']) for d in summary['demos'] if d['active']]} active")
     if state.evaluation is not None:
         ev = state.evaluation
-        print(f"evaluation (seq {ev.seq}): efficacy {ev.efficacy:.3f}, {sum(ev.success)}/{len(ev.success)} grid points successful")
+        print(f"evaluation (seq {ev.seq}): efficacy {ev.efficacy:.3f}, {sum(ev.success)}/{len(ev.success)} grid points successful"
+              f"{unsigned_mark(v, ev.seq)}")
     if state.suggestion is not None:
         s = state.suggestion
-        print(f"shown to the teacher (seq {s.seq}): {s.display} guidance, rule {s.rule}, next point {s.suggested_index} at {list(s.point)}")
+        print(f"shown to the teacher (seq {s.seq}): {s.display} guidance, rule {s.rule}, next point {s.suggested_index} at {list(s.point)}"
+              f"{unsigned_mark(v, s.seq)}")
     else:
         print("shown to the teacher: no suggestion")
     return 0

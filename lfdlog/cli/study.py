@@ -74,7 +74,8 @@ def register(sub: argparse._SubParsersAction) -> None:
     v = ss.add_parser("verify", help="audit the study: intact sessions, the plan, the protocol, the questionnaires (exit 1 on problems)")
     v.add_argument("study")
     v.add_argument("--require-signed", action="store_true", help="every session must be signed (also when the plan says require_signed = true)")
-    v.add_argument("--key", default=None, help="every session must be signed by this host key (64 hex digits or a key file)")
+    v.add_argument("--key", action="append", default=None,
+                   help="every session must be signed by this host key (64 hex digits or a key file); repeat to accept several")
     v.set_defaults(func=verify_cmd)
 
     c = ss.add_parser("catalogue", help="a DuckDB file of every event of the study, built from the session files")
@@ -231,11 +232,11 @@ def report_cmd(args: argparse.Namespace) -> int:
 
 
 def verify_cmd(args: argparse.Namespace) -> int:
-    from ..signing import public_key_from
+    from ..signing import public_keys_from
     from ..study.verify import verify_study
 
-    key = public_key_from(args.key) if args.key else None
-    problems, notes = verify_study(args.study, require_signed=args.require_signed, key=key)
+    keys = public_keys_from(args.key)  # '' refused (an unset variable never turns the check off); several: all accepted
+    problems, notes = verify_study(args.study, require_signed=args.require_signed, key=keys or None)
     for n in notes:
         print(f"note: {n}")
     for p in problems:

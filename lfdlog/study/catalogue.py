@@ -8,8 +8,10 @@ truth; a catalogue can be thrown away and rebuilt). Tables:
   task, display, n_events.
 * ``events``: one row per event: file, session_id, seq, kind, time_ns, and
   ``payload``, the event's kind-specific fields as JSON (DuckDB's JSON functions read
-  it: ``payload->>'efficacy'``).
-* ``trials`` and ``answers``: the report's rows (``collect.TrialRow``, ``AnswerRow``).
+  it: ``payload->>'efficacy'``), and ``unsigned``: true for an event of a signed file
+  after its last recording signature (not evidence of the recording host).
+* ``trials`` and ``answers``: the report's rows (``collect.TrialRow``, ``AnswerRow``),
+  with ``unsigned`` when a value comes from such an event.
 """
 
 from __future__ import annotations
@@ -18,7 +20,7 @@ import json
 from pathlib import Path
 
 from ..events import payload
-from .collect import is_questionnaire, read_folder, rows
+from .collect import is_questionnaire, read_folder, rows, signed_through
 from .plan import load_plan
 
 
@@ -41,22 +43,24 @@ def build_catalogue(study: str | Path, out: str | Path) -> dict[str, int]:
         sessions.append((sf.path.name, sf.state.session_id, h.participant, h.condition, h.phase,
                          None if q else int(sf.name[2]), sf.name[2] if q else None, str(h.task.get("name", "")),
                          h.guidance.display, len(sf.events)))
+        through = signed_through(sf.events)
         for e in sf.events:
-            events.append((sf.path.name, e.session_id, e.seq, e.kind, e.time_ns, json.dumps(payload(e))))  # type: ignore[attr-defined]
+            unsigned = through is not None and e.seq > through and e.kind != "ChainSigned"  # type: ignore[attr-defined]
+            events.append((sf.path.name, e.session_id, e.seq, e.kind, e.time_ns, json.dumps(payload(e)), unsigned))  # type: ignore[attr-defined]
     import pandas as pd
 
     frames = {
         "sessions": pd.DataFrame(sessions, columns=["file", "session_id", "participant", "grp", "phase", "trial", "instrument",
                                                     "task", "display", "n_events"]).astype({"trial": "Int32"}),
-        "events": pd.DataFrame(events, columns=["file", "session_id", "seq", "kind", "time_ns", "payload"]),
+        "events": pd.DataFrame(events, columns=["file", "session_id", "seq", "kind", "time_ns", "payload", "unsigned"]),
         "trials": pd.DataFrame([{**t.as_dict(), "grp": t.group, "demonstrated": list(t.demonstrated)} for t in trials],
                                columns=["file", "participant", "grp", "phase", "trial", "task", "n_demos", "efficacy", "efficiency",
-                                        "time_s", "demonstrated", "simulated"]),
+                                        "time_s", "demonstrated", "simulated", "unsigned"]),
         "answers": pd.DataFrame([{**a.as_dict(), "grp": a.group, "answers": list(a.answers)} for a in answers],
                                 columns=["file", "participant", "grp", "after_phase", "instrument", "score", "weighted_score",
-                                         "answers", "text", "simulated"]),
+                                         "answers", "text", "simulated", "unsigned"]),
     }
-    casts = {"events": "file, session_id, seq::BIGINT AS seq, kind, time_ns::BIGINT AS time_ns, payload::JSON AS payload"}
+    casts = {"events": "file, session_id, seq::BIGINT AS seq, kind, time_ns::BIGINT AS time_ns, payload::JSON AS payload, unsigned"}
     with staged_new(out) as tmp:  # a temporary file of this process beside it, linked into place
         con = duckdb.connect(str(tmp))
         try:

@@ -5,7 +5,9 @@ and catalogue). Only reads; the MCAP files stay the source of truth.
 time (s, from ``SessionStarted`` to ``SessionEnded``), number of active demos,
 efficacy (share of grid points reproduced successfully, 0-1) and efficiency
 (efficacy / demos), from the session's last evaluation. ``AnswerRow``: one answered
-questionnaire.
+questionnaire. ``unsigned`` on either: in a signed file, a value comes from an event
+after the last recording signature (what the chain's signatures name; ``verify``
+checks that they hold), so it is not evidence of the recording host.
 """
 
 from __future__ import annotations
@@ -34,6 +36,7 @@ class TrialRow:
     time_s: float
     demonstrated: tuple[int, ...]
     simulated: bool
+    unsigned: bool = False
 
     def as_dict(self) -> dict[str, Any]:
         return asdict(self)
@@ -51,6 +54,7 @@ class AnswerRow:
     answers: tuple[float, ...]
     text: str
     simulated: bool
+    unsigned: bool = False
 
     def as_dict(self) -> dict[str, Any]:
         return asdict(self)
@@ -87,6 +91,16 @@ def read_folder(study: Path) -> list[SessionFile]:
     return out
 
 
+def signed_through(events: list[Envelope]) -> int | None:
+    """The last seq a recording signature of these events names (None: the file is
+    unsigned). A recovery record's signature covers that record only, so it does not count."""
+    last: int | None = None
+    for i, e in enumerate(events):
+        if e.kind == "ChainSigned" and not (i > 0 and events[i - 1].kind == "SessionRecovered"):  # type: ignore[attr-defined]
+            last = e.signed_seq  # type: ignore[attr-defined]
+    return last
+
+
 def is_questionnaire(sf: SessionFile) -> bool:
     return sf.name is not None and not sf.name[2].isdigit()
 
@@ -101,11 +115,13 @@ def rows(plan: StudyPlan, files: list[SessionFile]) -> tuple[list[TrialRow], lis
         if sf.error or sf.name is None or h is None or st.ended is None or h.participant not in groups:
             continue
         simulated = "SIMULATED" in h.notes
+        through = signed_through(sf.events)
+        beyond = (lambda seq: False) if through is None else (lambda seq: seq > through)
         if is_questionnaire(sf):
             for e in sf.events:
                 if isinstance(e, QuestionnaireAnswered):
                     answers.append(AnswerRow(sf.path.name, h.participant, groups[h.participant], e.after_phase, e.instrument,
-                                             e.score, e.weighted_score, e.answers, e.text, e.simulated))
+                                             e.score, e.weighted_score, e.answers, e.text, e.simulated, beyond(e.seq)))
             continue
         ev = st.evaluation
         n = len(st.active_demos)
@@ -113,5 +129,6 @@ def rows(plan: StudyPlan, files: list[SessionFile]) -> tuple[list[TrialRow], lis
         trials.append(TrialRow(
             sf.path.name, h.participant, groups[h.participant], h.phase, int(sf.name[2]), str(h.task.get("name", "")),
             n, efficacy, efficacy / n if n else 0.0, (st.ended.time_ns - h.time_ns) / 1e9, st.demonstrated, simulated,
+            beyond(st.ended.seq) or (ev is not None and beyond(ev.seq)) or any(beyond(d.seq) for d in st.active_demos),
         ))
     return trials, answers

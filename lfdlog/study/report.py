@@ -106,6 +106,10 @@ def analyse(plan: StudyPlan, trials: list[TrialRow], answers: list[AnswerRow]) -
                                                      [by_phase["baseline"][p].score for p in common])})
     out["tlx"] = tlx
     out["demo_locations"] = demo_locations(plan, trials)
+    # Values from events after a signed file's last signature: said, never silently averaged in.
+    out["unsigned"] = ([f"{t.file} (efficacy {t.efficacy:.3f}, {t.n_demos} demos, time {t.time_s:.0f} s)" for t in trials if t.unsigned]
+                       + [f"{a.file} ({a.instrument} score {a.score})" for a in answers if a.unsigned])
+    out["unsigned_cells"] = sorted({(t.participant, t.phase) for t in trials if t.unsigned})
     out["paper"] = {k: ({f"{a}/{b}": v for (a, b), v in d.items()} if isinstance(d, dict) and d and isinstance(next(iter(d)), tuple) else d)
                     for k, d in an.PAPER_STUDY.items()}
     return out
@@ -137,6 +141,10 @@ def markdown(result: dict[str, Any], plan: StudyPlan) -> str:
     lines = [f"# Study {result['study_id']}: report", ""]
     if result["simulated"]:
         lines += [SIMULATION_BANNER, ""]
+    if result.get("unsigned"):
+        lines += ["**UNSIGNED values**: these come from events after the last signature of a signed session file, so they are "
+                  "not evidence of the recording host (marked UNSIGNED below; run `lfdlog study verify`): "
+                  + "; ".join(result["unsigned"]), ""]
     lines += [f"{result['participants']} participants; groups: "
               + ", ".join(f"{g} ({v['display']} display, n = {v['n']})" for g, v in result["groups"].items()), "",
               "Metrics per session: time (s, first event to the end), demonstrations (active at the end), efficacy (share of "
@@ -210,9 +218,11 @@ def markdown(result: dict[str, Any], plan: StudyPlan) -> str:
             lines.append(f"\n{e['group']}: {e['test']}: BF10 {_bf(res['bf10']) if res else 'n/a'} (pingouin paired JZS t-test; paper: no significant difference)")
     lines += ["", "## Per participant and phase", "", "| participant | group | phase | trials | time (s) | demos | efficacy | efficiency |",
               "|---|---|---|---|---|---|---|---|"]
+    marked = set(map(tuple, result.get("unsigned_cells", [])))
     for r in result["rows"]:
+        mark = " UNSIGNED" if (r["participant"], r["phase"]) in marked else ""
         lines.append(f"| {r['participant']} | {r['group']} | {r['phase']} | {r['trials']} | {r['time_s']:.0f} | {r['n_demos']:.2f} | "
-                     f"{r['efficacy']:.3f} | {r['efficiency']:.4f} |")
+                     f"{r['efficacy']:.3f}{mark} | {r['efficiency']:.4f}{mark} |")
     if result["simulated"]:
         lines += ["", SIMULATION_BANNER]
     return "\n".join(lines) + "\n"

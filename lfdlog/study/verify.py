@@ -17,7 +17,12 @@ is wrong with it:
   instrument after that phase, whose score follows from its answers) and none elsewhere.
 * signatures: a wrongly signed session is damaged (above); with ``require_signed`` (or
   the plan's ``require_signed = true``) every unsigned session is named, and with
-  ``key`` every session not signed throughout by that host key.
+  ``key`` (one hex key or several: all accepted) every session not signed by one of
+  them; with either, every session holding an event that no (accepted) signature
+  covers, naming the first one (what a signature covers is read from the chain alone:
+  a recovered copy's unsigned tail stays unsigned, whatever the file's metadata says).
+  A recovered copy whose last events are unsigned is named in any case. A note lists
+  which key signed which file.
 Notes are facts that are not problems (aborted sessions set aside by a resumed run).
 """
 
@@ -40,7 +45,7 @@ from ..events import (
 from ..headset import check_drawn
 from ..mapping import guidance_config, learner_config
 from ..mapping import header_problems
-from ..store import DAMAGED, check_session
+from ..store import CUT_OFF, DAMAGED, Verdict, check_session
 from .collect import SessionFile, is_questionnaire, read_folder
 from .plan import ABORTED_DIR, StudyPlan, load_plan, questionnaire_name, session_name
 from .questionnaires import rescore
@@ -156,18 +161,42 @@ def _silent_headset(sf: SessionFile) -> bool:
     return h is not None and h.headset_key is not None and not any(isinstance(e, HeadsetDrew) for e in sf.events)
 
 
-def _signature(name: str, verdict, require: bool, key: str | None) -> list[str]:
-    if key is not None and not verdict.signed_by(key):
+def _signature(name: str, verdict: Verdict, require: bool, keys: list[str]) -> list[str]:
+    if keys and not any(verdict.signed_by(k) for k in keys):
         who = "unsigned" if verdict.public_key is None else f"signed by another key ({verdict.public_key})"
-        return [f"{name}: not signed by the study's host key {key}: {who}"]
+        return [f"{name}: not signed by the study's host key {' or '.join(keys)}: {who}"]
     if require and verdict.public_key is None:
         return [f"{name}: unsigned, and the study requires signed sessions"]
+    left = verdict.unsigned(keys or None)
+    if (require or keys) and left:
+        return [f"{name}: {verdict.first_unsigned(keys or None)} is covered by no signature{' of an accepted key' if keys else ''} "
+                f"({len(left)} such event(s); the last recording signature covers seq {verdict.signed_through}): not evidence"]
     return []
 
 
-def verify_study(folder: str | Path, *, require_signed: bool = False, key: str | None = None) -> tuple[list[str], list[str]]:
+def _signers(verdicts: dict[str, Verdict]) -> list[str]:
+    """Notes: which key signed which files (recording signatures), and who signed recoveries."""
+    by_key: dict[str, list[str]] = {}
+    for name, v in verdicts.items():
+        by_key.setdefault(v.public_key or "", []).append(name)
+        for seq, key in v.recoveries:
+            by_key.setdefault(f"recovery:{key or ''}", []).append(f"{name} (seq {seq})")
+    out = []
+    for key, names in sorted(by_key.items()):
+        listed = ", ".join(names[:8]) + (f" and {len(names) - 8} more" if len(names) > 8 else "")
+        if key.startswith("recovery:"):
+            who = key[len("recovery:"):]
+            out.append(f"recovery records {'signed by key ' + who if who else 'UNSIGNED'}: {listed}")
+        else:
+            out.append(f"{'signed by key ' + key if key else 'unsigned'}: {len(names)} file(s): {listed}")
+    return out
+
+
+def verify_study(folder: str | Path, *, require_signed: bool = False, key: str | list[str] | None = None) -> tuple[list[str], list[str]]:
     """(problems, notes) of the study in ``folder`` (see the module docstring);
-    ``key``: the hex public key every session must be signed by."""
+    ``key``: the hex public key (or keys, all accepted) every session must be signed by."""
+    keys = [key] if isinstance(key, str) else list(key or [])
+    verdicts: dict[str, Verdict] = {}
     study = Path(folder)
     plan = load_plan(study)
     require = require_signed or plan.require_signed
@@ -189,10 +218,13 @@ def verify_study(folder: str | Path, *, require_signed: bool = False, key: str |
         if verdict.status == DAMAGED or problem is not None or sf.error:
             problems.append(f"{name}: damaged: {problem or sf.error}")
             continue
-        problems += _signature(name, verdict, require, key)
+        verdicts[name] = verdict
+        problems += _signature(name, verdict, require, keys)
         n_signed += verdict.public_key is not None
         if end is not None and not end.complete:
             problems.append(f"{name}: cut off ({end.describe()})")
+        elif verdict.status == CUT_OFF and verdict.recovered:
+            problems.append(f"{name}: {verdict.describe()}")
         if sf.state.header is None:
             problems.append(f"{name}: holds no session")
             continue
@@ -222,6 +254,7 @@ def verify_study(folder: str | Path, *, require_signed: bool = False, key: str |
     aborted = sorted((study / ABORTED_DIR).glob("*")) if (study / ABORTED_DIR).is_dir() else []
     if aborted:
         notes.append(f"{len(aborted)} unfinished session(s) set aside in {ABORTED_DIR}/ by a resumed run (kept, not part of the study)")
+    notes += _signers(verdicts)
     notes.append(f"{len(files)} files checked against plan {plan.study_id!r} ({len(plan.participants)} participants); "
-                 f"{n_signed} signed" + (f" (signatures required{', by ' + key if key else ''})" if require or key else ""))
+                 f"{n_signed} signed" + (f" (signatures required{', by ' + ' or '.join(keys) if keys else ''})" if require or keys else ""))
     return problems, notes
