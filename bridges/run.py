@@ -18,6 +18,7 @@ import time
 from pathlib import Path
 
 HOSTS = ("service", "robot", "ar", "joystick")
+CONNECT_TIMEOUT_S = 20.0  # a good link is made in well under a second; Zenoh retries after 1, 2, 4 s
 
 
 def stop_process(p: subprocess.Popen | None, timeout_s: float = 15.0) -> None:
@@ -52,6 +53,8 @@ def _common(p: argparse.ArgumentParser, study: bool = False) -> None:
     p.add_argument("--task", default="maze")
     p.add_argument("--tls", default=None, metavar="DIR", help="lab TLS folder (lfdlog tls init): ca.pem, <host>.pem, <host>.key; use tls/ endpoints")
     p.add_argument("--tls-name", default=None, help="this host's certificate name in the TLS folder (default: the role)")
+    p.add_argument("--connect-timeout", type=float, default=CONNECT_TIMEOUT_S, metavar="S",
+                   help=f"give up (exit 3, saying why) when the peers of --connect are not linked within S seconds (default {CONNECT_TIMEOUT_S:g})")
 
 
 def _task(name: str):
@@ -66,7 +69,23 @@ def _open(args: argparse.Namespace, role: str, mode: str | None = None):
     from .tls import TlsFiles
 
     tls = TlsFiles(args.tls, getattr(args, "tls_name", None) or role) if getattr(args, "tls", None) else None
-    return open_session(args.listen, args.connect, args.config, mode or args.mode, tls)
+    if tls is not None:  # its own certificate first: a sentence naming the file, not a silent failed link
+        from .net import endpoint_host
+
+        names = [endpoint_host(e) for e in args.listen if e.startswith("tls/")]
+        page = role == "headset" and getattr(args, "host", None)
+        tls.check(serve=bool(names) or bool(page), connect=bool(args.connect), names=names + ([args.host] if page else []))
+    zs = open_session(args.listen, args.connect, args.config, mode or args.mode, tls)
+    timeout = getattr(args, "connect_timeout", None)
+    if args.connect and timeout is not None and (mode or args.mode) != "router":
+        from .tls import wait_for_peers
+
+        try:
+            wait_for_peers(zs, args.connect, tls, timeout, role)
+        except Exception:
+            zs.close()
+            raise
+    return zs
 
 
 def _stop_on_signals(stop) -> None:
@@ -404,6 +423,7 @@ def launch(
     view_port: int | None = None,
     tls_dir: str | None = None,
     headset_key: str | None = None,
+    connect_timeout_s: float = CONNECT_TIMEOUT_S,
 ) -> int:
     """Start service, robot host, AR client, the headset gateway (if ``headset_port`` is
     given; 0 = any free port) and joystick host; wait for the session to end.
@@ -412,7 +432,11 @@ def launch(
     folder, removed at the end) and the service its public key, so the service records
     the headset's reports and nobody else's; ``headset_key`` (hex or a ``.pub`` file)
     names the key of a headset run on its own (``lfdlog headset --key``). With a headset
-    the service records ``GuidanceShown``, what its reports are checked against."""
+    the service records ``GuidanceShown``, what its reports are checked against.
+
+    Every host runs in one process group (and ends when the launcher dies); a host that
+    ends with an error before the session ended (a refused certificate, no link within
+    ``connect_timeout_s``) stops every host, and the launch returns its exit code."""
     import shutil
     import tempfile
 
@@ -456,6 +480,13 @@ def launch(
         + (["--key", str(key_dir / "headset.key")] if key_dir else []),
     }
     procs: dict[str, subprocess.Popen] = {}
+    group: dict[str, int] = {}  # every host in one process group: ended together on every exit path
+    failed: list[str] = []
+
+    def start(cmd: list[str]) -> subprocess.Popen:
+        p = subprocess.Popen(cmd, env=env, cwd=root, process_group=group.get("pgid", 0), preexec_fn=_end_with_parent)
+        group.setdefault("pgid", p.pid)
+        return p
 
     def interrupt(*_: object) -> None:
         raise KeyboardInterrupt
@@ -464,16 +495,23 @@ def launch(
     previous = signal.signal(signal.SIGTERM, interrupt) if threading.current_thread() is threading.main_thread() else None
     try:
         for host in hosts:
-            procs[host] = subprocess.Popen(py + [host] + endpoints(host) + extra[host], env=env, cwd=root)
+            procs[host] = start(py + [host] + endpoints(host) + extra[host] + ["--connect-timeout", str(connect_timeout_s)])
             time.sleep(0.3)
         if view_port is not None:
             # Rerun, live: the viewer follows the recording as the service writes it (the same logger as files).
             grpc = _free_port()
             view = [sys.executable, "-m", "lfdlog.cli", "view", "--follow", out, "--serve", "--web-port", str(view_port), "--grpc-port", str(grpc)]
-            procs["view"] = subprocess.Popen(view, env=env, cwd=root)
+            procs["view"] = start(view)
         deadline = time.time() + timeout_s
         while procs["service"].poll() is None and time.time() < deadline:
+            # A host that ends with an error before the session ends (its certificate refused,
+            # no link within its deadline, a bad option) ends the launch: nothing waits on it.
+            failed = [f"the {h} host ended with exit code {p.returncode}" for h, p in procs.items() if p.poll() not in (None, 0)]
+            if failed:
+                break
             time.sleep(0.1)
+        if procs["service"].poll() not in (None, 0):
+            failed = failed or [f"the service ended with exit code {procs['service'].returncode}"]
         if "headset" in procs and procs["service"].poll() is not None:
             # The page stays up a while after the end (late joiners, a last look).
             try:
@@ -485,14 +523,32 @@ def launch(
     except KeyboardInterrupt:
         pass
     finally:
-        # The service first (it finalizes the recording), then the others.
+        # The service first (it finalizes the recording), then the others; then the whole
+        # group, so that nothing the hosts started outlives the launcher either.
         for host in ("service", "joystick", "robot", "ar", "headset", "view"):
             stop_process(procs.get(host))
+        if "pgid" in group:
+            try:
+                os.killpg(group["pgid"], signal.SIGKILL)
+            except ProcessLookupError:
+                pass
         if previous is not None:
             signal.signal(signal.SIGTERM, previous)
         if key_dir is not None:
             shutil.rmtree(key_dir, ignore_errors=True)
+    if failed:
+        print(f"live: {'; '.join(failed)} before the session ended (the reason is above): every host was stopped", file=sys.stderr, flush=True)
+        return next((p.returncode for p in procs.values() if p.returncode not in (None, 0)), 1) or 1
     return procs["service"].returncode if "service" in procs and procs["service"].returncode is not None else 1
+
+
+def _end_with_parent() -> None:
+    """In a launched host, before it runs: end it (SIGTERM) when the launcher dies, even
+    by SIGKILL (Linux ``prctl(PR_SET_PDEATHSIG)``; elsewhere the process group does it)."""
+    if sys.platform.startswith("linux"):
+        import ctypes
+
+        ctypes.CDLL(None, use_errno=True).prctl(1, signal.SIGTERM)  # 1 = PR_SET_PDEATHSIG
 
 
 def register_live(sub: argparse._SubParsersAction) -> None:
@@ -636,13 +692,18 @@ def main(argv: list[str] | None = None) -> int:
     rt.add_argument("--tls-name", default=None)
     rt.set_defaults(func=run_router)
     args = parser.parse_args(argv)
-    from lfdlog.errors import LfdlogError
+    from lfdlog.errors import InvalidInputError, LfdlogError
+
+    from .tls import LinkError
 
     try:
+        for name in ("key", "headset_key"):  # '' from an unset variable never means "no key"
+            if getattr(args, name, None) == "":
+                raise InvalidInputError(f"--{name.replace('_', '-')} is empty (an unset variable?): give a key file, or leave the option out")
         return int(args.func(args))
     except LfdlogError as exc:  # bad input: a sentence, not a traceback
         print(f"{parser.prog} {args.role}: error: {exc}", file=sys.stderr, flush=True)
-        return 2
+        return 3 if isinstance(exc, LinkError) else 2
 
 
 if __name__ == "__main__":

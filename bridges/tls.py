@@ -10,6 +10,17 @@ without a certificate signed by the lab CA cannot connect.
 
 Copy to each machine only ``ca.pem`` and that host's two files. Keys are written with
 mode 0600; nothing existing is overwritten.
+
+Each host checks its own files at start (``TlsFiles.check(serve=..., connect=...,
+names=...)``) and refuses with a sentence naming the file and the reason: a CA that is
+no CA or is out of its dates; a certificate out of its dates, not issued by the CA it
+is given, without the key usage its role needs (server authentication to listen or
+serve the page, client authentication to connect), without the names it is reached at,
+or whose key is not its key. A host that cannot link to the peers it connects to within
+a deadline says why (``wait_for_peers``): a TLS handshake of its own (``probe``) names
+the peer's address and what the peer or this host refused. Zenoh logs a refused
+handshake on the accepting side (``zenoh_link_tls``, at warning level: the alert, not
+the peer's address: Zenoh does not expose it there).
 """
 
 from __future__ import annotations
@@ -23,10 +34,11 @@ import re
 from collections.abc import Sequence
 from pathlib import Path
 
-from lfdlog.errors import InvalidInputError
+from lfdlog.errors import InvalidInputError, LfdlogError
 from lfdlog.output import check_folder_path, make_folder
 
 HOST_NAME = re.compile(r"[A-Za-z0-9_-]{1,64}")
+DNS_NAME = re.compile(r"(?=.{1,253}$)([A-Za-z0-9]([A-Za-z0-9-]{0,61}[A-Za-z0-9])?)(\.[A-Za-z0-9]([A-Za-z0-9-]{0,61}[A-Za-z0-9])?)*\.?")
 DEFAULT_HOSTS = ("service", "robot", "ar", "joystick", "headset", "router")
 VALID_DAYS = 365
 
@@ -40,10 +52,14 @@ class TlsFiles:
         self.folder, self.host = Path(folder), host
         self.ca, self.cert, self.key = self.folder / "ca.pem", self.folder / f"{host}.pem", self.folder / f"{host}.key"
 
-    def check(self) -> TlsFiles:
+    def check(self, *, serve: bool = False, connect: bool = False, names: Sequence[str] = (), now: dt.datetime | None = None) -> TlsFiles:
+        """These files exist and are usable for a host that listens or serves (``serve``:
+        server authentication, and ``names`` in its certificate) and connects
+        (``connect``: client authentication); ``InvalidInputError`` names the file and why."""
         missing = [str(p) for p in (self.ca, self.cert, self.key) if not p.is_file()]
         if missing:
             raise InvalidInputError(f"TLS files missing: {', '.join(missing)} (make them with `lfdlog tls init {self.folder}`)")
+        check_certificate(self, serve=serve, connect=connect, names=names, now=now)
         return self
 
     def zenoh_settings(self) -> dict[str, object]:
@@ -68,6 +84,144 @@ class TlsFiles:
         ctx.minimum_version = ssl.TLSVersion.TLSv1_2
         ctx.load_cert_chain(self.cert, self.key)
         return ctx
+
+
+def _load_cert(path: Path, what: str):
+    from cryptography import x509
+
+    try:
+        return x509.load_pem_x509_certificate(path.read_bytes())
+    except (OSError, ValueError) as exc:
+        raise InvalidInputError(f"{path}: not a PEM certificate ({what}): {exc}") from None
+
+
+def _dates(cert, path: Path, what: str, now: dt.datetime) -> None:
+    start, end = cert.not_valid_before_utc, cert.not_valid_after_utc
+    if now < start:
+        raise InvalidInputError(f"{path}: the {what} is not valid yet: valid from {start:%Y-%m-%d %H:%M} UTC (now {now:%Y-%m-%d %H:%M} UTC; "
+                                "is this machine's clock right?)")
+    if now > end:
+        raise InvalidInputError(f"{path}: the {what} expired on {end:%Y-%m-%d %H:%M} UTC (make new ones with `lfdlog tls init`)")
+
+
+def _names(cert) -> tuple[list[str], list[str]]:
+    from cryptography import x509
+
+    try:
+        san = cert.extensions.get_extension_for_class(x509.SubjectAlternativeName).value
+    except x509.ExtensionNotFound:
+        return [], []
+    return [d.lower() for d in san.get_values_for_type(x509.DNSName)], [str(a) for a in san.get_values_for_type(x509.IPAddress)]
+
+
+def check_certificate(files: TlsFiles, *, serve: bool, connect: bool, names: Sequence[str] = (), now: dt.datetime | None = None) -> None:
+    """``InvalidInputError`` naming the file and the reason when ``files`` cannot work
+    for this host's role (see ``TlsFiles.check``)."""
+    from cryptography import x509
+    from cryptography.hazmat.primitives import serialization
+    from cryptography.x509.oid import ExtendedKeyUsageOID
+
+    now = now or dt.datetime.now(dt.timezone.utc)
+    ca = _load_cert(files.ca, "the lab CA")
+    try:
+        is_ca = ca.extensions.get_extension_for_class(x509.BasicConstraints).value.ca
+    except x509.ExtensionNotFound:
+        is_ca = False
+    if not is_ca:
+        raise InvalidInputError(f"{files.ca}: not a CA certificate (no CA basic constraint): give the lab CA as ca.pem")
+    _dates(ca, files.ca, "lab CA certificate", now)
+    cert = _load_cert(files.cert, f"{files.host}'s certificate")
+    _dates(cert, files.cert, f"{files.host} certificate", now)
+    try:
+        cert.verify_directly_issued_by(ca)
+    except Exception as exc:  # noqa: BLE001 - InvalidSignature, or a CA of another key type or name
+        raise InvalidInputError(f"{files.cert}: not issued by the lab CA in {files.ca} (issuer {cert.issuer.rfc4514_string()!r}, "
+                                f"the CA is {ca.subject.rfc4514_string()!r}; {type(exc).__name__}): peers would refuse it") from None
+    try:
+        usage = cert.extensions.get_extension_for_class(x509.KeyUsage).value
+        if not usage.digital_signature:
+            raise InvalidInputError(f"{files.cert}: its key usage does not allow digital signatures (a TLS handshake needs them)")
+    except x509.ExtensionNotFound:
+        pass
+    try:
+        eku = set(cert.extensions.get_extension_for_class(x509.ExtendedKeyUsage).value)
+    except x509.ExtensionNotFound:
+        eku = None  # no restriction
+    for needed, role, why in ((serve, ExtendedKeyUsageOID.SERVER_AUTH, "server authentication (it listens or serves the page)"),
+                              (connect, ExtendedKeyUsageOID.CLIENT_AUTH, "client authentication (it connects to its peers)")):
+        if needed and eku is not None and role not in eku:
+            raise InvalidInputError(f"{files.cert}: the {files.host} certificate is not for {why}: its extended key usage is "
+                                    f"{sorted(o._name for o in eku)}")
+    if serve:
+        dns, ips = _names(cert)
+        for name in names:
+            try:
+                ok = str(ipaddress.ip_address(name.strip("[]"))) in ips
+            except ValueError:
+                ok = name.lower().rstrip(".") in dns
+            if not ok and name not in ("0.0.0.0", "::", "[::]"):
+                raise InvalidInputError(f"{files.cert}: the {files.host} certificate does not carry the name {name!r} it is reached at "
+                                        f"(its names: {', '.join(dns + ips) or 'none'}): peers verifying the name would refuse it")
+    try:
+        key = serialization.load_pem_private_key(files.key.read_bytes(), password=None)
+    except (OSError, ValueError, TypeError) as exc:
+        raise InvalidInputError(f"{files.key}: not an unencrypted PEM private key ({exc})") from None
+    pub = serialization.Encoding.DER, serialization.PublicFormat.SubjectPublicKeyInfo
+    if key.public_key().public_bytes(*pub) != cert.public_key().public_bytes(*pub):
+        raise InvalidInputError(f"{files.key}: not the key of {files.cert} (they do not match)")
+
+
+def probe(endpoint: str, files: TlsFiles, timeout_s: float = 5.0) -> str:
+    """A TLS handshake of this host's own with the peer at ``endpoint`` (``tls/host:port``):
+    a sentence saying what happened (who refused what), naming the peer's address."""
+    import socket
+    import ssl
+
+    proto, _, rest = endpoint.partition("/")
+    host, _, port = rest.rpartition(":")
+    host = host.strip("[]")
+    if proto != "tls" or not port.isdigit():
+        return f"{endpoint}: not a tls/ endpoint"
+    ctx = ssl.SSLContext(ssl.PROTOCOL_TLS_CLIENT)
+    ctx.load_verify_locations(files.ca)
+    ctx.load_cert_chain(files.cert, files.key)
+    try:
+        with socket.create_connection((host, int(port)), timeout=timeout_s) as raw, ctx.wrap_socket(raw, server_hostname=host) as tls:
+            tls.settimeout(min(1.0, timeout_s))
+            try:  # TLS 1.3: the peer refuses our certificate after the handshake, on the first read
+                tls.recv(1)
+            except (TimeoutError, socket.timeout):
+                pass  # the peer waits for us to speak: it took our certificate
+            return f"the TLS handshake with {host}:{port} succeeds (both certificates accepted): the link failed for another reason"
+    except ssl.SSLCertVerificationError as exc:
+        return f"this host refuses the certificate of the peer at {host}:{port}: {exc.verify_message}"
+    except ssl.SSLError as exc:
+        reason = exc.reason or str(exc)
+        return f"the peer at {host}:{port} refused this host's certificate {files.cert} ({str(reason).lower().replace('_', ' ')})"
+    except OSError as exc:
+        return f"no TLS peer answers at {host}:{port} ({exc.strerror or exc})"
+
+
+class LinkError(LfdlogError):
+    """A host could not link to its peers within its deadline (the sentence says why)."""
+
+
+def wait_for_peers(zs, connect: Sequence[str], files: TlsFiles | None, timeout_s: float, role: str) -> None:
+    """Return once ``zs`` has a peer for each endpoint in ``connect``; else, after
+    ``timeout_s``, ``LinkError`` naming the endpoints and (TLS) why each was refused."""
+    import time
+
+    deadline = time.monotonic() + timeout_s
+    while time.monotonic() < deadline:
+        if len(list(zs.info.peers_zid())) + len(list(zs.info.routers_zid())) >= len(connect):
+            return
+        time.sleep(0.1)
+    if files is not None:
+        reasons = [probe(e, files) for e in connect if e.startswith("tls/")]
+        why = "; ".join(reasons) or "no tls/ endpoint to probe"
+    else:
+        why = "nothing answered, or the peer refused the link"
+    raise LinkError(f"the {role} host could not link to {', '.join(connect)} within {timeout_s:g} s: {why}")
 
 
 def apply_to_config(cfg, files: TlsFiles) -> None:
@@ -97,6 +251,18 @@ def make_lab(folder: str | Path, hosts: Sequence[str] = DEFAULT_HOSTS, ips: Sequ
     folder = check_folder_path(folder, "the TLS folder")
     if not 1 <= days <= 3650:
         raise InvalidInputError(f"certificates are valid for 1-3650 days, got {days}")
+    # Certificates that could not work are refused before anything is written.
+    if not hosts:
+        raise InvalidInputError("no host names (--hosts ''?): name the hosts to make certificates for, e.g. service,robot")
+    if len(set(hosts)) != len(hosts):
+        raise InvalidInputError(f"a host name is given twice: {', '.join(hosts)}")
+    if any(not d.strip() for d in dns) or any(not ip.strip() for ip in ips):
+        raise InvalidInputError("an empty DNS name or IP address (--dns '' or --ip ''?): give the names the hosts are reached at")
+    for d in dns:
+        if not DNS_NAME.fullmatch(d):
+            raise InvalidInputError(f"{d!r} is not a DNS name (letters, digits and '-' in dot-separated labels of 1-63)")
+    if not dns and not ips:
+        raise InvalidInputError("certificates need a DNS name or an IP address the hosts are reached at")
     files = [TlsFiles(folder, h) for h in hosts]
     try:
         addresses = [ipaddress.ip_address(ip) for ip in ips]
@@ -157,7 +323,9 @@ def register(sub: argparse._SubParsersAction) -> None:
 
 
 def _cmd_init(args: argparse.Namespace) -> int:
-    hosts = [h.strip() for h in args.hosts.split(",") if h.strip()]
+    hosts = [h.strip() for h in args.hosts.split(",")]
+    if any(not h for h in hosts):
+        raise InvalidInputError(f"--hosts {args.hosts!r} holds an empty host name: give comma-separated names, e.g. service,robot")
     written = make_lab(args.folder, hosts, args.ip or ["127.0.0.1"], args.dns or ["localhost"], args.days)
     for p in written:
         print(p)
