@@ -72,6 +72,12 @@ def _open(args: argparse.Namespace, role: str, mode: str | None = None):
     if tls is not None:  # its own certificate first: a sentence naming the file, not a silent failed link
         from .net import endpoint_host
 
+        import zenoh
+
+        try:  # Zenoh's own line for a handshake a peer refused (the alert; Zenoh gives no peer address there)
+            zenoh.init_log_from_env_or("error,zenoh_link_tls=warn")
+        except Exception:  # noqa: BLE001 - a logger set up already (RUST_LOG) stays as it is
+            pass
         names = [endpoint_host(e) for e in args.listen if e.startswith("tls/")]
         page = role == "headset" and getattr(args, "host", None)
         tls.check(serve=bool(names) or bool(page), connect=bool(args.connect), names=names + ([args.host] if page else []))
@@ -482,6 +488,7 @@ def launch(
     procs: dict[str, subprocess.Popen] = {}
     group: dict[str, int] = {}  # every host in one process group: ended together on every exit path
     failed: list[str] = []
+    codes: list[int] = []
 
     def start(cmd: list[str]) -> subprocess.Popen:
         p = subprocess.Popen(cmd, env=env, cwd=root, process_group=group.get("pgid", 0), preexec_fn=_end_with_parent)
@@ -507,11 +514,12 @@ def launch(
             # A host that ends with an error before the session ends (its certificate refused,
             # no link within its deadline, a bad option) ends the launch: nothing waits on it.
             failed = [f"the {h} host ended with exit code {p.returncode}" for h, p in procs.items() if p.poll() not in (None, 0)]
+            codes = [p.returncode for p in procs.values() if p.returncode not in (None, 0)]
             if failed:
                 break
             time.sleep(0.1)
-        if procs["service"].poll() not in (None, 0):
-            failed = failed or [f"the service ended with exit code {procs['service'].returncode}"]
+        if procs["service"].poll() not in (None, 0) and not failed:
+            failed, codes = [f"the service host ended with exit code {procs['service'].returncode}"], [procs["service"].returncode]
         if "headset" in procs and procs["service"].poll() is not None:
             # The page stays up a while after the end (late joiners, a last look).
             try:
@@ -538,7 +546,7 @@ def launch(
             shutil.rmtree(key_dir, ignore_errors=True)
     if failed:
         print(f"live: {'; '.join(failed)} before the session ended (the reason is above): every host was stopped", file=sys.stderr, flush=True)
-        return next((p.returncode for p in procs.values() if p.returncode not in (None, 0)), 1) or 1
+        return codes[0] if codes and codes[0] > 0 else 1  # the first failed host's code, not that of a host the stop ended
     return procs["service"].returncode if "service" in procs and procs["service"].returncode is not None else 1
 
 
