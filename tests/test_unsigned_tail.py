@@ -260,3 +260,20 @@ def test_study_verify_names_a_forged_unsigned_tail(signed_study, tmp_path, capsy
         row = next(t for t in trials if t.file == "P1.training.1.mcap")
         assert row.efficacy == pytest.approx(1.0, abs=1e-12) and row.unsigned
         assert not next(t for t in trials if t.file == "P1.baseline.1.mcap").unsigned
+        import duckdb
+
+        from lfdlog.study.catalogue import build_catalogue
+        from lfdlog.study.report import analyse, markdown
+
+        plan = load_plan(copy)
+        text = markdown(analyse(plan, trials, []), plan)
+        assert "**UNSIGNED values**" in text and "P1.training.1.mcap (efficacy 1.000" in text
+        assert "| P1 | heatmap | training | 1 |" in text and "UNSIGNED |" in text.split("| P1 | heatmap | training | 1 |")[1].splitlines()[0]
+        build_catalogue(copy, tmp_path / "cat.duckdb")
+        con = duckdb.connect(str(tmp_path / "cat.duckdb"), read_only=True)
+        try:
+            assert con.execute("select min(seq) from events where unsigned and file = 'P1.training.1.mcap'").fetchone()[0] == first
+            assert con.execute("select count(*) from events where unsigned and file <> 'P1.training.1.mcap'").fetchone()[0] == 0
+            assert con.execute("select unsigned from trials where file = 'P1.training.1.mcap'").fetchone()[0] is True
+        finally:
+            con.close()
