@@ -486,13 +486,19 @@ def launch(
         + (["--key", str(key_dir / "headset.key")] if key_dir else []),
     }
     procs: dict[str, subprocess.Popen] = {}
-    group: dict[str, int] = {}  # every host in one process group: ended together on every exit path
+    groups: list[int] = []  # every host in one process group: ended together on every exit path
     failed: list[str] = []
     codes: list[int] = []
 
     def start(cmd: list[str]) -> subprocess.Popen:
-        p = subprocess.Popen(cmd, env=env, cwd=root, process_group=group.get("pgid", 0), preexec_fn=_end_with_parent)
-        group.setdefault("pgid", p.pid)
+        pgid = groups[0] if groups else 0
+        try:
+            p = subprocess.Popen(cmd, env=env, cwd=root, process_group=pgid, preexec_fn=_end_with_parent)
+        except PermissionError:  # the group's first host ended already (its group with it): a group of its own
+            pgid = 0
+            p = subprocess.Popen(cmd, env=env, cwd=root, process_group=0, preexec_fn=_end_with_parent)
+        if pgid == 0:
+            groups.append(p.pid)
         return p
 
     def interrupt(*_: object) -> None:
@@ -535,10 +541,10 @@ def launch(
         # group, so that nothing the hosts started outlives the launcher either.
         for host in ("service", "joystick", "robot", "ar", "headset", "view"):
             stop_process(procs.get(host))
-        if "pgid" in group:
+        for pgid in groups:
             try:
-                os.killpg(group["pgid"], signal.SIGKILL)
-            except ProcessLookupError:
+                os.killpg(pgid, signal.SIGKILL)
+            except (ProcessLookupError, PermissionError):
                 pass
         if previous is not None:
             signal.signal(signal.SIGTERM, previous)
