@@ -53,8 +53,10 @@ def _common(p: argparse.ArgumentParser, study: bool = False) -> None:
     p.add_argument("--task", default="maze")
     p.add_argument("--tls", default=None, metavar="DIR", help="lab TLS folder (lfdlog tls init): ca.pem, <host>.pem, <host>.key; use tls/ endpoints")
     p.add_argument("--tls-name", default=None, help="this host's certificate name in the TLS folder (default: the role)")
-    p.add_argument("--connect-timeout", type=float, default=CONNECT_TIMEOUT_S, metavar="S",
-                   help=f"give up (exit 3, saying why) when the peers of --connect are not linked within S seconds (default {CONNECT_TIMEOUT_S:g})")
+    p.add_argument("--connect-timeout", type=float, default=None, metavar="S",
+                   help="give up (exit 3, saying why) when the peers of --connect are not linked within S seconds (lfdlog live "
+                        f"gives {CONNECT_TIMEOUT_S:g}; default: keep trying, as a host started before its peers must, and with --tls "
+                        f"say after {CONNECT_TIMEOUT_S:g} s why no link was made)")
 
 
 def _task(name: str):
@@ -83,14 +85,25 @@ def _open(args: argparse.Namespace, role: str, mode: str | None = None):
         tls.check(serve=bool(names) or bool(page), connect=bool(args.connect), names=names + ([args.host] if page else []))
     zs = open_session(args.listen, args.connect, args.config, mode or args.mode, tls)
     timeout = getattr(args, "connect_timeout", None)
-    if args.connect and timeout is not None and (mode or args.mode) != "router":
-        from .tls import wait_for_peers
+    if args.connect and (mode or args.mode) != "router":
+        from .tls import LinkError, wait_for_peers
 
-        try:
-            wait_for_peers(zs, args.connect, tls, timeout, role)
-        except Exception:
-            zs.close()
-            raise
+        if timeout is not None:
+            try:
+                wait_for_peers(zs, args.connect, tls, timeout, role)
+            except Exception:
+                zs.close()
+                raise
+        elif tls is not None:  # no deadline: keep trying, but say once why there is no link yet
+            def warn() -> None:
+                try:
+                    wait_for_peers(zs, args.connect, tls, CONNECT_TIMEOUT_S, role)
+                except LinkError as exc:
+                    print(f"{role}: warning: {exc} (still trying)", file=sys.stderr, flush=True)
+                except Exception:  # noqa: BLE001 - the session closed meanwhile: nothing to say
+                    pass
+
+            threading.Thread(target=warn, name="tls-link-check", daemon=True).start()
     return zs
 
 
