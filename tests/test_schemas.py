@@ -25,7 +25,7 @@ from lfdlog.events import (
 )
 from lfdlog.signing import HostKey
 from lfdlog.simulate import simulate
-from lfdlog.store import SessionReader, SessionWriter, check_session
+from lfdlog.store import SessionReader, SessionWriter, check_session, recover
 from tests.conftest import DATA
 
 NOW = 1_765_700_000_000_000_000  # ns since the epoch: beyond 2**53, stored as a string under rule 2
@@ -75,13 +75,22 @@ def messages(path):
             yield channel.topic.rsplit("/", 1)[-1], json.loads(message.data), json.loads(schema.data)
 
 
-def test_every_kind_of_a_fresh_session_validates_against_its_embedded_schema(every_kind) -> None:
+@pytest.fixture(scope="module")
+def recovered_copy(every_kind, tmp_path_factory):
+    """``every_kind`` recovered by a host with a key: the copy ends with a signed ``SessionRecovered``."""
+    out = tmp_path_factory.mktemp("schemas-recovered") / "recovered.mcap"
+    recover(every_kind, out, signer=HostKey.generate())
+    return out
+
+
+def test_every_kind_of_a_fresh_session_validates_against_its_embedded_schema(every_kind, recovered_copy) -> None:
     seen = set()
-    for kind, stored, schema in messages(every_kind):
-        jsonschema.validators.validator_for(schema).check_schema(schema)
-        jsonschema.validate(stored, schema)
-        seen.add(kind)
-    assert seen == set(EVENT_TYPES)
+    for path in (every_kind, recovered_copy):
+        for kind, stored, schema in messages(path):
+            jsonschema.validators.validator_for(schema).check_schema(schema)
+            jsonschema.validate(stored, schema)
+            seen.add(kind)
+    assert seen == set(EVENT_TYPES)  # SessionRecovered only in the recovered copy
     assert isinstance(next(messages(every_kind))[1]["time_ns"], str)  # the stored form the schema must accept
     v = check_session(every_kind)
     assert v.status == "intact" and v.legacy_schemas == 0, v.describe()
