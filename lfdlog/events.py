@@ -113,6 +113,9 @@ class SessionStarted(Envelope):
     # The headset host's ed25519 public key (hex) whose signed reports (HeadsetCalibrated,
     # HeadsetDrew) this session accepts; None: no headset, or a session before 0.2.
     headset_key: str | None = Field(default=None, pattern=r"^[0-9a-f]{64}$")
+    # The study this session belongs to (``lfdlog.study.manifest``: a hash of the plan and
+    # the study's run); None: not a study session, or one recorded before studies named it.
+    study_identity: str | None = Field(default=None, pattern=r"^[0-9a-f]{64}$")
 
 
 class PhaseChanged(Envelope):

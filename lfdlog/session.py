@@ -145,6 +145,7 @@ class TeachingSession:
         demo_source: dict | None = None,
         shown_events: bool = False,
         headset_key: str | None = None,
+        study_identity: str | None = None,
         **options,
     ) -> TeachingSession:
         """A new session with these settings; ``demo_source`` records how a simulated
@@ -167,6 +168,7 @@ class TeachingSession:
             demo_source=demo_source,
             shown_events=shown_events,
             headset_key=headset_key,
+            study_identity=study_identity,
         )
         return cls(log, header, **options)
 

@@ -43,9 +43,10 @@ from ..output import check_folder_path
 from ..replay import SessionState, fold
 from ..session import TeachingSession, new_session_id
 from ..signing import HostKey
-from ..store import SessionReader, SessionWriter
+from ..store import DAMAGED, SessionReader, SessionWriter, check_session
 from ..teaching import next_point
 from . import participants as sim
+from .manifest import add_file, open_manifest, read_manifest
 from .plan import ABORTED_DIR, PLAN_FILE, SESSIONS_DIR, StudyPlan, parse_plan, questionnaire_name, session_name
 from .questionnaires import build_answer
 
@@ -120,7 +121,41 @@ class _Libraries:
         return self._libs[key]
 
 
-def claim(path: Path, study: Path, summary: RunSummary) -> SessionState | None:
+class Binding:
+    """What binds the files a run writes to its study (``lfdlog.study.manifest``): the
+    study's identity for the headers, and ``keep`` for a file found ended on a resume
+    that the manifest does not list yet (the run stopped between the file and its entry,
+    or the folder predates manifests): it is listed if it is this study's, else refused."""
+
+    def __init__(self, study: Path, signer: HostKey | None) -> None:
+        m = read_manifest(study)
+        self.study, self.signer = study, signer
+        self.identity = None if m is None else m.identity
+        self.listed = set() if m is None else set(m.files())
+
+    def added(self, path: Path, session_id: str, how: str = "recorded") -> None:
+        if self.identity is not None:
+            add_file(self.study, path, session_id, self.signer, how)
+            self.listed.add(path.name)
+
+    def keep(self, path: Path, state: SessionState) -> None:
+        if self.identity is None or path.name in self.listed:
+            return
+        h = state.header
+        named = None if h is None else h.study_identity
+        if named is not None and named != self.identity:
+            raise InvalidInputError(f"{path} names another study ({named}; this one is {self.identity}): it was copied in; "
+                                    "move it out of the study folder and run again")
+        v = check_session(path)
+        key = None if self.signer is None else self.signer.public_key
+        if v.status == DAMAGED or v.public_key != key:
+            why = v.describe() if v.status == DAMAGED else "unsigned" if v.public_key is None else f"signed by key {v.public_key}"
+            raise InvalidInputError(f"{path} is not listed in the study's manifest and cannot be adopted ({why}; the run signs with "
+                                    f"{'no key' if key is None else 'key ' + key}): move it out of the study folder and run again")
+        self.added(path, state.session_id, "resumed" if named is not None else "adopted")
+
+
+def claim(path: Path, study: Path, summary: RunSummary, binding: Binding | None = None) -> SessionState | None:
     """The state of the ended session at ``path`` (keep it, skip it), or None: there is
     nothing there to keep, so the session is to be recorded. An unfinished or unreadable
     file there is first moved, unchanged, to ``aborted/``."""
@@ -128,6 +163,8 @@ def claim(path: Path, study: Path, summary: RunSummary) -> SessionState | None:
         return None
     state = read_state(path)
     if state is not None and state.ended is not None:
+        if binding is not None:
+            binding.keep(path, state)
         return state
     summary.aborted.append(_set_aside(path, study))
     return None
@@ -192,14 +229,16 @@ def record_answer(study: Path, plan: StudyPlan, pid: str, answered: Questionnair
     display = plan.groups[participant.group].display
     what = f"{answered.instrument} after {phase.name}" + ("" if answered.simulated else "; answers entered by the coordinator")
     notes = _header_notes(plan, what) if answered.simulated else f"study {plan.study_id}: {what}"
+    binding = Binding(study, signer)
     with SessionWriter(path, new_session_id(), signer=signer) as writer:
         session = TeachingSession.start(
             writer, task_of(phase.task), LearnerSettings(k_range=(1, plan.k_max)), GuidanceSettings(display=display),
             phase=phase.name, participant=pid, condition=participant.group, seed=plan.seed, notes=notes, time_ns=time_ns,
-            shown_events=True,
+            shown_events=True, study_identity=binding.identity,
         )
         session.answer(answered, time_ns)
         session.end("questionnaire answered", None if time_ns is None else time_ns + 10**9)
+    binding.added(path, writer.session_id)
     return path
 
 
@@ -222,18 +261,30 @@ def study_lock(folder: Path):
         fh.close()
 
 
-def run_study(plan_path: str | Path, out: str | Path, **options) -> RunSummary:
-    """``_run_study`` (its options and doc) while holding the study folder (``study_lock``)."""
+def bind(plan_path: str | Path, out: str | Path, signer: HostKey | None, change_key: bool = False) -> None:
+    """Open (or check) the study's manifest: the plan it opened with, the key in force
+    (another one only with ``change_key``, recorded)."""
+    open_manifest(out, Path(plan_path).read_text(encoding="utf-8"), signer, change_key=change_key)
+
+
+def run_study(plan_path: str | Path, out: str | Path, *, change_key: bool = False, **options) -> RunSummary:
+    """``_run_study`` (its options and doc) while holding the study folder (``study_lock``);
+    the study's manifest is opened first (``bind``)."""
     prepare(plan_path, out)
     with study_lock(Path(out)):
+        bind(plan_path, out, options.get("signer"), change_key)
         return _run_study(plan_path, out, **options)
 
 
-def run_live_study(plan_path: str | Path, out: str | Path, recorder: SessionRecorder, **options) -> RunSummary:
-    """``_run_live_study`` (its options and doc) while holding the study folder (``study_lock``)."""
+def run_live_study(plan_path: str | Path, out: str | Path, recorder: SessionRecorder, *, change_key: bool = False,
+                   **options) -> RunSummary:
+    """``_run_live_study`` (its options and doc) while holding the study folder (``study_lock``);
+    the manifest's key is the recorder's (``signer``) unless ``signer`` is given."""
     prepare(plan_path, out)
     with study_lock(Path(out)):
-        return _run_live_study(plan_path, out, recorder, **options)
+        signer = options.pop("signer", getattr(recorder, "signer", None))
+        bind(plan_path, out, signer, change_key)
+        return _run_live_study(plan_path, out, recorder, signer=signer, **options)
 
 
 def _run_study(
@@ -252,6 +303,7 @@ def _run_study(
     plan = prepare(plan_path, out)
     study = Path(out)
     sessions = study / SESSIONS_DIR
+    binding = Binding(study, signer)
     libs = _Libraries(plan.seed, cache)
     summary = RunSummary()
     learner = LearnerSettings(k_range=(1, plan.k_max))
@@ -274,7 +326,7 @@ def _run_study(
                 slot += 1
                 name = session_name(part.id, phase.name, trial)
                 path = sessions / name
-                state = claim(path, study, summary)
+                state = claim(path, study, summary, binding)
                 if state is not None:
                     note(name, "skipped")
                 else:
@@ -287,10 +339,12 @@ def _run_study(
                             participant=part.id, condition=part.group, seed=plan.seed, time_ns=clock,
                             notes=_header_notes(plan, f"{phase.name} trial {trial} of {phase.trials}, demo quality {p.quality}"),
                             demo_source=library_record(libs.settings(p.quality)), shown_events=True,
+                            study_identity=binding.identity,
                         )
                         clock = _teach(session, library, p, belief, phase.guided, plan.max_demos, rng, clock)
                         session.end("the teacher stopped" if not phase.guided else "training trial done", clock + 5 * 10**9)
                         state = session.state
+                    binding.added(path, writer.session_id)
                     if note(name, "written"):
                         summary.stopped = True
                         return summary
@@ -301,6 +355,9 @@ def _run_study(
             for instrument in phase.questionnaires:
                 name = questionnaire_name(part.id, phase.name, instrument)
                 if (sessions / name).exists():
+                    kept = read_state(sessions / name)
+                    if kept is not None and kept.ended is not None:
+                        binding.keep(sessions / name, kept)
                     note(name, "skipped")
                     continue
                 rng = sim._rng(plan.seed, part.id, phase.name, instrument)
@@ -338,6 +395,7 @@ class PlannedSession:
     max_demos: int
     k_max: int
     seed: int
+    study_identity: str | None = None  # the study's (lfdlog.study.manifest), named in the header
 
     @property
     def learner(self) -> LearnerSettings:
@@ -353,11 +411,13 @@ class PlannedSession:
         return {
             "phase": self.phase, "participant": self.participant, "condition": self.group, "seed": self.seed,
             "notes": f"study {self.study_id}: {self.phase} trial {self.trial} of {self.trials}; {how}", "shown_events": True,
+            "study_identity": self.study_identity,
         }
 
 
-def planned_sessions(plan: StudyPlan) -> list[PlannedSession]:
-    """Every teaching session of ``plan`` in the order it runs."""
+def planned_sessions(plan: StudyPlan, study_identity: str | None = None) -> list[PlannedSession]:
+    """Every teaching session of ``plan`` in the order it runs (``study_identity``: the
+    study's, for the headers)."""
     out = []
     for part in plan.participants:
         for phase in plan.phases:
@@ -365,7 +425,7 @@ def planned_sessions(plan: StudyPlan) -> list[PlannedSession]:
                 out.append(PlannedSession(
                     plan.study_id, part.id, part.group, plan.groups[part.group].display, phase.name, phase.guided, trial,
                     phase.trials, phase.task, session_name(part.id, phase.name, trial), len(out) + 1, plan.max_demos,
-                    plan.k_max, plan.seed,
+                    plan.k_max, plan.seed, study_identity,
                 ))
     return out
 
@@ -387,6 +447,7 @@ def _run_live_study(
     go: Callable[[PlannedSession, list[str]], bool] | None = None,
     stop_after: int | None = None,
     on_session: Callable[[str, str], None] | None = None,
+    signer: HostKey | None = None,
 ) -> RunSummary:
     """Run (or resume) the plan into ``out``, each session recorded by ``recorder``.
 
@@ -415,9 +476,10 @@ def _run_live_study(
             and not (sessions / questionnaire_name(pid, phase, instrument)).exists()
         ]
 
-    for planned in planned_sessions(plan):
+    binding = Binding(study, signer)
+    for planned in planned_sessions(plan, binding.identity):
         path = sessions / planned.name
-        if claim(path, study, summary) is not None:
+        if claim(path, study, summary, binding) is not None:
             note(planned.name, "skipped")
             continue
         if stop_after is not None and len(summary.written) >= stop_after or go is not None and not go(planned, due()):
@@ -428,6 +490,7 @@ def _run_live_study(
         if state is None or state.ended is None:
             raise LfdlogError(f"{path}: the recorder returned ({how}) but the session did not end; it stays as it is "
                               "and the next run sets it aside")
+        binding.added(path, state.session_id)
         note(planned.name, "written")
     summary.to_answer = due()
     return summary

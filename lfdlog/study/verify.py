@@ -17,7 +17,12 @@ is wrong with it:
   instrument after that phase, whose score follows from its answers) and none elsewhere.
 * signatures: a wrongly signed session is damaged (above); with ``require_signed`` (or
   the plan's ``require_signed = true``) every unsigned session is named, and with
-  ``key`` every session not signed throughout by that host key.
+  ``keys`` every session not signed throughout by one of those host keys; without keys,
+  a file signed by another key than the study's (the manifest's, or the other files') is named;
+* binding (``binding.check_binding``): the folder against its manifest: the plan it
+  opened with (an edited plan is named, and the audit uses the recorded one), every file
+  listed with its sha256 (an added, removed or replaced file is named), every header
+  naming the study's identity, every file signed by the key in force when it was listed.
 Notes are facts that are not problems (aborted sessions set aside by a resumed run).
 """
 
@@ -41,8 +46,9 @@ from ..headset import check_drawn
 from ..mapping import guidance_config, learner_config
 from ..mapping import header_problems
 from ..store import DAMAGED, check_session
+from .binding import check_binding
 from .collect import SessionFile, is_questionnaire, read_folder
-from .plan import ABORTED_DIR, StudyPlan, load_plan, questionnaire_name, session_name
+from .plan import ABORTED_DIR, StudyPlan, questionnaire_name, session_name
 from .questionnaires import rescore
 
 
@@ -129,6 +135,8 @@ def _session(sf: SessionFile, plan: StudyPlan, display_of: dict[str, str], group
             if problem:
                 out.append(f"{name}: the {a.instrument} answer at seq {a.seq}: {problem}")
         return out
+    if what != str(int(what)):
+        out.append(f"{name}: not the plan's name for trial {int(what)} ({session_name(pid, phase_name, int(what))}): a file beside the planned one")
     if int(what) > phase.trials:
         out.append(f"{name}: {phase_name} has {phase.trials} trial(s) in the plan, this is trial {what}")
     if answers:
@@ -156,25 +164,29 @@ def _silent_headset(sf: SessionFile) -> bool:
     return h is not None and h.headset_key is not None and not any(isinstance(e, HeadsetDrew) for e in sf.events)
 
 
-def _signature(name: str, verdict, require: bool, key: str | None) -> list[str]:
-    if key is not None and not verdict.signed_by(key):
+def _signature(name: str, verdict, require: bool, keys: list[str]) -> list[str]:
+    if keys and not any(verdict.signed_by(k) for k in keys):
         who = "unsigned" if verdict.public_key is None else f"signed by another key ({verdict.public_key})"
-        return [f"{name}: not signed by the study's host key {key}: {who}"]
+        which = f"the study's host key {keys[0]}" if len(keys) == 1 else f"any of the {len(keys)} keys given ({', '.join(k[:16] + '...' for k in keys)})"
+        return [f"{name}: not signed by {which}: {who}"]
     if require and verdict.public_key is None:
         return [f"{name}: unsigned, and the study requires signed sessions"]
     return []
 
 
-def verify_study(folder: str | Path, *, require_signed: bool = False, key: str | None = None) -> tuple[list[str], list[str]]:
+def verify_study(folder: str | Path, *, require_signed: bool = False, key: str | None = None,
+                 keys: tuple[str, ...] | list[str] = ()) -> tuple[list[str], list[str]]:
     """(problems, notes) of the study in ``folder`` (see the module docstring);
-    ``key``: the hex public key every session must be signed by."""
+    ``keys`` (or ``key``): the hex public keys a session may be signed by (any of them)."""
     study = Path(folder)
-    plan = load_plan(study)
-    require = require_signed or plan.require_signed
+    accepted = list(dict.fromkeys([*keys, *([key] if key else [])]))
+    binding = check_binding(study)
+    plan = binding.plan
+    require = require_signed or plan.require_signed or binding.current.require_signed
     n_signed = 0
     group_of = {p.id: p.group for p in plan.participants}
     display_of = {p.id: plan.groups[p.group].display for p in plan.participants}
-    problems: list[str] = []
+    problems: list[str] = list(binding.problems)
     files = read_folder(study)
     seen_ids: dict[str, str] = {}
     present = set()
@@ -189,7 +201,8 @@ def verify_study(folder: str | Path, *, require_signed: bool = False, key: str |
         if verdict.status == DAMAGED or problem is not None or sf.error:
             problems.append(f"{name}: damaged: {problem or sf.error}")
             continue
-        problems += _signature(name, verdict, require, key)
+        problems += _signature(name, verdict, require, accepted)
+        problems += binding.check_file(name, verdict, sf.state.header, sf.state.session_id, accepted)
         n_signed += verdict.public_key is not None
         if end is not None and not end.complete:
             problems.append(f"{name}: cut off ({end.describe()})")
@@ -202,15 +215,21 @@ def verify_study(folder: str | Path, *, require_signed: bool = False, key: str |
             problems.append(f"{name}: the same session ({sid}) as {seen_ids[sid]}: a duplicated session")
         seen_ids.setdefault(sid, name)
         problems += _session(sf, plan, display_of, group_of)
+    planned = set()
     for pid, phase, trial in plan.expected_sessions():
         expected = session_name(pid, phase, trial)
+        planned.add(expected)
         if expected not in present:
-            problems.append(f"missing: {pid} {phase} trial {trial} ({expected})")
+            gone = binding.removed(expected)
+            problems.append(f"missing: {pid} {phase} trial {trial} ({expected})" + (f": {gone}" if gone else ""))
     for pid, phase, instrument in plan.expected_questionnaires():
         expected = questionnaire_name(pid, phase, instrument)
+        planned.add(expected)
         if expected not in present:
-            problems.append(f"missing: {pid}'s {instrument} after {phase} ({expected})")
-    notes = []
+            gone = binding.removed(expected)
+            problems.append(f"missing: {pid}'s {instrument} after {phase} ({expected})" + (f": {gone}" if gone else ""))
+    problems += binding.after_files(present, planned)
+    notes = list(binding.notes)
     n_drawn = sum(any(isinstance(e, HeadsetDrew) for e in sf.events) for sf in files if sf.name is not None)
     if n_drawn:
         notes.append(f"{n_drawn} session(s) hold the headset's own reports of what it drew: checked against GuidanceShown")
@@ -223,5 +242,5 @@ def verify_study(folder: str | Path, *, require_signed: bool = False, key: str |
     if aborted:
         notes.append(f"{len(aborted)} unfinished session(s) set aside in {ABORTED_DIR}/ by a resumed run (kept, not part of the study)")
     notes.append(f"{len(files)} files checked against plan {plan.study_id!r} ({len(plan.participants)} participants); "
-                 f"{n_signed} signed" + (f" (signatures required{', by ' + key if key else ''})" if require or key else ""))
+                 f"{n_signed} signed" + (f" (signatures required{', by ' + ', '.join(accepted) if accepted else ''})" if require or accepted else ""))
     return problems, notes
