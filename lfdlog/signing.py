@@ -135,9 +135,14 @@ def public_key_from(text: str) -> str:
     first = data.strip().decode("ascii", "replace").lower()
     if _HEX64.fullmatch(first):
         return first
-    try:
-        loaded = serialization.load_pem_public_key(data)
-    except ValueError:
+    if first and re.fullmatch(r"[0-9a-f]+", first):  # a .pub file cut short (or padded): said as such
+        raise InvalidInputError(f"{p}: holds {len(first)} hex digits, a public key has 64: the key file is truncated or damaged")
+    if b"PUBLIC KEY-----" in data[:4096]:
+        try:
+            loaded = serialization.load_pem_public_key(data)
+        except ValueError:
+            raise InvalidInputError(f"{p}: a PEM public key that does not load (truncated or damaged?)") from None
+    else:
         loaded = load_key_file(p)._private.public_key()
     if not isinstance(loaded, Ed25519PublicKey):
         raise InvalidInputError(f"{p}: not an ed25519 public key")

@@ -142,11 +142,21 @@ def test_guidance_in_a_retention_session_is_named(study, tmp_path, capsys):
     assert "heatmap shown" in capsys.readouterr().out
 
 
+def _unbound(folder: Path) -> None:
+    """The folder without its manifest: the plan edits below then test the audit of the
+    sessions against plan.toml (with the manifest, the edit itself is named)."""
+    (folder / "manifest.jsonl").unlink()
+
+
+def _session_problems(problems: list[str]) -> list[str]:
+    return [p for p in problems if not p.startswith("manifest.jsonl is missing")]
+
+
 def test_a_missing_sus_is_named(study, tmp_path):
     folder = _broken(study, tmp_path)
     (folder / "sessions" / "P2.after-training.sus.mcap").unlink()
     problems, _ = verify_study(folder)
-    assert problems == ["missing: P2's sus after training (P2.after-training.sus.mcap)"]
+    assert len(problems) == 1 and problems[0].startswith("missing: P2's sus after training (P2.after-training.sus.mcap): removed after it was recorded")
 
 
 def test_a_participant_in_the_wrong_group_is_named(study, tmp_path):
@@ -154,6 +164,9 @@ def test_a_participant_in_the_wrong_group_is_named(study, tmp_path):
     plan = folder / "plan.toml"
     plan.write_text(plan.read_text().replace('id = "P3"\ngroup = "heatmap"', 'id = "P3"\ngroup = "single"'))
     problems, _ = verify_study(folder)
+    assert len(problems) == 1 and "plan.toml was edited after the run" in problems[0] and "participant P3 changed" in problems[0]
+    _unbound(folder)
+    problems = _session_problems(verify_study(folder)[0])
     assert problems and all(p.startswith("P3.") for p in problems)
     assert any("P3 is in group 'single' in the plan, but this session records group 'heatmap'" in p for p in problems)
     assert any("P3.training.1.mcap: heatmap shown at seq" in p and "trains with single" in p for p in problems)
@@ -349,8 +362,12 @@ def test_signed_study_sessions_and_answers(study, tmp_path, capsys):
     (mixed / "sessions" / "P1.baseline.1.mcap").unlink()
     shutil.copy(b / "sessions" / "P1.baseline.1.mcap", mixed / "sessions" / "P1.baseline.1.mcap")
     problems, _ = verify_study(mixed, key=pub_a)
-    assert len(problems) == 1 and problems[0].startswith("P1.baseline.1.mcap: not signed by the study's host key") and "another key" in problems[0]
-    assert verify_study(mixed)[0] == []  # without a key every signature is still valid
+    assert all(p.startswith("P1.baseline.1.mcap: ") for p in problems), problems
+    assert problems[0].startswith("P1.baseline.1.mcap: not signed by the study's host key") and "another key" in problems[0]
+    # Without a key every signature is valid, but the binding names the stranger.
+    problems = verify_study(mixed)[0]
+    assert problems and all(p.startswith("P1.baseline.1.mcap: ") for p in problems)
+    assert any("belongs to another study" in p for p in problems) and any("replaced" in p for p in problems)
     # An edited, re-hashed session: its old signatures no longer verify (damage); re-signed
     # by the forger's own key it is consistent, but not the study host's.
     from lfdlog.signing import HostKey
@@ -368,7 +385,7 @@ def test_signed_study_sessions_and_answers(study, tmp_path, capsys):
         path.unlink()
         write_raw(path, forged, meta(forged[0]), rule=2)
         problems, _ = verify_study(folder, key=pub_a)
-        assert len(problems) == 1 and problems[0].startswith(f"P1.training.1.mcap: {expected}"), problems
+        assert problems[0].startswith(f"P1.training.1.mcap: {expected}") and all(p.startswith("P1.training.1.mcap: ") for p in problems), problems
 
 
 def test_unsigned_sessions_are_named_when_the_plan_requires_signatures(study, tmp_path, capsys):
@@ -378,7 +395,8 @@ def test_unsigned_sessions_are_named_when_the_plan_requires_signatures(study, tm
     assert len(problems) == n and all("unsigned, and the study requires signed sessions" in p for p in problems)
     plan = folder / "plan.toml"
     plan.write_text("require_signed = true\n" + plan.read_text())
-    assert len(verify_study(folder)[0]) == n
+    problems = verify_study(folder)[0]  # the edit is named, and its stricter rule applies
+    assert len(problems) == n + 1 and "require_signed = True added" in problems[0]
     assert main(["study", "answer", str(folder), "--participant", "P1", "--after", "baseline", "--tlx", "1,2,3,4,5,6", "--unsigned"]) == 2
     assert "requires signed sessions" in capsys.readouterr().err
 
@@ -402,15 +420,16 @@ def test_sessions_run_with_other_settings_than_the_plans_are_named(study, tmp_pa
     """A session of the same study id but another seed, learner or session limit is not
     the plan's (verify once checked only the group, phase, task and notes)."""
     folder = _broken(study, tmp_path)
+    _unbound(folder)
     plan = folder / "plan.toml"
     plan.write_text(plan.read_text().replace("seed = 0", "seed = 7").replace("k_max = 5", "k_max = 6").replace("max_demos = 5", "max_demos = 2"))
-    problems, _ = verify_study(folder)
+    problems = _session_problems(verify_study(folder)[0])
     text = "\n".join(problems)
     assert "seed 0, the plan's is 7" in text
     assert "learner settings differ from the plan's" in text and "'k_range': ((1, 5), (1, 6))" in text
     assert "the plan stops a session at 2" in text
     plan.write_text(plan.read_text().replace("seed = 7", "seed = 0").replace("k_max = 6", "k_max = 5").replace("max_demos = 2", "max_demos = 5"))
-    assert verify_study(folder)[0] == []
+    assert _session_problems(verify_study(folder)[0]) == []
 
 
 def test_outputs_are_refused_inside_a_studys_sessions_folder(study, tmp_path, capsys):

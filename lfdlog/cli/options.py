@@ -203,9 +203,19 @@ def add_cache(p: argparse.ArgumentParser) -> None:
     p.add_argument("--cache", default=None, help="demo library cache folder (default $LFDLOG_CACHE or ~/.cache/lfdlog)")
 
 
+class _OneKey(argparse.Action):
+    """``--key`` given once: a session is signed by one host key, so a second ``--key``
+    is refused rather than silently replacing the first."""
+
+    def __call__(self, parser, namespace, values, option_string=None) -> None:
+        if getattr(namespace, self.dest, None) is not None:
+            parser.error(f"--key given twice ({getattr(namespace, self.dest)}, {values}): a session is signed by one host key; give one")
+        setattr(namespace, self.dest, values)
+
+
 def add_key(p: argparse.ArgumentParser) -> None:
     """``--key`` and ``--unsigned``: the host key that signs the session."""
-    p.add_argument("--key", default=None,
+    p.add_argument("--key", default=None, action=_OneKey,
                    help=f"host key that signs the session (default ${KEY_ENV}, else {DEFAULT_KEY} if it exists; make one with 'lfdlog key new')")
     p.add_argument("--unsigned", action="store_true", help="record without signing, even if a host key is found")
 

@@ -51,6 +51,8 @@ def register(sub: argparse._SubParsersAction) -> None:
     r.add_argument("--cache", default=None, help="demo-library cache folder (default $LFDLOG_CACHE or ~/.cache/lfdlog)")
     r.add_argument("--quiet", action="store_true")
     add_key(r)
+    r.add_argument("--change-key", action="store_true",
+                   help="resume signing with another key than the study's (the study's manifest records the change); else refused")
     r.set_defaults(func=run_cmd)
 
     a = ss.add_parser("answer", help="record a participant's questionnaire (a new questionnaire session file)")
@@ -64,6 +66,7 @@ def register(sub: argparse._SubParsersAction) -> None:
     g.add_argument("--file", help="answers in a TOML file: tlx = [...] (and tlx_pairs = [...]), or sus = [...], or notes = '...'")
     a.add_argument("--tlx-pairs", type=_floats, default=(), help="NASA-TLX: the 15 pairwise choices (subscale names, in the standard pair order)")
     add_key(a)
+    a.add_argument("--change-key", action="store_true", help="sign with another key than the study's (recorded in its manifest)")
     a.set_defaults(func=answer_cmd)
 
     p_rep = ss.add_parser("report", help="the study report: metrics, CIs, Bayes factors, questionnaires, figure, beside the paper")
@@ -74,7 +77,8 @@ def register(sub: argparse._SubParsersAction) -> None:
     v = ss.add_parser("verify", help="audit the study: intact sessions, the plan, the protocol, the questionnaires (exit 1 on problems)")
     v.add_argument("study")
     v.add_argument("--require-signed", action="store_true", help="every session must be signed (also when the plan says require_signed = true)")
-    v.add_argument("--key", default=None, help="every session must be signed by this host key (64 hex digits or a key file)")
+    v.add_argument("--key", action="append", default=None,
+                   help="every session must be signed by this host key (64 hex digits or a key file); repeat it to accept several keys")
     v.set_defaults(func=verify_cmd)
 
     c = ss.add_parser("catalogue", help="a DuckDB file of every event of the study, built from the session files")
@@ -100,7 +104,7 @@ def run_cmd(args: argparse.Namespace) -> int:
     if not args.simulated:
         return _run_live(args, signer, on_session, t0)
     s = run_study(args.plan, args.out, cache=DemoCache(args.cache or default_folder()), stop_after=args.stop_after, on_session=on_session,
-                  signer=signer)
+                  signer=signer, change_key=args.change_key)
     print(f"study {args.out}: {len(s.written)} session files written, {len(s.skipped)} already there, "
           f"{len(s.aborted)} unfinished set aside{' (stopped on request)' if s.stopped else ''} in {time.monotonic() - t0:.0f} s "
           f"(SIMULATED participants; {'signed by ' + signer.public_key if signer else 'unsigned'})")
@@ -160,7 +164,7 @@ def _run_live(args: argparse.Namespace, signer, on_session, t0: float) -> int:
     try:
         with factory(plan.study_id, options) as recorder:
             s = run_live_study(args.plan, args.out, recorder, go=None if args.go == "auto" else _go_prompt,
-                               stop_after=args.stop_after, on_session=on_session)
+                               stop_after=args.stop_after, on_session=on_session, signer=signer, change_key=args.change_key)
     except KeyboardInterrupt:
         interrupted = True
     finally:
@@ -201,6 +205,9 @@ def answer_cmd(args: argparse.Namespace) -> int:
     answered = build_answer(given[0], args.after, tlx=tlx, pairwise=pairs, sus=sus, text=notes)
     signer = signer_from_args(args)
     _refuse_unsigned(study, signer)
+    from ..study.manifest import check_key
+
+    check_key(study, signer, args.change_key)  # the study's key, or a change said and recorded
     path = record_answer(study, plan, args.participant, answered, signer=signer)
     score = "" if answered.score is None else f", score {answered.score:g}" + (
         "" if answered.weighted_score is None else f" (weighted {answered.weighted_score:.2f})")
@@ -234,8 +241,12 @@ def verify_cmd(args: argparse.Namespace) -> int:
     from ..signing import public_key_from
     from ..study.verify import verify_study
 
-    key = public_key_from(args.key) if args.key else None
-    problems, notes = verify_study(args.study, require_signed=args.require_signed, key=key)
+    keys = []
+    for text in args.key or ():
+        if not text.strip():
+            raise InvalidInputError("--key is empty (an unset variable?): give a host key, 64 hex digits or a key file")
+        keys.append(public_key_from(text))
+    problems, notes = verify_study(args.study, require_signed=args.require_signed, keys=keys)
     for n in notes:
         print(f"note: {n}")
     for p in problems:
