@@ -29,6 +29,9 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--out", default=None, help="a new file (jsonl; default stdout) or a new folder (csv; required)")
     p.add_argument("--kinds", type=one_of(tuple(EVENT_TYPES), "event kind"), default=None, help="comma-separated event kinds")
     p.add_argument("--stored", action="store_true", help="jsonl: the exact stored bytes (big integers as strings under rule 2)")
+    from .integrity import add_include_damaged
+
+    add_include_damaged(p)
     p.set_defaults(func=run)
 
 
@@ -44,7 +47,7 @@ def _rows(reader: Any, kinds: list[str] | None, stored: bool) -> Any:
 def run(args: argparse.Namespace) -> int:
     from ..errors import InvalidInputError
     from ..store import SessionReader
-    from .integrity import warn_unless_intact
+    from .integrity import refuse_damaged
     from ..output import refuse_existing, refuse_source, staged_new, staged_new_folder
 
     if args.format == "csv" and not args.out:
@@ -52,7 +55,7 @@ def run(args: argparse.Namespace) -> int:
     if args.out:
         refuse_source(args.out, args.file)
         refuse_existing(args.out)
-    warn_unless_intact(args.file, "export")
+    refuse_damaged(args.file, "export", args.include_damaged)
     reader = SessionReader(args.file, warn=False)
     if args.format == "jsonl":
         if not args.out:

@@ -3,7 +3,9 @@
 ``warn_unless_intact(path, command)`` runs the whole-session check
 (``store.check_session``) and, for a cut-off or damaged file, prints what it is and how
 far the command's output goes; the command then reads with ``SessionReader(...,
-warn=False)`` so the warning is said once.
+warn=False)`` so the warning is said once. ``refuse_damaged`` is the same check for the commands that
+draw or export a file: a damaged file is refused unless ``--include-damaged`` (then
+warned about and marked in what the command says).
 """
 
 from __future__ import annotations
@@ -11,6 +13,9 @@ from __future__ import annotations
 import sys
 from pathlib import Path
 
+import argparse
+
+from ..errors import InvalidInputError
 from ..store import DAMAGED, INTACT, Verdict, check_session
 
 
@@ -23,3 +28,18 @@ def warn_unless_intact(path: str | Path, command: str) -> Verdict:
     elif v.status != INTACT:
         print(f"lfdlog {command}: warning: {path} is {v.describe()}; what follows ends at seq {v.n - 1}", file=sys.stderr)
     return v
+
+
+def add_include_damaged(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--include-damaged", action="store_true",
+                   help="read a file that 'lfdlog verify' calls damaged (warned about); by default it is refused")
+
+
+def refuse_damaged(path: str | Path, command: str, include: bool) -> Verdict:
+    """The file's ``Verdict``; a damaged file is refused (``InvalidInputError``) unless
+    ``include``; anything not intact is warned about (``warn_unless_intact``)."""
+    v = check_session(path)
+    if v.status == DAMAGED and not include:
+        raise InvalidInputError(f"{path} is {v.describe()}: {command} does not draw on a damaged file "
+                                f"(run 'lfdlog verify {path}'; --include-damaged reads it anyway, marked)")
+    return warn_unless_intact(path, command)

@@ -12,6 +12,9 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--out", "--png", dest="out", required=True, help="the figure to write (a new file; its suffix picks png, svg or pdf)")
     p.add_argument("--seq", type=int, default=None, help="the state after this seq (default: the end)")
     p.add_argument("--dpi", type=float, default=110.0, help="resolution of a PNG (dots per inch, 10-1200; default 110)")
+    from .integrity import add_include_damaged
+
+    add_include_damaged(p)
     p.set_defaults(func=run)
 
 
@@ -31,7 +34,10 @@ def run(args: argparse.Namespace) -> int:
     if not (10 <= args.dpi <= 1200):
         raise InvalidInputError(f"--dpi must be in [10, 1200], got {args.dpi}")
     refuse_existing(args.out)  # before reading the session: fail fast
-    events = list(SessionReader(args.file).events(seq=(None, args.seq)))
+    from .integrity import refuse_damaged
+
+    refuse_damaged(args.file, "plot", args.include_damaged)
+    events = list(SessionReader(args.file, warn=False).events(seq=(None, args.seq)))
     state = fold(events)
     active = {d.demo_id for d in state.active_demos}
     demos = [(e.source, np.asarray(e.samples)[:, 1:3]) for e in events if e.kind == "DemonstrationRecorded" and e.demo_id in active]  # type: ignore[attr-defined]

@@ -72,6 +72,8 @@ def register(sub: argparse._SubParsersAction) -> None:
     p_rep = ss.add_parser("report", help="the study report: metrics, CIs, Bayes factors, questionnaires, figure, beside the paper")
     p_rep.add_argument("study")
     p_rep.add_argument("--out", default=None, help="new folder for the report (default STUDY/report)")
+    p_rep.add_argument("--include-damaged", action="store_true",
+                       help="report a study that 'study verify' faults, its damaged inputs marked (by default it is refused)")
     p_rep.set_defaults(func=report_cmd)
 
     v = ss.add_parser("verify", help="audit the study: intact sessions, the plan, the protocol, the questionnaires (exit 1 on problems)")
@@ -84,6 +86,8 @@ def register(sub: argparse._SubParsersAction) -> None:
     c = ss.add_parser("catalogue", help="a DuckDB file of every event of the study, built from the session files")
     c.add_argument("study")
     c.add_argument("--out", default=None, help="new DuckDB file (default STUDY/catalogue.duckdb)")
+    c.add_argument("--include-damaged", action="store_true",
+                   help="catalogue a study that 'study verify' faults (each file's verdict is a column); by default it is refused")
     c.set_defaults(func=catalogue_cmd)
 
 
@@ -226,11 +230,20 @@ def report_cmd(args: argparse.Namespace) -> int:
     out = Path(args.out) if args.out else study / "report"
     refuse_in_sessions(out, "the report")
     refuse_existing(out)  # before the study is read
+    from ..study.audit import audit_for
+
+    audit = audit_for(study, "the report", args.include_damaged)  # before anything is drawn from the files
     plan = load_plan(study)
     trials, answers = rows(plan, read_folder(study))
     if not trials:
         raise InvalidInputError(f"{study} holds no finished teaching sessions to report on")
     result = analyse(plan, trials, answers)
+    if audit.problems:
+        marked = sorted({(t.participant, t.phase) for t in trials if t.file in audit.by_file}
+                        | {(a.participant, a.after_phase) for a in answers if a.file in audit.by_file})
+        result["integrity"] = audit.as_dict() | {"marked": [list(m) for m in marked]}
+        print(f"warning: {study} fails its audit ({len(audit.problems)} problem(s)); reported anyway (--include-damaged), "
+              "marked in the report", file=sys.stderr)
     written = write_report(result, plan, out)
     print(f"wrote {', '.join(str(p) for p in written)} in {time.monotonic() - t0:.1f} s"
           + (" (SIMULATED participants)" if result["simulated"] else ""))
@@ -262,6 +275,6 @@ def catalogue_cmd(args: argparse.Namespace) -> int:
 
     out = Path(args.out) if args.out else Path(args.study) / "catalogue.duckdb"
     refuse_in_sessions(out, "the catalogue")
-    counts = build_catalogue(args.study, out)
+    counts = build_catalogue(args.study, out, include_damaged=args.include_damaged)
     print(f"wrote {out}: " + json.dumps(counts))
     return 0

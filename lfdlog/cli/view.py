@@ -28,6 +28,9 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--web-port", type=int, default=9090, help="port of the web viewer's page")
     p.add_argument("--grpc-port", type=int, default=9876, help="port of the data server the page reads from")
     p.add_argument("--no-reproductions", action="store_true", help="leave out the reproduced trajectories")
+    from .integrity import add_include_damaged
+
+    add_include_damaged(p)
     p.set_defaults(func=run)
 
 
@@ -78,6 +81,10 @@ def _files(args: argparse.Namespace) -> int:
     from ..viewer import save_rrd
     from ..output import staged_new
 
+    from .integrity import refuse_damaged
+
+    for path in args.files:  # every file checked before any is written
+        refuse_damaged(path, "view", args.include_damaged)
     outs = []
     for path, target in zip(args.files, _targets(args)):
         reader = SessionReader(path)

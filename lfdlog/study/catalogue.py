@@ -5,7 +5,10 @@ truth; a catalogue can be thrown away and rebuilt). Tables:
 
 * ``sessions``: one row per file: file, session_id, participant, grp (the group),
   phase, trial (NULL for questionnaires), instrument (NULL for teaching sessions),
-  task, display, n_events.
+  task, display, n_events, verdict (``lfdlog verify``'s: intact, cut off, damaged) and
+  problems (what ``study verify`` says of the file, ``ok`` if nothing).
+
+A study that fails its audit is refused unless ``include_damaged`` (``audit.audit_for``).
 * ``events``: one row per event: file, session_id, seq, kind, time_ns, and
   ``payload``, the event's kind-specific fields as JSON (DuckDB's JSON functions read
   it: ``payload->>'efficacy'``).
@@ -22,32 +25,38 @@ from .collect import is_questionnaire, read_folder, rows
 from .plan import load_plan
 
 
-def build_catalogue(study: str | Path, out: str | Path) -> dict[str, int]:
+def build_catalogue(study: str | Path, out: str | Path, include_damaged: bool = False) -> dict[str, int]:
     """Write the catalogue of ``study`` to the new DuckDB file ``out``; row counts per table."""
     import duckdb
 
     from ..output import refuse_existing, staged_new
+    from ..store import check_session
+    from .audit import audit_for
 
     out = refuse_existing(out)  # before the study is read: a catalogue is a new file
+    audit = audit_for(study, "the catalogue", include_damaged)
     plan = load_plan(study)
     files = read_folder(Path(study))
     trials, answers = rows(plan, files)
     sessions, events = [], []
     for sf in files:
         h = sf.state.header
-        if sf.name is None or h is None:
+        if sf.name is None or h is None:  # unreadable or not a study file: listed with its verdict, nothing else
+            if sf.path.suffix == ".mcap" and not sf.path.name.startswith("."):
+                sessions.append((sf.path.name, None, None, None, None, None, None, None, None, len(sf.events), "unreadable",
+                                 audit.of(sf.path.name) if sf.name is not None else "not a file of the study"))
             continue
         q = is_questionnaire(sf)
         sessions.append((sf.path.name, sf.state.session_id, h.participant, h.condition, h.phase,
                          None if q else int(sf.name[2]), sf.name[2] if q else None, str(h.task.get("name", "")),
-                         h.guidance.display, len(sf.events)))
+                         h.guidance.display, len(sf.events), check_session(sf.path).status, audit.of(sf.path.name)))
         for e in sf.events:
             events.append((sf.path.name, e.session_id, e.seq, e.kind, e.time_ns, json.dumps(payload(e))))  # type: ignore[attr-defined]
     import pandas as pd
 
     frames = {
         "sessions": pd.DataFrame(sessions, columns=["file", "session_id", "participant", "grp", "phase", "trial", "instrument",
-                                                    "task", "display", "n_events"]).astype({"trial": "Int32"}),
+                                                    "task", "display", "n_events", "verdict", "problems"]).astype({"trial": "Int32"}),
         "events": pd.DataFrame(events, columns=["file", "session_id", "seq", "kind", "time_ns", "payload"]),
         "trials": pd.DataFrame([{**t.as_dict(), "grp": t.group, "demonstrated": list(t.demonstrated)} for t in trials],
                                columns=["file", "participant", "grp", "phase", "trial", "task", "n_demos", "efficacy", "efficiency",

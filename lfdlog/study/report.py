@@ -135,6 +135,12 @@ def _cell(result: dict[str, Any], group: str, phase: str) -> dict[str, Any] | No
 
 def markdown(result: dict[str, Any], plan: StudyPlan) -> str:
     lines = [f"# Study {result['study_id']}: report", ""]
+    integrity = result.get("integrity")
+    marked = {tuple(m) for m in integrity["marked"]} if integrity else set()
+    if integrity:
+        lines += [f"**DAMAGED INPUTS INCLUDED (--include-damaged): the study fails its audit with {len(integrity['problems'])} "
+                  "problem(s); the numbers below read them. Rows marked DAMAGED INPUT draw on a faulted file.**", ""]
+        lines += [f"- {p}" for p in integrity["problems"][:50]] + (["- ..."] if len(integrity["problems"]) > 50 else []) + [""]
     if result["simulated"]:
         lines += [SIMULATION_BANNER, ""]
     lines += [f"{result['participants']} participants; groups: "
@@ -211,7 +217,8 @@ def markdown(result: dict[str, Any], plan: StudyPlan) -> str:
     lines += ["", "## Per participant and phase", "", "| participant | group | phase | trials | time (s) | demos | efficacy | efficiency |",
               "|---|---|---|---|---|---|---|---|"]
     for r in result["rows"]:
-        lines.append(f"| {r['participant']} | {r['group']} | {r['phase']} | {r['trials']} | {r['time_s']:.0f} | {r['n_demos']:.2f} | "
+        mark = " (DAMAGED INPUT)" if (r["participant"], r["phase"]) in marked else ""
+        lines.append(f"| {r['participant']}{mark} | {r['group']} | {r['phase']} | {r['trials']} | {r['time_s']:.0f} | {r['n_demos']:.2f} | "
                      f"{r['efficacy']:.3f} | {r['efficiency']:.4f} |")
     if result["simulated"]:
         lines += ["", SIMULATION_BANNER]
