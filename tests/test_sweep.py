@@ -326,3 +326,41 @@ def test_the_learners_fit_and_reproduction_options_are_axes(setup, client, tmp_p
 
     with pytest.raises(InvalidInputError, match="unknown search 'lukewarm'.*bandwidth_scale: expected a number"):
         parse_spec(spec_text.replace("'scratch'", "'lukewarm'").replace("[4]", "[0]"), setup["root"])
+
+
+def test_a_part_changed_in_place_or_added_is_named_by_run_and_report(setup, client, tmp_path, capsys):
+    """Issue 22: one value of a part changed in place (a real Parquet re-write), and a
+    part the sweep did not write, are named by ``sweep run`` and ``sweep report``."""
+    from learner.task import maze_task
+    from lfdlog.cli import main
+    from lfdlog.task_files import save_task
+
+    quiet = {"progress": False, "say": lambda _m: None, "client": client, "cache_folder": setup["cache"]}
+    save_task(maze_task(rows=2, cols=2, name="t"), tmp_path / "tiny.toml")
+    (tmp_path / "spec.toml").write_text("kind = 'experiment'\npoints = 2\nmax_demos = 1\n[axes]\ntask = ['tiny.toml']\n")
+    out = tmp_path / "out"
+    run_sweep(load_spec(tmp_path / "spec.toml"), out, batch=1, **quiet)
+    parts = SweepFolder(out).parts()
+    assert len(parts) >= 2 and (out / "results" / "SHA256SUMS").read_text().count("\n") == len(parts)
+    assert main(["sweep", "report", str(out), "--out", str(tmp_path / "r0")]) == 0  # as written: reported
+    capsys.readouterr()
+    part = parts[0]
+    table = pq.read_table(part)
+    efficacy = table.column("efficacy").to_pylist()
+    edited = table.set_column(table.schema.get_field_index("efficacy"), "efficacy", pa.array([1.0 - efficacy[0]] + efficacy[1:], pa.float64()))
+    pq.write_table(edited, part)  # the same schema, one value changed in place
+    with pytest.raises(InvalidInputError, match=f"{part.name} was changed after it was written: its sha256"):
+        run_sweep(load_spec(tmp_path / "spec.toml"), out, **quiet)
+    assert main(["sweep", "report", str(out), "--out", str(tmp_path / "r1")]) == 2
+    assert f"{part.name} was changed after it was written" in capsys.readouterr().err and not (tmp_path / "r1").exists()
+    part.unlink()  # moved out, as the sentence says: the run computes its cells again
+    run_sweep(load_spec(tmp_path / "spec.toml"), out, **quiet)
+    assert len(read_rows(out)) == 2
+    # A part the sweep did not write (a real part of another sweep of the same spec).
+    other = tmp_path / "other"
+    run_sweep(load_spec(tmp_path / "spec.toml"), other, **quiet)
+    stranger = out / "results" / "part-zz-from-elsewhere.parquet"
+    stranger.write_bytes(SweepFolder(other).parts()[0].read_bytes())
+    pq.write_table(pq.read_table(stranger).slice(0, 0), stranger)  # no rows: no cell counted twice, only its origin tells
+    with pytest.raises(InvalidInputError, match="part-zz-from-elsewhere.parquet is not listed in results/SHA256SUMS"):
+        read_rows(out)

@@ -4,6 +4,7 @@
 
     DIR/spec.json            the validated spec (canonical JSON); a re-run must match it
     DIR/results/part-*.parquet   rows, one file per batch of finished cells
+    DIR/results/SHA256SUMS   the sha256 of each part as written (``sha256sum -c`` reads it)
     DIR/sessions/            re-scored sessions, when the spec keeps them
     DIR/sweep.duckdb         a view ``results`` over the Parquet files
     DIR/.lock                held (flock) by the one sweep writing DIR
@@ -12,11 +13,21 @@ Each part file is written beside its place under a hidden temporary name, synced
 linked in (``os.link`` never replaces a file), so a part is either whole or absent; a
 killed run leaves at most a hidden temporary file, which the next run removes. Rows are
 never rewritten: a re-run only adds parts for the cells that have none.
+
+Integrity: a part's digest line is appended to ``SHA256SUMS`` (synced) before the part
+is linked in, and every read (``finished`` for ``sweep run``, ``read_rows`` for
+``sweep report``) checks each part against it first: a part changed in place, or one
+not written by the sweep (copied in), is refused naming the part. Why a digest list and
+not a digest inside each Parquet file: Parquet's own metadata would be re-written by
+whoever edits the values, while the list is outside the part, and one standard tool
+checks it. (It guards against accidents and edits by hand: whoever can write the folder
+can also re-write the list; the study's signed manifest is where keys come in.)
 """
 
 from __future__ import annotations
 
 import fcntl
+import hashlib
 import os
 import time
 from collections.abc import Sequence
@@ -35,6 +46,7 @@ SPEC = "spec.json"
 CODE = "code.sha256"  # the code that computed the folder's rows (lfdlog.sweep.code.code_hash)
 VIEW = "sweep.duckdb"
 LOCK = ".lock"
+DIGESTS = "SHA256SUMS"  # in RESULTS: "<sha256>  <part name>" per line, as sha256sum writes it
 
 _F, _I, _S, _B = pa.float64(), pa.int64(), pa.string(), pa.bool_()
 _COMMON = [("cell_id", _S), ("kind", _S)]
@@ -125,8 +137,12 @@ class SweepFolder:
         return sorted(self.results.glob("part-*.parquet"))
 
     def finished(self) -> set[str]:
-        """The ids of the cells that have a row (each in one part only)."""
-        return set(_cell_parts(self.parts()))
+        """The ids of the cells that have a row (each in one part only); every part
+        checked against its digest first (``check_digests``)."""
+        parts = self.parts()
+        where = _cell_parts(parts)
+        check_digests(self, parts)
+        return set(where)
 
     def write(self, kind: str, rows: Sequence[dict[str, Any]]) -> Path:
         """A new part file with ``rows``, whole or not at all."""
@@ -139,6 +155,12 @@ class SweepFolder:
             pq.write_table(table, tmp)
             with open(tmp, "rb") as fh:
                 os.fsync(fh.fileno())
+            fd = os.open(self.results / DIGESTS, os.O_WRONLY | os.O_CREAT | os.O_APPEND, 0o644)
+            try:  # listed before it is linked in: no part is ever there without its digest
+                os.write(fd, f"{_sha256(tmp)}  {name}\n".encode())
+                os.fsync(fd)
+            finally:
+                os.close(fd)
             os.link(tmp, target)
         finally:
             tmp.unlink(missing_ok=True)
@@ -163,6 +185,49 @@ class SweepFolder:
         finally:
             tmp.unlink(missing_ok=True)
         return target
+
+
+def _sha256(path: Path) -> str:
+    h = hashlib.sha256()
+    with open(path, "rb") as fh:
+        for block in iter(lambda: fh.read(1 << 20), b""):
+            h.update(block)
+    return h.hexdigest()
+
+
+def digests(folder: SweepFolder) -> dict[str, str] | None:
+    """Each listed part's sha256 as written (None: the folder has no digest list)."""
+    path = folder.results / DIGESTS
+    if not path.exists():
+        return None
+    out = {}
+    for line in path.read_text(encoding="ascii", errors="replace").splitlines():
+        digest, _, name = line.partition("  ")
+        if name:
+            out[name] = digest
+    return out
+
+
+def check_digests(folder: SweepFolder, parts: Sequence[Path]) -> list[str]:
+    """``InvalidInputError`` naming a part that is not as it was written (changed in
+    place) or was not written by the sweep; returns the listed parts that are gone."""
+    listed = digests(folder)
+    if listed is None:
+        if parts:
+            raise InvalidInputError(f"{folder.path} holds {len(parts)} part(s) but no digests ({RESULTS}/{DIGESTS}): its rows cannot "
+                                    "be checked (removed, or a sweep from before lfdlog kept them); run the sweep into a new --out")
+        return []
+    for p in parts:
+        if p.name not in listed:
+            raise InvalidInputError(f"{p} is not listed in {RESULTS}/{DIGESTS}: the sweep did not write it (copied or added by hand); "
+                                    "move it out of the folder")
+        actual = _sha256(p)
+        if actual != listed[p.name]:
+            raise InvalidInputError(f"{p} was changed after it was written: its sha256 {actual[:16]}... is not the {listed[p.name][:16]}... "
+                                    f"{RESULTS}/{DIGESTS} recorded; its rows cannot be trusted: move it out of the folder (a re-run "
+                                    "computes its cells again)")
+    present = {p.name for p in parts}
+    return sorted(n for n in listed if n not in present)
 
 
 def _read_part(p: Path, columns: list[str] | None = None) -> pa.Table:
@@ -195,5 +260,11 @@ def read_rows(path: str | Path) -> list[dict[str, Any]]:
     if not parts:
         raise InvalidInputError(f"{path}: no results (no {RESULTS}/part-*.parquet): run the sweep first")
     _cell_parts(parts)
+    gone = check_digests(folder, parts)
+    if gone:
+        import sys
+
+        print(f"warning: {path}: {len(gone)} part(s) listed in {RESULTS}/{DIGESTS} are gone ({', '.join(gone[:3])}"
+              f"{' ...' if len(gone) > 3 else ''}): their cells are not in these rows (a re-run computes them again)", file=sys.stderr)
     rows = [r for p in parts for r in _read_part(p).to_pylist()]
     return sorted(rows, key=lambda r: r["cell_id"])
