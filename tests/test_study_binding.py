@@ -254,3 +254,12 @@ def test_a_resume_refuses_a_file_of_another_study(runs, tmp_path):
     shutil.copy(runs["B"] / "sessions" / "P01.after-baseline.sus.mcap", folder / "sessions" / "P01.after-baseline.sus.mcap")
     with pytest.raises(InvalidInputError, match="names another study"):
         run_study(runs["plan"], folder, cache=runs["cache"], signer=runs["a"])
+
+
+def test_verify_of_one_file_accepts_any_of_several_keys(runs, capsys):
+    root = runs["root"]
+    path = runs["A"] / "sessions" / "P01.baseline.1.mcap"
+    assert main(["verify", str(path), "--key", str(root / "b.key.pub"), "--key", str(root / "a.key.pub")]) == 0
+    assert f"recorded by the host with key {runs['a'].public_key}" in capsys.readouterr().out
+    assert main(["verify", str(path), "--key", str(root / "b.key.pub")]) == 4
+    assert main(["verify", str(path), "--key", ""]) == 2  # an unset variable is no key: said, not a check turned off

@@ -24,7 +24,8 @@ def register(sub: argparse._SubParsersAction) -> None:
         description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter,
     )
     p.add_argument("file")
-    p.add_argument("--key", default=None, help="the recording host's public key: 64 hex digits or a key file (.pub or private)")
+    p.add_argument("--key", action="append", default=None,
+                   help="the recording host's public key: 64 hex digits or a key file (.pub or private); repeat it to accept any of several")
     p.set_defaults(func=run)
 
 
@@ -41,14 +42,15 @@ def run(args: argparse.Namespace) -> int:
     from ..signing import public_key_from
     from ..store import DAMAGED, INTACT, SessionReader, check_session
 
-    key = public_key_from(args.key) if args.key else None
+    keys = [public_key_from(k) for k in args.key or ()]
     v = check_session(args.file)
+    key = next((k for k in keys if v.signed_by(k)), keys[0] if keys else None)  # the given key that signed it, if any
     print(f"{args.file}: {v.describe()}")
     if v.status == DAMAGED:
         return EXIT_DAMAGED
     if key is not None and not v.signed_by(key):
         who = "is unsigned" if v.public_key is None else f"is signed by another key ({v.public_key})"
-        print(f"{args.file}: NOT recorded by the host with key {key}: the file {who}")
+        print(f"{args.file}: NOT recorded by the host with key {' or '.join(keys)}: the file {who}")
         return EXIT_NOT_SIGNED_BY_KEY
     if key is not None:
         print(f"{args.file}: recorded by the host with key {key} (every event through seq {v.signed_through} signed)")
