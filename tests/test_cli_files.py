@@ -177,9 +177,11 @@ def test_readers_warn_on_a_cut_off_file(tmp_path, capsys) -> None:
 def test_readers_warn_on_a_damaged_file_and_rescore_refuses_it(tmp_path, capsys) -> None:
     bad = damaged_golden(tmp_path)
     capsys.readouterr()
-    for argv in (["replay", str(bad)], ["export", str(bad)]):
+    for argv in (["replay", str(bad)], ["export", str(bad), "--include-damaged"]):
         assert main(argv) == 0
         assert "DAMAGED" in capsys.readouterr().err, argv
+    assert main(["export", str(bad)]) == 2  # export refuses a damaged file unless told (issue 22)
+    assert "does not draw on a damaged file" in capsys.readouterr().err
     assert main(["info", str(bad)]) == 1
     out = tmp_path / "re.mcap"
     assert main(["rescore", str(bad), "--out", str(out), "--quiet"]) == 2
@@ -190,15 +192,17 @@ def test_readers_warn_on_a_damaged_file_and_rescore_refuses_it(tmp_path, capsys)
     assert main(["rescore", str(out), "--out", str(out), "--quiet"]) == 2  # nor onto its source
 
 
-def test_plot_of_a_damaged_file_warns(tmp_path, capsys) -> None:
-    """``plot`` reads through ``SessionReader``, which warns when the read stops early."""
+def test_plot_of_a_damaged_file_is_refused_or_warns(tmp_path, capsys) -> None:
+    """``plot`` refuses a damaged file (issue 22); with --include-damaged it draws it, warned."""
     import warnings
 
     bad = damaged_golden(tmp_path)
     capsys.readouterr()
+    assert main(["plot", str(bad), "--png", str(tmp_path / "p.png")]) == 2
+    assert "does not draw on a damaged file" in capsys.readouterr().err and not (tmp_path / "p.png").exists()
     with warnings.catch_warnings():
         warnings.simplefilter("always")
-        assert main(["plot", str(bad), "--png", str(tmp_path / "p.png")]) == 0
+        assert main(["plot", str(bad), "--png", str(tmp_path / "p.png"), "--include-damaged"]) == 0
     err = capsys.readouterr().err
     assert "lfdlog plot: warning:" in err and "unreadable from byte" in err
 
