@@ -86,8 +86,10 @@ def test_outcomes_heatmap_and_suggestions_follow_the_fold(golden_rrd) -> None:
 def test_cut_off_and_foreign_files(tmp_path, capsys) -> None:
     cut = tmp_path / "cut.mcap"
     data = GOLDEN.read_bytes()
-    cut.write_bytes(data[: len(data) * 2 // 3])
-    assert main(["view", str(cut), "--save", str(tmp_path / "cut.rrd")]) == 0
+    cut.write_bytes(data[: len(data) * 2 // 3])  # cut inside a record: verify calls it damaged
+    assert main(["view", str(cut), "--save", str(tmp_path / "cut.rrd")]) == 2
+    assert "--include-damaged" in capsys.readouterr().err and not (tmp_path / "cut.rrd").exists()
+    assert main(["view", str(cut), "--save", str(tmp_path / "cut.rrd"), "--include-damaged"]) == 0
     assert "warning" in capsys.readouterr().err
     _, rows = read_rrd(tmp_path / "cut.rrd")
     assert rows["/events"]  # shown up to where it ends
