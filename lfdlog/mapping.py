@@ -57,6 +57,7 @@ def session_header(
     demo_source: dict[str, Any] | None = None,
     shown_events: bool = False,
     headset_key: str | None = None,
+    study_identity: str | None = None,
     stored: bool = False,
 ) -> SessionStarted:
     """The one way a session header is made (the session, rescore, the study and the
@@ -80,6 +81,7 @@ def session_header(
         demo_source=demo_source,
         shown_events=shown_events,
         headset_key=headset_key,
+        study_identity=study_identity,
     ), context=STORED if stored else None)
 
 

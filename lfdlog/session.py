@@ -143,6 +143,7 @@ class TeachingSession:
         demo_source: dict | None = None,
         shown_events: bool = False,
         headset_key: str | None = None,
+        study_identity: str | None = None,
         **options,
     ) -> TeachingSession:
         """A new session with these settings; ``demo_source`` records how a simulated
@@ -153,7 +154,7 @@ class TeachingSession:
         header = session_header(
             task, learner, guidance, phase=phase, participant=participant, condition=condition, seed=seed,
             derived_from=derived_from, notes=notes, time_ns=time_ns, demo_source=demo_source,
-            shown_events=shown_events, headset_key=headset_key,
+            shown_events=shown_events, headset_key=headset_key, study_identity=study_identity,
         )
         return cls(log, header, **options)
 

@@ -139,6 +139,12 @@ def _cell(result: dict[str, Any], group: str, phase: str) -> dict[str, Any] | No
 
 def markdown(result: dict[str, Any], plan: StudyPlan) -> str:
     lines = [f"# Study {result['study_id']}: report", ""]
+    integrity = result.get("integrity")
+    marked = {tuple(m) for m in integrity["marked"]} if integrity else set()
+    if integrity:
+        lines += [f"**DAMAGED INPUTS INCLUDED (--include-damaged): the study fails its audit with {len(integrity['problems'])} "
+                  "problem(s); the numbers below read them. Rows marked DAMAGED INPUT draw on a faulted file.**", ""]
+        lines += [f"- {p}" for p in integrity["problems"][:50]] + (["- ..."] if len(integrity["problems"]) > 50 else []) + [""]
     if result["simulated"]:
         lines += [SIMULATION_BANNER, ""]
     if result.get("unsigned"):
@@ -218,10 +224,11 @@ def markdown(result: dict[str, Any], plan: StudyPlan) -> str:
             lines.append(f"\n{e['group']}: {e['test']}: BF10 {_bf(res['bf10']) if res else 'n/a'} (pingouin paired JZS t-test; paper: no significant difference)")
     lines += ["", "## Per participant and phase", "", "| participant | group | phase | trials | time (s) | demos | efficacy | efficiency |",
               "|---|---|---|---|---|---|---|---|"]
-    marked = set(map(tuple, result.get("unsigned_cells", [])))
+    unsigned_marked = set(map(tuple, result.get("unsigned_cells", [])))
     for r in result["rows"]:
-        mark = " UNSIGNED" if (r["participant"], r["phase"]) in marked else ""
-        lines.append(f"| {r['participant']} | {r['group']} | {r['phase']} | {r['trials']} | {r['time_s']:.0f} | {r['n_demos']:.2f} | "
+        damaged = " (DAMAGED INPUT)" if (r["participant"], r["phase"]) in marked else ""
+        mark = " UNSIGNED" if (r["participant"], r["phase"]) in unsigned_marked else ""
+        lines.append(f"| {r['participant']}{damaged} | {r['group']} | {r['phase']} | {r['trials']} | {r['time_s']:.0f} | {r['n_demos']:.2f} | "
                      f"{r['efficacy']:.3f}{mark} | {r['efficiency']:.4f}{mark} |")
     if result["simulated"]:
         lines += ["", SIMULATION_BANNER]
