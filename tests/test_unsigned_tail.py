@@ -15,6 +15,8 @@ import shutil
 
 import pytest
 
+from lfdlog.errors import InvalidInputError
+
 from learner.task import maze_task
 from lfdlog.cli import main
 from lfdlog.signing import HostKey, new_key_file, public_path
@@ -269,7 +271,12 @@ def test_study_verify_names_a_forged_unsigned_tail(signed_study, tmp_path, capsy
         text = markdown(analyse(plan, trials, []), plan)
         assert "**UNSIGNED values**" in text and "P1.training.1.mcap (efficacy 1.000" in text
         assert "| P1 | heatmap | training | 1 |" in text and "UNSIGNED |" in text.split("| P1 | heatmap | training | 1 |")[1].splitlines()[0]
-        build_catalogue(copy, tmp_path / "cat.duckdb")
+        # The forged file is also a replaced file (the manifest's sha256): the catalogue is refused ...
+        with pytest.raises(InvalidInputError, match="replaced"):
+            build_catalogue(copy, tmp_path / "refused.duckdb")
+        assert not (tmp_path / "refused.duckdb").exists()
+        # ... and made with the damaged inputs included, where the unsigned values are marked.
+        build_catalogue(copy, tmp_path / "cat.duckdb", include_damaged=True)
         con = duckdb.connect(str(tmp_path / "cat.duckdb"), read_only=True)
         try:
             assert con.execute("select min(seq) from events where unsigned and file = 'P1.training.1.mcap'").fetchone()[0] == first
