@@ -24,6 +24,7 @@ import numpy as np
 import zenoh
 
 from lfdlog.events import Event
+from lfdlog.inputs import MAX_SCRIPT_BYTES, read_text_bounded
 from lfdlog.wire import DemoMessage, DropReason, DiscardMessage, JoystickSample, RobotCommand, RobotState, WireError, decode_message, encode_message
 
 from .follow import EventFollower
@@ -176,12 +177,11 @@ class JoystickHost:
     def play_script(self, path: str) -> int:
         """Replay a recorded stream: JSON lines with ``axes``, ``buttons`` (one per sample)."""
         n = 0
-        with open(path, encoding="utf-8") as fh:
-            for line in fh:
-                if line.strip():
-                    row = json.loads(line)
-                    self.send(row["axes"], row.get("buttons", (0, 0, 0)))
-                    n += 1
+        for line in read_text_bounded(path, MAX_SCRIPT_BYTES, "joystick script").splitlines():
+            if line.strip():
+                row = json.loads(line)
+                self.send(row["axes"], row.get("buttons", (0, 0, 0)))
+                n += 1
         return n
 
     def close(self) -> None:

@@ -28,7 +28,12 @@ def make_config(
     mode: str = "peer",
     tls: TlsFiles | None = None,
 ) -> zenoh.Config:
-    cfg = zenoh.Config.from_file(config_file) if config_file else zenoh.Config()
+    if config_file:
+        from lfdlog.inputs import MAX_SETTINGS_BYTES, read_text_bounded
+
+        cfg = zenoh.Config.from_json5(read_text_bounded(config_file, MAX_SETTINGS_BYTES, "Zenoh config file"))
+    else:
+        cfg = zenoh.Config()
     if tls is not None:
         from .tls import apply_to_config
 

@@ -180,10 +180,9 @@ def check_script(path: str) -> int:
 
     from lfdlog.errors import InvalidInputError
 
-    try:
-        lines = Path(path).read_text(encoding="utf-8").splitlines()
-    except (OSError, UnicodeDecodeError) as exc:
-        raise InvalidInputError(f"joystick script {path}: cannot be read: {exc}") from None
+    from lfdlog.inputs import MAX_SCRIPT_BYTES, read_text_bounded
+
+    lines = read_text_bounded(path, MAX_SCRIPT_BYTES, "joystick script").splitlines()  # /dev/zero, a FIFO: a sentence
     n = 0
     for i, line in enumerate(lines, 1):
         if not line.strip():

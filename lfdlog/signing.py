@@ -27,6 +27,7 @@ from cryptography.hazmat.primitives import serialization
 from cryptography.hazmat.primitives.asymmetric.ed25519 import Ed25519PrivateKey, Ed25519PublicKey
 
 from .errors import InvalidInputError
+from .inputs import MAX_KEY_BYTES, read_bounded
 
 ALGORITHM = "ed25519"
 CONTEXT = b"lfdlog chain head v1\n"
@@ -103,11 +104,11 @@ def load_key_file(path: str | Path) -> HostKey:
     p = Path(path)
     try:
         mode = p.stat().st_mode
-        data = p.read_bytes()
     except FileNotFoundError:
         raise InvalidInputError(f"{p}: no such key file (make one with: lfdlog key new {p})") from None
     except OSError as exc:
         raise InvalidInputError(f"{p}: cannot read it as a key file ({exc.strerror or exc})") from None
+    data = read_bounded(p, MAX_KEY_BYTES, "key file")  # /dev/zero or a FIFO: a sentence, not a hang
     if b"-----BEGIN" not in data[:4096] or b"PRIVATE KEY-----" not in data[:4096]:
         # said before the permission check: chmod advice for a file that is no key misleads
         raise InvalidInputError(f"{p}: not a PEM private key file (make one with: lfdlog key new FILE)")
@@ -129,9 +130,11 @@ def public_key_from(text: str) -> str:
     if _HEX64.fullmatch(value):
         return value
     p = Path(text)
-    if not p.is_file():
+    if not text:
+        raise InvalidInputError("--key: empty (an unset variable?): give 64 hex digits or a key file")
+    if not p.exists():
         raise InvalidInputError(f"--key: {text!r} is neither 64 hex digits nor a key file")
-    data = p.read_bytes()
+    data = read_bounded(p, MAX_KEY_BYTES, "key file")
     first = data.strip().decode("ascii", "replace").lower()
     if _HEX64.fullmatch(first):
         return first

@@ -14,6 +14,7 @@ from pathlib import Path
 from learner.task import TaskSpec, builtin_task, task_from_dict
 
 from .errors import InvalidInputError
+from .inputs import MAX_TASK_BYTES, read_text_bounded
 
 SUFFIXES = (".json", ".toml")
 
@@ -23,7 +24,7 @@ def load_task(path: str | Path) -> TaskSpec:
     path = Path(path)
     if path.suffix not in SUFFIXES:
         raise InvalidInputError(f"{path}: task files must end in .json or .toml")
-    text = path.read_text(encoding="utf-8")
+    text = read_text_bounded(path, MAX_TASK_BYTES, "task file")
     if path.suffix == ".toml":
         try:
             data = tomllib.loads(text)

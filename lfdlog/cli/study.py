@@ -146,7 +146,9 @@ def _run_live(args: argparse.Namespace, signer, on_session, t0: float) -> int:
     from ..study.plan import parse_plan
     from ..study.run import run_live_study
 
-    plan = parse_plan(Path(args.plan).read_text(encoding="utf-8"), str(args.plan))  # refused before anything starts
+    from ..inputs import MAX_PLAN_BYTES, read_text_bounded
+
+    plan = parse_plan(read_text_bounded(args.plan, MAX_PLAN_BYTES, "study plan"), str(args.plan))  # refused before anything starts
     factory = _recorder_factory()
     options = {"teacher": args.teacher, "script": args.teacher_script, "signer": signer, "time_scale": args.time_scale, "cache": args.cache,
                "headset_port": args.headset, "done_input": sys.stdin if args.go == "prompt" else None,
@@ -188,7 +190,9 @@ def answer_cmd(args: argparse.Namespace) -> int:
     tlx, pairs, sus, notes = args.tlx or (), args.tlx_pairs or (), args.sus or (), args.notes or ""
     if args.file:
         try:
-            data = tomllib.loads(Path(args.file).read_text(encoding="utf-8"))
+            from ..inputs import MAX_SETTINGS_BYTES, read_text_bounded
+
+            data = tomllib.loads(read_text_bounded(args.file, MAX_SETTINGS_BYTES, "answer file"))
         except tomllib.TOMLDecodeError as exc:
             raise InvalidInputError(f"{args.file} is not valid TOML: {exc}") from None
         unknown = sorted(set(data) - {"tlx", "tlx_pairs", "sus", "notes"})

@@ -16,6 +16,8 @@ from typing import Any
 
 from ..events import Envelope, QuestionnaireAnswered
 from ..replay import SessionState, apply
+from ..errors import InvalidInputError
+from ..inputs import MAX_SESSION_BYTES, check_regular
 from ..store import SessionReader
 from .plan import SESSIONS_DIR, StudyPlan, parse_name
 
@@ -65,6 +67,7 @@ class SessionFile:
     events: list[Envelope] = field(default_factory=list)
     state: SessionState = field(default_factory=SessionState)
     error: str = ""
+    special: bool = False  # not a regular file (or too big): never opened
 
 
 def read_folder(study: Path) -> list[SessionFile]:
@@ -75,6 +78,13 @@ def read_folder(study: Path) -> list[SessionFile]:
             continue
         sf = SessionFile(path, parse_name(path.name))
         if path.suffix == ".mcap":
+            try:
+                # A FIFO would hang the reader, a directory end in a bare [Errno 21].
+                check_regular(path, MAX_SESSION_BYTES, "session file")
+            except InvalidInputError as exc:
+                sf.error, sf.special = str(exc), True
+                out.append(sf)
+                continue
             try:
                 state = SessionState()
                 for e in SessionReader(path).events():

@@ -32,6 +32,7 @@ from pydantic import BaseModel, ConfigDict, Field, ValidationError, model_valida
 
 from ..errors import InvalidInputError
 from ..events import PHASES
+from ..inputs import MAX_PLAN_BYTES, read_text_bounded
 from .questionnaires import INSTRUMENTS
 
 PLAN_FILE = "plan.toml"
@@ -178,11 +179,9 @@ def load_plan(path: str | Path) -> StudyPlan:
     p = Path(path)
     if p.is_dir():
         p = p / PLAN_FILE
-    try:
-        text = p.read_text(encoding="utf-8")
-    except FileNotFoundError:
-        raise InvalidInputError(f"no study plan at {p}") from None
-    return parse_plan(text, str(p))
+    if not p.exists():
+        raise InvalidInputError(f"no study plan at {p}")
+    return parse_plan(read_text_bounded(p, MAX_PLAN_BYTES, "study plan"), str(p))
 
 
 def session_name(participant: str, phase: str, trial: int) -> str:

@@ -37,6 +37,7 @@ from learner.task import TaskSpec, builtin_task
 
 from ..demo_cache import DemoCache, load_library
 from ..errors import InvalidInputError, LfdlogError
+from ..inputs import MAX_PLAN_BYTES, read_text_bounded
 from ..events import QuestionnaireAnswered
 from ..mapping import library_record
 from ..output import check_folder_path
@@ -64,12 +65,12 @@ class RunSummary:
 
 def prepare(plan_path: str | Path, out: str | Path) -> StudyPlan:
     """The plan, copied into ``out/plan.toml`` (an existing copy must be identical)."""
-    text = Path(plan_path).read_text(encoding="utf-8")
+    text = read_text_bounded(plan_path, MAX_PLAN_BYTES, "study plan")
     plan = parse_plan(text, str(plan_path))
     folder = check_folder_path(out, "the study folder (--out)")
     target = folder / PLAN_FILE
     if target.exists():
-        if target.read_text(encoding="utf-8") != text:
+        if read_text_bounded(target, MAX_PLAN_BYTES, "study plan copy") != text:
             raise InvalidInputError(f"{target} holds another plan: a study folder keeps one plan; choose a new folder")
     else:
         (folder / SESSIONS_DIR).mkdir(parents=True, exist_ok=True)

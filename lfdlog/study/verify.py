@@ -184,6 +184,9 @@ def verify_study(folder: str | Path, *, require_signed: bool = False, key: str |
             problems.append(f"{name}: not a file of the study (names are P.phase.trial.mcap or P.after-phase.instrument.mcap)")
             continue
         present.add(name)
+        if sf.special:
+            problems.append(f"{name}: damaged: {sf.error}")
+            continue
         verdict = check_session(sf.path)
         problem, end = verdict.problem, verdict.end
         if verdict.status == DAMAGED or problem is not None or sf.error:

@@ -17,6 +17,7 @@ from __future__ import annotations
 
 import os
 import sys
+import threading
 import time
 from collections.abc import Callable
 from dataclasses import dataclass, field
@@ -44,16 +45,51 @@ class SweepSummary:
     compute_s: float = 0.0  # from the first cell submitted to the last row written
 
 
+SCHEDULER_DEADLINE_S = 15.0  # s to reach a scheduler and finish its handshake
+
+
+def _connect(scheduler: str, deadline_s: float = SCHEDULER_DEADLINE_S):
+    """A ``Client`` of ``scheduler`` within ``deadline_s``. Dask's own timeout does not
+    cover a peer that accepts the connection and never answers (it held a run for
+    minutes), so the connect runs in a daemon thread that is given up on at the deadline."""
+    from distributed import Client
+
+    box: dict[str, Any] = {}
+
+    def connect() -> None:
+        try:
+            box["client"] = Client(scheduler, timeout=f"{deadline_s}s")
+        except BaseException as exc:  # noqa: BLE001 - handed to the caller's thread
+            box["error"] = exc
+
+    thread = threading.Thread(target=connect, name="dask-connect", daemon=True)
+    thread.start()
+    thread.join(deadline_s)
+    if "client" in box:
+        return box["client"]
+    exc = box.get("error")
+    if thread.is_alive() or exc is None:
+        raise InvalidInputError(f"no Dask scheduler answered at {scheduler} within {deadline_s:g} s (something listens there but "
+                                "does not speak Dask's protocol, or the scheduler is stuck)")
+    if isinstance(exc, (OSError, TimeoutError, ValueError)):  # ValueError: not an address (no port, bad scheme)
+        raise InvalidInputError(f"no Dask scheduler answers at {scheduler}: {exc}") from None
+    raise exc
+
+
+def check_scheduler(scheduler: str | None) -> None:
+    """An empty scheduler address is refused: it is an unset variable, not "no scheduler"."""
+    if scheduler is not None and not scheduler.strip():
+        raise InvalidInputError("--scheduler is empty (an unset variable?): give tcp://HOST:PORT, or leave it out for a local cluster")
+
+
 def start_client(scheduler: str | None, workers: int | None, dashboard: str = "127.0.0.1:0"):
     """A ``distributed.Client``: to ``scheduler`` if given, else to a new LocalCluster
     of ``workers`` single-threaded processes (default: one per core)."""
     from distributed import Client, LocalCluster
 
-    if scheduler:
-        try:
-            return Client(scheduler, timeout="20s")
-        except (OSError, TimeoutError, ValueError) as exc:  # ValueError: not an address (no port, bad scheme)
-            raise InvalidInputError(f"no Dask scheduler answers at {scheduler}: {exc}") from None
+    check_scheduler(scheduler)
+    if scheduler is not None:
+        return _connect(scheduler)
     n = workers or os.cpu_count() or 1
     cluster = LocalCluster(n_workers=n, threads_per_worker=1, processes=True, host="127.0.0.1",
                            dashboard_address=dashboard)
@@ -124,6 +160,7 @@ def run_sweep(
 
     refuse_in_sessions(out, "a sweep")
     C.checked_size(spec)  # before any folder is made or any library built
+    check_scheduler(scheduler)  # before any folder is made
     if spec.study is not None:
         o, st = Path(out).resolve(), spec.study.resolve()
         if o == st or st in o.parents or o in st.parents:

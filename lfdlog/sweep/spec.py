@@ -50,6 +50,7 @@ from learner.loop import AT_CAP, RULE_VARIANTS, SEARCHES, LearnerSettings
 from learner.tpgmm import REPRODUCTIONS
 
 from ..errors import InvalidInputError
+from ..inputs import MAX_SPEC_BYTES, read_text_bounded
 
 KINDS = ("experiment", "rescore")
 MAX_CELLS = 2_000_000  # far beyond a study-scale sweep; a typo (an axis of 10^6 seeds) is refused before any work
@@ -324,8 +325,5 @@ def parse_spec(text: str, base: str | Path = ".", source: str = "spec") -> Sweep
 def load_spec(path: str | Path) -> SweepSpec:
     """Read and validate a spec file."""
     path = Path(path)
-    try:
-        text = path.read_text(encoding="utf-8")
-    except (OSError, UnicodeDecodeError) as exc:
-        raise InvalidInputError(f"cannot read the sweep spec {path}: {exc}") from None
+    text = read_text_bounded(path, MAX_SPEC_BYTES, "sweep spec")
     return parse_spec(text, path.parent, str(path))
