@@ -297,3 +297,27 @@ def test_a_resume_with_a_bad_page_id_is_refused(text) -> None:
 
     with pytest.raises(ValueError, match="page must be"):
         parse_resume_request(text)
+
+
+def test_a_deep_resume_frame_is_refused_before_parsing(gateway, caplog) -> None:
+    """A 1,900-deep frame (within the 4 KiB a frame may have) is counted deep before any
+    parser sees it: the page is told why (1008), no RecursionError reaches the log."""
+    from websockets.asyncio.client import connect
+    from websockets.exceptions import ConnectionClosed
+
+    gw, _, _ = gateway
+    deep = '{"type": "resume", "x": ' + "[" * 1900 + "]" * 1900 + "}"
+    assert len(deep) < 4096
+
+    async def talk() -> tuple[int, str]:
+        async with connect(f"ws://127.0.0.1:{gw.port}/ws") as ws:
+            await ws.recv()
+            await ws.send(deep)
+            with pytest.raises(ConnectionClosed) as refused:
+                await asyncio.wait_for(ws.recv(), 10.0)
+            return refused.value.rcvd.code, refused.value.rcvd.reason
+
+    with caplog.at_level("DEBUG"):
+        code, reason = asyncio.run(talk())
+    assert code == 1008 and "deep" in reason, (code, reason)
+    assert "RecursionError" not in caplog.text

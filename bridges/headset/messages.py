@@ -31,6 +31,7 @@ from lfdlog.events import (
 )
 
 PROTOCOL_VERSION = 1
+RESUME_DEPTH = 1  # a resume request is one flat object
 # Phases in which guidance (heatmap or point) may be shown; elsewhere only outcomes.
 GUIDED_PHASES = frozenset({"training"})
 
@@ -93,11 +94,12 @@ def parse_resume_request(text: str | bytes) -> tuple[int, str | None]:
     """``parse_resume``'s ``after`` and the optional ``"page"``: an id the page drew when
     it loaded (1-64 of A-Z a-z 0-9 _ -), the same across its reconnects, so the gateway
     can tell a reconnecting page from a newly opened one."""
+    data = text.encode("utf-8") if isinstance(text, str) else bytes(text)
     try:
-        msg = json.loads(text)
-    except (ValueError, UnicodeDecodeError) as exc:
-        raise ValueError(f"not JSON: {exc}") from None
-    if not isinstance(msg, dict) or msg.get("type") != "resume":
+        msg = parse_bounded(data, MAX_REPORT_BYTES, RESUME_DEPTH)  # depth counted before parsing: no RecursionError
+    except WireError as exc:
+        raise ValueError(str(exc)) from None
+    if msg.get("type") != "resume":
         raise ValueError('expected {"type": "resume", "after": n}')
     after = msg.get("after", -1)
     if not isinstance(after, int) or isinstance(after, bool) or not -1 <= after <= 10**9:
