@@ -17,6 +17,7 @@ numbers (of accepted samples only) are counted. ``SessionEnded`` reports both.
 
 from __future__ import annotations
 
+import math
 import queue
 import threading
 import time
@@ -55,6 +56,7 @@ from lfdlog.wire import (
 )
 
 from .headset.reports import ReportGate
+from .inbox import Inbox
 from .keys import Keys
 
 # The inbox's tags and the message type each key carries.
@@ -63,6 +65,15 @@ MESSAGES: dict[str, type[WireMessage]] = {
     "calibration": HeadsetCalibration, "drew": HeadsetDrawReport,
 }
 HEADSET_GRACE_S = 2.0  # s the service waits at the end for the headset's report of the last display
+# The sample kind each device key's messages are recorded as (their gaps are per kind).
+SAMPLE_KIND = {"joystick": "JoystickSampled", "robot": "RobotStateSampled"}
+# No device samples faster than this: a jump in sample numbers beyond what this rate
+# allows in the time between two samples is a restart or a fault, not missed samples.
+MAX_DEVICE_RATE_HZ = 10_000.0
+OVERLOADED = "overloaded"  # refused for a full inbox (``bridges.inbox``)
+AFTER_END = "after_end"  # arrived while the session was ending: not applied
+LOGGED_PER_REASON = 5  # drops logged one by one per reason; after that one in LOG_EVERY
+LOG_EVERY = 10_000
 
 
 class PublishingLog:
@@ -108,6 +119,7 @@ class SessionService:
         headset_key: str | None = None,
         shown_events: bool = False,
         header: dict[str, Any] | None = None,
+        inbox: Inbox | None = None,
     ) -> None:
         """``header``: ``TeachingSession.start``'s header fields (a study's participant,
         phase, condition, notes, ``shown_events``...); default a plain live session."""
@@ -118,31 +130,35 @@ class SessionService:
         self.kinds: dict[int, str] = {}  # seq -> kind of every published event (what a drawing may name)
         self.max_demos = max_demos
         self.source = source
-        self.inbox: queue.Queue = queue.Queue()
+        self.inbox = inbox or Inbox()  # bounded (``bridges.inbox``)
         self.state_lock = threading.Lock()
         self.dropped_by_reason: Counter[str] = Counter()
         self.learner_failures = 0
-        self.missed: dict[str, int] = {"JoystickSampled": 0, "RobotStateSampled": 0}
-        self._last_n: dict[str, int] = {}
+        self.missed: dict[str, int] = {"JoystickSampled": 0, "RobotStateSampled": 0}  # gaps in accepted sample numbers
+        self.sequence_jumps: Counter[str] = Counter()  # implausible jumps (or steps back) in them
+        self.dropped_by_tag: Counter[str] = Counter()  # refusals per inbox tag (the service's own)
+        self._last_n: dict[str, tuple[int, int]] = {}  # kind -> (sample number, t_ns) of the last accepted
         self.published = 0
         self.history: list[bytes] = []
         self._head = GENESIS_HASH  # hash of the last published event (the attachment)
         self.writer = SessionWriter(out, keys.session, signer=signer)
         self.events = PublishingLog(self.writer)
         self.events.end_fields = lambda: {
-            "dropped_by_reason": dict(sorted(self.dropped_by_reason.items())),
+            "dropped_by_reason": dict(sorted(self.all_drops().items())),
+            "dropped_messages": sum(self.all_drops().values()),
+            "missed_samples": self.missed_samples(),
             "learner_failures": self.learner_failures,
-        }
+        } | ({"sequence_jumps": dict(sorted(self.sequence_jumps.items()))} if self.sequence_jumps else {})
         fields = {"participant": "live", "condition": f"live {source}", "shown_events": shown_events, "headset_key": headset_key} | dict(header or {})
         self.session = TeachingSession.start(self.events, task, learner, guidance, **fields)  # type: ignore[arg-type]
         self._publish_pending()
         self.subs = [
-            zs.declare_subscriber(keys.joystick, lambda s: self.inbox.put(("joystick", s))),
-            zs.declare_subscriber(keys.robot_state, lambda s: self.inbox.put(("robot", s))),
-            zs.declare_subscriber(keys.robot_demo, lambda s: self.inbox.put(("demo", s))),
-            zs.declare_subscriber(keys.robot_discard, lambda s: self.inbox.put(("discard", s))),
-            zs.declare_subscriber(keys.headset_calibration, lambda s: self.inbox.put(("calibration", s))),
-            zs.declare_subscriber(keys.headset_drew, lambda s: self.inbox.put(("drew", s))),
+            zs.declare_subscriber(keys.joystick, lambda s: self.inbox.put("joystick", s)),
+            zs.declare_subscriber(keys.robot_state, lambda s: self.inbox.put("robot", s)),
+            zs.declare_subscriber(keys.robot_demo, lambda s: self.inbox.put("demo", s)),
+            zs.declare_subscriber(keys.robot_discard, lambda s: self.inbox.put("discard", s)),
+            zs.declare_subscriber(keys.headset_calibration, lambda s: self.inbox.put("calibration", s)),
+            zs.declare_subscriber(keys.headset_drew, lambda s: self.inbox.put("drew", s)),
             zs.liveliness().declare_subscriber(keys.alive_all, self._on_liveliness),
         ]
         self.queryable = zs.declare_queryable(keys.state, self._on_query)
@@ -153,7 +169,24 @@ class SessionService:
     @property
     def dropped(self) -> int:
         """Inbound messages refused (never written), all reasons together."""
-        return sum(self.dropped_by_reason.values())
+        return sum(self.all_drops().values())
+
+    def all_drops(self) -> Counter[str]:
+        """Refusals by reason: the service's own and the inbox's (full, or closed)."""
+        out = Counter(self.dropped_by_reason)
+        out[OVERLOADED] += sum(self.inbox.overloaded.values())
+        out[AFTER_END] += sum(self.inbox.closed.values())
+        return +out
+
+    def missed_samples(self) -> dict[str, int]:
+        """Device samples absent from the accepted sample numbers and not counted as
+        refused (a lower bound: a refused sample's number is not known, so every refusal
+        on that key is taken off): never more than the gaps between what arrived."""
+        out = {}
+        for tag, kind in SAMPLE_KIND.items():
+            refused = self.dropped_by_tag[tag] + self.inbox.overloaded[tag] + self.inbox.closed[tag]
+            out[kind] = max(0, self.missed[kind] - refused)
+        return out
 
     # ------------------------------------------------------------------ wire
 
@@ -191,20 +224,33 @@ class SessionService:
 
     # ------------------------------------------------------------------ work
 
-    def _drop(self, what: str, reason: DropReason, exc: Exception) -> None:
-        self.dropped_by_reason[reason.value] += 1
-        self.log(f"service: dropped a {what} message ({reason.value}): {exc}")
+    def _drop(self, what: str, reason: DropReason | str, exc: Exception | str) -> None:
+        key = reason.value if isinstance(reason, DropReason) else reason
+        self.dropped_by_reason[key] += 1
+        self.dropped_by_tag[what] += 1
+        n = self.dropped_by_reason[key]
+        if n <= LOGGED_PER_REASON or n % LOG_EVERY == 0:  # a flood must not flood the log too
+            self.log(f"service: dropped a {what} message ({key}{f', {n} so far' if n > 1 else ''}): {exc}")
 
     def _sample(self, kind: str, msg: JoystickSample | RobotState) -> None:
         if isinstance(msg, JoystickSample):
             self.writer.add_sample(kind, msg.t_ns, sample_number=msg.n, axes=msg.axes, buttons=msg.buttons)
         else:
             self.writer.add_sample(kind, msg.t_ns, sample_number=msg.n, position=msg.position, velocity=msg.velocity)
-        # Only accepted samples count for the gaps (a refused one never moves the count).
+        # Only accepted samples count for the gaps (a refused one never moves the count),
+        # and only gaps the time between the two samples allows: a jump of 2**53 in 10 ms
+        # is a device that restarted or lies, not 9e15 samples missed.
         last = self._last_n.get(kind)
-        if last is not None and msg.n > last + 1:
-            self.missed[kind] += msg.n - last - 1
-        self._last_n[kind] = msg.n
+        if last is not None:
+            gap = msg.n - last[0] - 1
+            plausible = math.floor(max(0, msg.t_ns - last[1]) * 1e-9 * MAX_DEVICE_RATE_HZ) + 1
+            if gap < 0 or gap > plausible:
+                self.sequence_jumps[kind] += 1
+                self.log(f"service: {kind} sample number went from {last[0]} to {msg.n} in {max(0, msg.t_ns - last[1]) * 1e-6:.3f} ms: "
+                         "counted as a jump, not as missed samples")
+            else:
+                self.missed[kind] += gap
+        self._last_n[kind] = (msg.n, msg.t_ns)
 
     def _apply(self, msg: WireMessage) -> None:
         if isinstance(msg, JoystickSample):
@@ -291,8 +337,15 @@ class SessionService:
                 if waiting:
                     continue
                 break
-            if what in ("joystick", "robot", "calibration", "drew"):
-                self.handle(what, sample)
+            self._handle_ending(what, sample)
+
+    def _handle_ending(self, what: str, sample) -> None:
+        """A message that arrived while the session ends: device samples and headset
+        reports are recorded; the teacher's (a demo, a discard) is counted, not applied."""
+        if what in ("joystick", "robot", "calibration", "drew"):
+            self.handle(what, sample)
+        else:
+            self._drop(what, AFTER_END, "the session was ending")
 
     def _last_display_reported(self) -> bool:
         shown = self.state.shown
@@ -306,19 +359,29 @@ class SessionService:
         """End the session (reporting missed samples and refused messages by reason),
         publish the end, finalize the file."""
         if not self.session.ended:
+            # What arrives from now on is counted (after_end), what waits is recorded.
+            self.inbox.close()
+            while True:
+                try:
+                    what, sample = self.inbox.get_nowait()
+                except queue.Empty:
+                    break
+                self._handle_ending(what, sample)
             if reason is None:
                 reason = "reached 90 % of the grid" if self.session.reached else (
                     f"{self.session.n_active} demonstrations" if self.session.n_active >= self.max_demos else "stopped"
                 )
-            missed = sum(self.missed.values())
+            missed = sum(self.missed_samples().values())
             if missed or self.dropped:
                 reason += f"; {missed} device samples missed, {self.dropped} malformed messages dropped"
             if self.dropped:
-                reason += " (" + ", ".join(f"{k} {v}" for k, v in sorted(self.dropped_by_reason.items())) + ")"
+                reason += " (" + ", ".join(f"{k} {v}" for k, v in sorted(self.all_drops().items())) + ")"
+            if self.sequence_jumps:
+                reason += "; sample numbers jumped " + ", ".join(f"{v} times in {k}" for k, v in sorted(self.sequence_jumps.items()))
             if self.learner_failures:
                 reason += f"; the learner failed after {self.learner_failures} recorded messages"
             try:
-                self.session.end(reason, missed_samples=self.missed, dropped_messages=self.dropped)
+                self.session.end(reason, missed_samples=self.missed_samples(), dropped_messages=self.dropped)
             finally:
                 self._publish_pending()
         self._release()

@@ -206,6 +206,12 @@ class SessionEnded(Envelope):
     # "too_large", "not_json", "invalid", "out_of_range"); files from before have none.
     dropped_by_reason: dict[str, int] = {}
     learner_failures: int = 0  # live messages recorded whose learner step then failed
+    # Jumps (or steps back) in a device's sample numbers too large for the time between
+    # the two samples, per kind: counted here, not as missed samples (issue 22).
+    sequence_jumps: dict[str, int] = {}
+    # The headset gateway's refusals of its pages' reports, per reason (not_headset,
+    # rate_limited, invalid, too_deep, superseded...), as it last reported them (issue 22).
+    headset_refused_by_reason: dict[str, int] = {}
 
 
 class JoystickSampled(Envelope):
