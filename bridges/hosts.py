@@ -25,12 +25,12 @@ import zenoh
 
 from lfdlog.events import Event
 from lfdlog.inputs import MAX_SCRIPT_BYTES, read_text_bounded
-from lfdlog.wire import DemoMessage, DropReason, DiscardMessage, JoystickSample, RobotCommand, RobotState, WireError, decode_message, encode_message
+from lfdlog.wire import MAX_DEMO_SAMPLES, DemoMessage, DropReason, DiscardMessage, JoystickSample, RobotCommand, RobotState, WireError, decode_message, encode_message
 
 from .follow import EventFollower
 from .keys import Keys
 
-START, STOP, DISCARD = 0, 1, 2  # button indices
+START, STOP, DISCARD, DONE = 0, 1, 2, 3  # button indices (done: the teacher finished)
 
 
 class EndEffector(Protocol):
@@ -137,10 +137,19 @@ class RobotHost:
             demo = None
             if pressed[STOP] and self.recording:
                 self.recording = False
-                demo = DemoMessage(samples=tuple(tuple(r) for r in self.samples), suggested_index=self.suggested)
+                rows = tuple(tuple(r) for r in self.samples)
+                if len(rows) <= MAX_DEMO_SAMPLES:
+                    demo = DemoMessage(samples=rows, suggested_index=self.suggested)
+                else:
+                    # Too long to be taken: sent as it is, so the service records the
+                    # refused attempt with its size (DemonstrationRefused), not lost here.
+                    self.log(f"robot: a demonstration of {len(rows)} samples is more than the {MAX_DEMO_SAMPLES} a demonstration may have")
+                    demo = DemoMessage.model_construct(v=1, samples=rows, suggested_index=self.suggested)
             discard = pressed[DISCARD]
             self.n += 1
-            state = RobotState(t_ns=t_ns, n=self.n, position=tuple(pos.tolist()), velocity=tuple(self.velocity.tolist()), recording=self.recording)
+            done = len(msg.buttons) > DONE and bool(msg.buttons[DONE])
+            state = RobotState(t_ns=t_ns, n=self.n, position=tuple(pos.tolist()), velocity=tuple(self.velocity.tolist()), recording=self.recording,
+                               done=done)
         self.state_pub.put(encode_message(state))
         if demo is not None:
             self.zs.put(self.keys.robot_demo, encode_message(demo), congestion_control=zenoh.CongestionControl.BLOCK)

@@ -24,6 +24,7 @@ from typing import Any
 DEVICE_TAGS = frozenset({"joystick", "robot", "calibration", "drew"})
 MAX_SAMPLES = 20_000  # device samples waiting (at 4 KiB at most each: 80 MiB at worst; 200 s of 100 Hz)
 MAX_CONTROL_BYTES = 64 << 20  # bytes of demonstrations and discards waiting
+DONE_MARK = b'"done":true'
 
 
 class Inbox:
@@ -40,7 +41,10 @@ class Inbox:
 
     def put(self, what: str, sample: Any) -> bool:
         """Hand in one message (a Zenoh callback); False when it was refused (counted)."""
-        device = what in DEVICE_TAGS
+        # A robot state after the done button ends a live session: it waits as the
+        # teacher's messages do (its canonical encoding says "done":true), never refused
+        # for a full inbox of samples.
+        device = what in DEVICE_TAGS and not (what == "robot" and DONE_MARK in sample.payload.to_bytes())
         size = 0 if device else len(sample.payload)
         with self._cv:
             self.arrived[what] += 1
@@ -50,7 +54,7 @@ class Inbox:
             if (self._samples >= self.max_samples) if device else (self._control_bytes + size > self.max_control_bytes and self._items):
                 self.overloaded[what] += 1
                 return False
-            self._items.append((what, sample, size))
+            self._items.append((what, sample, -1 if device else size))
             if device:
                 self._samples += 1
             else:
@@ -66,7 +70,7 @@ class Inbox:
             if not self._items:
                 raise queue.Empty
             what, sample, size = self._items.popleft()
-            if what in DEVICE_TAGS:
+            if size < 0:
                 self._samples -= 1
             else:
                 self._control_bytes -= size

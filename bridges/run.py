@@ -98,7 +98,7 @@ def run_service(args: argparse.Namespace) -> int:
         headset_key = public_key_from(args.headset_key)
     service = SessionService(zs, Keys(args.session), args.out, _task(args.task), guidance=guidance, max_demos=args.demos,
                              source=args.source, log=lambda m: print(m, file=sys.stderr, flush=True), signer=signer,
-                             headset_key=headset_key, shown_events=args.shown_events)
+                             headset_key=headset_key, shown_events=args.shown_events, end_on_done=True)
     _stop_on_signals(service.stop)
     print(f"service: recording session {args.session} to {args.out}", file=sys.stderr, flush=True)
     try:
@@ -154,7 +154,8 @@ def run_joystick(args: argparse.Namespace) -> int:
     time.sleep(args.wait)  # let the other hosts come up
     if args.script:
         n = js.play_script(args.script)
-        print(f"joystick: replayed {n} samples from {args.script}", file=sys.stderr, flush=True)
+        js.send((0.0, 0.0), (0, 0, 0, 1))  # the teacher is done: the session ends (the launcher with it)
+        print(f"joystick: replayed {n} samples from {args.script}, then done", file=sys.stderr, flush=True)
     elif args.simulated:
         from learner.demos import LibrarySettings
         from lfdlog.demo_cache import DemoCache, default_folder, load_library

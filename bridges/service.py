@@ -34,7 +34,7 @@ from learner.loop import GuidanceSettings, LearnerSettings
 from learner.task import TaskSpec
 from lfdlog.codec import GENESIS_HASH
 from lfdlog.errors import InvalidInputError
-from lfdlog.events import DEVICE_KINDS, Envelope, SessionEnded
+from lfdlog.events import DEVICE_KINDS, DemonstrationRefused, Envelope, SessionEnded
 from lfdlog.replay import SessionState
 from lfdlog.session import TeachingSession
 from lfdlog.signing import HostKey
@@ -46,6 +46,7 @@ from lfdlog.wire import (
     HeadsetCalibration,
     HeadsetDrawReport,
     JoystickSample,
+    MAX_MESSAGE_BYTES,
     RobotState,
     StateReply,
     WireError,
@@ -53,6 +54,7 @@ from lfdlog.wire import (
     decode_message,
     encode_history,
     encode_message,
+    parse_bounded,
 )
 
 from .headset.reports import ReportGate
@@ -120,6 +122,7 @@ class SessionService:
         shown_events: bool = False,
         header: dict[str, Any] | None = None,
         inbox: Inbox | None = None,
+        end_on_done: bool = False,
     ) -> None:
         """``header``: ``TeachingSession.start``'s header fields (a study's participant,
         phase, condition, notes, ``shown_events``...); default a plain live session."""
@@ -131,6 +134,9 @@ class SessionService:
         self.max_demos = max_demos
         self.source = source
         self.inbox = inbox or Inbox()  # bounded (``bridges.inbox``)
+        # End when the robot reports the done button (``lfdlog live``; a study decides itself).
+        self.end_on_done = end_on_done
+        self.teacher_done = False
         self.state_lock = threading.Lock()
         self.dropped_by_reason: Counter[str] = Counter()
         self.learner_failures = 0
@@ -252,11 +258,37 @@ class SessionService:
                 self.missed[kind] += gap
         self._last_n[kind] = (msg.n, msg.t_ns)
 
+    def _refused_demo(self, data: bytes, exc: WireError) -> None:
+        """A demonstration refused at the wire is kept as an attempt with its size
+        (``DemonstrationRefused``), never dropped without a trace."""
+        if self.session.ended:
+            return
+        n_samples = duration = None
+        if exc.reason not in (DropReason.TOO_LARGE, DropReason.TOO_DEEP):  # bounded already: safe to read its length
+            try:
+                rows = parse_bounded(data, MAX_MESSAGE_BYTES[DemoMessage]).get("samples")
+                if isinstance(rows, list):
+                    n_samples = len(rows)
+                    times = [r[0] for r in (rows[0], rows[-1]) if isinstance(r, list) and r and isinstance(r[0], (int, float))] if rows else []
+                    if len(times) == 2 and all(math.isfinite(t) for t in times):
+                        duration = float(times[1] - times[0])
+            except WireError:
+                pass
+        event = DemonstrationRefused(reason=exc.reason.value, message=str(exc)[:300], n_bytes=len(data), n_samples=n_samples, duration_s=duration)
+        try:
+            self.session.record_refused_demonstration(event)
+        finally:
+            self._publish_pending()
+        self.log(f"service: recorded a refused demonstration ({len(data)} bytes, {n_samples} samples): {exc}")
+
     def _apply(self, msg: WireMessage) -> None:
         if isinstance(msg, JoystickSample):
             self._sample("JoystickSampled", msg)
         elif isinstance(msg, RobotState):
             self._sample("RobotStateSampled", msg)
+            if msg.done and self.end_on_done:
+                self.teacher_done = True  # what arrived before it (the last demo) is applied already
+                self.stop_requested.set()
         elif isinstance(msg, DemoMessage):
             self.session.record_demonstration(np.asarray(msg.samples, float), self.source, msg.suggested_index)
         elif isinstance(msg, DiscardMessage):
@@ -283,10 +315,13 @@ class SessionService:
     def handle(self, what: str, sample) -> None:
         """Process one inbound message: check its contract, then apply it. Nothing
         raises out of here; refusals are counted by reason."""
+        data = sample.payload.to_bytes()
         try:
-            msg = decode_message(sample.payload.to_bytes(), MESSAGES[what])
+            msg = decode_message(data, MESSAGES[what])
         except WireError as exc:
             self._drop(what, exc.reason, exc)
+            if what == "demo":
+                self._refused_demo(data, exc)
             return
         except Exception as exc:  # noqa: BLE001 - a peer's bytes must never stop the service
             self._drop(what, DropReason.INTERNAL_ERROR, exc)
@@ -342,8 +377,8 @@ class SessionService:
     def _handle_ending(self, what: str, sample) -> None:
         """A message that arrived while the session ends: device samples and headset
         reports are recorded; the teacher's (a demo, a discard) is counted, not applied."""
-        if what in ("joystick", "robot", "calibration", "drew"):
-            self.handle(what, sample)
+        if what in ("joystick", "robot", "calibration", "drew") or not (self.session.ended or self.session.reached or self.session.n_active >= self.max_demos):
+            self.handle(what, sample)  # a demo that came before a stop is still the teacher's
         else:
             self._drop(what, AFTER_END, "the session was ending")
 
@@ -369,7 +404,8 @@ class SessionService:
                 self._handle_ending(what, sample)
             if reason is None:
                 reason = "reached 90 % of the grid" if self.session.reached else (
-                    f"{self.session.n_active} demonstrations" if self.session.n_active >= self.max_demos else "stopped"
+                    f"{self.session.n_active} demonstrations" if self.session.n_active >= self.max_demos
+                    else "the teacher is done" if self.teacher_done else "stopped"
                 )
             missed = sum(self.missed_samples().values())
             if missed or self.dropped:

@@ -135,6 +135,20 @@ class DemonstrationRecorded(Envelope):
     duration_s: float = Field(ge=0.0)
 
 
+class DemonstrationRefused(Envelope):
+    """A demonstration that reached the service and was refused before it was recorded
+    (too many samples, too many bytes, out of its contract): the attempt is kept with its
+    size, so a long demonstration is never lost without a trace (issue 22). ``n_samples``
+    and ``duration_s`` when the message could be read that far, else None."""
+
+    kind: Literal["DemonstrationRefused"] = "DemonstrationRefused"
+    reason: str  # a lfdlog.wire.DropReason value (too_large, out_of_range, invalid...) or refused
+    message: str = ""
+    n_bytes: int = Field(ge=0)
+    n_samples: int | None = None
+    duration_s: float | None = None
+
+
 class DemonstrationDiscarded(Envelope):
     kind: Literal["DemonstrationDiscarded"] = "DemonstrationDiscarded"
     demo_id: int = Field(ge=0)
@@ -368,6 +382,7 @@ Event = Annotated[
         QuestionnaireAnswered,
         HeadsetCalibrated,  # headset events
         HeadsetDrew,
+        DemonstrationRefused,  # issue 22: a demonstration refused for its size
     ],
     Field(discriminator="kind"),
 ]

@@ -40,6 +40,7 @@ from .events import (
     PHASES,
     DemonstrationDiscarded,
     DemonstrationRecorded,
+    DemonstrationRefused,
     DerivedFrom,
     Envelope,
     GuidanceShown,
@@ -387,6 +388,12 @@ class TeachingSession:
         if answered.after_phase not in PHASES:
             raise InvalidInputError(f"a questionnaire comes after a phase {PHASES}, got {answered.after_phase!r}")
         return self._append(answered, time_ns)
+
+    def record_refused_demonstration(self, refused: DemonstrationRefused, time_ns: int | None = None) -> Envelope:
+        """Record a demonstration attempt that was refused before it could be recorded
+        (the live service: too large for the wire, out of its contract), with its size."""
+        self._check_open()
+        return self._append(refused, time_ns)
 
     def record_report(self, report: HeadsetCalibrated | HeadsetDrew, time_ns: int | None = None) -> Envelope:
         """Record what the headset reported (its calibration, what it drew), as given: the

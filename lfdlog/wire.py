@@ -9,7 +9,7 @@ Contracts, checked by ``decode_message`` before anything is parsed or appended
 (``WireError.reason`` names what failed; the service counts rejections by reason):
 
 * size: at most ``MAX_MESSAGE_BYTES[kind]`` bytes (4 KiB for samples and commands,
-  4 MiB for a demonstration) -> ``too_large``;
+  32 MiB for a demonstration) -> ``too_large``;
 * nesting: at most ``MAX_DEPTH`` levels of arrays and objects -> ``too_deep``;
 * JSON: UTF-8 JSON text of one object -> ``not_json`` / ``not_object``;
   ``NaN``, ``Infinity`` and numbers that overflow a double (``1e400``) -> ``non_finite``;
@@ -37,6 +37,8 @@ from typing import Annotated, Any, ClassVar, Literal, TypeVar
 from pydantic_core import PydanticCustomError
 from pydantic import BaseModel, BeforeValidator, ConfigDict, Field, ValidationError, model_validator
 
+from learner.demos import MAX_DEMO_SAMPLES as LEARNER_MAX_DEMO_SAMPLES
+
 from .codec import canonical
 from .errors import InvalidInputError
 from .jcs import CANONICAL_RULE, MAX_EXACT_INT, jcs
@@ -44,7 +46,7 @@ from .jcs import CANONICAL_RULE, MAX_EXACT_INT, jcs
 MAX_T_NS = 4_102_444_800 * 10**9  # 2100-01-01T00:00:00Z in ns since the epoch
 MAX_ABS_M = 1_000.0  # m (positions) and m/s (velocities)
 MAX_DEMO_S = 3_600.0
-MAX_DEMO_SAMPLES = 20_000  # 200 s at 100 Hz
+MAX_DEMO_SAMPLES = LEARNER_MAX_DEMO_SAMPLES  # the learner's limit (10 minutes at 100 Hz): what it takes, travels
 MAX_INDEX = 10**6
 MAX_DEPTH = 6
 KIB = 1 << 10
@@ -123,6 +125,9 @@ class RobotState(WireMessage):
     position: Annotated[tuple[Metres, ...], Field(min_length=1, max_length=6)]
     velocity: Annotated[tuple[Metres, ...], Field(max_length=6)] = ()
     recording: bool = False
+    # The state after the joystick's done button (the teacher finished): published after
+    # any demonstration the robot sent before it, so a service that ends on it has that demo.
+    done: bool = False
 
 
 class RobotCommand(WireMessage):
@@ -297,7 +302,7 @@ MAX_MESSAGE_BYTES: dict[type[WireMessage], int] = {
     DiscardMessage: 4 * KIB,
     HeadsetCalibration: 4 * KIB,
     HeadsetDrawReport: 4 * KIB,
-    DemoMessage: 4 * KIB * KIB,
+    DemoMessage: 32 * KIB * KIB,  # 60 000 rows of up to 7 numbers (~20 bytes each in JSON) fit
     StateReply: 64 * KIB * KIB,
     HistoryReply: 256 * KIB * KIB,
 }
