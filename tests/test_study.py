@@ -427,3 +427,56 @@ def test_outputs_are_refused_inside_a_studys_sessions_folder(study, tmp_path, ca
         assert "inside the sessions folder of the study" in capsys.readouterr().err
     assert sorted(p.name for p in sessions.iterdir()) == before
     assert verify_study(folder)[0] == []
+
+
+CUT_OFF_ANSWER = """
+import os, sys
+from learner.loop import GuidanceSettings, LearnerSettings
+from lfdlog.session import TeachingSession
+from lfdlog.store import SessionWriter
+from lfdlog.study.plan import load_plan
+from lfdlog.study.questionnaires import build_answer
+from lfdlog.study.run import task_of
+
+folder, name = sys.argv[1], sys.argv[2]
+plan = load_plan(folder)
+phase = plan.phase("retention")
+writer = SessionWriter(f"{folder}/sessions/{name}", "cutoff01")
+session = TeachingSession.start(writer, task_of(phase.task), LearnerSettings(k_range=(1, plan.k_max)), GuidanceSettings(display="single"),
+                                phase="retention", participant="P4", condition="single", seed=plan.seed, shown_events=True)
+session.answer(build_answer("nasa_tlx", "retention", tlx=(40, 30, 60, 20, 50, 10)))
+os.kill(os.getpid(), 9)  # right after QuestionnaireAnswered is on disk, before SessionEnded
+"""
+
+
+def _cut_off_answer(folder: Path, name: str) -> bytes:
+    import subprocess
+    import sys
+
+    (folder / "sessions" / name).unlink()
+    proc = subprocess.run([sys.executable, "-c", CUT_OFF_ANSWER, str(folder), name], capture_output=True, text=True)
+    assert proc.returncode == -9, proc.stderr[-2000:]
+    path = folder / "sessions" / name
+    assert path.exists()
+    return path.read_bytes()
+
+
+def test_an_answer_cut_off_by_a_kill_is_set_aside_and_answered_again(study, tmp_path, capsys):
+    name = "P4.after-retention.nasa_tlx.mcap"
+    folder = _broken(study, tmp_path)
+    cut = _cut_off_answer(folder, name)
+    assert any(p.startswith(name) and "cut off" in p for p in verify_study(folder)[0])
+    args = ["study", "answer", str(folder), "--participant", "P4", "--after", "retention"]
+    assert main(args + ["--tlx", "40,30,60,20,50,10"]) == 0, capsys.readouterr().err
+    aside = folder / "aborted" / f"{name}.cutoff-1"
+    assert aside.read_bytes() == cut  # kept byte for byte, never deleted
+    problems, notes = verify_study(folder)
+    assert problems == [] and any(f"{name}.cutoff-1" in n for n in notes), (problems, notes)
+    assert main(args + ["--tlx", "40,30,60,20,50,10"]) == 2  # answered now: never rewritten
+    # A resumed run answers a cut-off simulated questionnaire again, the same way.
+    again = tmp_path / "again"
+    shutil.copytree(study["folder"], again)
+    cut = _cut_off_answer(again, name)
+    s = run_study(study["plan"], again, cache=study["cache"])
+    assert s.written == [name] and (again / "aborted" / f"{name}.cutoff-1").read_bytes() == cut
+    assert verify_study(again)[0] == []

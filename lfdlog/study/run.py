@@ -92,14 +92,15 @@ def read_state(path: Path) -> SessionState | None:
         return None
 
 
-def _set_aside(path: Path, study: Path) -> str:
-    """Move an unfinished session to ``aborted/`` under a new name (never over a file)."""
+def _set_aside(path: Path, study: Path, mark: str = ".") -> str:
+    """Move an unfinished session to ``aborted/`` under a new name (never over a file):
+    ``NAME.k``, or ``NAME.cutoff-k`` for an answer file (``mark`` ``.cutoff-``)."""
     folder = study / ABORTED_DIR
     folder.mkdir(exist_ok=True)
     k = 1
-    while (folder / f"{path.name}.{k}").exists():
+    while (folder / f"{path.name}{mark}{k}").exists():
         k += 1
-    dst = folder / f"{path.name}.{k}"
+    dst = folder / f"{path.name}{mark}{k}"
     os.link(path, dst)  # fails if dst appeared meanwhile: nothing is overwritten
     path.unlink()
     return str(dst)
@@ -132,6 +133,28 @@ def claim(path: Path, study: Path, summary: RunSummary) -> SessionState | None:
         return state
     summary.aborted.append(_set_aside(path, study))
     return None
+
+
+CUTOFF_MARK = ".cutoff-"
+
+
+def answered_already(path: Path, study: Path, aborted: list[str] | None = None, move: bool = True) -> bool:
+    """Whether the questionnaire file ``path`` holds a finished answer (keep it). A file
+    cut off mid-write (killed after ``QuestionnaireAnswered``, before ``SessionEnded``)
+    or unreadable is moved, unchanged, to ``aborted/NAME.cutoff-k`` (listed by
+    ``study verify``), so the questionnaire can be answered again. ``move=False`` only
+    tells (a live run's list of what is due: ``study answer`` may be writing that file)."""
+    if not path.exists():
+        return False
+    state = read_state(path)
+    if state is not None and state.ended is not None and state.answers:
+        return True
+    if not move:
+        return False
+    moved = _set_aside(path, study, CUTOFF_MARK)
+    if aborted is not None:
+        aborted.append(moved)
+    return False
 
 
 def _header_notes(plan: StudyPlan, what: str) -> str:
@@ -188,7 +211,7 @@ def record_answer(study: Path, plan: StudyPlan, pid: str, answered: Questionnair
         if st is None or st.ended is None:
             raise InvalidInputError(f"{pid} has not finished {phase.name} trial {t}: the {answered.instrument} comes after the phase")
     path = sessions / questionnaire_name(pid, phase.name, answered.instrument)
-    if path.exists():
+    if answered_already(path, study):
         raise InvalidInputError(f"{path} exists: {pid} answered the {answered.instrument} after {phase.name} already (answers are never rewritten)")
     display = plan.groups[participant.group].display
     what = f"{answered.instrument} after {phase.name}" + ("" if answered.simulated else "; answers entered by the coordinator")
@@ -301,7 +324,7 @@ def _run_study(
                     belief = sim.learn(p, belief, list(state.demonstrated), task.grid_shape)
             for instrument in phase.questionnaires:
                 name = questionnaire_name(part.id, phase.name, instrument)
-                if (sessions / name).exists():
+                if answered_already(sessions / name, study, summary.aborted):
                     note(name, "skipped")
                     continue
                 rng = sim._rng(plan.seed, part.id, phase.name, instrument)
@@ -413,7 +436,7 @@ def _run_live_study(
             questionnaire_name(pid, phase, instrument)
             for pid, phase, instrument in plan.expected_questionnaires()
             if all((sessions / session_name(pid, phase, t)).exists() for t in range(1, trials[phase] + 1))
-            and not (sessions / questionnaire_name(pid, phase, instrument)).exists()
+            and not answered_already(sessions / questionnaire_name(pid, phase, instrument), study, move=False)
         ]
 
     for planned in planned_sessions(plan):

@@ -223,8 +223,12 @@ def verify_study(folder: str | Path, *, require_signed: bool = False, key: str |
                      f"link?): what the teacher saw rests on the service's GuidanceShown alone: {', '.join(silent[:6])}"
                      + (" ..." if len(silent) > 6 else ""))
     aborted = sorted((study / ABORTED_DIR).glob("*")) if (study / ABORTED_DIR).is_dir() else []
-    if aborted:
-        notes.append(f"{len(aborted)} unfinished session(s) set aside in {ABORTED_DIR}/ by a resumed run (kept, not part of the study)")
+    cutoff = [p.name for p in aborted if ".cutoff-" in p.name]
+    if len(aborted) > len(cutoff):
+        notes.append(f"{len(aborted) - len(cutoff)} unfinished session(s) set aside in {ABORTED_DIR}/ by a resumed run (kept, not part of the study)")
+    if cutoff:
+        notes.append(f"{len(cutoff)} cut-off answer file(s) set aside in {ABORTED_DIR}/ and answered again (kept, not part of the study): "
+                     + ", ".join(cutoff[:6]) + (" ..." if len(cutoff) > 6 else ""))
     notes.append(f"{len(files)} files checked against plan {plan.study_id!r} ({len(plan.participants)} participants); "
                  f"{n_signed} signed" + (f" (signatures required{', by ' + key if key else ''})" if require or key else ""))
     return problems, notes
