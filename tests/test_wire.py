@@ -30,6 +30,7 @@ from lfdlog.errors import InvalidInputError
 from lfdlog.events import GuidanceSuggested
 from lfdlog.store import SessionReader, verify
 from lfdlog.wire import (
+    MAX_DEMO_SAMPLES,
     MAX_T_NS,
     DemoMessage,
     DiscardMessage,
@@ -69,7 +70,7 @@ HOSTILE = [
     (DemoMessage, b'{"samples": [[0, 1, 2], [7200, 1, 2]]}', DropReason.OUT_OF_RANGE),
     (DemoMessage, b'{"samples": [[-1, 1, 2], [1, 1, 2]]}', DropReason.OUT_OF_RANGE),
     (DemoMessage, b'{"samples": [[0, 1, 2], [1, 1, 2000]]}', DropReason.OUT_OF_RANGE),
-    (DemoMessage, json.dumps({"samples": [[0.0, 0.1, 0.2]] * 20_001}).encode(), DropReason.OUT_OF_RANGE),
+    (DemoMessage, json.dumps({"samples": [[0.0, 0.1, 0.2]] * (MAX_DEMO_SAMPLES + 1)}).encode(), DropReason.OUT_OF_RANGE),
     (DiscardMessage, json.dumps({"reason": "x" * 300}).encode(), DropReason.OUT_OF_RANGE),
     (DiscardMessage, b'{"demo_id": -1}', DropReason.OUT_OF_RANGE),
     (RobotCommand, b'{"reset": [0.1]}', DropReason.INVALID),
