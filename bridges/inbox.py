@@ -21,7 +21,7 @@ import threading
 from collections import Counter, deque
 from typing import Any
 
-DEVICE_TAGS = frozenset({"joystick", "robot", "calibration", "drew"})
+DEVICE_TAGS = frozenset({"joystick", "robot", "calibration", "drew", "refused"})
 MAX_SAMPLES = 20_000  # device samples waiting (at 4 KiB at most each: 80 MiB at worst; 200 s of 100 Hz)
 MAX_CONTROL_BYTES = 64 << 20  # bytes of demonstrations and discards waiting
 DONE_MARK = b'"done":true'

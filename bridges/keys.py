@@ -78,6 +78,11 @@ class Keys:
     def headset_drew(self) -> str:
         return self._k("headset", "drew")
 
+    @property
+    def headset_refused(self) -> str:
+        """The headset gateway's refusals of its pages' reports, by reason (``HeadsetRefusals``)."""
+        return self._k("headset", "refused")
+
     def event(self, kind: str) -> str:
         return self._k("event", kind)
 

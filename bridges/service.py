@@ -37,7 +37,7 @@ from lfdlog.errors import InvalidInputError
 from lfdlog.events import DEVICE_KINDS, DemonstrationRefused, Envelope, SessionEnded
 from lfdlog.replay import SessionState
 from lfdlog.session import TeachingSession
-from lfdlog.signing import HostKey
+from lfdlog.signing import HostKey, check_signature
 from lfdlog.store import SessionWriter
 from lfdlog.wire import (
     DemoMessage,
@@ -45,6 +45,7 @@ from lfdlog.wire import (
     DropReason,
     HeadsetCalibration,
     HeadsetDrawReport,
+    HeadsetRefusals,
     JoystickSample,
     MAX_MESSAGE_BYTES,
     RobotState,
@@ -55,6 +56,7 @@ from lfdlog.wire import (
     encode_history,
     encode_message,
     parse_bounded,
+    report_bytes,
 )
 
 from .headset.reports import ReportGate
@@ -64,7 +66,7 @@ from .keys import Keys
 # The inbox's tags and the message type each key carries.
 MESSAGES: dict[str, type[WireMessage]] = {
     "joystick": JoystickSample, "robot": RobotState, "demo": DemoMessage, "discard": DiscardMessage,
-    "calibration": HeadsetCalibration, "drew": HeadsetDrawReport,
+    "calibration": HeadsetCalibration, "drew": HeadsetDrawReport, "refused": HeadsetRefusals,
 }
 HEADSET_GRACE_S = 2.0  # s the service waits at the end for the headset's report of the last display
 # The sample kind each device key's messages are recorded as (their gaps are per kind).
@@ -130,6 +132,8 @@ class SessionService:
         # The headset host's ed25519 public key (hex): only reports it signed are recorded.
         self.headset_key = headset_key
         self.headset = ReportGate(keys.session, headset_key)
+        self.headset_refused: dict[str, int] = {}  # the gateway's refusals, as it last reported them
+        self._refusals_t_ns = -1
         self.kinds: dict[int, str] = {}  # seq -> kind of every published event (what a drawing may name)
         self.max_demos = max_demos
         self.source = source
@@ -154,7 +158,8 @@ class SessionService:
             "dropped_messages": sum(self.all_drops().values()),
             "missed_samples": self.missed_samples(),
             "learner_failures": self.learner_failures,
-        } | ({"sequence_jumps": dict(sorted(self.sequence_jumps.items()))} if self.sequence_jumps else {})
+        } | ({"sequence_jumps": dict(sorted(self.sequence_jumps.items()))} if self.sequence_jumps else {}) | (
+            {"headset_refused_by_reason": dict(self.headset_refused)} if self.headset_refused else {})
         fields = {"participant": "live", "condition": f"live {source}", "shown_events": shown_events, "headset_key": headset_key} | dict(header or {})
         self.session = TeachingSession.start(self.events, task, learner, guidance, **fields)  # type: ignore[arg-type]
         self._publish_pending()
@@ -165,6 +170,7 @@ class SessionService:
             zs.declare_subscriber(keys.robot_discard, lambda s: self.inbox.put("discard", s)),
             zs.declare_subscriber(keys.headset_calibration, lambda s: self.inbox.put("calibration", s)),
             zs.declare_subscriber(keys.headset_drew, lambda s: self.inbox.put("drew", s)),
+            zs.declare_subscriber(keys.headset_refused, lambda s: self.inbox.put("refused", s)),
             zs.liveliness().declare_subscriber(keys.alive_all, self._on_liveliness),
         ]
         self.queryable = zs.declare_queryable(keys.state, self._on_query)
@@ -302,6 +308,20 @@ class SessionService:
             self.session.discard(demo_id, msg.reason)
         elif isinstance(msg, (HeadsetCalibration, HeadsetDrawReport)):
             self._headset(msg)
+        elif isinstance(msg, HeadsetRefusals):
+            self._refusals(msg)
+
+    def _refusals(self, msg: HeadsetRefusals) -> None:
+        """The gateway's refusal counts (signed by the session's headset key, newer than
+        the last): kept for ``SessionEnded.headset_refused_by_reason``."""
+        if self.headset_key is None or not msg.signature:
+            raise WireError(DropReason.NOT_HEADSET, "refusal counts not signed by a headset key of this session")
+        if not check_signature(self.headset_key, report_bytes(self.keys.session, msg), msg.signature):
+            raise WireError(DropReason.NOT_HEADSET, "refusal counts not signed by the session's headset key")
+        if msg.t_ns <= self._refusals_t_ns:
+            raise WireError(DropReason.REPLAYED, f"refusal counts of headset time {msg.t_ns}, not after the last ({self._refusals_t_ns})")
+        self._refusals_t_ns = msg.t_ns
+        self.headset_refused = dict(sorted(msg.refused.items()))
 
     def _headset(self, msg: HeadsetCalibration | HeadsetDrawReport) -> None:
         """Record a headset report that ``bridges.headset.reports.ReportGate`` accepts."""
@@ -377,7 +397,7 @@ class SessionService:
     def _handle_ending(self, what: str, sample) -> None:
         """A message that arrived while the session ends: device samples and headset
         reports are recorded; the teacher's (a demo, a discard) is counted, not applied."""
-        if what in ("joystick", "robot", "calibration", "drew") or not (self.session.ended or self.session.reached or self.session.n_active >= self.max_demos):
+        if what in ("joystick", "robot", "calibration", "drew", "refused") or not (self.session.ended or self.session.reached or self.session.n_active >= self.max_demos):
             self.handle(what, sample)  # a demo that came before a stop is still the teacher's
         else:
             self._drop(what, AFTER_END, "the session was ending")

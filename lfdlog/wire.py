@@ -283,10 +283,27 @@ class HeadsetDrawReport(WireMessage):
         return self
 
 
+class HeadsetRefusals(WireMessage):
+    """``lfd/<session>/headset/refused``: how many of its pages' reports the headset
+    gateway refused so far, by reason (``DropReason`` values), signed like a report; each
+    one counts from the gateway's start (the latest supersedes the earlier)."""
+
+    t_ns: TimeNs
+    refused: Annotated[dict[Annotated[str, Field(max_length=40)], Annotated[int, NoBool, Field(ge=0, le=MAX_EXACT_INT)]], Field(max_length=32)]
+    signature: Signature = ""
+
+    @model_validator(mode="after")
+    def _known_reasons(self) -> HeadsetRefusals:
+        unknown = sorted(set(self.refused) - {r.value for r in DropReason})
+        if unknown:
+            raise PydanticCustomError("invalid", "unknown refusal reasons {unknown}", {"unknown": unknown[:5]})
+        return self
+
+
 HeadsetReport = HeadsetCalibration | HeadsetDrawReport
 
 
-def report_bytes(session_id: str, report: HeadsetCalibration | HeadsetDrawReport) -> bytes:
+def report_bytes(session_id: str, report: HeadsetCalibration | HeadsetDrawReport | HeadsetRefusals) -> bytes:
     """What the headset host signs: ``REPORT_CONTEXT``, the session id, the message type
     and the report's canonical encoding without ``signature``, lines apart (so a report
     signed for one session or of one type is worth nothing as another)."""
@@ -302,6 +319,7 @@ MAX_MESSAGE_BYTES: dict[type[WireMessage], int] = {
     DiscardMessage: 4 * KIB,
     HeadsetCalibration: 4 * KIB,
     HeadsetDrawReport: 4 * KIB,
+    HeadsetRefusals: 4 * KIB,
     DemoMessage: 32 * KIB * KIB,  # 60 000 rows of up to 7 numbers (~20 bytes each in JSON) fit
     StateReply: 64 * KIB * KIB,
     HistoryReply: 256 * KIB * KIB,
@@ -399,6 +417,7 @@ __all__ = [
     "DropReason",
     "HeadsetCalibration",
     "HeadsetDrawReport",
+    "HeadsetRefusals",
     "HistoryReply",
     "JoystickSample",
     "MAX_MESSAGE_BYTES",

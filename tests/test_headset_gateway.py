@@ -181,6 +181,9 @@ def test_reports_through_the_gateway_flood_and_oversize(tmp_path, maze_libraries
         deadline = time.time() + 10
         while time.time() < deadline and service.dropped_by_reason.get("refused", 0) < gw.reports_sent["drew"]:
             time.sleep(0.05)
+        deadline = time.time() + 20  # the gateway sends its refusal counts when they changed
+        while time.time() < deadline and service.headset_refused != dict(sorted(gw.reports_refused.items())):
+            time.sleep(0.05)
     finally:
         service.stop()
         runner.join(10)
@@ -194,6 +197,9 @@ def test_reports_through_the_gateway_flood_and_oversize(tmp_path, maze_libraries
     assert gw.reports_refused["not_headset"] == 2
     assert dict(service.dropped_by_reason) == {"refused": gw.reports_sent["drew"]}
     assert sum(isinstance(e, HeadsetCalibrated) for e in SessionReader(tmp_path / "gw2.mcap").events()) == 1
+    # The gateway's refusals are in the session's end event, by reason (signed by the headset host).
+    ended = list(SessionReader(tmp_path / "gw2.mcap").events(kinds=["SessionEnded"]))[0]
+    assert ended.headset_refused_by_reason == {"not_headset": 2, "rate_limited": gw.reports_refused["rate_limited"]}
 
 
 @pytest.mark.parametrize("text, reason", [

@@ -38,7 +38,7 @@ from lfdlog.errors import InvalidInputError
 from lfdlog.events import Event, SessionEnded
 from lfdlog.headset import sign_report
 from lfdlog.signing import HostKey
-from lfdlog.wire import DropReason, HeadsetCalibration, WireError, encode_message
+from lfdlog.wire import DropReason, HeadsetCalibration, HeadsetRefusals, WireError, encode_message, report_bytes
 
 from ..follow import EventFollower
 from ..keys import Keys
@@ -58,6 +58,7 @@ def static_text(name: str) -> str:
 
 
 MAX_PAGES = 1000  # page ids remembered (each a few dozen bytes)
+REFUSALS_EVERY_S = 0.5  # s between summaries of the refusals (only when they changed)
 
 
 class HeadsetGateway:
@@ -77,6 +78,7 @@ class HeadsetGateway:
         self.report_token = secrets.token_urlsafe(18)
         self.reports_sent: Counter[str] = Counter()
         self.reports_refused: Counter[str] = Counter()
+        self._refusals_sent: dict[str, int] = {}
         self._report_t_ns = 0
         # One headset per session: of the open pages with the report token, only the one
         # opened last reports (a reload takes over at once, before the old connection
@@ -144,6 +146,7 @@ class HeadsetGateway:
             close_timeout=2,
         )
         self.port = self._server.sockets[0].getsockname()[1]
+        self._summary = asyncio.ensure_future(self._publish_refusals())
 
     def close(self) -> None:
         if self.follower is not None:
@@ -156,6 +159,7 @@ class HeadsetGateway:
             self._thread.join(5.0)
 
     def _shutdown(self) -> None:
+        self.send_refusals()  # the last count, before the gateway goes
         for q in list(self.clients):
             q.put_nowait(GOING_AWAY)
         self._server.close()  # type: ignore[union-attr]
@@ -253,6 +257,31 @@ class HeadsetGateway:
             reader.cancel()
             self.clients.discard(q)
             self._reporting.pop(reporter, None)  # an earlier page with the token reports again
+
+    # ------------------------------------------------------------------ refusals out
+
+    async def _publish_refusals(self) -> None:
+        """Tell the service the refusals by reason (it records them in ``SessionEnded``)
+        whenever they changed, at most every ``REFUSALS_EVERY_S``."""
+        while True:
+            await asyncio.sleep(REFUSALS_EVERY_S)
+            try:
+                self.send_refusals()
+            except Exception as exc:  # noqa: BLE001 - Zenoh closing under us: the next try says so
+                self.log(f"headset: could not send the refusal counts: {type(exc).__name__}: {exc}")
+
+    def send_refusals(self) -> bool:
+        """Put the signed ``HeadsetRefusals`` if the counts changed since the last one
+        (without a key nothing is signed and nothing sent: the service would refuse it)."""
+        counts = dict(sorted((k, v) for k, v in self.reports_refused.items() if v))
+        if self.key is None or counts == self._refusals_sent:
+            return False
+        self._report_t_ns = max(time.time_ns(), self._report_t_ns + 1)
+        msg = HeadsetRefusals(t_ns=self._report_t_ns, refused=counts)
+        msg = msg.model_copy(update={"signature": self.key.sign(report_bytes(self.keys.session, msg))})
+        self.zs.put(self.keys.headset_refused, encode_message(msg), congestion_control=zenoh.CongestionControl.BLOCK)
+        self._refusals_sent = counts
+        return True
 
     # ------------------------------------------------------------------ reports in
 
