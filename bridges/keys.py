@@ -2,13 +2,14 @@
 
 | key | from -> to | payload |
 | --- | --- | --- |
-| ``lfd/<session>/joystick`` | joystick host -> robot host, service | ``JoystickSample`` ``{"v", "t_ns", "n", "axes": [x, y], "buttons": [start, stop, discard, done]}`` (done: ends a study session) |
-| ``lfd/<session>/robot/state`` | robot host -> service, AR client | ``RobotState`` ``{"v", "t_ns", "n", "position": [x, y], "velocity": [vx, vy], "recording": bool}`` |
+| ``lfd/<session>/joystick`` | joystick host -> robot host, service | ``JoystickSample`` ``{"v", "t_ns", "n", "axes": [x, y], "buttons": [start, stop, discard, done]}`` (done: ends a study session, and a ``lfdlog live`` one through the robot's state) |
+| ``lfd/<session>/robot/state`` | robot host -> service, AR client | ``RobotState`` ``{"v", "t_ns", "n", "position": [x, y], "velocity": [vx, vy], "recording": bool, "done": bool}`` |
 | ``lfd/<session>/robot/command`` | experimenter / simulated teacher -> robot host | ``RobotCommand`` ``{"v", "reset": [x, y]}`` (place the end effector) |
 | ``lfd/<session>/robot/demo`` | robot host -> service | ``DemoMessage`` ``{"v", "samples": [[t, x, y], ...], "suggested_index": int or null}`` |
 | ``lfd/<session>/robot/discard`` | robot host -> service | ``DiscardMessage`` ``{"v", "demo_id": int or null, "reason": str}`` (null: the last demo) |
 | ``lfd/<session>/headset/calibration`` | headset host -> service | ``HeadsetCalibration``: where the headset placed the grid (signed by the headset host) |
 | ``lfd/<session>/headset/drew`` | headset host -> service | ``HeadsetDrawReport``: what the headset drew (signed by the headset host) |
+| ``lfd/<session>/headset/refused`` | headset host -> service | ``HeadsetRefusals``: the gateway's refusals of its pages' reports by reason (signed; the service records them in ``SessionEnded``) |
 | ``lfd/<session>/event/<Kind>`` | service -> everyone | one event, its stored bytes; attachment: the previous published event's hash |
 | ``lfd/<session>/state`` | queryable on the service | ``StateReply``: the replayed state (``lfdlog replay --json``) and the head hash |
 | ``lfd/<session>/history`` | queryable on the service | ``HistoryReply``: every event published so far, as stored (late joiners) |
