@@ -88,7 +88,7 @@ def test_a_file_that_is_no_key_is_called_so(tmp_path) -> None:
     os.chmod(text, 0o644)
     with pytest.raises(InvalidInputError, match="not a PEM private key"):
         load_key_file(text)
-    with pytest.raises(InvalidInputError, match="cannot read it as a key file"):
+    with pytest.raises(InvalidInputError, match="is a directory, not a regular file"):
         load_key_file(tmp_path)
     assert main(["simulate", "--key", str(text), "--out", str(tmp_path / "s.mcap")]) == 2
     assert not (tmp_path / "s.mcap").exists()

@@ -159,7 +159,11 @@ class HeadsetGateway:
             self._thread.join(5.0)
 
     def _shutdown(self) -> None:
-        self.send_refusals()  # the last count, before the gateway goes
+        try:
+            self.send_refusals()  # the last count, before the gateway goes
+        except Exception as exc:  # noqa: BLE001 - Zenoh closed already: the service has the last periodic count
+            self.log(f"headset: could not send the last refusal counts: {type(exc).__name__}: {exc}")
+        self._summary.cancel()
         for q in list(self.clients):
             q.put_nowait(GOING_AWAY)
         self._server.close()  # type: ignore[union-attr]
