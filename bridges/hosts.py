@@ -24,12 +24,13 @@ import numpy as np
 import zenoh
 
 from lfdlog.events import Event
-from lfdlog.wire import DemoMessage, DropReason, DiscardMessage, JoystickSample, RobotCommand, RobotState, WireError, decode_message, encode_message
+from lfdlog.inputs import MAX_SCRIPT_BYTES, read_text_bounded
+from lfdlog.wire import MAX_DEMO_SAMPLES, DemoMessage, DropReason, DiscardMessage, JoystickSample, RobotCommand, RobotState, WireError, decode_message, encode_message
 
 from .follow import EventFollower
 from .keys import Keys
 
-START, STOP, DISCARD = 0, 1, 2  # button indices
+START, STOP, DISCARD, DONE = 0, 1, 2, 3  # button indices (done: the teacher finished)
 
 
 class EndEffector(Protocol):
@@ -136,10 +137,19 @@ class RobotHost:
             demo = None
             if pressed[STOP] and self.recording:
                 self.recording = False
-                demo = DemoMessage(samples=tuple(tuple(r) for r in self.samples), suggested_index=self.suggested)
+                rows = tuple(tuple(r) for r in self.samples)
+                if len(rows) <= MAX_DEMO_SAMPLES:
+                    demo = DemoMessage(samples=rows, suggested_index=self.suggested)
+                else:
+                    # Too long to be taken: sent as it is, so the service records the
+                    # refused attempt with its size (DemonstrationRefused), not lost here.
+                    self.log(f"robot: a demonstration of {len(rows)} samples is more than the {MAX_DEMO_SAMPLES} a demonstration may have")
+                    demo = DemoMessage.model_construct(v=1, samples=rows, suggested_index=self.suggested)
             discard = pressed[DISCARD]
             self.n += 1
-            state = RobotState(t_ns=t_ns, n=self.n, position=tuple(pos.tolist()), velocity=tuple(self.velocity.tolist()), recording=self.recording)
+            done = len(msg.buttons) > DONE and bool(msg.buttons[DONE])
+            state = RobotState(t_ns=t_ns, n=self.n, position=tuple(pos.tolist()), velocity=tuple(self.velocity.tolist()), recording=self.recording,
+                               done=done)
         self.state_pub.put(encode_message(state))
         if demo is not None:
             self.zs.put(self.keys.robot_demo, encode_message(demo), congestion_control=zenoh.CongestionControl.BLOCK)
@@ -176,12 +186,11 @@ class JoystickHost:
     def play_script(self, path: str) -> int:
         """Replay a recorded stream: JSON lines with ``axes``, ``buttons`` (one per sample)."""
         n = 0
-        with open(path, encoding="utf-8") as fh:
-            for line in fh:
-                if line.strip():
-                    row = json.loads(line)
-                    self.send(row["axes"], row.get("buttons", (0, 0, 0)))
-                    n += 1
+        for line in read_text_bounded(path, MAX_SCRIPT_BYTES, "joystick script").splitlines():
+            if line.strip():
+                row = json.loads(line)
+                self.send(row["axes"], row.get("buttons", (0, 0, 0)))
+                n += 1
         return n
 
     def close(self) -> None:

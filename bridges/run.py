@@ -153,7 +153,8 @@ def run_service(args: argparse.Namespace) -> int:
     elif args.shown_events:
         header = header.model_copy(update={"shown_events": True})
     service = SessionService(zs, Keys(args.session), args.out, None, max_demos=args.demos,
-                             source=args.source, log=lambda m: print(m, file=sys.stderr, flush=True), signer=signer, header=header)
+                             source=args.source, log=lambda m: print(m, file=sys.stderr, flush=True), signer=signer, header=header,
+                             end_on_done=True)
     _stop_on_signals(service.stop)
     print(f"service: recording session {args.session} to {args.out}", file=sys.stderr, flush=True)
     try:
@@ -209,7 +210,8 @@ def run_joystick(args: argparse.Namespace) -> int:
     time.sleep(args.wait)  # let the other hosts come up
     if args.script:
         n = js.play_script(args.script)
-        print(f"joystick: replayed {n} samples from {args.script}", file=sys.stderr, flush=True)
+        js.send((0.0, 0.0), (0, 0, 0, 1))  # the teacher is done: the session ends (the launcher with it)
+        print(f"joystick: replayed {n} samples from {args.script}, then done", file=sys.stderr, flush=True)
     elif args.simulated:
         from learner.demos import LibrarySettings
         from lfdlog.demo_cache import DemoCache, default_folder, load_library
@@ -235,10 +237,9 @@ def check_script(path: str) -> int:
 
     from lfdlog.errors import InvalidInputError
 
-    try:
-        lines = Path(path).read_text(encoding="utf-8").splitlines()
-    except (OSError, UnicodeDecodeError) as exc:
-        raise InvalidInputError(f"joystick script {path}: cannot be read: {exc}") from None
+    from lfdlog.inputs import MAX_SCRIPT_BYTES, read_text_bounded
+
+    lines = read_text_bounded(path, MAX_SCRIPT_BYTES, "joystick script").splitlines()  # /dev/zero, a FIFO: a sentence
     n = 0
     for i, line in enumerate(lines, 1):
         if not line.strip():

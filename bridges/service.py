@@ -17,6 +17,7 @@ numbers (of accepted samples only) are counted. ``SessionEnded`` reports both.
 
 from __future__ import annotations
 
+import math
 import queue
 import threading
 import time
@@ -33,11 +34,11 @@ from learner.loop import GuidanceSettings, LearnerSettings
 from learner.task import TaskSpec
 from lfdlog.codec import GENESIS_HASH
 from lfdlog.errors import InvalidInputError
-from lfdlog.events import DEVICE_KINDS, Envelope, SessionEnded, SessionStarted
+from lfdlog.events import DEVICE_KINDS, DemonstrationRefused, Envelope, SessionEnded, SessionStarted
 from lfdlog.mapping import session_header
 from lfdlog.replay import SessionState
 from lfdlog.session import TeachingSession
-from lfdlog.signing import HostKey
+from lfdlog.signing import HostKey, check_signature
 from lfdlog.store import SessionWriter
 from lfdlog.wire import (
     DemoMessage,
@@ -45,7 +46,9 @@ from lfdlog.wire import (
     DropReason,
     HeadsetCalibration,
     HeadsetDrawReport,
+    HeadsetRefusals,
     JoystickSample,
+    MAX_MESSAGE_BYTES,
     RobotState,
     StateReply,
     WireError,
@@ -53,17 +56,29 @@ from lfdlog.wire import (
     decode_message,
     encode_history,
     encode_message,
+    parse_bounded,
+    report_bytes,
 )
 
 from .headset.reports import ReportGate
+from .inbox import Inbox
 from .keys import Keys
 
 # The inbox's tags and the message type each key carries.
 MESSAGES: dict[str, type[WireMessage]] = {
     "joystick": JoystickSample, "robot": RobotState, "demo": DemoMessage, "discard": DiscardMessage,
-    "calibration": HeadsetCalibration, "drew": HeadsetDrawReport,
+    "calibration": HeadsetCalibration, "drew": HeadsetDrawReport, "refused": HeadsetRefusals,
 }
 HEADSET_GRACE_S = 2.0  # s the service waits at the end for the headset's report of the last display
+# The sample kind each device key's messages are recorded as (their gaps are per kind).
+SAMPLE_KIND = {"joystick": "JoystickSampled", "robot": "RobotStateSampled"}
+# No device samples faster than this: a jump in sample numbers beyond what this rate
+# allows in the time between two samples is a restart or a fault, not missed samples.
+MAX_DEVICE_RATE_HZ = 10_000.0
+OVERLOADED = "overloaded"  # refused for a full inbox (``bridges.inbox``)
+AFTER_END = "after_end"  # arrived while the session was ending: not applied
+LOGGED_PER_REASON = 5  # drops logged one by one per reason; after that one in LOG_EVERY
+LOG_EVERY = 10_000
 
 
 class PublishingLog:
@@ -109,6 +124,8 @@ class SessionService:
         headset_key: str | None = None,
         shown_events: bool = False,
         header: SessionStarted | dict[str, Any] | None = None,
+        inbox: Inbox | None = None,
+        end_on_done: bool = False,
     ) -> None:
         """``header``: the session header (``lfdlog.mapping.session_header``; ``task``,
         ``learner``, ``guidance``, ``headset_key`` and ``shown_events`` are then its own:
@@ -125,33 +142,44 @@ class SessionService:
         # The headset host's ed25519 public key (hex): only reports it signed are recorded.
         self.headset_key = headset_key
         self.headset = ReportGate(keys.session, headset_key)
+        self.headset_refused: dict[str, int] = {}  # the gateway's refusals, as it last reported them
+        self._refusals_t_ns = -1
         self.kinds: dict[int, str] = {}  # seq -> kind of every published event (what a drawing may name)
         self.max_demos = max_demos
         self.source = source
-        self.inbox: queue.Queue = queue.Queue()
+        self.inbox = inbox or Inbox()  # bounded (``bridges.inbox``)
+        # End when the robot reports the done button (``lfdlog live``; a study decides itself).
+        self.end_on_done = end_on_done
+        self.teacher_done = False
         self.state_lock = threading.Lock()
         self.dropped_by_reason: Counter[str] = Counter()
         self.learner_failures = 0
-        self.missed: dict[str, int] = {"JoystickSampled": 0, "RobotStateSampled": 0}
-        self._last_n: dict[str, int] = {}
+        self.missed: dict[str, int] = {"JoystickSampled": 0, "RobotStateSampled": 0}  # gaps in accepted sample numbers
+        self.sequence_jumps: Counter[str] = Counter()  # implausible jumps (or steps back) in them
+        self.dropped_by_tag: Counter[str] = Counter()  # refusals per inbox tag (the service's own)
+        self._last_n: dict[str, tuple[int, int]] = {}  # kind -> (sample number, t_ns) of the last accepted
         self.published = 0
         self.history: list[bytes] = []
         self._head = GENESIS_HASH  # hash of the last published event (the attachment)
         self.writer = SessionWriter(out, keys.session, signer=signer)
         self.events = PublishingLog(self.writer)
         self.events.end_fields = lambda: {
-            "dropped_by_reason": dict(sorted(self.dropped_by_reason.items())),
+            "dropped_by_reason": dict(sorted(self.all_drops().items())),
+            "dropped_messages": sum(self.all_drops().values()),
+            "missed_samples": self.missed_samples(),
             "learner_failures": self.learner_failures,
-        }
+        } | ({"sequence_jumps": dict(sorted(self.sequence_jumps.items()))} if self.sequence_jumps else {}) | (
+            {"headset_refused_by_reason": dict(self.headset_refused)} if self.headset_refused else {})
         self.session = TeachingSession(self.events, header)
         self._publish_pending()
         self.subs = [
-            zs.declare_subscriber(keys.joystick, lambda s: self.inbox.put(("joystick", s))),
-            zs.declare_subscriber(keys.robot_state, lambda s: self.inbox.put(("robot", s))),
-            zs.declare_subscriber(keys.robot_demo, lambda s: self.inbox.put(("demo", s))),
-            zs.declare_subscriber(keys.robot_discard, lambda s: self.inbox.put(("discard", s))),
-            zs.declare_subscriber(keys.headset_calibration, lambda s: self.inbox.put(("calibration", s))),
-            zs.declare_subscriber(keys.headset_drew, lambda s: self.inbox.put(("drew", s))),
+            zs.declare_subscriber(keys.joystick, lambda s: self.inbox.put("joystick", s)),
+            zs.declare_subscriber(keys.robot_state, lambda s: self.inbox.put("robot", s)),
+            zs.declare_subscriber(keys.robot_demo, lambda s: self.inbox.put("demo", s)),
+            zs.declare_subscriber(keys.robot_discard, lambda s: self.inbox.put("discard", s)),
+            zs.declare_subscriber(keys.headset_calibration, lambda s: self.inbox.put("calibration", s)),
+            zs.declare_subscriber(keys.headset_drew, lambda s: self.inbox.put("drew", s)),
+            zs.declare_subscriber(keys.headset_refused, lambda s: self.inbox.put("refused", s)),
             zs.liveliness().declare_subscriber(keys.alive_all, self._on_liveliness),
         ]
         self.queryable = zs.declare_queryable(keys.state, self._on_query)
@@ -162,7 +190,24 @@ class SessionService:
     @property
     def dropped(self) -> int:
         """Inbound messages refused (never written), all reasons together."""
-        return sum(self.dropped_by_reason.values())
+        return sum(self.all_drops().values())
+
+    def all_drops(self) -> Counter[str]:
+        """Refusals by reason: the service's own and the inbox's (full, or closed)."""
+        out = Counter(self.dropped_by_reason)
+        out[OVERLOADED] += sum(self.inbox.overloaded.values())
+        out[AFTER_END] += sum(self.inbox.closed.values())
+        return +out
+
+    def missed_samples(self) -> dict[str, int]:
+        """Device samples absent from the accepted sample numbers and not counted as
+        refused (a lower bound: a refused sample's number is not known, so every refusal
+        on that key is taken off): never more than the gaps between what arrived."""
+        out = {}
+        for tag, kind in SAMPLE_KIND.items():
+            refused = self.dropped_by_tag[tag] + self.inbox.overloaded[tag] + self.inbox.closed[tag]
+            out[kind] = max(0, self.missed[kind] - refused)
+        return out
 
     # ------------------------------------------------------------------ wire
 
@@ -200,26 +245,65 @@ class SessionService:
 
     # ------------------------------------------------------------------ work
 
-    def _drop(self, what: str, reason: DropReason, exc: Exception) -> None:
-        self.dropped_by_reason[reason.value] += 1
-        self.log(f"service: dropped a {what} message ({reason.value}): {exc}")
+    def _drop(self, what: str, reason: DropReason | str, exc: Exception | str) -> None:
+        key = reason.value if isinstance(reason, DropReason) else reason
+        self.dropped_by_reason[key] += 1
+        self.dropped_by_tag[what] += 1
+        n = self.dropped_by_reason[key]
+        if n <= LOGGED_PER_REASON or n % LOG_EVERY == 0:  # a flood must not flood the log too
+            self.log(f"service: dropped a {what} message ({key}{f', {n} so far' if n > 1 else ''}): {exc}")
 
     def _sample(self, kind: str, msg: JoystickSample | RobotState) -> None:
         if isinstance(msg, JoystickSample):
             self.writer.add_sample(kind, msg.t_ns, sample_number=msg.n, axes=msg.axes, buttons=msg.buttons)
         else:
             self.writer.add_sample(kind, msg.t_ns, sample_number=msg.n, position=msg.position, velocity=msg.velocity)
-        # Only accepted samples count for the gaps (a refused one never moves the count).
+        # Only accepted samples count for the gaps (a refused one never moves the count),
+        # and only gaps the time between the two samples allows: a jump of 2**53 in 10 ms
+        # is a device that restarted or lies, not 9e15 samples missed.
         last = self._last_n.get(kind)
-        if last is not None and msg.n > last + 1:
-            self.missed[kind] += msg.n - last - 1
-        self._last_n[kind] = msg.n
+        if last is not None:
+            gap = msg.n - last[0] - 1
+            plausible = math.floor(max(0, msg.t_ns - last[1]) * 1e-9 * MAX_DEVICE_RATE_HZ) + 1
+            if gap < 0 or gap > plausible:
+                self.sequence_jumps[kind] += 1
+                self.log(f"service: {kind} sample number went from {last[0]} to {msg.n} in {max(0, msg.t_ns - last[1]) * 1e-6:.3f} ms: "
+                         "counted as a jump, not as missed samples")
+            else:
+                self.missed[kind] += gap
+        self._last_n[kind] = (msg.n, msg.t_ns)
+
+    def _refused_demo(self, data: bytes, exc: WireError) -> None:
+        """A demonstration refused at the wire is kept as an attempt with its size
+        (``DemonstrationRefused``), never dropped without a trace."""
+        if self.session.ended:
+            return
+        n_samples = duration = None
+        if exc.reason not in (DropReason.TOO_LARGE, DropReason.TOO_DEEP):  # bounded already: safe to read its length
+            try:
+                rows = parse_bounded(data, MAX_MESSAGE_BYTES[DemoMessage]).get("samples")
+                if isinstance(rows, list):
+                    n_samples = len(rows)
+                    times = [r[0] for r in (rows[0], rows[-1]) if isinstance(r, list) and r and isinstance(r[0], (int, float))] if rows else []
+                    if len(times) == 2 and all(math.isfinite(t) for t in times):
+                        duration = float(times[1] - times[0])
+            except WireError:
+                pass
+        event = DemonstrationRefused(reason=exc.reason.value, message=str(exc)[:300], n_bytes=len(data), n_samples=n_samples, duration_s=duration)
+        try:
+            self.session.record_refused_demonstration(event)
+        finally:
+            self._publish_pending()
+        self.log(f"service: recorded a refused demonstration ({len(data)} bytes, {n_samples} samples): {exc}")
 
     def _apply(self, msg: WireMessage) -> None:
         if isinstance(msg, JoystickSample):
             self._sample("JoystickSampled", msg)
         elif isinstance(msg, RobotState):
             self._sample("RobotStateSampled", msg)
+            if msg.done and self.end_on_done:
+                self.teacher_done = True  # what arrived before it (the last demo) is applied already
+                self.stop_requested.set()
         elif isinstance(msg, DemoMessage):
             self.session.record_demonstration(np.asarray(msg.samples, float), self.source, msg.suggested_index)
         elif isinstance(msg, DiscardMessage):
@@ -233,6 +317,20 @@ class SessionService:
             self.session.discard(demo_id, msg.reason)
         elif isinstance(msg, (HeadsetCalibration, HeadsetDrawReport)):
             self._headset(msg)
+        elif isinstance(msg, HeadsetRefusals):
+            self._refusals(msg)
+
+    def _refusals(self, msg: HeadsetRefusals) -> None:
+        """The gateway's refusal counts (signed by the session's headset key, newer than
+        the last): kept for ``SessionEnded.headset_refused_by_reason``."""
+        if self.headset_key is None or not msg.signature:
+            raise WireError(DropReason.NOT_HEADSET, "refusal counts not signed by a headset key of this session")
+        if not check_signature(self.headset_key, report_bytes(self.keys.session, msg), msg.signature):
+            raise WireError(DropReason.NOT_HEADSET, "refusal counts not signed by the session's headset key")
+        if msg.t_ns <= self._refusals_t_ns:
+            raise WireError(DropReason.REPLAYED, f"refusal counts of headset time {msg.t_ns}, not after the last ({self._refusals_t_ns})")
+        self._refusals_t_ns = msg.t_ns
+        self.headset_refused = dict(sorted(msg.refused.items()))
 
     def _headset(self, msg: HeadsetCalibration | HeadsetDrawReport) -> None:
         """Record a headset report that ``bridges.headset.reports.ReportGate`` accepts."""
@@ -246,10 +344,13 @@ class SessionService:
     def handle(self, what: str, sample) -> None:
         """Process one inbound message: check its contract, then apply it. Nothing
         raises out of here; refusals are counted by reason."""
+        data = sample.payload.to_bytes()
         try:
-            msg = decode_message(sample.payload.to_bytes(), MESSAGES[what])
+            msg = decode_message(data, MESSAGES[what])
         except WireError as exc:
             self._drop(what, exc.reason, exc)
+            if what == "demo":
+                self._refused_demo(data, exc)
             return
         except Exception as exc:  # noqa: BLE001 - a peer's bytes must never stop the service
             self._drop(what, DropReason.INTERNAL_ERROR, exc)
@@ -300,8 +401,15 @@ class SessionService:
                 if waiting:
                     continue
                 break
-            if what in ("joystick", "robot", "calibration", "drew"):
-                self.handle(what, sample)
+            self._handle_ending(what, sample)
+
+    def _handle_ending(self, what: str, sample) -> None:
+        """A message that arrived while the session ends: device samples and headset
+        reports are recorded; the teacher's (a demo, a discard) is counted, not applied."""
+        if what in ("joystick", "robot", "calibration", "drew", "refused") or not (self.session.ended or self.session.reached or self.session.n_active >= self.max_demos):
+            self.handle(what, sample)  # a demo that came before a stop is still the teacher's
+        else:
+            self._drop(what, AFTER_END, "the session was ending")
 
     def _last_display_reported(self) -> bool:
         shown = self.state.shown
@@ -315,19 +423,30 @@ class SessionService:
         """End the session (reporting missed samples and refused messages by reason),
         publish the end, finalize the file."""
         if not self.session.ended:
+            # What arrives from now on is counted (after_end), what waits is recorded.
+            self.inbox.close()
+            while True:
+                try:
+                    what, sample = self.inbox.get_nowait()
+                except queue.Empty:
+                    break
+                self._handle_ending(what, sample)
             if reason is None:
                 reason = "reached 90 % of the grid" if self.session.reached else (
-                    f"{self.session.n_active} demonstrations" if self.session.n_active >= self.max_demos else "stopped"
+                    f"{self.session.n_active} demonstrations" if self.session.n_active >= self.max_demos
+                    else "the teacher is done" if self.teacher_done else "stopped"
                 )
-            missed = sum(self.missed.values())
+            missed = sum(self.missed_samples().values())
             if missed or self.dropped:
                 reason += f"; {missed} device samples missed, {self.dropped} malformed messages dropped"
             if self.dropped:
-                reason += " (" + ", ".join(f"{k} {v}" for k, v in sorted(self.dropped_by_reason.items())) + ")"
+                reason += " (" + ", ".join(f"{k} {v}" for k, v in sorted(self.all_drops().items())) + ")"
+            if self.sequence_jumps:
+                reason += "; sample numbers jumped " + ", ".join(f"{v} times in {k}" for k, v in sorted(self.sequence_jumps.items()))
             if self.learner_failures:
                 reason += f"; the learner failed after {self.learner_failures} recorded messages"
             try:
-                self.session.end(reason, missed_samples=self.missed, dropped_messages=self.dropped)
+                self.session.end(reason, missed_samples=self.missed_samples(), dropped_messages=self.dropped)
             finally:
                 self._publish_pending()
         self._release()

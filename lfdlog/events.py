@@ -107,6 +107,20 @@ class DemonstrationRecorded(Envelope):
     duration_s: float = Field(ge=0.0)
 
 
+class DemonstrationRefused(Envelope):
+    """A demonstration that reached the service and was refused before it was recorded
+    (too many samples, too many bytes, out of its contract): the attempt is kept with its
+    size, so a long demonstration is never lost without a trace (issue 22). ``n_samples``
+    and ``duration_s`` when the message could be read that far, else None."""
+
+    kind: Literal["DemonstrationRefused"] = "DemonstrationRefused"
+    reason: str  # a lfdlog.wire.DropReason value (too_large, out_of_range, invalid...) or refused
+    message: str = ""
+    n_bytes: int = Field(ge=0)
+    n_samples: int | None = None
+    duration_s: float | None = None
+
+
 class DemonstrationDiscarded(Envelope):
     kind: Literal["DemonstrationDiscarded"] = "DemonstrationDiscarded"
     demo_id: int = Field(ge=0)
@@ -178,6 +192,12 @@ class SessionEnded(Envelope):
     # "too_large", "not_json", "invalid", "out_of_range"); files from before have none.
     dropped_by_reason: dict[str, int] = {}
     learner_failures: int = 0  # live messages recorded whose learner step then failed
+    # Jumps (or steps back) in a device's sample numbers too large for the time between
+    # the two samples, per kind: counted here, not as missed samples (issue 22).
+    sequence_jumps: dict[str, int] = {}
+    # The headset gateway's refusals of its pages' reports, per reason (not_headset,
+    # rate_limited, invalid, too_deep, superseded...), as it last reported them (issue 22).
+    headset_refused_by_reason: dict[str, int] = {}
 
 
 class JoystickSampled(Envelope):
@@ -355,6 +375,7 @@ Event = Annotated[
         HeadsetCalibrated,  # headset events
         HeadsetDrew,
         SessionRecovered,  # written by recover
+        DemonstrationRefused,  # issue 22: a demonstration refused for its size
     ],
     Field(discriminator="kind"),
 ]

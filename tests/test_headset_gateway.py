@@ -181,6 +181,9 @@ def test_reports_through_the_gateway_flood_and_oversize(tmp_path, maze_libraries
         deadline = time.time() + 10
         while time.time() < deadline and service.dropped_by_reason.get("refused", 0) < gw.reports_sent["drew"]:
             time.sleep(0.05)
+        deadline = time.time() + 20  # the gateway sends its refusal counts when they changed
+        while time.time() < deadline and service.headset_refused != dict(sorted(gw.reports_refused.items())):
+            time.sleep(0.05)
     finally:
         service.stop()
         runner.join(10)
@@ -194,6 +197,9 @@ def test_reports_through_the_gateway_flood_and_oversize(tmp_path, maze_libraries
     assert gw.reports_refused["not_headset"] == 2
     assert dict(service.dropped_by_reason) == {"refused": gw.reports_sent["drew"]}
     assert sum(isinstance(e, HeadsetCalibrated) for e in SessionReader(tmp_path / "gw2.mcap").events()) == 1
+    # The gateway's refusals are in the session's end event, by reason (signed by the headset host).
+    ended = list(SessionReader(tmp_path / "gw2.mcap").events(kinds=["SessionEnded"]))[0]
+    assert ended.headset_refused_by_reason == {"not_headset": 2, "rate_limited": gw.reports_refused["rate_limited"]}
 
 
 @pytest.mark.parametrize("text, reason", [
@@ -297,3 +303,27 @@ def test_a_resume_with_a_bad_page_id_is_refused(text) -> None:
 
     with pytest.raises(ValueError, match="page must be"):
         parse_resume_request(text)
+
+
+def test_a_deep_resume_frame_is_refused_before_parsing(gateway, caplog) -> None:
+    """A 1,900-deep frame (within the 4 KiB a frame may have) is counted deep before any
+    parser sees it: the page is told why (1008), no RecursionError reaches the log."""
+    from websockets.asyncio.client import connect
+    from websockets.exceptions import ConnectionClosed
+
+    gw, _, _ = gateway
+    deep = '{"type": "resume", "x": ' + "[" * 1900 + "]" * 1900 + "}"
+    assert len(deep) < 4096
+
+    async def talk() -> tuple[int, str]:
+        async with connect(f"ws://127.0.0.1:{gw.port}/ws") as ws:
+            await ws.recv()
+            await ws.send(deep)
+            with pytest.raises(ConnectionClosed) as refused:
+                await asyncio.wait_for(ws.recv(), 10.0)
+            return refused.value.rcvd.code, refused.value.rcvd.reason
+
+    with caplog.at_level("DEBUG"):
+        code, reason = asyncio.run(talk())
+    assert code == 1008 and "deep" in reason, (code, reason)
+    assert "RecursionError" not in caplog.text
