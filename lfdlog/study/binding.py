@@ -23,6 +23,7 @@ from ..errors import InvalidInputError
 from ..events import SessionStarted
 from ..store import file_sha256
 from .manifest import MANIFEST_FILE, Manifest, plan_data, plan_sha256, read_manifest
+from ..inputs import MAX_PLAN_BYTES, read_text_bounded
 from .plan import PLAN_FILE, SESSIONS_DIR, StudyPlan, parse_plan
 
 
@@ -137,10 +138,9 @@ def check_binding(study: str | Path) -> StudyBinding:
     """The plan to audit against and the manifest's findings for the folder ``study``."""
     folder = Path(study)
     path = folder / PLAN_FILE
-    try:
-        text = path.read_text(encoding="utf-8")
-    except FileNotFoundError:
-        raise InvalidInputError(f"no study plan at {path}") from None
+    if not path.exists() and not path.is_symlink():
+        raise InvalidInputError(f"no study plan at {path}")
+    text = read_text_bounded(path, MAX_PLAN_BYTES, "study plan")  # a FIFO or device is refused, not read
     current = parse_plan(text, str(path))
     m = read_manifest(folder)
     if m is None:
