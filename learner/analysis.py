@@ -10,17 +10,17 @@ source, so rules are compared on the differences per initial point, not on two
 independent samples.
 
 Bayes factors. The paper reports a "2x2 Bayesian ANOVA" (BF10 rule 7.43e15, demo type
-2.82e13, interaction 184.11), most likely JASP's default (JZS priors). Python has no
-maintained JZS ANOVA, so we use the BIC approximation of Wagenmakers (2007) through
-statsmodels' OLS: BF10 = exp((BIC_0 - BIC_1) / 2) for a model 1 with the effect against
-a model 0 without it. It corresponds to a unit-information prior, wider than JZS's, so
-it is more conservative for small effects; magnitudes are comparable on a log scale,
-not digit for digit. The effects tested, as JASP's model table reports them:
-``rule`` (efficiency ~ rule vs ~ 1), ``source`` (~ source vs ~ 1) and ``interaction``
-(~ rule * source vs ~ rule + source). ``design="paired"`` adds the initial point x seed
-as a blocking factor to every model (the repeated-measures reading); ``independent``
-treats the trials as independent (what a between-subjects ANOVA in JASP does). Paired
-t-tests use pingouin (JZS Bayes factor, Rouder et al. 2009).
+2.82e13, interaction 184.11) from JASP, i.e. R's BayesFactor with its default JZS priors.
+``learner.bayes`` computes those (``method="jzs"``, the default; Rouder et al. 2012:
+fixed effects r = 1/2, random effects r = 1, t-tests r = sqrt(2)/2), tested against R's
+BayesFactor. The BIC approximation of Wagenmakers (2007) through statsmodels' OLS stays
+as ``method="bic"``: with blocks as fixed effects it inflates the evidence (the
+parameters grow with the data), so it is an option, labelled, not the default. The
+effects tested, as BayesFactor's model table reports them: ``rule`` (efficiency ~ rule
+vs ~ 1), ``source`` (~ source vs ~ 1) and ``interaction`` (~ rule * source vs ~ rule +
+source). ``design="paired"`` adds the initial point x seed (the point x demo library)
+as a block to every model, a random effect under JZS (``whichRandom``) and fixed blocks
+under BIC; ``independent`` treats the trials as independent groups.
 """
 
 from __future__ import annotations
@@ -33,9 +33,43 @@ from typing import Any
 import numpy as np
 from scipy import stats
 
+from . import bayes
+
 PAPER_BF10 = {"rule": 7.43e15, "source": 2.82e13, "interaction": 184.11}
 PAPER_RATIO = 3.1  # entropy / heuristic efficiency ("improve ... by 210 %")
 PAPER_DROP_PERCENT = {"heuristic": 200.0, "entropy": 33.9}  # planner -> expert
+BF_METHODS = ("jzs", "bic")
+JZS_METHOD = "JZS (Rouder et al. 2012; learner.bayes, as R BayesFactor)"
+BIC_METHOD = "BIC approximation (Wagenmakers 2007), statsmodels OLS"
+JZS_PRIOR = f"fixed effects r = {bayes.R_FIXED:g}, random effects r = {bayes.R_RANDOM:g}"
+TTEST_PRIOR = f"Cauchy r = {bayes.R_TTEST:.3f} (sqrt(2)/2)"
+EXPERIMENT_DESIGNS = {"independent": "independent groups (rule x source)",
+                      "paired": "rule x source + initial point x library as a block (random under JZS, fixed under BIC)"}
+
+
+def _check_method(method: str) -> None:
+    if method not in BF_METHODS:
+        raise ValueError(f"Bayes-factor method must be one of {BF_METHODS}, got {method!r}")
+
+
+def ttest(x: Sequence[float], y: Sequence[float] | None = None, paired: bool = False, mu: float = 0.0) -> dict[str, Any]:
+    """t, p (scipy) and the JZS BF10 (``learner.bayes.ttest_bf``) of a one-sample (y None),
+    paired or independent t-test."""
+    a = np.asarray(x, dtype=float)
+    if y is None:
+        res = stats.ttest_1samp(a, mu)
+        kind = "one-sample"
+    elif paired:
+        res = stats.ttest_rel(a, np.asarray(y, dtype=float))
+        kind = "paired"
+    else:
+        res = stats.ttest_ind(a, np.asarray(y, dtype=float))
+        kind = "independent"
+    m = bayes.ttest_bf(a, y, paired=paired, mu=mu)
+    return {"t": float(res.statistic), "p": float(res.pvalue), "bf10": math.exp(min(700.0, m.log_bf)),
+            "log10_bf10": m.log_bf / math.log(10), "bf_error": m.error,
+            "method": f"JZS t-test (Rouder et al. 2009; learner.bayes, as R ttestBF)", "prior": TTEST_PRIOR,
+            "design": f"{kind} t-test"}
 
 
 def mean_ci(values: Sequence[float], level: float = 0.95) -> tuple[float, float, float]:
@@ -108,7 +142,7 @@ def ratio_ci(x: np.ndarray, y: np.ndarray, level: float = 0.95, seed: int = 0) -
 def paired_comparison(rows: Sequence[dict], a: tuple[str, str], b: tuple[str, str]) -> dict[str, Any] | None:
     """Cell a against cell b on the same initial points: the mean difference of
     efficiency with its paired 95 % CI, the efficiency ratio with a paired bootstrap CI,
-    and pingouin's paired t-test (p, JZS BF10). None when they share no trial."""
+    and the paired t-test (p, JZS BF10). None when they share no trial."""
     x, y = _paired(rows, a, b)
     if x.size == 0:
         return None
@@ -122,11 +156,8 @@ def paired_comparison(rows: Sequence[dict], a: tuple[str, str], b: tuple[str, st
     r, rlo, rhi = ratio_ci(x, y)
     out.update(ratio=r, ratio_ci95=[rlo, rhi])
     if x.size >= 3 and np.std(d) > 0:
-        import pingouin as pg
-
-        t = pg.ttest(x, y, paired=True)
-        out.update(t=float(t["T"].iloc[0]), p=float(t["p_val"].iloc[0] if "p_val" in t else t["p-val"].iloc[0]),
-                   bf10=float(t["BF10"].iloc[0]))
+        t = ttest(x, y, paired=True)
+        out.update(t=t["t"], p=t["p"], bf10=t["bf10"], bf_method=t["method"], bf_prior=t["prior"], bf_design=t["design"])
     return out
 
 
@@ -136,12 +167,32 @@ def _bic(formula: str, data: Any) -> float:
     return float(smf.ols(formula, data=data).fit().bic)
 
 
+def jzs_two_way(y: Sequence[float], factors: dict[str, Sequence[object]], names: tuple[str, str],
+                random: Sequence[str] = (), iterations: int = 20000, seed: int = 0) -> dict[str, dict[str, float]]:
+    """anovaBF on a 2-factor design: log10 BF10 and proportional error of each main effect
+    (model with it alone vs the random-only model) and of the interaction (full vs additive)."""
+    m = bayes.anova_bf(y, factors, list(names), random, iterations=iterations, seed=seed)
+    extra = [f" + {r}" for r in random]
+    key = lambda terms: " + ".join(terms) + "".join(extra)  # noqa: E731
+    a, b = names
+    eff = {a: m[key([a])], b: m[key([b])], "interaction": bayes.ratio(m[key([a, b, f"{a}:{b}"])], m[key([a, b])])}
+    return {"log10_bf10": {k: v.log_bf / math.log(10) for k, v in eff.items()},
+            "bf_error": {k: v.error for k, v in eff.items()}, "integration": {k: v.method for k, v in eff.items()}}
+
+
+def _bfs(log10: dict[str, float]) -> dict[str, float]:
+    return {k: math.exp(min(700.0, v * math.log(10))) for k, v in log10.items()}
+
+
 def bayes_anova(rows: Sequence[dict], rules: tuple[str, str], sources: tuple[str, str] = ("planner", "expert"),
-                design: str = "independent") -> dict[str, Any] | None:
-    """The 2 x 2 Bayesian ANOVA of efficiency (BIC approximation; see the module
-    docstring). ``rules`` and ``sources`` pick the two levels of each factor."""
+                design: str = "independent", method: str = "jzs", iterations: int = 20000, seed: int = 0) -> dict[str, Any] | None:
+    """The 2 x 2 Bayesian ANOVA of efficiency (see the module docstring). ``rules`` and
+    ``sources`` pick the two levels of each factor; ``method`` "jzs" or "bic"."""
     import pandas as pd
 
+    _check_method(method)
+    if design not in EXPERIMENT_DESIGNS:
+        raise ValueError(f"design must be 'independent' or 'paired', got {design!r}")
     keep = [r for r in rows if r["rule"] in rules and r["source"] in sources]
     if len({(r["rule"], r["source"]) for r in keep}) < 4:
         return None
@@ -149,8 +200,15 @@ def bayes_anova(rows: Sequence[dict], rules: tuple[str, str], sources: tuple[str
         {"eff": [r["efficiency"] for r in keep], "rule": [r["rule"] for r in keep], "source": [r["source"] for r in keep],
          "block": [f"{r['seed']}:{r['initial_point']}" for r in keep]}
     )
-    if design not in ("independent", "paired"):
-        raise ValueError(f"design must be 'independent' or 'paired', got {design!r}")
+    out: dict[str, Any] = {"design": design, "design_label": EXPERIMENT_DESIGNS[design],
+                           "levels": {"rule": list(rules), "source": list(sources)}, "n": len(df), "paper_bf10": PAPER_BF10}
+    if method == "jzs":
+        random = ["block"] if design == "paired" else []
+        res = jzs_two_way(df["eff"].to_numpy(), {c: list(df[c]) for c in ("rule", "source", "block")}, ("rule", "source"),
+                          random, iterations, seed)
+        out.update(method=JZS_METHOD, prior=JZS_PRIOR, **res, bf10=_bfs(res["log10_bf10"]),
+                   iterations=iterations, seed=seed)
+        return out
     extra = " + C(block)" if design == "paired" else ""
     null = "eff ~ 1" if not extra else "eff ~ C(block)"
     b0 = _bic(null, df)
@@ -158,18 +216,10 @@ def bayes_anova(rows: Sequence[dict], rules: tuple[str, str], sources: tuple[str
     b_source = _bic("eff ~ C(source)" + extra, df)
     b_add = _bic("eff ~ C(rule) + C(source)" + extra, df)
     b_int = _bic("eff ~ C(rule) * C(source)" + extra, df)
-
-    def bf(b_without: float, b_with: float) -> float:
-        return math.exp(min(700.0, (b_without - b_with) / 2))
-
-    return {
-        "design": design, "method": "BIC approximation (Wagenmakers 2007), statsmodels OLS",
-        "levels": {"rule": list(rules), "source": list(sources)}, "n": len(df),
-        "bf10": {"rule": bf(b0, b_rule), "source": bf(b0, b_source), "interaction": bf(b_add, b_int)},
-        "log10_bf10": {"rule": (b0 - b_rule) / 2 / math.log(10), "source": (b0 - b_source) / 2 / math.log(10),
-                       "interaction": (b_add - b_int) / 2 / math.log(10)},
-        "paper_bf10": PAPER_BF10,
-    }
+    log10 = {"rule": (b0 - b_rule) / 2 / math.log(10), "source": (b0 - b_source) / 2 / math.log(10),
+             "interaction": (b_add - b_int) / 2 / math.log(10)}
+    out.update(method=BIC_METHOD, prior="unit information (BIC)", log10_bf10=log10, bf10=_bfs(log10))
+    return out
 
 
 def drop_percent(rows: Sequence[dict]) -> dict[str, float]:
@@ -183,7 +233,7 @@ def drop_percent(rows: Sequence[dict]) -> dict[str, float]:
     return out
 
 
-def analyse(rows: Sequence[dict], cap: int) -> dict[str, Any]:
+def analyse(rows: Sequence[dict], cap: int, bf_method: str = "jzs") -> dict[str, Any]:
     """Everything the experiment reports: cells, entropy/heuristic ratios per source and
     heuristic reading, all paired rule comparisons per source, the Bayesian ANOVAs."""
     cells = cell_summary(rows, cap)
@@ -208,7 +258,7 @@ def analyse(rows: Sequence[dict], cap: int) -> dict[str, Any]:
     if "entropy" in rules and {"planner", "expert"} <= set(sources):
         for h in heuristics:
             for design in ("independent", "paired"):
-                a = bayes_anova(rows, ("entropy", h), design=design)
+                a = bayes_anova(rows, ("entropy", h), design=design, method=bf_method)
                 if a is not None:
                     anovas.append(a)
     return {
@@ -223,17 +273,15 @@ def analyse(rows: Sequence[dict], cap: int) -> dict[str, Any]:
 # Rows are one per participant x phase (training trials averaged first), dicts with at
 # least ``participant``, ``group``, ``phase`` and the metric. Bayes factors:
 # * the training effect and the display effect of the 2 (phase: baseline, retention;
-#   within) x 2 (group; between) mixed design, as the paper's Bayesian mixed ANOVA. A
-#   mixed ANOVA splits into a within-participant part (the phase, tested with the
-#   participants as blocks: eff ~ C(participant) + C(phase) vs eff ~ C(participant))
-#   and a between-participant part (the group, tested on each participant's mean over
-#   the two phases: mean ~ C(group) vs mean ~ 1); the interaction is the group effect on
-#   each participant's change. Each BF10 is the BIC approximation through statsmodels
-#   OLS (Wagenmakers 2007), as for the simulation experiment above: JASP's JZS priors
-#   are not in a maintained Python library for ANOVA designs.
-# * transfer efficiency heatmap vs single, and SUS against the benchmark 68: pingouin's
-#   JZS Bayes-factor t-tests (independent samples, one sample), the tests the paper
-#   names, for which pingouin has the same default prior (r = 0.707) as JASP.
+#   within) x 2 (group; between) mixed design, as the paper's Bayesian mixed ANOVA: JZS
+#   (the default) is BayesFactor's ``anovaBF(y ~ phase * group + participant,
+#   whichRandom = "participant")``, every model against the participants-only model:
+#   training = phase, display = group, interaction = full vs additive. The BIC option
+#   (``method="bic"``) splits the design into its within part (phase, participants as
+#   fixed blocks) and its between part (group, on participant means; the interaction on
+#   participant changes), each through statsmodels OLS: it inflates the training BF.
+# * transfer efficiency heatmap vs single, SUS against the benchmark 68, raw TLX retention
+#   vs baseline: JZS t-tests (independent, one-sample, paired; r = sqrt(2)/2, as JASP).
 
 PAPER_STUDY = {
     "efficiency_change_percent": {("heatmap", "retention"): 140.0, ("single", "retention"): 164.0,
@@ -297,18 +345,34 @@ def change_from_baseline(rows: Sequence[dict], metric: str, phase: str, group: s
             "diff_mean": d, "diff_ci95": [dlo, dhi], "baseline_mean": float(b.mean()), "phase_mean": float(a.mean())}
 
 
+MIXED_DESIGN = "2 x 2 mixed: phase within, group between, participant random"
+
+
 def mixed_bayes_anova(rows: Sequence[dict], metric: str = "efficiency",
-                      phases: tuple[str, str] = ("baseline", "retention")) -> dict[str, Any] | None:
+                      phases: tuple[str, str] = ("baseline", "retention"), method: str = "jzs",
+                      iterations: int = 20000, seed: int = 0) -> dict[str, Any] | None:
     """BF10 of the training (phase), the display (group) and their interaction in the
     2 x 2 mixed design (see the comment above ``PAPER_STUDY``). None when a cell is empty."""
     import pandas as pd
 
+    _check_method(method)
     keep = [r for r in rows if r["phase"] in phases]
     by = {(r["participant"], r["phase"]): r for r in keep}
     pids = sorted({p for p, _ in by if all((p, ph) in by for ph in phases)})
     groups = sorted({by[(p, phases[0])]["group"] for p in pids})
     if len(pids) < 4 or len(groups) != 2:
         return None
+    out: dict[str, Any] = {"metric": metric, "phases": list(phases), "participants": len(pids), "groups": groups,
+                           "design_label": MIXED_DESIGN}
+    if method == "jzs":
+        y = [float(by[(p, ph)][metric]) for p in pids for ph in phases]
+        factors = {"phase": [ph for _ in pids for ph in phases], "group": [by[(p, phases[0])]["group"] for p in pids for _ in phases],
+                   "participant": [p for p in pids for _ in phases]}
+        res = jzs_two_way(y, factors, ("phase", "group"), ["participant"], iterations, seed)
+        ren = {"phase": "training", "group": "display", "interaction": "interaction"}
+        res = {k: {ren[e]: v for e, v in d.items()} for k, d in res.items()}
+        out.update(method=JZS_METHOD, prior=JZS_PRIOR, **res, bf10=_bfs(res["log10_bf10"]), iterations=iterations, seed=seed)
+        return out
     long = pd.DataFrame([{"y": float(by[(p, ph)][metric]), "participant": p, "phase": ph} for p in pids for ph in phases])
     b_block = _bic("y ~ C(participant)", long)
     b_phase = _bic("y ~ C(participant) + C(phase)", long)
@@ -318,50 +382,33 @@ def mixed_bayes_anova(rows: Sequence[dict], metric: str = "efficiency",
     training, training_log = _bf_from_bic(b_block, b_phase)
     display, display_log = _bf_from_bic(_bic("mean ~ 1", wide), _bic("mean ~ C(group)", wide))
     inter, inter_log = _bf_from_bic(_bic("change ~ 1", wide), _bic("change ~ C(group)", wide))
-    return {
-        "method": "BIC approximation (Wagenmakers 2007), statsmodels OLS; phase within participants (participants as blocks), "
-                  "group between (on participant means), interaction on participant changes",
-        "metric": metric, "phases": list(phases), "participants": len(pids), "groups": groups,
-        "bf10": {"training": training, "display": display, "interaction": inter},
-        "log10_bf10": {"training": training_log, "display": display_log, "interaction": inter_log},
-    }
+    out.update(method=BIC_METHOD + "; phase within participants (participants as fixed blocks), "
+               "group between (on participant means), interaction on participant changes",
+               prior="unit information (BIC)",
+               bf10={"training": training, "display": display, "interaction": inter},
+               log10_bf10={"training": training_log, "display": display_log, "interaction": inter_log})
+    return out
 
 
 def bf_ttest_independent(x: Sequence[float], y: Sequence[float]) -> dict[str, Any] | None:
-    """pingouin's independent-samples t-test with its JZS BF10 (None under 2 per sample
-    or without variance)."""
+    """Independent-samples t-test with its JZS BF10 (None under 2 per sample or without variance)."""
     a, b = np.asarray(x, dtype=float), np.asarray(y, dtype=float)
     if a.size < 2 or b.size < 2 or np.std(np.concatenate([a, b])) == 0:
         return None
-    import pingouin as pg
-
-    t = pg.ttest(a, b, paired=False)
-    p = t["p_val"].iloc[0] if "p_val" in t else t["p-val"].iloc[0]
-    return {"t": float(t["T"].iloc[0]), "p": float(p), "bf10": float(t["BF10"].iloc[0]), "n": [int(a.size), int(b.size)],
-            "method": "pingouin ttest (JZS Bayes factor, r = 0.707)"}
+    return {**ttest(a, b), "n": [int(a.size), int(b.size)]}
 
 
 def bf_ttest_one_sample(x: Sequence[float], mu: float) -> dict[str, Any] | None:
-    """pingouin's one-sample t-test against ``mu`` with its JZS BF10."""
+    """One-sample t-test against ``mu`` with its JZS BF10."""
     a = np.asarray(x, dtype=float)
     if a.size < 2 or np.std(a) == 0:
         return None
-    import pingouin as pg
-
-    t = pg.ttest(a, mu)
-    p = t["p_val"].iloc[0] if "p_val" in t else t["p-val"].iloc[0]
-    return {"t": float(t["T"].iloc[0]), "p": float(p), "bf10": float(t["BF10"].iloc[0]), "n": int(a.size), "mu": mu,
-            "method": "pingouin ttest one-sample (JZS Bayes factor, r = 0.707)"}
+    return {**ttest(a, mu=mu), "n": int(a.size), "mu": mu}
 
 
 def bf_ttest_paired(x: Sequence[float], y: Sequence[float]) -> dict[str, Any] | None:
-    """pingouin's paired t-test with its JZS BF10 (x and y in the same participant order)."""
+    """Paired t-test with its JZS BF10 (x and y in the same participant order)."""
     a, b = np.asarray(x, dtype=float), np.asarray(y, dtype=float)
     if a.size < 3 or np.std(a - b) == 0:
         return None
-    import pingouin as pg
-
-    t = pg.ttest(a, b, paired=True)
-    p = t["p_val"].iloc[0] if "p_val" in t else t["p-val"].iloc[0]
-    return {"t": float(t["T"].iloc[0]), "p": float(p), "bf10": float(t["BF10"].iloc[0]), "n": int(a.size),
-            "method": "pingouin paired ttest (JZS Bayes factor, r = 0.707)"}
+    return {**ttest(a, b, paired=True), "n": int(a.size)}

@@ -175,6 +175,7 @@ def test_analysis_against_independent_computations() -> None:
     from scipy import stats
 
     from learner.analysis import bayes_anova, paired_comparison
+    from learner.bayes import ttest_tstat
 
     rng = np.random.default_rng(3)
     rows = []
@@ -191,7 +192,8 @@ def test_analysis_against_independent_computations() -> None:
     ci = stats.ttest_rel(x, y).confidence_interval()
     assert c["pairs"] == 40 and c["diff_ci95"] == pytest.approx([ci.low, ci.high])
     assert c["ratio"] == pytest.approx(x.mean() / y.mean()) and c["ratio_ci95"][0] < c["ratio"] < c["ratio_ci95"][1]
-    a = bayes_anova(rows, ("entropy", "heuristic"))
+    a = bayes_anova(rows, ("entropy", "heuristic"), method="bic")
+    assert a["method"].startswith("BIC")
     # BF10 of the rule by hand: least squares of efficiency on an intercept with and without the rule.
     e = np.array([r["efficiency"] for r in rows])
     X1 = np.column_stack([np.ones(len(rows)), [r["rule"] == "heuristic" for r in rows]])
@@ -204,6 +206,14 @@ def test_analysis_against_independent_computations() -> None:
 
     assert a["log10_bf10"]["rule"] == pytest.approx((bic(np.ones((len(e), 1))) - bic(X1)) / 2 / np.log(10), rel=1e-9)
     assert a["bf10"]["rule"] > 1e3 and a["bf10"]["source"] > 1 and a["bf10"]["interaction"] < 1
+    # JZS (the default): a two-level factor alone is the independent-groups t-test with
+    # prior scale r sqrt(2) (Rouder et al. 2012), a second route to the same number.
+    j = bayes_anova(rows, ("entropy", "heuristic"))
+    assert j["method"].startswith("JZS") and "r = 0.5" in j["prior"]
+    t = stats.ttest_ind([r["efficiency"] for r in rows if r["rule"] == "entropy"], [r["efficiency"] for r in rows if r["rule"] == "heuristic"])
+    ref = ttest_tstat(float(t.statistic), 80 * 80 / 160, 158.0, r=0.5 * np.sqrt(2))
+    assert j["log10_bf10"]["rule"] == pytest.approx(ref.log_bf / np.log(10), abs=1e-6)
+    assert j["log10_bf10"]["rule"] < a["log10_bf10"]["rule"] + 1 and j["bf10"]["interaction"] < 1
 
 
 def test_planner_demos_are_the_better_ones_for_the_heuristic(maze_libraries) -> None:

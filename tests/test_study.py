@@ -251,7 +251,11 @@ def test_report_numbers_match_an_independent_recomputation(study, tmp_path):
         return y.size * math.log(rss / y.size) + x.shape[1] * math.log(y.size)
 
     bf = math.exp((bic(blocks) - bic(np.hstack([blocks, phase]))) / 2)
-    assert math.isclose(report["bayes_mixed_anova"]["bf10"]["training"], bf, rel_tol=1e-6)
+    from learner.analysis import mixed_bayes_anova
+
+    assert math.isclose(mixed_bayes_anova(report["rows"], method="bic")["bf10"]["training"], bf, rel_tol=1e-6)
+    # The report's own is JZS (checked against R's BayesFactor in tests/test_bayes_oracle.py), and says so.
+    assert report["bayes_mixed_anova"]["method"].startswith("JZS") and "participant random" in md
     assert "+140 %" in md and "1387.16" in md and "75.21" in md  # the paper's numbers beside ours
 
 

@@ -50,6 +50,8 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--json", default=None, help="write the trials and the analysis as JSON here (a new file)")
     p.add_argument("--plot", default=None, help="write a PNG of the demos-to-90 %% distributions and efficiencies here (a new file)")
     p.add_argument("--quiet", action="store_true", help="no progress bar")
+    p.add_argument("--bayes", choices=("jzs", "bic"), default="jzs",
+                   help="ANOVA Bayes factors: jzs (BayesFactor's default priors, default) or bic (the BIC approximation)")
     p.set_defaults(func=run)
 
 
@@ -103,7 +105,7 @@ def run(args: argparse.Namespace) -> int:
                     progress=lambda _t: bar.update(1), jobs=args.jobs,
                 )
                 rows += [{**row, "task": task.name} for row in trials_as_dicts(trials)]
-        result = analyse(rows, args.max_demos)
+        result = analyse(rows, args.max_demos, bf_method=args.bayes)
         result.update(elapsed_s=time.perf_counter() - t0, points=points)
         report["tasks"][task.name] = {"trials": rows, "analysis": result}
         print_analysis(task.name, result, len(points), args.seeds, args.max_demos)
@@ -142,13 +144,15 @@ def print_analysis(task: str, result: dict, n_points: int, seeds: list[int], cap
         lo, hi = r["ratio_ci95"]
         ci = f"paired 95% CI {lo:.2f}, {hi:.2f}" if lo == lo else "no CI from fewer than 3 pairs"  # NaN: none
         print(f"entropy / {rule} efficiency, {source} demos: {r['ratio']:.2f} [{ci}], "
-              f"BF10 {_bf(r.get('bf10'))} ({r['pairs']} pairs; paper 3.1)")
+              f"BF10 {_bf(r.get('bf10'))} (JZS paired t-test, r = 0.707; {r['pairs']} pairs; paper 3.1)")
     for rule, drop in result["planner_to_expert_drop_percent"].items():
         paper = result["paper_drop_percent"].get(rule)
         print(f"{rule}: planner -> expert efficiency change (planner - expert) / expert = {drop:+.1f} %"
               + (f" (paper {paper:+.1f} %)" if paper is not None else ""))
     for a in result["bayes_anova"]:
         bf = a["bf10"]
-        print(f"2x2 Bayesian ANOVA ({a['levels']['rule'][0]} vs {a['levels']['rule'][1]} x planner vs expert, {a['design']}): "
-              f"BF10 rule {bf['rule']:.3g}, source {bf['source']:.3g}, interaction {bf['interaction']:.3g} "
-              f"(paper 7.43e15, 2.82e13, 184)")
+        err = a.get("bf_error")
+        mc = f"; MC error {max(err.values()):.1%}" if err else ""
+        print(f"2x2 Bayesian ANOVA ({a['levels']['rule'][0]} vs {a['levels']['rule'][1]} x planner vs expert; "
+              f"{a['design_label']}): BF10 rule {bf['rule']:.3g}, source {bf['source']:.3g}, interaction {bf['interaction']:.3g} "
+              f"(paper 7.43e15, 2.82e13, 184) [{a['method']}; {a['prior']}{mc}]")

@@ -169,20 +169,27 @@ def markdown(result: dict[str, Any], plan: StudyPlan) -> str:
     t = result["bayes_transfer_display"]
     lines += ["", "## Bayes factors (ours beside the paper's)", "",
               "| test | ours BF10 | paper BF10 | how |", "|---|---|---|---|"]
+    def how(res: dict[str, Any] | None, fallback: str) -> str:
+        if not res:
+            return fallback
+        err = res.get("bf_error")
+        mc = f"; MC error {max(err.values()) if isinstance(err, dict) else err:.1%}" if err is not None else ""
+        return f"{res['design'] if 'design' in res else res.get('design_label', '')}; {res['method']}; {res['prior']}{mc}"
+
     if a:
-        lines.append(f"| training (baseline vs retention), efficiency | {_bf(a['bf10']['training'])} | {paper['bf10_training']} | mixed design, BIC approximation |")
-        lines.append(f"| display (heatmap vs single), efficiency | {_bf(a['bf10']['display'])} | {paper['bf10_display']} | between participants, BIC approximation |")
-        lines.append(f"| training x display | {_bf(a['bf10']['interaction'])} | n/a | group effect on the change, BIC approximation |")
-    lines.append(f"| transfer efficiency, heatmap vs single | {_bf(t['bf10']) if t else 'n/a'} | {paper['bf10_transfer_display']} | pingouin JZS independent t-test |")
+        h = how(a, "")
+        lines.append(f"| training (baseline vs retention), efficiency | {_bf(a['bf10']['training'])} | {paper['bf10_training']} | {h} |")
+        lines.append(f"| display (heatmap vs single), efficiency | {_bf(a['bf10']['display'])} | {paper['bf10_display']} | {h} |")
+        lines.append(f"| training x display | {_bf(a['bf10']['interaction'])} | n/a | {h} (full vs additive) |")
+    lines.append(f"| transfer efficiency, heatmap vs single | {_bf(t['bf10']) if t else 'n/a'} | {paper['bf10_transfer_display']} | {how(t, 'JZS independent t-test')} |")
     for g, s in result["sus"].items():
         disp = result["groups"][g]["display"]
         v = s["vs_benchmark"]
-        lines.append(f"| SUS {g} vs 68 | {_bf(v['bf10']) if v else 'n/a'} | {paper['sus_bf10_vs_68'].get(disp, 'n/a')} | pingouin JZS one-sample t-test |")
-    lines += ["", "Why these tests: the paper ran JASP's Bayesian mixed ANOVA and JZS t-tests. pingouin's t-tests have the same JZS "
-              "prior (r = 0.707), so those rows compare like with like. Python has no maintained JZS ANOVA; the mixed design is "
-              "split into its within part (phase, participants as blocks) and its between part (group, on participant means) and "
-              "each is tested with the BIC approximation (Wagenmakers 2007) through statsmodels, a unit-information prior that "
-              "is more conservative for small effects: compare orders of magnitude, not digits.", ""]
+        lines.append(f"| SUS {g} vs 68 | {_bf(v['bf10']) if v else 'n/a'} | {paper['sus_bf10_vs_68'].get(disp, 'n/a')} | {how(v, 'JZS one-sample t-test')} |")
+    lines += ["", "Why these tests: the paper ran JASP's Bayesian mixed ANOVA and JZS t-tests, i.e. R's BayesFactor. The Bayes "
+              "factors here are BayesFactor's, computed by `learner.bayes` (tested against R's BayesFactor): JZS priors, "
+              "fixed effects r = 1/2, participants a random effect (r = 1), t-tests r = sqrt(2)/2; several g are integrated "
+              "by seeded importance sampling, whose Monte Carlo error is given.", ""]
     lines += ["## Demonstrations (median per group and phase, ours beside the paper's)", "", "| group | phase | ours | paper |", "|---|---|---|---|"]
     for g in result["groups"]:
         disp = result["groups"][g]["display"]
@@ -207,7 +214,7 @@ def markdown(result: dict[str, Any], plan: StudyPlan) -> str:
     for e in result["tlx"]:
         if "test" in e:
             res = e["result"]
-            lines.append(f"\n{e['group']}: {e['test']}: BF10 {_bf(res['bf10']) if res else 'n/a'} (pingouin paired JZS t-test; paper: no significant difference)")
+            lines.append(f"\n{e['group']}: {e['test']}: BF10 {_bf(res['bf10']) if res else 'n/a'} (JZS paired t-test, r = 0.707; paper: no significant difference)")
     lines += ["", "## Per participant and phase", "", "| participant | group | phase | trials | time (s) | demos | efficacy | efficiency |",
               "|---|---|---|---|---|---|---|---|"]
     for r in result["rows"]:
