@@ -125,10 +125,10 @@ class LinearModel:
         quad = (gb * self.c[None] ** 2 * inv).sum(axis=1)
         if self.smap.size:
             d = np.exp(0.5 * t[:, self.smap])  # D_s^1/2, (m, p_small)
-            inner = self.sts[None] - np.einsum("ij,mj,kj->mik", self.cross, gb * inv, self.cross)
+            inner = self.sts[None] - (self.cross[None] * (gb * inv)[:, None, :]) @ self.cross.T
             schur = d[:, :, None] * inner * d[:, None, :]
             schur[:, np.arange(schur.shape[1]), np.arange(schur.shape[1])] += 1.0
-            w = d * (self.sty[None] - np.einsum("ij,mj,j->mi", self.cross, gb * inv, self.c))
+            w = d * (self.sty[None] - (gb * inv * self.c[None]) @ self.cross.T)
             chol = np.linalg.cholesky(schur)
             logdet = logdet + 2.0 * np.log(np.diagonal(chol, axis1=1, axis2=2)).sum(axis=1)
             v = np.linalg.solve(chol, w[:, :, None])[:, :, 0]
@@ -152,8 +152,8 @@ class LinearModel:
         vals = np.concatenate([self.log_integrand(c) for c in np.array_split(grid, max(1, grid.shape[0] // 500))])
         start = grid[int(np.argmax(vals))]
         f = lambda t: -float(self.log_integrand(t[None])[0])  # noqa: E731
-        res = optimize.minimize(f, start, method="Nelder-Mead" if self.k > 1 else "Powell",
-                                options={"xatol": 1e-8, "fatol": 1e-12, "maxiter": 4000} if self.k > 1 else {"xtol": 1e-8})
+        # The mode only centres the proposal (and scales the quadrature): BFGS's precision is plenty.
+        res = optimize.minimize(f, start, method="BFGS", options={"gtol": 1e-6})
         x, top = (res.x, -float(res.fun)) if -res.fun >= vals.max() else (start, float(vals.max()))
         return np.atleast_1d(x), top
 
