@@ -72,11 +72,17 @@ def ttest(x: Sequence[float], y: Sequence[float] | None = None, paired: bool = F
             "design": f"{kind} t-test"}
 
 
+NO_CI = "n < 3: no CI"  # what a report prints where mean_ci gave NaN ends
+
+
 def mean_ci(values: Sequence[float], level: float = 0.95) -> tuple[float, float, float]:
-    """Mean and the two ends of its Student-t confidence interval."""
+    """Mean and the two ends of its Student-t confidence interval; NaN ends from fewer
+    than 3 values (two give an interval, but not one to report: ``NO_CI``)."""
     x = np.asarray(values, dtype=float)
     m = float(x.mean())
-    if x.size < 2 or np.all(x == x[0]):
+    if x.size < 3:
+        return m, math.nan, math.nan
+    if np.all(x == x[0]):
         return m, m, m
     half = float(stats.t.ppf(0.5 + level / 2, x.size - 1) * x.std(ddof=1) / math.sqrt(x.size))
     return m, m - half, m + half
@@ -222,14 +228,25 @@ def bayes_anova(rows: Sequence[dict], rules: tuple[str, str], sources: tuple[str
     return out
 
 
-def drop_percent(rows: Sequence[dict]) -> dict[str, float]:
-    """Per rule, the paper's "decrease from planner to expert": (planner - expert) / expert, in %."""
+DROP_DEFINITIONS = {
+    "of_expert": "(planner - expert) / expert: ours, the reading under which the paper's 200 % is possible",
+    "of_planner": "(planner - expert) / planner: a decrease from planner to expert as the paper words it, "
+                  "relative to where it starts (at most 100 %)",
+}
+
+
+def drop_percent(rows: Sequence[dict], relative_to: str = "expert") -> dict[str, float]:
+    """Per rule, the "decrease from planner to expert" in %: (planner - expert) / expert
+    (``relative_to="expert"``, ours) or / planner (``"planner"``, see ``DROP_DEFINITIONS``)."""
+    if relative_to not in ("expert", "planner"):
+        raise ValueError(f"relative_to must be 'expert' or 'planner', got {relative_to!r}")
     eff = {k: float(np.mean([t["efficiency"] for t in ts])) for k, ts in _groups(rows).items()}
     out = {}
     for rule in sorted({r for r, _ in eff}):
         p, e = eff.get((rule, "planner")), eff.get((rule, "expert"))
-        if p is not None and e is not None and e > 0:
-            out[rule] = (p - e) / e * 100.0
+        base = e if relative_to == "expert" else p
+        if p is not None and e is not None and base is not None and base > 0:
+            out[rule] = (p - e) / base * 100.0
     return out
 
 
@@ -263,7 +280,9 @@ def analyse(rows: Sequence[dict], cap: int, bf_method: str = "jzs") -> dict[str,
                     anovas.append(a)
     return {
         "cells": cells, "comparisons": comparisons, "entropy_over_heuristic": ratios,
-        "planner_to_expert_drop_percent": drop_percent(rows), "paper_drop_percent": PAPER_DROP_PERCENT,
+        "planner_to_expert_drop_percent": drop_percent(rows),
+        "planner_to_expert_drop_percent_of_planner": drop_percent(rows, "planner"), "drop_definitions": DROP_DEFINITIONS,
+        "paper_drop_percent": PAPER_DROP_PERCENT,
         "bayes_anova": anovas,
     }
 
@@ -332,7 +351,7 @@ def change_from_baseline(rows: Sequence[dict], metric: str, phase: str, group: s
     b = np.array([by[(p, baseline)] for p in pids])
     a = np.array([by[(p, phase)] for p in pids])
     pct = float((a.mean() - b.mean()) / b.mean() * 100.0) if b.mean() != 0 else float("nan")
-    lo = hi = pct
+    lo = hi = math.nan  # no interval from fewer than 3 participants
     if len(pids) >= 3:
         rng = np.random.default_rng(seed)
         idx = rng.integers(0, len(pids), size=(4000, len(pids)))
@@ -346,6 +365,36 @@ def change_from_baseline(rows: Sequence[dict], metric: str, phase: str, group: s
 
 
 MIXED_DESIGN = "2 x 2 mixed: phase within, group between, participant random"
+
+
+def mixed_design_gap(rows: Sequence[dict], phases: tuple[str, str] = ("baseline", "retention")) -> str | None:
+    """Why ``mixed_bayes_anova`` gives no result for these rows (None when it gives one)."""
+    by = {(r["participant"], r["phase"]): r for r in rows if r["phase"] in phases}
+    pids = sorted({p for p, _ in by if all((p, ph) in by for ph in phases)})
+    groups = sorted({by[(p, phases[0])]["group"] for p in pids})
+    if len(pids) < 4:
+        return f"needs >= 4 participants with both {phases[0]} and {phases[1]}, has {len(pids)}"
+    if len(groups) != 2:
+        return f"needs 2 groups with both {phases[0]} and {phases[1]}, has {len(groups)} ({', '.join(groups) or 'none'})"
+    return None
+
+
+def ttest_gap(x: Sequence[float], y: Sequence[float] | None = None, paired: bool = False) -> str | None:
+    """Why the ``bf_ttest_*`` functions give no result (None when they give one)."""
+    a = np.asarray(x, dtype=float)
+    if paired:
+        b = np.asarray(y, dtype=float)
+        if a.size < 3:
+            return f"needs >= 3 pairs, has {a.size}"
+        return "no variance in the differences" if np.std(a - b) == 0 else None
+    if y is None:
+        if a.size < 2:
+            return f"needs >= 2 values, has {a.size}"
+        return "no variance" if np.std(a) == 0 else None
+    b = np.asarray(y, dtype=float)
+    if a.size < 2 or b.size < 2:
+        return f"needs >= 2 per group, has {a.size} and {b.size}"
+    return "no variance" if np.std(np.concatenate([a, b])) == 0 else None
 
 
 def mixed_bayes_anova(rows: Sequence[dict], metric: str = "efficiency",

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 import pytest
 
@@ -67,8 +69,8 @@ def test_summary(small_run) -> None:
     assert len(cells) == 6
     for c in cells:
         lo, hi = c["efficiency_ci95"]
-        assert lo <= c["efficiency_mean"] <= hi
         ts = [t for t in trials if (t.rule, t.source) == (c["rule"], c["source"])]
+        assert lo <= c["efficiency_mean"] <= hi if len(ts) >= 3 else math.isnan(lo) and math.isnan(hi)
         assert c["efficiency_mean"] == pytest.approx(np.mean([t.efficiency for t in ts]))
         assert c["cap_hit_rate"] == pytest.approx(np.mean([not t.reached and t.n_demos == 5 for t in ts]))
 
@@ -77,7 +79,9 @@ def test_mean_ci_known_answer() -> None:
     m, lo, hi = mean_ci([1.0, 2.0, 3.0, 4.0])
     # t(0.975, 3) = 3.1824; sd = 1.2910; half width = 3.1824 * 1.2910 / 2.
     assert m == 2.5 and hi - m == pytest.approx(3.18245 * 1.29099 / 2, rel=1e-4)
-    assert mean_ci([0.3, 0.3]) == (0.3, 0.3, 0.3)
+    assert mean_ci([0.3, 0.3, 0.3]) == (0.3, 0.3, 0.3)
+    m, lo, hi = mean_ci([0.3, 0.5])  # no CI from fewer than 3 values (issue 19)
+    assert m == pytest.approx(0.4) and math.isnan(lo) and math.isnan(hi)
 
 
 def test_initial_points_and_bad_settings(maze_libraries) -> None:
@@ -248,3 +252,19 @@ def test_an_experiments_lookahead_trials_batch_their_predictions_with_the_same_r
     monkeypatch.delattr(MemoAssess, "many")
     alone = run_experiment(task, libraries, ["lookahead"], ["planner"], [0, 30], max_demos=3)
     assert [(t.points, t.efficacy_curve) for t in batched] == [(t.points, t.efficacy_curve) for t in alone]
+
+
+def test_the_drop_is_given_in_both_definitions() -> None:
+    # Planner 0.3, expert 0.1: (P - E) / E = +200 % (ours, the paper's number is possible
+    # only so), (P - E) / P = +66.7 % (a decrease measured from where it starts).
+    from learner.analysis import analyse, drop_percent
+
+    rows = [{"rule": "heuristic", "source": s, "seed": 0, "initial_point": p, "n_demos": 3, "efficacy": 0.9, "reached": True,
+             "efficiency": e + 0.01 * (p - 1)} for s, e in (("planner", 0.3), ("expert", 0.1)) for p in range(3)]
+    assert drop_percent(rows)["heuristic"] == pytest.approx(200.0)
+    assert drop_percent(rows, "planner")["heuristic"] == pytest.approx(200.0 / 3)
+    a = analyse(rows, cap=5)
+    assert a["planner_to_expert_drop_percent_of_planner"]["heuristic"] == pytest.approx(200.0 / 3)
+    assert set(a["drop_definitions"]) == {"of_expert", "of_planner"}
+    with pytest.raises(ValueError, match="relative_to"):
+        drop_percent(rows, "both")

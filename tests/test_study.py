@@ -431,3 +431,29 @@ def test_outputs_are_refused_inside_a_studys_sessions_folder(study, tmp_path, ca
         assert "inside the sessions folder of the study" in capsys.readouterr().err
     assert sorted(p.name for p in sessions.iterdir()) == before
     assert verify_study(folder)[0] == []
+
+
+def test_a_small_studys_report_says_why_each_number_is_missing(study):
+    # Issue 19: no CI from fewer than 3 values, and every row that has no number says why.
+    from lfdlog.study.collect import read_folder, rows
+    from lfdlog.study.plan import load_plan
+    from lfdlog.study.report import analyse, markdown
+
+    plan = load_plan(study["folder"])
+    trials, answers = rows(plan, read_folder(study["folder"]))
+    keep = {"P1", "P2", "P3"}  # 3 participants: too few for the mixed ANOVA; one single-group participant
+    trials = [t for t in trials if t.participant in keep and not (t.group == "single" and t.phase == "transfer")]
+    answers = [a for a in answers if a.participant in keep and not (a.instrument == "sus" and a.group == "single")]
+    result = analyse(plan, trials, answers)
+    md = markdown(result, plan)
+    assert result["bayes_mixed_anova"] is None
+    assert "n/a: needs >= 4 participants with both baseline and retention, has 3" in md
+    assert "| single | transfer | 0 | no session of this group in this phase |" in md
+    assert "| single | transfer | efficiency | n/a | no participant with both baseline and transfer |" in md
+    assert "| transfer efficiency, heatmap vs single | n/a: needs >= 2 per group, has 2 and 0 |" in md
+    assert "| SUS single vs 68 | n/a: no SUS answers in this group |" in md
+    # heatmap has 2 participants, single 1: every interval of theirs is "n < 3: no CI", none printed.
+    assert md.count("(n < 3: no CI)") >= 8 and "nan" not in md
+    for line in md.splitlines():
+        if line.startswith("| heatmap | retention | efficiency |"):
+            assert "(n < 3: no CI)" in line, line

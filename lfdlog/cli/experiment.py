@@ -130,14 +130,17 @@ def _bf(x: float | None) -> str:
 def print_analysis(task: str, result: dict, n_points: int, seeds: list[int], cap: int) -> None:
     """The analysis of one task as text: a row per rule x source, the entropy/heuristic
     ratios with paired CIs, the planner-to-expert changes, the Bayes factors."""
+    from learner.analysis import NO_CI
+
     print(f"\n== task {task!r}: {n_points} initial points x {len(seeds)} seeds {seeds}, cap {cap} demos ({result['elapsed_s']:.1f} s)")
     print(f"{'rule':<27} {'source':<8} {'efficiency [95% CI]':<24} {'demos':>6} {'median':>6} {'cap hit':>8}  demos-to-90 % counts")
     for c in result["cells"]:
         lo, hi = c["efficiency_ci95"]
+        ci = f"[{lo:.3f}, {hi:.3f}]" if lo == lo else f"({NO_CI})"  # NaN: fewer than 3 trials
         label = c["rule"] + (" (oracle)" if c["oracle"] else "")
         counts = " ".join(f"{k}:{v}" for k, v in c["demos_to_90_counts"].items())
         median = c["demos_to_90_median"]
-        print(f"{label:<27} {c['source']:<8} {c['efficiency_mean']:.3f} [{lo:.3f}, {hi:.3f}]     "
+        print(f"{label:<27} {c['source']:<8} {c['efficiency_mean']:.3f} {ci:<19} "
               f"{c['n_demos_mean']:6.2f} {median if median is not None else float('nan'):6.1f} {c['cap_hit_rate']:8.1%}  {counts}")
     for key, r in result["entropy_over_heuristic"].items():
         source, rule = key.split("/")
@@ -145,10 +148,13 @@ def print_analysis(task: str, result: dict, n_points: int, seeds: list[int], cap
         ci = f"paired 95% CI {lo:.2f}, {hi:.2f}" if lo == lo else "no CI from fewer than 3 pairs"  # NaN: none
         print(f"entropy / {rule} efficiency, {source} demos: {r['ratio']:.2f} [{ci}], "
               f"BF10 {_bf(r.get('bf10'))} (JZS paired t-test, r = 0.707; {r['pairs']} pairs; paper 3.1)")
+    of_planner = result.get("planner_to_expert_drop_percent_of_planner", {})
     for rule, drop in result["planner_to_expert_drop_percent"].items():
         paper = result["paper_drop_percent"].get(rule)
-        print(f"{rule}: planner -> expert efficiency change (planner - expert) / expert = {drop:+.1f} %"
-              + (f" (paper {paper:+.1f} %)" if paper is not None else ""))
+        other = of_planner.get(rule)
+        print(f"{rule}: planner -> expert efficiency drop (planner - expert) / expert = {drop:+.1f} %"
+              + (f", (planner - expert) / planner = {other:+.1f} %" if other is not None else "")
+              + (f" (paper {paper:+.1f} %, definition not stated)" if paper is not None else ""))
     for a in result["bayes_anova"]:
         bf = a["bf10"]
         err = a.get("bf_error")

@@ -73,18 +73,29 @@ def analyse(plan: StudyPlan, trials: list[TrialRow], answers: list[AnswerRow]) -
                         changes.append(c)
     out["changes"] = changes
     out["bayes_mixed_anova"] = an.mixed_bayes_anova(rows, "efficiency", ("baseline", "retention"))
+    why: dict[str, str] = {}  # why a row of the report has no number
+    if out["bayes_mixed_anova"] is None:
+        why["bayes_mixed_anova"] = an.mixed_design_gap(rows) or "no result"
     by_display = {display[g]: g for g in groups}
     transfer = {g: [r["efficiency"] for r in rows if r["group"] == g and r["phase"] == "transfer"] for g in groups}
-    out["bayes_transfer_display"] = (
-        an.bf_ttest_independent(transfer[by_display["heatmap"]], transfer[by_display["single"]])
-        if {"heatmap", "single"} <= set(by_display) else None
-    )
+    if {"heatmap", "single"} <= set(by_display):
+        x, y = transfer[by_display["heatmap"]], transfer[by_display["single"]]
+        out["bayes_transfer_display"] = an.bf_ttest_independent(x, y)
+        if out["bayes_transfer_display"] is None:
+            why["bayes_transfer_display"] = an.ttest_gap(x, y) or "no result"
+    else:
+        out["bayes_transfer_display"] = None
+        why["bayes_transfer_display"] = "the plan has no heatmap and single groups to compare"
     sus: dict[str, Any] = {}
     for g in groups:
         x = [a.score for a in answers if a.instrument == "sus" and a.group == g and a.score is not None]
         if x:
             m, lo, hi = an.mean_ci(x)
             sus[g] = {"n": len(x), "mean": m, "ci95": [lo, hi], "vs_benchmark": an.bf_ttest_one_sample(x, SUS_BENCHMARK)}
+            if sus[g]["vs_benchmark"] is None:
+                why[f"sus/{g}"] = an.ttest_gap(x) or "no result"
+        else:
+            why[f"sus/{g}"] = "no SUS answers in this group"
     out["sus"] = sus
     tlx: list[dict[str, Any]] = []
     for g in groups:
@@ -101,10 +112,12 @@ def analyse(plan: StudyPlan, trials: list[TrialRow], answers: list[AnswerRow]) -
             tlx.append(entry)
         if {"baseline", "retention"} <= set(by_phase):
             common = sorted(set(by_phase["baseline"]) & set(by_phase["retention"]))
-            tlx.append({"group": g, "test": "raw TLX retention vs baseline",
-                        "result": an.bf_ttest_paired([by_phase["retention"][p].score for p in common],
-                                                     [by_phase["baseline"][p].score for p in common])})
+            xr, xb = [by_phase["retention"][p].score for p in common], [by_phase["baseline"][p].score for p in common]
+            res = an.bf_ttest_paired(xr, xb)
+            tlx.append({"group": g, "test": "raw TLX retention vs baseline", "result": res,
+                        "why_none": None if res else (an.ttest_gap(xr, xb, paired=True) or "no result")})
     out["tlx"] = tlx
+    out["why_missing"] = why
     out["demo_locations"] = demo_locations(plan, trials)
     out["paper"] = {k: ({f"{a}/{b}": v for (a, b), v in d.items()} if isinstance(d, dict) and d and isinstance(next(iter(d)), tuple) else d)
                     for k, d in an.PAPER_STUDY.items()}
@@ -118,6 +131,13 @@ def _f(x: float | None, nd: int = 3) -> str:
     if x is None or (isinstance(x, float) and math.isnan(x)):
         return "n/a"
     return f"{x:.{nd}f}"
+
+
+def _ci(lo: float, hi: float, fmt: str) -> str:
+    """``[lo, hi]``, or why there is none (NaN ends: fewer than 3 values)."""
+    if lo != lo or hi != hi:
+        return f"({an.NO_CI})"
+    return f"[{lo:{fmt}}, {hi:{fmt}}]"
 
 
 def _bf(x: float | None) -> str:
@@ -149,22 +169,30 @@ def markdown(result: dict[str, Any], plan: StudyPlan) -> str:
         for ph in phases:
             c = _cell(result, g, ph)
             if c is None:
+                lines.append(f"| {g} | {ph} | 0 | no session of this group in this phase | | | |")
                 continue
             def ci(m: str, nd: int = 3) -> str:
                 v = c[m]
-                return f"{_f(v['mean'], nd)} [{_f(v['ci95'][0], nd)}, {_f(v['ci95'][1], nd)}]"
+                return f"{_f(v['mean'], nd)} {_ci(v['ci95'][0], v['ci95'][1], f'.{nd}f')}"
             lines.append(f"| {g} | {ph} | {c['n']} | {ci('time_s', 0)} | {ci('n_demos', 1)} ({c['n_demos']['median']:g}) | "
                          f"{ci('efficacy')} | {ci('efficiency')} |")
     paper = an.PAPER_STUDY
     lines += ["", "## Change from baseline (ours beside the paper's)", "",
               "Percent change of the group mean, (phase - baseline) / baseline, with a 95 % bootstrap CI over participants.", "",
               "| group | phase | metric | ours | 95 % CI | paper |", "|---|---|---|---|---|---|"]
-    for c in result["changes"]:
-        disp = result["groups"][c["group"]]["display"]
-        ref = paper["efficiency_change_percent"].get((disp, c["phase"])) if c["metric"] == "efficiency" else None
-        if c["metric"] in ("efficiency", "n_demos"):
-            lines.append(f"| {c['group']} | {c['phase']} | {c['metric']} | {c['percent']:+.0f} % | "
-                         f"[{c['percent_ci95'][0]:+.0f}, {c['percent_ci95'][1]:+.0f}] | {'n/a' if ref is None else f'+{ref:.0f} %'} |")
+    for g in result["groups"]:
+        disp = result["groups"][g]["display"]
+        for ph in phases:
+            if ph == "baseline":
+                continue
+            for m in ("n_demos", "efficiency"):
+                ref = paper["efficiency_change_percent"].get((disp, ph)) if m == "efficiency" else None
+                refs = "n/a" if ref is None else f"+{ref:.0f} %"
+                c = next((c for c in result["changes"] if (c["group"], c["phase"], c["metric"]) == (g, ph, m)), None)
+                if c is None:
+                    lines.append(f"| {g} | {ph} | {m} | n/a | no participant with both baseline and {ph} | {refs} |")
+                else:
+                    lines.append(f"| {g} | {ph} | {m} | {c['percent']:+.0f} % | {_ci(*c['percent_ci95'], '+.0f')} | {refs} |")
     a = result["bayes_mixed_anova"]
     t = result["bayes_transfer_display"]
     lines += ["", "## Bayes factors (ours beside the paper's)", "",
@@ -173,19 +201,25 @@ def markdown(result: dict[str, Any], plan: StudyPlan) -> str:
         if not res:
             return fallback
         err = res.get("bf_error")
-        mc = f"; MC error {max(err.values()) if isinstance(err, dict) else err:.1%}" if err is not None else ""
+        worst = (max(err.values()) if isinstance(err, dict) else err) if err is not None else None
+        mc = "" if worst is None else f"; MC error {worst:.1%}" if worst > 1e-6 else "; quadrature"
         return f"{res['design'] if 'design' in res else res.get('design_label', '')}; {res['method']}; {res['prior']}{mc}"
 
+    why = result.get("why_missing", {})
+    if not a:
+        reason = f"n/a: {why.get('bayes_mixed_anova', 'no result')}"
+        for test in ("training (baseline vs retention), efficiency", "display (heatmap vs single), efficiency", "training x display"):
+            lines.append(f"| {test} | {reason} | {paper['bf10_training'] if test.startswith('training (') else paper['bf10_display'] if test.startswith('display') else 'n/a'} | mixed ANOVA |")
     if a:
         h = how(a, "")
         lines.append(f"| training (baseline vs retention), efficiency | {_bf(a['bf10']['training'])} | {paper['bf10_training']} | {h} |")
         lines.append(f"| display (heatmap vs single), efficiency | {_bf(a['bf10']['display'])} | {paper['bf10_display']} | {h} |")
         lines.append(f"| training x display | {_bf(a['bf10']['interaction'])} | n/a | {h} (full vs additive) |")
-    lines.append(f"| transfer efficiency, heatmap vs single | {_bf(t['bf10']) if t else 'n/a'} | {paper['bf10_transfer_display']} | {how(t, 'JZS independent t-test')} |")
-    for g, s in result["sus"].items():
+    lines.append(f"| transfer efficiency, heatmap vs single | {_bf(t['bf10']) if t else 'n/a: ' + why.get('bayes_transfer_display', 'no result')} | {paper['bf10_transfer_display']} | {how(t, 'JZS independent t-test')} |")
+    for g in result["groups"]:
         disp = result["groups"][g]["display"]
-        v = s["vs_benchmark"]
-        lines.append(f"| SUS {g} vs 68 | {_bf(v['bf10']) if v else 'n/a'} | {paper['sus_bf10_vs_68'].get(disp, 'n/a')} | {how(v, 'JZS one-sample t-test')} |")
+        v = result["sus"].get(g, {}).get("vs_benchmark")
+        lines.append(f"| SUS {g} vs 68 | {_bf(v['bf10']) if v else 'n/a: ' + why.get(f'sus/{g}', 'no result')} | {paper['sus_bf10_vs_68'].get(disp, 'n/a')} | {how(v, 'JZS one-sample t-test')} |")
     lines += ["", "Why these tests: the paper ran JASP's Bayesian mixed ANOVA and JZS t-tests, i.e. R's BayesFactor. The Bayes "
               "factors here are BayesFactor's, computed by `learner.bayes` (tested against R's BayesFactor): JZS priors, "
               "fixed effects r = 1/2, participants a random effect (r = 1), t-tests r = sqrt(2)/2; several g are integrated "
@@ -195,26 +229,31 @@ def markdown(result: dict[str, Any], plan: StudyPlan) -> str:
         disp = result["groups"][g]["display"]
         for ph in phases:
             c = _cell(result, g, ph)
-            if c is not None:
-                ref = paper["median_demos"].get((disp, ph))
-                lines.append(f"| {g} | {ph} | {c['n_demos']['median']:g} | {ref if ref is not None else 'n/a'} |")
+            ref = paper["median_demos"].get((disp, ph))
+            ours = f"{c['n_demos']['median']:g}" if c is not None else "n/a: no session of this group in this phase"
+            lines.append(f"| {g} | {ph} | {ours} | {ref if ref is not None else 'n/a'} |")
     lines += ["", "## Questionnaires", "", "SUS (0-100): mean [95 % CI], paper beside.", "", "| group | n | ours | paper |", "|---|---|---|---|"]
-    for g, s in result["sus"].items():
+    for g in result["groups"]:
         disp = result["groups"][g]["display"]
         pm, pci = paper["sus_mean"].get(disp), paper["sus_ci95"].get(disp)
-        lines.append(f"| {g} | {s['n']} | {s['mean']:.1f} [{s['ci95'][0]:.1f}, {s['ci95'][1]:.1f}] | "
+        s = result["sus"].get(g)
+        if s is None:
+            lines.append(f"| {g} | 0 | n/a: {why.get(f'sus/{g}', 'no SUS answers in this group')} | "
+                         + (f"{pm} [{pci[0]}, {pci[1]}]" if pm is not None else "n/a") + " |")
+            continue
+        lines.append(f"| {g} | {s['n']} | {s['mean']:.1f} {_ci(s['ci95'][0], s['ci95'][1], '.1f')} | "
                      + (f"{pm} [{pci[0]}, {pci[1]}]" if pm is not None else "n/a") + " |")
     lines += ["", "NASA-TLX (ratings 0-100; raw TLX = mean of the six):", "",
               "| group | after | n | raw TLX [95 % CI] | " + " | ".join(TLX_SUBSCALES) + " |", "|---|---|---|---|" + "---|" * len(TLX_SUBSCALES)]
     for e in result["tlx"]:
         if "raw_tlx" in e:
             r = e["raw_tlx"]
-            lines.append(f"| {e['group']} | {e['after_phase']} | {e['n']} | {r['mean']:.1f} [{r['lo']:.1f}, {r['hi']:.1f}] | "
+            lines.append(f"| {e['group']} | {e['after_phase']} | {e['n']} | {r['mean']:.1f} {_ci(r['lo'], r['hi'], '.1f')} | "
                          + " | ".join(f"{e[s]:.1f}" for s in TLX_SUBSCALES) + " |")
     for e in result["tlx"]:
         if "test" in e:
             res = e["result"]
-            lines.append(f"\n{e['group']}: {e['test']}: BF10 {_bf(res['bf10']) if res else 'n/a'} (JZS paired t-test, r = 0.707; paper: no significant difference)")
+            lines.append(f"\n{e['group']}: {e['test']}: BF10 {_bf(res['bf10']) if res else 'n/a: ' + (e.get('why_none') or 'no result')} (JZS paired t-test, r = 0.707; paper: no significant difference)")
     lines += ["", "## Per participant and phase", "", "| participant | group | phase | trials | time (s) | demos | efficacy | efficiency |",
               "|---|---|---|---|---|---|---|---|"]
     for r in result["rows"]:
@@ -239,8 +278,8 @@ def figure(result: dict[str, Any], plan: StudyPlan, path: Path) -> None:
         for ax, m in zip(axes, METRICS):
             cells = [_cell(result, g, ph) for ph in phases]
             mean = [c[m]["mean"] if c else np.nan for c in cells]
-            lo = [c[m]["mean"] - c[m]["ci95"][0] if c else 0 for c in cells]
-            hi = [c[m]["ci95"][1] - c[m]["mean"] if c else 0 for c in cells]
+            lo = [np.nan_to_num(c[m]["mean"] - c[m]["ci95"][0]) if c else 0 for c in cells]  # NaN: n < 3, no bar
+            hi = [np.nan_to_num(c[m]["ci95"][1] - c[m]["mean"]) if c else 0 for c in cells]
             ax.errorbar(x + (gi - 0.5) * 0.12, mean, yerr=[lo, hi], marker="o", capsize=3,
                         label=f"{g} ({result['groups'][g]['display']})")
             ax.set_xticks(x, phases, rotation=20)

@@ -37,6 +37,8 @@ def _label(v: Any) -> str:
 
 
 def _ci(m: float, lo: float, hi: float) -> str:
+    if lo != lo:  # NaN: mean_ci gives no interval from fewer than 3 values
+        return f"{m:.3f} (n < 3: no CI)"
     return f"{m:.3f} [{lo:.3f}, {hi:.3f}]"
 
 
@@ -142,6 +144,7 @@ def _settings_lines(used: dict[str, dict[str, int]], code: str) -> list[str]:
 
 def _plot_axes(tables: dict[str, list[dict]], path: Path) -> None:
     import matplotlib
+    import numpy as np
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
@@ -155,7 +158,7 @@ def _plot_axes(tables: dict[str, list[dict]], path: Path) -> None:
         for j, rule in enumerate(rules):
             xs = [values.index(x["value"]) + (j - (len(rules) - 1) / 2) * 0.08 for x in t if x["rule"] == rule]
             m = [x["mean"] for x in t if x["rule"] == rule]
-            err = [[x["mean"] - x["lo"] for x in t if x["rule"] == rule], [x["hi"] - x["mean"] for x in t if x["rule"] == rule]]
+            err = np.nan_to_num([[x["mean"] - x["lo"] for x in t if x["rule"] == rule], [x["hi"] - x["mean"] for x in t if x["rule"] == rule]])
             ax.errorbar(xs, m, yerr=err, marker="o", capsize=3, label=rule)
         ax.set_xticks(range(len(values)), values, rotation=30, ha="right", fontsize=8)
         ax.set_xlabel(axis)
