@@ -68,7 +68,7 @@ def ttest(x: Sequence[float], y: Sequence[float] | None = None, paired: bool = F
     m = bayes.ttest_bf(a, y, paired=paired, mu=mu)
     return {"t": float(res.statistic), "p": float(res.pvalue), "bf10": math.exp(min(700.0, m.log_bf)),
             "log10_bf10": m.log_bf / math.log(10), "bf_error": m.error,
-            "method": f"JZS t-test (Rouder et al. 2009; learner.bayes, as R ttestBF)", "prior": TTEST_PRIOR,
+            "method": "JZS t-test (Rouder et al. 2009; learner.bayes, as R ttestBF)", "prior": TTEST_PRIOR,
             "design": f"{kind} t-test"}
 
 
