@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 import pytest
 
@@ -67,8 +69,8 @@ def test_summary(small_run) -> None:
     assert len(cells) == 6
     for c in cells:
         lo, hi = c["efficiency_ci95"]
-        assert lo <= c["efficiency_mean"] <= hi
         ts = [t for t in trials if (t.rule, t.source) == (c["rule"], c["source"])]
+        assert lo <= c["efficiency_mean"] <= hi if len(ts) >= 3 else math.isnan(lo) and math.isnan(hi)
         assert c["efficiency_mean"] == pytest.approx(np.mean([t.efficiency for t in ts]))
         assert c["cap_hit_rate"] == pytest.approx(np.mean([not t.reached and t.n_demos == 5 for t in ts]))
 
@@ -77,7 +79,9 @@ def test_mean_ci_known_answer() -> None:
     m, lo, hi = mean_ci([1.0, 2.0, 3.0, 4.0])
     # t(0.975, 3) = 3.1824; sd = 1.2910; half width = 3.1824 * 1.2910 / 2.
     assert m == 2.5 and hi - m == pytest.approx(3.18245 * 1.29099 / 2, rel=1e-4)
-    assert mean_ci([0.3, 0.3]) == (0.3, 0.3, 0.3)
+    assert mean_ci([0.3, 0.3, 0.3]) == (0.3, 0.3, 0.3)
+    m, lo, hi = mean_ci([0.3, 0.5])  # no CI from fewer than 3 values (issue 19)
+    assert m == pytest.approx(0.4) and math.isnan(lo) and math.isnan(hi)
 
 
 def test_initial_points_and_bad_settings(maze_libraries) -> None:
@@ -175,6 +179,7 @@ def test_analysis_against_independent_computations() -> None:
     from scipy import stats
 
     from learner.analysis import bayes_anova, paired_comparison
+    from learner.bayes import ttest_tstat
 
     rng = np.random.default_rng(3)
     rows = []
@@ -191,7 +196,8 @@ def test_analysis_against_independent_computations() -> None:
     ci = stats.ttest_rel(x, y).confidence_interval()
     assert c["pairs"] == 40 and c["diff_ci95"] == pytest.approx([ci.low, ci.high])
     assert c["ratio"] == pytest.approx(x.mean() / y.mean()) and c["ratio_ci95"][0] < c["ratio"] < c["ratio_ci95"][1]
-    a = bayes_anova(rows, ("entropy", "heuristic"))
+    a = bayes_anova(rows, ("entropy", "heuristic"), method="bic")
+    assert a["method"].startswith("BIC")
     # BF10 of the rule by hand: least squares of efficiency on an intercept with and without the rule.
     e = np.array([r["efficiency"] for r in rows])
     X1 = np.column_stack([np.ones(len(rows)), [r["rule"] == "heuristic" for r in rows]])
@@ -204,6 +210,14 @@ def test_analysis_against_independent_computations() -> None:
 
     assert a["log10_bf10"]["rule"] == pytest.approx((bic(np.ones((len(e), 1))) - bic(X1)) / 2 / np.log(10), rel=1e-9)
     assert a["bf10"]["rule"] > 1e3 and a["bf10"]["source"] > 1 and a["bf10"]["interaction"] < 1
+    # JZS (the default): a two-level factor alone is the independent-groups t-test with
+    # prior scale r sqrt(2) (Rouder et al. 2012), a second route to the same number.
+    j = bayes_anova(rows, ("entropy", "heuristic"))
+    assert j["method"].startswith("JZS") and "r = 0.5" in j["prior"]
+    t = stats.ttest_ind([r["efficiency"] for r in rows if r["rule"] == "entropy"], [r["efficiency"] for r in rows if r["rule"] == "heuristic"])
+    ref = ttest_tstat(float(t.statistic), 80 * 80 / 160, 158.0, r=0.5 * np.sqrt(2))
+    assert j["log10_bf10"]["rule"] == pytest.approx(ref.log_bf / np.log(10), abs=1e-6)
+    assert j["log10_bf10"]["rule"] < a["log10_bf10"]["rule"] + 1 and j["bf10"]["interaction"] < 1
 
 
 def test_planner_demos_are_the_better_ones_for_the_heuristic(maze_libraries) -> None:
@@ -238,3 +252,19 @@ def test_an_experiments_lookahead_trials_batch_their_predictions_with_the_same_r
     monkeypatch.delattr(MemoAssess, "many")
     alone = run_experiment(task, libraries, ["lookahead"], ["planner"], [0, 30], max_demos=3)
     assert [(t.points, t.efficacy_curve) for t in batched] == [(t.points, t.efficacy_curve) for t in alone]
+
+
+def test_the_drop_is_given_in_both_definitions() -> None:
+    # Planner 0.3, expert 0.1: (P - E) / E = +200 % (ours, the paper's number is possible
+    # only so), (P - E) / P = +66.7 % (a decrease measured from where it starts).
+    from learner.analysis import analyse, drop_percent
+
+    rows = [{"rule": "heuristic", "source": s, "seed": 0, "initial_point": p, "n_demos": 3, "efficacy": 0.9, "reached": True,
+             "efficiency": e + 0.01 * (p - 1)} for s, e in (("planner", 0.3), ("expert", 0.1)) for p in range(3)]
+    assert drop_percent(rows)["heuristic"] == pytest.approx(200.0)
+    assert drop_percent(rows, "planner")["heuristic"] == pytest.approx(200.0 / 3)
+    a = analyse(rows, cap=5)
+    assert a["planner_to_expert_drop_percent_of_planner"]["heuristic"] == pytest.approx(200.0 / 3)
+    assert set(a["drop_definitions"]) == {"of_expert", "of_planner"}
+    with pytest.raises(ValueError, match="relative_to"):
+        drop_percent(rows, "both")

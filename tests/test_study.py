@@ -264,7 +264,11 @@ def test_report_numbers_match_an_independent_recomputation(study, tmp_path):
         return y.size * math.log(rss / y.size) + x.shape[1] * math.log(y.size)
 
     bf = math.exp((bic(blocks) - bic(np.hstack([blocks, phase]))) / 2)
-    assert math.isclose(report["bayes_mixed_anova"]["bf10"]["training"], bf, rel_tol=1e-6)
+    from learner.analysis import mixed_bayes_anova
+
+    assert math.isclose(mixed_bayes_anova(report["rows"], method="bic")["bf10"]["training"], bf, rel_tol=1e-6)
+    # The report's own is JZS (checked against R's BayesFactor in tests/test_bayes_oracle.py), and says so.
+    assert report["bayes_mixed_anova"]["method"].startswith("JZS") and "participant random" in md
     assert "+140 %" in md and "1387.16" in md and "75.21" in md  # the paper's numbers beside ours
 
 
@@ -499,3 +503,29 @@ def test_an_answer_cut_off_by_a_kill_is_set_aside_and_answered_again(study, tmp_
     s = run_study(study["plan"], again, cache=study["cache"])
     assert s.written == [name] and (again / "aborted" / f"{name}.cutoff-1").read_bytes() == cut
     assert verify_study(again)[0] == []
+
+
+def test_a_small_studys_report_says_why_each_number_is_missing(study):
+    # Issue 19: no CI from fewer than 3 values, and every row that has no number says why.
+    from lfdlog.study.collect import read_folder, rows
+    from lfdlog.study.plan import load_plan
+    from lfdlog.study.report import analyse, markdown
+
+    plan = load_plan(study["folder"])
+    trials, answers = rows(plan, read_folder(study["folder"]))
+    keep = {"P1", "P2", "P3"}  # 3 participants: too few for the mixed ANOVA; one single-group participant
+    trials = [t for t in trials if t.participant in keep and not (t.group == "single" and t.phase == "transfer")]
+    answers = [a for a in answers if a.participant in keep and not (a.instrument == "sus" and a.group == "single")]
+    result = analyse(plan, trials, answers)
+    md = markdown(result, plan)
+    assert result["bayes_mixed_anova"] is None
+    assert "n/a: needs >= 4 participants with both baseline and retention, has 3" in md
+    assert "| single | transfer | 0 | no session of this group in this phase |" in md
+    assert "| single | transfer | efficiency | n/a | no participant with both baseline and transfer |" in md
+    assert "| transfer efficiency, heatmap vs single | n/a: needs >= 2 per group, has 2 and 0 |" in md
+    assert "| SUS single vs 68 | n/a: no SUS answers in this group |" in md
+    # heatmap has 2 participants, single 1: every interval of theirs is "n < 3: no CI", none printed.
+    assert md.count("(n < 3: no CI)") >= 8 and "nan" not in md
+    for line in md.splitlines():
+        if line.startswith("| heatmap | retention | efficiency |"):
+            assert "(n < 3: no CI)" in line, line
