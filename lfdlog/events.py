@@ -261,6 +261,12 @@ class GuidanceShown(Envelope):
     entropy_seq: int | None = None  # the entropy map shown (heatmap), None when none was shown
     suggestion_seq: int | None = None  # the GuidanceSuggested shown, None when none was shown
     suggested_index: int | None = None
+    # How it was shown (issue 21; None in older files, whose page coloured the map from 0 to
+    # the formula's maximum and ringed the point in single mode only): the entropy values at
+    # the colour map's two ends, the point ringed and labelled with its number, the line of text.
+    heat_range: tuple[float, float] | None = None
+    marked_index: int | None = None
+    instruction: str | None = None
 
 
 class QuestionnaireAnswered(Envelope):

@@ -65,6 +65,8 @@ from .mapping import (
 from .replay import SessionState, apply
 
 GUIDED_PHASES = ("training",)  # the paper shows guidance only while training
+# The line the headset shows above the grid with a suggestion (headset.js says the same).
+GUIDANCE_INSTRUCTION = "Demonstrate from the ringed point {index}."
 
 Listener = Callable[[Envelope, SessionState], None]
 
@@ -364,21 +366,28 @@ class TeachingSession:
             suggestion = self._append(guidance_suggested(u.suggestion, entropy.seq, self.guidance, self.task), time_ns)
             out.append(suggestion)
         if self.header.shown_events:
-            out.append(self._append(self._shown(evaluated.seq, entropy.seq, suggestion), time_ns))
+            out.append(self._append(self._shown(evaluated.seq, entropy, suggestion), time_ns))
         return out
 
-    def _shown(self, evaluation_seq: int, entropy_seq: int, suggestion: Envelope | None) -> GuidanceShown:
+    def _shown(self, evaluation_seq: int, entropy: Envelope, suggestion: Envelope | None) -> GuidanceShown:
         """What the display shows now: outcomes only, unless this is a guided phase with a
-        suggestion (heatmap: the entropy map too; single: the suggested point)."""
+        suggestion (heatmap: the entropy map too, coloured over its own range; single: the
+        suggested point). Both guided displays ring and number the point (the page's
+        ``guidance()``; the browser test holds the two to the same values)."""
         display = self.guidance.display if suggestion is not None else "outcomes"
         if display not in ("heatmap", "single"):
             return GuidanceShown(display="outcomes", evaluation_seq=evaluation_seq)
+        values = entropy.entropy  # type: ignore[attr-defined]
+        index = suggestion.suggested_index  # type: ignore[union-attr]
         return GuidanceShown(
             display=display,  # type: ignore[arg-type]
             evaluation_seq=evaluation_seq,
-            entropy_seq=entropy_seq if display == "heatmap" else None,
+            entropy_seq=entropy.seq if display == "heatmap" else None,
             suggestion_seq=suggestion.seq,  # type: ignore[union-attr]
-            suggested_index=suggestion.suggested_index,  # type: ignore[union-attr]
+            suggested_index=index,
+            heat_range=(min(values), max(values)) if display == "heatmap" and values else None,
+            marked_index=index,
+            instruction=GUIDANCE_INSTRUCTION.format(index=index),
         )
 
     def answer(self, answered: QuestionnaireAnswered, time_ns: int | None = None) -> Envelope:

@@ -71,21 +71,55 @@ function apply(msg) {
 
 // ---------------------------------------------------------------- drawing (2-D, y up)
 
+// CSS pixels per millimetre of this screen, where it is known (?ppmm=, measured once per
+// screen: a ruler against a drawn line): the grid is then drawn at its real size if it fits.
+const PPMM = Number(PARAMS.get("ppmm")) > 0 ? Number(PARAMS.get("ppmm")) : null;
+
+const guidedNow = () => GUIDED_PHASES.has(state.phase) && !state.ended;
+// What the guidance shows (as the service's GuidanceShown records it): the map with the
+// fit's suggestion (a fit that met the stop rule shows outcomes only), the point ringed
+// and numbered in both displays, and one line saying what to do.
+function guidance() {
+  const n = state.task ? grid(state.task).pts.length : 0;
+  const marked = guidedNow() && ["heatmap", "single"].includes(state.display) && state.suggestion !== null && state.suggestion < n ? state.suggestion : null;
+  const heat = marked !== null && state.display === "heatmap" && state.entropy && state.entropy.length === n;
+  // The colours span this map's own range (lowest to highest entropy), so the most
+  // uncertain cells stand out after a few demos; the legend gives the absolute values.
+  const heatRange = heat ? [Math.min(...state.entropy), Math.max(...state.entropy)] : null;
+  return { marked, heat: !!heat, heatRange, instruction: marked !== null ? `Demonstrate from the ringed point ${marked}.` : null };
+}
+
+// The canvas's size in CSS pixels: the workspace's shape, as large as the space left
+// below the instruction and above the legend (at real scale where the screen's size is known).
+function layout(pad0) {
+  const ws = state.task.workspace, wm = ws.upper[0] - ws.lower[0], hm = ws.upper[1] - ws.lower[1];
+  const stage = document.getElementById("stage"), legendH = document.getElementById("legend").offsetHeight;
+  const availW = Math.max(stage.clientWidth - 2, 160);
+  const top = stage.getBoundingClientRect().top + window.scrollY;
+  const availH = Math.max(window.innerHeight - top - legendH - 24, 160);
+  const { dx, dy } = grid(state.task);
+  const fit = (pad) => Math.max(Math.min((availW - 2 * pad) / wm, (availH - 2 * pad) / hm), 1);
+  // Room around the workspace for the suggestion's ring and number at the edge cells.
+  let pad = pad0, s = fit(pad);
+  pad = Math.max(pad0, Math.round(0.2 * Math.max(dx, dy) * s + 10)); s = fit(pad);
+  let real = false;
+  if (PPMM !== null && PPMM * 1000 <= s) { s = PPMM * 1000; real = true; }
+  return { s, pad, W: Math.round(wm * s + 2 * pad), H: Math.round(hm * s + 2 * pad), real };
+}
+
 function draw(canvas) {
-  if (state.task) {
-    // The canvas takes the workspace's shape (equal scales, at most 1100 x 640 px).
-    const ws = state.task.workspace, aspect = (ws.upper[1] - ws.lower[1]) / (ws.upper[0] - ws.lower[0]);
-    let w = 1100, h = Math.round(40 + 1060 * aspect);
-    if (h > 640) { h = 640; w = Math.round(40 + 600 / aspect); }
-    if (canvas.width !== w || canvas.height !== h) { canvas.width = w; canvas.height = h; canvas.style.width = `${w}px`; }
-  }
-  const ctx = canvas.getContext("2d");
-  const W = canvas.width, H = canvas.height;
+  const g0 = guidance();
+  const drawn = { n: state.lastN, phase: state.phase, outcome: "", heat: false, suggestion: null, marked: null, heatRange: null,
+                  instruction: null, ring: null, label: null, realScale: false, atMs: Date.now() };
+  const ctx = canvas.getContext("2d"), dpr = window.devicePixelRatio || 1;
+  if (!state.task) { ctx.setTransform(1, 0, 0, 1, 0, 0); ctx.fillStyle = "#ffffff"; ctx.fillRect(0, 0, canvas.width, canvas.height); return drawn; }
+  const L = layout(16), { s, pad, W, H } = L;
+  // The backing store at the device's pixel ratio (sharp on phones), drawn in CSS pixels.
+  if (canvas.width !== Math.round(W * dpr) || canvas.height !== Math.round(H * dpr)) { canvas.width = Math.round(W * dpr); canvas.height = Math.round(H * dpr); }
+  canvas.style.width = `${W}px`; canvas.style.height = `${H}px`;
+  ctx.setTransform(dpr, 0, 0, dpr, 0, 0);
   ctx.fillStyle = "#ffffff"; ctx.fillRect(0, 0, W, H);
-  const drawn = { n: state.lastN, phase: state.phase, outcome: "", heat: false, suggestion: null, atMs: Date.now() };
-  if (!state.task) return drawn;
-  const ws = state.task.workspace, pad = 20;
-  const s = Math.min((W - 2 * pad) / (ws.upper[0] - ws.lower[0]), (H - 2 * pad) / (ws.upper[1] - ws.lower[1]));
+  const ws = state.task.workspace;
   const X = (x) => pad + (x - ws.lower[0]) * s, Y = (y) => H - pad - (y - ws.lower[1]) * s;
   state.px = { s, pad, W, H }; // pixels per metre: the AR quad's real size follows from it
   ctx.strokeStyle = "#999"; ctx.lineWidth = 1;
@@ -97,17 +131,15 @@ function draw(canvas) {
     else if (ob.kind === "ball") { ctx.beginPath(); ctx.arc(0, 0, ob.radius * s, 0, 2 * Math.PI); ctx.fill(); }
     ctx.restore();
   }
-  const { g, dx, dy, pts } = grid(state.task);
-  const guided = GUIDED_PHASES.has(state.phase) && !state.ended;
-  // The map shows with the fit's suggestion (as the service's GuidanceShown says): a fit
-  // that met the stop rule shows outcomes only.
-  const heat = guided && state.display === "heatmap" && state.suggestion !== null && state.entropy && state.entropy.length === pts.length;
+  const { dx, dy, pts } = grid(state.task);
+  const { marked, heat, heatRange } = g0;
   const cw = dx * s, ch = dy * s;
   pts.forEach(([x, y], i) => {
     const ok = state.success ? state.success[i] : null;
     const cx = X(x), cy = Y(y);
     if (heat) {
-      ctx.fillStyle = css(heatColour(state.entropy[i] / state.entropyMax));
+      const [lo, hi] = heatRange;
+      ctx.fillStyle = css(heatColour(hi > lo ? (state.entropy[i] - lo) / (hi - lo) : 0));
       ctx.fillRect(cx - cw / 2, cy - ch / 2, cw, ch);
       if (ok !== null) { ctx.fillStyle = css(ok ? BLUE : RED); ctx.beginPath(); ctx.arc(cx, cy, Math.min(cw, ch) * 0.22, 0, 2 * Math.PI); ctx.fill(); }
     } else if (ok !== null) {
@@ -119,36 +151,56 @@ function draw(canvas) {
   });
   const goal = state.task.start.kind === "grid" ? state.task.goal : state.task.start;
   if (goal.kind === "point") { ctx.fillStyle = "#14a03c"; ctx.beginPath(); ctx.arc(X(goal.point[0]), Y(goal.point[1]), 7, 0, 2 * Math.PI); ctx.fill(); }
-  if (guided && state.display === "single" && state.suggestion !== null && pts[state.suggestion]) {
-    // Black under white: shows on blue, red and every heat colour.
-    const [x, y] = pts[state.suggestion], r = Math.max(cw, ch) * 0.62;
-    for (const [colour, w] of [["#000", 7], ["#fff", 3]]) {
-      ctx.strokeStyle = colour; ctx.lineWidth = w; ctx.beginPath(); ctx.arc(X(x), Y(y), r, 0, 2 * Math.PI); ctx.stroke();
+  if (marked !== null) {
+    // The ring, black under white (shows on blue, red and every heat colour), and the
+    // point's number on a white tag beside it, kept inside the canvas.
+    const [x, y] = pts[marked], cx = X(x), cy = Y(y), r = Math.max(cw, ch) * 0.62, lw = Math.max(4, Math.min(cw, ch) * 0.1);
+    for (const [colour, w] of [["#000", lw + 4], ["#fff", lw]]) {
+      ctx.strokeStyle = colour; ctx.lineWidth = w; ctx.beginPath(); ctx.arc(cx, cy, r, 0, 2 * Math.PI); ctx.stroke();
     }
-    drawn.suggestion = state.suggestion;
+    const text = String(marked), fs = Math.round(Math.max(16, Math.min(28, 0.5 * Math.min(cw, ch) + 6)));
+    ctx.font = `bold ${fs}px system-ui, sans-serif`;
+    const bw = ctx.measureText(text).width + 10, bh = fs + 8;
+    let bx = cx + r * 0.7, by = cy - r * 0.7 - bh;
+    bx = Math.min(Math.max(bx, 2), W - bw - 2); by = Math.min(Math.max(by, 2), H - bh - 2);
+    ctx.fillStyle = "#fff"; ctx.fillRect(bx, by, bw, bh); ctx.strokeStyle = "#000"; ctx.lineWidth = 2; ctx.strokeRect(bx, by, bw, bh);
+    ctx.fillStyle = "#000"; ctx.textBaseline = "middle"; ctx.textAlign = "center"; ctx.fillText(text, bx + bw / 2, by + bh / 2 + 1);
+    drawn.ring = [cx, cy, r, r + (lw + 4) / 2]; // centre, the white line's radius, the outer edge
+    drawn.label = { text, box: [bx, by, bw, bh] };
   }
   drawn.outcome = state.success ? state.success.map((b) => (b ? "S" : "F")).join("") : "";
-  drawn.heat = !!heat;
+  Object.assign(drawn, { heat, heatRange, marked, instruction: g0.instruction, realScale: L.real, suggestion: state.display === "single" ? marked : null });
   return drawn;
 }
 
 function legend(el) {
-  const heat = GUIDED_PHASES.has(state.phase) && !state.ended && state.display === "heatmap" && state.suggestion !== null && state.entropy;
-  let html = `<span style="color:${css(BLUE)}">&#9632;</span> success &nbsp; <span style="color:${css(RED)}">&#9632;</span> failure`;
+  const { heat, heatRange } = guidance();
+  let html = `<span><span style="color:${css(BLUE)}">&#9632;</span> success</span><span><span style="color:${css(RED)}">&#9632;</span> failure</span>`;
   if (heat) {
     const stops = HEAT.map((c, i) => `${css(c)} ${(100 * i) / (HEAT.length - 1)}%`).join(",");
-    html += ` &nbsp; entropy (${state.formula}) 0 <span style="display:inline-block;width:12em;height:0.8em;background:linear-gradient(90deg,${stops})"></span> ${state.entropyMax.toFixed(3)}`;
+    html += `<span>uncertainty (${state.formula}) <b>${heatRange[0].toFixed(3)}</b> <span class="bar" style="background:linear-gradient(90deg,${stops})"></span> <b>${heatRange[1].toFixed(3)}</b>`
+      + ` (this map's lowest to highest, of at most ${Number(state.entropyMax).toFixed(3)})</span>`;
   }
+  if (state.task) html += `<span>${PPMM !== null && state.px && layout(16).real ? "drawn at real size" : "not to scale"}</span>`;
   el.innerHTML = html;
 }
 
+const plural = (n, one) => `${n} ${one}${n === 1 ? "" : "s"}`;
 function statusText() {
   if (!state.task) return "waiting for the session\u2026";
-  const parts = [state.phase, `${state.nDemos} demos`];
+  const parts = [state.phase, plural(state.nDemos, "demo")];
   if (state.efficacy !== null) parts.push(`efficacy ${(100 * state.efficacy).toFixed(1)} %`);
   if (state.ended) parts.push(`ended: ${state.ended.reason}`);
-  else if (GUIDED_PHASES.has(state.phase) && state.display === "single" && state.suggestion !== null) parts.push(`next: point ${state.suggestion}`);
   return parts.join(" \u00b7 ");
+}
+
+// The one line above the grid: what to do now.
+function instructionText(g) {
+  if (g.instruction) return g.instruction;
+  if (!state.task) return "";
+  if (state.ended) return "The session has ended.";
+  if (!GUIDED_PHASES.has(state.phase)) return "No guidance in this phase: demonstrate as the coordinator asks.";
+  return state.display === "outcomes" || state.success === null ? "Demonstrate as the coordinator asks." : "Waiting for the next suggestion\u2026";
 }
 
 // What the display holds now, as the service's GuidanceShown names it.
@@ -197,12 +249,14 @@ function sendCarriedCalibration(msg) {
 }
 
 function render(msg) {
+  // Text first: the canvas takes the height the header, instruction and legend leave.
+  document.getElementById("instruction").textContent = instructionText(guidance());
+  document.getElementById("status").textContent = statusText();
+  legend(document.getElementById("legend"));
   const drawn = draw(document.getElementById("view"));
   shown.push(drawn);
   if (msg) reportDrawn(drawn, msg);
   sendCarriedCalibration(msg);
-  legend(document.getElementById("legend"));
-  document.getElementById("status").textContent = statusText();
   document.body.dataset.lastN = String(state.lastN);
   if (xr.session) xr.dirty = true;
 }
@@ -377,5 +431,8 @@ window.lfdHeadset = {
   placementFromHit, placementFromPoints, calibrate, gridMatrix, taskToXR, quadVertices, send,
 };
 render();
+// A new window size or orientation redraws the same state (not a new render record).
+let resizing = 0;
+window.addEventListener("resize", () => { cancelAnimationFrame(resizing); resizing = requestAnimationFrame(() => { draw(document.getElementById("view")); legend(document.getElementById("legend")); if (xr.session) xr.dirty = true; }); });
 connect();
 offerAR();
