@@ -15,12 +15,14 @@ are y-down); overlays sit a little above the plane so they draw over it:
 * ``guidance/entropy``: the entropy heatmap as filled cells on the absolute scale of
   the formula (0 .. ``learner.entropy.FORMULA_MAX``), its legend ``guidance/legend``;
   ``guidance/suggestion``: the suggested next point, ringed black and white so it
-  shows on any colour; ``model/components``: the GMM components as 2-sigma ellipses in
-  the global frame (seen from the middle of the test grid);
-* ``metrics/counts/*`` (demos, K), ``metrics/rates/*`` (efficacy, efficiency, 0..1),
+  shows on any colour, cleared where ``fold`` clears it (the fit after the demo that
+  followed it, a phase change, the end); ``model/components``: the GMM components as
+  2-sigma ellipses in the global frame of the middle test situation (the view says so);
+* ``metrics/demos/n_demos``, ``metrics/components/K`` (each on its own plot),
+  ``metrics/rates/*`` (efficacy, efficiency, 0..1),
   ``metrics/entropy/*`` (max and mean, nats); ``events``: a text log of every event but
   the device sample batches; ``devices/*``: joystick and robot samples (sent in column
-  blocks with ``send_columns``).
+  blocks with ``send_columns``; no devices plot for a simulated session, which has none).
 
 Timelines: ``seq`` (the event sequence, the default: scrubbing to a seq shows what
 ``fold`` gives at that seq) and ``time`` (wall clock).
@@ -153,9 +155,10 @@ def component_gaussians(event: ModelFitted, task: TaskSpec) -> list[tuple[np.nda
 # ---------------------------------------------------------------------- layout
 
 
-def default_blueprint(task: TaskSpec | None = None) -> rrb.Blueprint:
-    """The layout: the plane seen from above (y up), counts, rates, entropy, devices and
-    the event log; ``seq`` as the timeline."""
+def default_blueprint(task: TaskSpec | None = None, devices: bool = True) -> rrb.Blueprint:
+    """The layout: the plane seen from above (y up), demos, K, rates, entropy, devices
+    (unless ``devices`` is False: a simulated session samples none) and the event log;
+    ``seq`` as the timeline."""
     if task is not None:
         lo, hi = np.asarray(task.workspace.lower[:2], float), np.asarray(task.workspace.upper[:2], float)
     else:
@@ -165,17 +168,18 @@ def default_blueprint(task: TaskSpec | None = None) -> rrb.Blueprint:
         kind=rrb.Eye3DKind.Orbital, position=(centre[0], centre[1], 1.25 * extent), look_target=(centre[0], centre[1], 0.0), eye_up=(0.0, 1.0, 0.0)
     )
     plane = rrb.Spatial3DView(
-        name="maze (from above, y up)", origin="/", contents=["/maze/**", "/demos/**", "/grid/**", "/guidance/**", "/model/**"],
+        name="maze (from above, y up; GMM ellipses: 2 sigma, in the frame of the middle test point)", origin="/", contents=["/maze/**", "/demos/**", "/grid/**", "/guidance/**", "/model/**"],
         eye_controls=eye, line_grid=rrb.LineGrid3D(visible=False),
     )
     return rrb.Blueprint(
         rrb.Horizontal(
             plane,
             rrb.Vertical(
-                rrb.TimeSeriesView(name="counts (demos, K)", origin="/metrics/counts"),
+                rrb.TimeSeriesView(name="demonstrations (n_demos)", origin="/metrics/demos"),
+                rrb.TimeSeriesView(name="GMM components (K)", origin="/metrics/components"),
                 rrb.TimeSeriesView(name="rates (efficacy, efficiency)", origin="/metrics/rates", axis_y=rrb.ScalarAxis(range=(0.0, 1.0))),
                 rrb.TimeSeriesView(name="entropy (nats)", origin="/metrics/entropy"),
-                rrb.TimeSeriesView(name="devices", origin="/devices"),
+                *([rrb.TimeSeriesView(name="devices", origin="/devices")] if devices else []),
                 rrb.TextLogView(name="events", origin="/events"),
             ),
             column_shares=[3, 2],
@@ -209,7 +213,7 @@ class SessionLogger:
 
     # ------------------------------------------------------------------ static
 
-    def _log_task(self, task: TaskSpec) -> None:
+    def _log_task(self, task: TaskSpec, devices: bool = True) -> None:
         rec = self.rec
         ws = task.workspace
         rec.log("maze/workspace", rr.LineStrips3D([lift(_rect(ws.lower, ws.upper), 0.0)], colors=[OUTLINE], radii=0.0015), static=True)
@@ -237,7 +241,7 @@ class SessionLogger:
         rec.log(f"maze/{name}", rr.Points3D(lift(fixed, Z["outcome"]), radii=0.01, colors=[(20, 160, 60)], labels=[name]), static=True)
         self._log_legend(task)
         if self.send_blueprint:
-            rec.send_blueprint(default_blueprint(task), make_active=True, make_default=True)
+            rec.send_blueprint(default_blueprint(task, devices), make_active=True, make_default=True)
 
     def _log_legend(self, task: TaskSpec) -> None:
         """The heatmap's colour scale as a row of cells under the grid, 0 to the top."""
@@ -246,12 +250,18 @@ class SessionLogger:
         width = g.upper[0] - g.lower[0]
         y = max(ws.lower[1], g.lower[1]) - 0.03
         xs = g.lower[0] + (np.arange(n) + 0.5) * width / n
-        labels = [""] * n
-        labels[0], labels[-1] = "0", f"{top:.3f} nats ({self.formula})"
         self.rec.log(
             "guidance/legend",
             rr.Boxes3D(centers=lift(np.column_stack([xs, np.full(n, y)]), Z["heat"]), half_sizes=[(0.5 * width / n, 0.006, 0.0001)] * n,
-                       colors=heat_colours(np.linspace(0, 1, n)), fill_mode="solid", labels=labels, show_labels=True),
+                       colors=heat_colours(np.linspace(0, 1, n)), fill_mode="solid"),
+            static=True,
+        )
+        # The end labels on points of their own, in the walls' mid grey (readable on the
+        # dark and the light theme; a label takes its entity's colour).
+        ends = np.array([[g.lower[0], y - 0.012], [g.upper[0], y - 0.012]])
+        self.rec.log(
+            "guidance/legend/labels",
+            rr.Points3D(lift(ends, Z["heat"]), radii=0.0005, colors=[WALL], labels=["0", f"{top:.3f} nats ({self.formula})"], show_labels=True),
             static=True,
         )
 
@@ -273,7 +283,7 @@ class SessionLogger:
             self.method = event.learner.method
             self.reproduction = (event.learner.reproduction, event.learner.bandwidth_scale)
             self.formula = event.guidance.formula
-            self._log_task(self.task)
+            self._log_task(self.task, devices=event.demo_source is None)
         elif isinstance(event, DemonstrationRecorded):
             xy = np.asarray(event.samples)[:, 1:3]
             colour = SOURCE_COLOURS.get(event.source, (120, 120, 120))
@@ -284,7 +294,9 @@ class SessionLogger:
         elif isinstance(event, ModelFitted):
             self.models[event.seq] = event
             self._log_components(event)
-            rec.log("metrics/counts/n_components", rr.Scalars(event.n_components))
+            rec.log("metrics/components/K", rr.Scalars(event.n_components))
+            # A new fit supersedes the suggestion (replay's fold says "no suggestion" from here).
+            rec.log("guidance/suggestion", rr.Clear(recursive=True))
         elif isinstance(event, PolicyEvaluated):
             self._log_evaluation(event)
         elif isinstance(event, EntropyMapComputed):
@@ -335,7 +347,7 @@ class SessionLogger:
         self.rec.log("grid/outcome", rr.Points3D(lift(pts, Z["outcome"]), colors=colours, radii=0.006))
         self.rec.log("metrics/rates/efficacy", rr.Scalars(event.efficacy))
         self.rec.log("metrics/rates/efficiency", rr.Scalars(event.efficiency))
-        self.rec.log("metrics/counts/n_demos", rr.Scalars(event.n_demos))
+        self.rec.log("metrics/demos/n_demos", rr.Scalars(event.n_demos))
         model = self.models.get(event.model_seq)
         if model is not None and self.show_reproductions:
             A, b = situation_frames(task)
@@ -418,7 +430,8 @@ def save_rrd(events: Iterable[Envelope], path: str | Path, show_reproductions: b
         raise InvalidInputError("the session holds no events")
     rec = recording_for(first.session_id)
     task = header_task(first) if isinstance(first, SessionStarted) else None
-    rec.save(str(path), default_blueprint=default_blueprint(task))
+    devices = not (isinstance(first, SessionStarted) and first.demo_source is not None)
+    rec.save(str(path), default_blueprint=default_blueprint(task, devices))
 
     def chained() -> Iterator[Envelope]:
         yield first

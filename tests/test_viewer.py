@@ -83,6 +83,34 @@ def test_outcomes_heatmap_and_suggestions_follow_the_fold(golden_rrd) -> None:
     assert len(rows["/model/components"]) == len(evals)
 
 
+def test_the_suggestion_shows_exactly_where_replay_says(golden_rrd) -> None:
+    """At every seq, the viewer's suggestion (its last row at or before the seq: a point,
+    or a Clear) is the one ``fold(until_seq=seq)`` (``lfdlog replay --until-seq``) holds:
+    cleared by the fit after the demo that followed it, by a phase change and at the end."""
+    _, rows = golden_rrd
+    events = list(SessionReader(GOLDEN).events())
+    sugg = rows["/guidance/suggestion"]
+    assert any("Clear:is_recursive" in r and r.get("Clear:is_recursive") for r in sugg)
+    for e in events:
+        before = [r for r in sugg if r["seq"] is not None and r["seq"] <= e.seq]
+        state = fold(events, until_seq=e.seq).suggestion
+        shows = bool(before) and bool(before[-1].get("Points3D:positions"))
+        assert shows == (state is not None), f"seq {e.seq} ({e.kind}): the viewer shows {'a' if shows else 'no'} suggestion, replay {state}"
+        if state is not None:
+            np.testing.assert_allclose(before[-1]["Points3D:positions"][0][:2], state.point[:2], rtol=1e-6)
+
+
+def test_the_legend_labels_are_grey_and_counts_have_their_own_plots(golden_rrd) -> None:
+    _, rows = golden_rrd
+    (labels,) = rows["/guidance/legend/labels"]
+    assert labels["Points3D:labels"][0] == "0" and "nats" in labels["Points3D:labels"][1]
+    from lfdlog.viewer import WALL
+
+    assert [rgba(c) for c in labels["Points3D:colors"]] == [WALL]  # not the colour map's own colours
+    assert "Boxes3D:labels" not in rows["/guidance/legend"][0]  # none drawn in the cells' own colours
+    assert "/metrics/demos/n_demos" in rows and "/metrics/components/K" in rows and "/metrics/counts/n_demos" not in rows
+
+
 def test_cut_off_and_foreign_files(tmp_path, capsys) -> None:
     cut = tmp_path / "cut.mcap"
     data = GOLDEN.read_bytes()
@@ -221,9 +249,9 @@ def test_heatmap_is_filled_on_the_absolute_scale_with_a_legend(golden_rrd) -> No
         assert row["Boxes3D:fill_mode"] == [3]  # solid (FillMode.Solid)
         want = [tuple(int(x) for x in c) for c in heat_colours(np.array(e.entropy) / FORMULA_MAX[e.formula])]
         assert [rgba(c) for c in row["Boxes3D:colors"]] == want
-    (legend,) = rows["/guidance/legend"]
-    assert legend["seq"] is None and legend["Boxes3D:labels"][0] == "0" and f"{FORMULA_MAX[events[0].guidance.formula]:.3f}" in legend["Boxes3D:labels"][-1]
-    assert "/metrics/counts/n_demos" in rows and "/metrics/rates/efficiency" in rows and "/metrics/entropy/max" in rows
+    (legend,) = rows["/guidance/legend/labels"]
+    assert legend["seq"] is None and legend["Points3D:labels"][0] == "0" and f"{FORMULA_MAX[events[0].guidance.formula]:.3f}" in legend["Points3D:labels"][-1]
+    assert "/metrics/demos/n_demos" in rows and "/metrics/rates/efficiency" in rows and "/metrics/entropy/max" in rows
 
 
 def test_ellipse_axes_known_answer() -> None:

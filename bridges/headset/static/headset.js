@@ -178,7 +178,7 @@ function legend(el) {
   let html = `<span><span style="color:${css(BLUE)}">&#9632;</span> success</span><span><span style="color:${css(RED)}">&#9632;</span> failure</span>`;
   if (heat) {
     const stops = HEAT.map((c, i) => `${css(c)} ${(100 * i) / (HEAT.length - 1)}%`).join(",");
-    html += `<span>uncertainty (${state.formula}) <b>${heatRange[0].toFixed(3)}</b> <span class="bar" style="background:linear-gradient(90deg,${stops})"></span> <b>${heatRange[1].toFixed(3)}</b>`
+    html += `<span>uncertainty (entropy, ${state.formula}) <b>${heatRange[0].toFixed(3)}</b> <span class="bar" style="background:linear-gradient(90deg,${stops})"></span> <b>${heatRange[1].toFixed(3)}</b>`
       + ` (this map's lowest to highest, of at most ${Number(state.entropyMax).toFixed(3)})</span>`;
   }
   if (state.task) html += `<span>${PPMM !== null && state.px && layout(16).real ? "drawn at real size" : "not to scale"}</span>`;
