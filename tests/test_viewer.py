@@ -206,6 +206,19 @@ def test_save_refuses_an_existing_file_and_the_source(tmp_path, capsys) -> None:
     assert sorted(p.name for p in tmp_path.iterdir()) == ["copy.mcap", "s.rrd"]
 
 
+def test_view_seq_opens_at_that_step(tmp_path, capsys) -> None:
+    """``view --seq N``: the recording ends at seq N, where it shows what replay shows."""
+    events = list(SessionReader(GOLDEN).events())
+    n = next(e.seq for e in events if e.kind == "GuidanceSuggested")
+    out = tmp_path / "at.rrd"
+    assert main(["view", str(GOLDEN), "--save", str(out), "--seq", str(n)]) == 0
+    _, rows = read_rrd(out)
+    assert [r["seq"] for r in rows["/events"]] == [e.seq for e in events if e.seq <= n]
+    assert rows["/guidance/suggestion"][-1]["Points3D:positions"][0][:2] == pytest.approx(list(fold(events, until_seq=n).suggestion.point[:2]), rel=1e-6)
+    assert main(["view", str(GOLDEN), "--save", str(tmp_path / "neg.rrd"), "--seq", "-1"]) == 2
+    assert "--seq takes a step" in capsys.readouterr().err and not (tmp_path / "neg.rrd").exists()
+
+
 def test_follow_streams_a_file_while_it_is_written(tmp_path) -> None:
     """The golden session's bytes appear in pieces (as a live recording grows); the
     follower logs every event once, in order, and stops at SessionEnded."""

@@ -28,6 +28,8 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--web-port", type=int, default=9090, help="port of the web viewer's page")
     p.add_argument("--grpc-port", type=int, default=9876, help="port of the data server the page reads from")
     p.add_argument("--no-reproductions", action="store_true", help="leave out the reproduced trajectories")
+    p.add_argument("--seq", type=int, default=None, metavar="N",
+                   help="open at step N: the recording holds the session up to seq N (as lfdlog replay --until-seq N shows it)")
     p.set_defaults(func=run)
 
 
@@ -44,7 +46,11 @@ def run(args: argparse.Namespace) -> int:
         raise InvalidInputError("give either session files or --follow FILE, not both")
     if not args.follow and not args.files:
         raise InvalidInputError("give session files to view, or --follow FILE")
+    if args.seq is not None and args.seq < 0:
+        raise InvalidInputError(f"--seq takes a step of the session (0 or more), got {args.seq}")
     if args.follow:
+        if args.seq is not None:
+            raise InvalidInputError("--seq opens a session file at a step; --follow shows one as it is written (give one of them)")
         return _follow(args)
     return _files(args)
 
@@ -82,7 +88,7 @@ def _files(args: argparse.Namespace) -> int:
     for path, target in zip(args.files, _targets(args)):
         reader = SessionReader(path)
         with staged_new(target) as tmp:
-            logger = save_rrd(reader.events(), tmp, show_reproductions=not args.no_reproductions)
+            logger = save_rrd(reader.events(seq=(None, args.seq)), tmp, show_reproductions=not args.no_reproductions)
         end = reader.end
         if end is not None and not end.complete:
             print(f"warning: {path} is {end.describe()}; shown up to its last whole record", file=sys.stderr)
