@@ -403,6 +403,26 @@ class SessionLogger:
         self._n_buffered = 0
 
 
+def telemetry_off_env(base: dict[str, str] | None = None) -> dict[str, str]:
+    """The environment for every Rerun process lfdlog starts (native viewer, web viewer
+    server): Rerun reads its analytics setting from ``$XDG_CONFIG_HOME/rerun/analytics.json``
+    (its ``rerun analytics disable``), so lfdlog points it at a config folder of its own
+    where analytics are disabled, not touching the user's. The web viewer's page keeps its
+    own setting in the browser (see docs/issue notes): this covers the processes only."""
+    import os
+    import subprocess
+    import sys
+
+    env = dict(os.environ if base is None else base)
+    home = Path(env.get("XDG_CACHE_HOME") or Path("~/.cache").expanduser()) / "lfdlog" / "rerun-config"
+    env["XDG_CONFIG_HOME"] = str(home)
+    env["RERUN_TELEMETRY_ENABLED"] = "false"  # Rerun's own performance telemetry (OpenTelemetry) off too
+    if not (home / "rerun" / "analytics.json").exists():
+        home.mkdir(parents=True, exist_ok=True)
+        subprocess.run([sys.executable, "-m", "rerun", "analytics", "disable"], env=env, check=True, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    return env
+
+
 def recording_for(session_id: str) -> rr.RecordingStream:
     """One recording per session, ``recording_id`` = session id."""
     return rr.RecordingStream(APP_ID, recording_id=session_id)

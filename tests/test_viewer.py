@@ -206,6 +206,29 @@ def test_save_refuses_an_existing_file_and_the_source(tmp_path, capsys) -> None:
     assert sorted(p.name for p in tmp_path.iterdir()) == ["copy.mcap", "s.rrd"]
 
 
+def test_the_rerun_processes_lfdlog_starts_have_analytics_off(tmp_path) -> None:
+    """What a Rerun process started with ``telemetry_off_env`` reads as its analytics
+    setting (``rerun analytics config``), while the user's own config stays as it was."""
+    import json
+    import os
+    import subprocess
+    import sys
+
+    from lfdlog.viewer import telemetry_off_env
+
+    base = dict(os.environ, XDG_CACHE_HOME=str(tmp_path / "cache"), XDG_CONFIG_HOME=str(tmp_path / "user-config"))
+    def config(env: dict[str, str]) -> dict:
+        out = subprocess.run([sys.executable, "-m", "rerun", "analytics", "config"], env=env, capture_output=True, text=True, check=True).stdout
+        return json.loads(out[out.index("{"):])
+
+    assert config(base)["analytics_enabled"] is True  # Rerun's default: so the check can fail
+    env = telemetry_off_env(base)
+    got = config(env)
+    assert got["analytics_enabled"] is False and got["config_file_path"].startswith(str(tmp_path / "cache"))
+    assert env["RERUN_TELEMETRY_ENABLED"] == "false"
+    assert not (tmp_path / "user-config" / "rerun" / "analytics.json").exists() or config(base)["analytics_enabled"] is True
+
+
 def test_view_seq_opens_at_that_step(tmp_path, capsys) -> None:
     """``view --seq N``: the recording ends at seq N, where it shows what replay shows."""
     events = list(SessionReader(GOLDEN).events())

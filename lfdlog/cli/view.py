@@ -81,7 +81,7 @@ def _files(args: argparse.Namespace) -> int:
     import subprocess
 
     from ..store import SessionReader
-    from ..viewer import save_rrd
+    from ..viewer import save_rrd, telemetry_off_env
     from ..output import staged_new
 
     outs = []
@@ -100,12 +100,12 @@ def _files(args: argparse.Namespace) -> int:
     if args.serve:
         cmd = rerun + ["--serve-web", "--bind", args.bind, "--web-viewer-port", str(args.web_port), "--port", str(args.grpc_port)] + outs
         print(f"web viewer: open {viewer_address(args.bind, args.web_port, args.grpc_port)} (Ctrl-C to stop)", flush=True)
-        return _run_until_stopped(cmd)
+        return _run_until_stopped(cmd, env=telemetry_off_env())
     if args.spawn:
         if not (os.environ.get("DISPLAY") or os.environ.get("WAYLAND_DISPLAY")):
             print("no display: use --save OUT.rrd or --serve instead of --spawn", file=sys.stderr)
             return 2
-        subprocess.Popen(rerun + outs)
+        subprocess.Popen(rerun + outs, env=telemetry_off_env())
     return 0
 
 
@@ -153,7 +153,7 @@ def _follow(args: argparse.Namespace) -> int:
     import signal
     import subprocess
 
-    from ..viewer import SessionLogger, default_blueprint, recording_for
+    from ..viewer import SessionLogger, default_blueprint, recording_for, telemetry_off_env
     from ..output import refuse_existing, staged_new
 
     path = Path(args.follow)
@@ -165,7 +165,7 @@ def _follow(args: argparse.Namespace) -> int:
     if args.serve:
         # A Rerun server without files: the web viewer and a data server we stream into.
         cmd = [sys.executable, "-m", "rerun", "--serve-web", "--bind", args.bind, "--web-viewer-port", str(args.web_port), "--port", str(args.grpc_port), "--expect-data-soon"]
-        server = subprocess.Popen(cmd, start_new_session=True, stdout=subprocess.DEVNULL)
+        server = subprocess.Popen(cmd, start_new_session=True, stdout=subprocess.DEVNULL, env=telemetry_off_env())
         _wait_listening(args.grpc_port)
         print(f"web viewer: open {viewer_address(args.bind, args.web_port, args.grpc_port)} (Ctrl-C to stop)", flush=True)
     stopped = {"now": False}
@@ -188,7 +188,17 @@ def _follow(args: argparse.Namespace) -> int:
                 if args.serve:
                     rec.connect_grpc(f"rerun+http://127.0.0.1:{args.grpc_port}/proxy", default_blueprint=default_blueprint())
                 if args.spawn:
-                    rec.spawn(default_blueprint=default_blueprint())
+                    # rerun's spawn starts the viewer with this process's environment.
+                    saved = {k: os.environ.get(k) for k in ("XDG_CONFIG_HOME", "RERUN_TELEMETRY_ENABLED")}
+                    os.environ.update({k: telemetry_off_env()[k] for k in saved})
+                    try:
+                        rec.spawn(default_blueprint=default_blueprint())
+                    finally:
+                        for k, v in saved.items():
+                            if v is None:
+                                os.environ.pop(k, None)
+                            else:
+                                os.environ[k] = v
                 logger = SessionLogger(rec, show_reproductions=not args.no_reproductions, send_blueprint=True)
             logger.log_event(event)  # type: ignore[union-attr]
             n += 1
@@ -229,12 +239,12 @@ def _stop_group(proc) -> None:
             os.killpg(proc.pid, signal.SIGKILL)
 
 
-def _run_until_stopped(cmd: list[str]) -> int:
+def _run_until_stopped(cmd: list[str], env: dict[str, str] | None = None) -> int:
     """Run ``cmd`` in its own process group; Ctrl-C or SIGTERM stops it (and all it started)."""
     import signal
     import subprocess
 
-    proc = subprocess.Popen(cmd, start_new_session=True)
+    proc = subprocess.Popen(cmd, start_new_session=True, env=env)
 
     def stop(*_: object) -> None:
         raise KeyboardInterrupt
