@@ -18,9 +18,10 @@ def browser_paths() -> tuple[str | None, str | None]:
     return shutil.which("chromium") or shutil.which("chromium-browser"), shutil.which("chromedriver")
 
 
-def open_browser(profile: Path, size: tuple[int, int] = (1280, 900), extra: tuple[str, ...] = ()):
+def open_browser(profile: Path, size: tuple[int, int] = (1280, 900), extra: tuple[str, ...] = (), network_log: bool = False):
     """A headless Chromium with a new empty profile in ``profile`` (the machine's network
-    is closed, so nothing may phone home)."""
+    is closed, so nothing may phone home); ``network_log``: keep the DevTools performance
+    log (``driver.get_log("performance")``: every request the page makes)."""
     from selenium import webdriver
     from selenium.webdriver.chrome.service import Service
 
@@ -31,6 +32,8 @@ def open_browser(profile: Path, size: tuple[int, int] = (1280, 900), extra: tupl
     options.binary_location = chromium
     for flag in CHROME_FLAGS + (f"--window-size={size[0]},{size[1]}", f"--user-data-dir={profile}") + extra:
         options.add_argument(flag)
+    if network_log:
+        options.set_capability("goog:loggingPrefs", {"performance": "ALL"})
     return webdriver.Chrome(options=options, service=Service(executable_path=driver))
 
 

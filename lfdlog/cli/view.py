@@ -98,7 +98,8 @@ def _files(args: argparse.Namespace) -> int:
         outs.append(str(target))
     rerun = [sys.executable, "-m", "rerun"]
     if args.serve:
-        cmd = rerun + ["--serve-web", "--bind", args.bind, "--web-viewer-port", str(args.web_port), "--port", str(args.grpc_port)] + outs
+        inner = _page_proxy(args)
+        cmd = rerun + ["--serve-web", "--bind", args.bind, "--web-viewer-port", str(inner), "--port", str(args.grpc_port)] + outs
         print(f"web viewer: open {viewer_address(args.bind, args.web_port, args.grpc_port)} (Ctrl-C to stop)", flush=True)
         return _run_until_stopped(cmd, env=telemetry_off_env())
     if args.spawn:
@@ -107,6 +108,20 @@ def _files(args: argparse.Namespace) -> int:
             return 2
         subprocess.Popen(rerun + outs, env=telemetry_off_env())
     return 0
+
+
+def _page_proxy(args: argparse.Namespace) -> int:
+    """Serve the web viewer's page on --web-port through lfdlog's proxy (a policy that
+    keeps the browser's requests on the viewer's and the data server's address); the
+    port Rerun's own web viewer server is to take (127.0.0.1 only)."""
+    from ..viewer_page import serve_page
+
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        inner = s.getsockname()[1]
+    host = "127.0.0.1" if args.bind in ("0.0.0.0", "::") else args.bind
+    serve_page(args.bind, args.web_port, inner, f"http://{host}:{args.grpc_port}")
+    return inner
 
 
 # ---------------------------------------------------------------------- following
@@ -164,7 +179,8 @@ def _follow(args: argparse.Namespace) -> int:
     server = None
     if args.serve:
         # A Rerun server without files: the web viewer and a data server we stream into.
-        cmd = [sys.executable, "-m", "rerun", "--serve-web", "--bind", args.bind, "--web-viewer-port", str(args.web_port), "--port", str(args.grpc_port), "--expect-data-soon"]
+        inner = _page_proxy(args)
+        cmd = [sys.executable, "-m", "rerun", "--serve-web", "--bind", args.bind, "--web-viewer-port", str(inner), "--port", str(args.grpc_port), "--expect-data-soon"]
         server = subprocess.Popen(cmd, start_new_session=True, stdout=subprocess.DEVNULL, env=telemetry_off_env())
         _wait_listening(args.grpc_port)
         print(f"web viewer: open {viewer_address(args.bind, args.web_port, args.grpc_port)} (Ctrl-C to stop)", flush=True)
