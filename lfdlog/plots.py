@@ -65,6 +65,12 @@ def figure_format(path: str | Path) -> str:
 def state_title(state) -> str:
     """What the state is, as it is: the phase, and whether the session ended."""
     where = f"session {state.session_id} at seq {state.last_seq}: phase {state.phase or '?'}"
+    h = state.header
+    if h is not None:
+        # Who and what it is: a simulated teacher's session says so first.
+        who = [f"participant {h.participant}" if h.participant else "", f"group {h.condition}" if h.condition else ""]
+        simulated = h.demo_source is not None or h.condition.startswith("simulated")  # lfdlog.simulate's condition
+        where = ("SIMULATED \u00b7 " if simulated else "") + where + "".join(f" \u00b7 {w}" for w in who if w)
     if state.ended is not None:
         return where + f", ended ({state.ended.reason})"
     return where + ", in progress"

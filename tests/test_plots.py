@@ -74,3 +74,19 @@ def test_the_suggestion_ring_is_black_under_white() -> None:
     right = session_figure(mid).axes[1]
     edges = [tuple(np.round(c.get_edgecolor()[0][:3], 3)) for c in right.collections if len(c.get_offsets()) == 1]
     assert (0.0, 0.0, 0.0) in edges and (1.0, 1.0, 1.0) in edges
+
+
+def test_the_title_says_simulated_participant_and_group() -> None:
+    from lfdlog.replay import fold
+    from lfdlog.store import SessionReader
+
+    from .conftest import DATA
+
+    events = list(SessionReader(DATA / "golden_session.mcap").events())
+    h = events[0]
+    title = state_title(fold(events))
+    assert title.startswith("SIMULATED") == (h.demo_source is not None or h.condition.startswith("simulated"))
+    assert (f"participant {h.participant}" in title) == bool(h.participant) and (f"group {h.condition}" in title) == bool(h.condition)
+    assert h.participant or h.condition  # the golden session names someone, so the check can fail
+    plain = h.model_copy(update={"demo_source": None, "participant": "", "condition": ""})
+    assert state_title(fold([plain, *events[1:]])).startswith("session ")
