@@ -20,6 +20,16 @@ from .plan import StudyPlan
 from .run import task_of
 
 
+def count(n: float, word: str) -> str:
+    """``n word`` for people: "1 session", "3 sessions", "2.5 demos"."""
+    return f"{n:g} {word}" if n == 1 else f"{n:g} {word}s"
+
+
+def group_label(group: str, display: str) -> str:
+    """A group and its display, the display said once ("heatmap", not "heatmap (heatmap)")."""
+    return group if group == display else f"{group} ({display})"
+
+
 def demo_locations(plan: StudyPlan, trials: list[TrialRow]) -> dict[str, dict[str, dict[str, Any]]]:
     """``{group: {phase: {"rows", "cols", "counts", "n_sessions", "n_demos"}}}``;
     ``counts`` is rows x cols (row 0 at the grid's lower edge: y up), summed over the
@@ -68,7 +78,7 @@ def figure5(result: dict[str, Any], plan: StudyPlan, path: Path) -> None:
             zone = "goal zone" if plan.phase(ph).task == "maze-transfer" else "start zone"
             trials = plan.phase(ph).trials
             each = f", per trial of {trials}" if trials > 1 else ""
-            ax.set_title(f"{g} ({result['groups'][g]['display']}): {ph}\n{cell['n_demos']} demos in {cell['n_sessions']} sessions{each}; {zone}", fontsize=7)
+            ax.set_title(f"{group_label(g, result['groups'][g]['display'])}: {ph}\n{count(cell['n_demos'], 'demo')} in {count(cell['n_sessions'], 'session')}{each}; {zone}", fontsize=7)
             ax.set_xticks([])
             ax.set_yticks([])
     fig.colorbar(image, ax=axes, shrink=0.8, label="demonstrations at the point, per trial")

@@ -153,7 +153,7 @@ def markdown(result: dict[str, Any], plan: StudyPlan) -> str:
             def ci(m: str, nd: int = 3) -> str:
                 v = c[m]
                 return f"{_f(v['mean'], nd)} [{_f(v['ci95'][0], nd)}, {_f(v['ci95'][1], nd)}]"
-            lines.append(f"| {g} | {ph} | {c['n']} | {ci('time_s', 0)} | {ci('n_demos', 1)} ({c['n_demos']['median']:g}) | "
+            lines.append(f"| {g} | {ph} | {c['n']} | {ci('time_s', 0)} | {ci('n_demos', 1)} ({round(c['n_demos']['median'], 2):g}) | "
                          f"{ci('efficacy')} | {ci('efficiency')} |")
     paper = an.PAPER_STUDY
     lines += ["", "## Change from baseline (ours beside the paper's)", "",
@@ -190,7 +190,7 @@ def markdown(result: dict[str, Any], plan: StudyPlan) -> str:
             c = _cell(result, g, ph)
             if c is not None:
                 ref = paper["median_demos"].get((disp, ph))
-                lines.append(f"| {g} | {ph} | {c['n_demos']['median']:g} | {ref if ref is not None else 'n/a'} |")
+                lines.append(f"| {g} | {ph} | {round(c['n_demos']['median'], 2):g} | {ref if ref is not None else 'n/a'} |")
     lines += ["", "## Questionnaires", "", "SUS (0-100): mean [95 % CI], paper beside.", "", "| group | n | ours | paper |", "|---|---|---|---|"]
     for g, s in result["sus"].items():
         disp = result["groups"][g]["display"]
