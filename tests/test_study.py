@@ -268,6 +268,8 @@ def test_catalogue_is_built_from_the_files(study, tmp_path):
     shown = con.execute("select count(*) from events e join sessions s using (file) "
                     "where e.kind = 'GuidanceShown' and s.phase <> 'training' and e.payload->>'display' <> 'outcomes'").fetchone()[0]
     assert shown == 0
+    # Typed even where every answer has none (a SUS has no weighted score).
+    assert con.execute("select distinct typeof(score), typeof(weighted_score) from answers").fetchall() == [("DOUBLE", "DOUBLE")]
     assert main(["study", "catalogue", str(study["folder"]), "--out", str(db)]) == 2  # a new file only
 
 

@@ -54,8 +54,8 @@ def build_catalogue(study: str | Path, out: str | Path) -> dict[str, int]:
                                         "time_s", "demonstrated", "simulated"]),
         "answers": pd.DataFrame([{**a.as_dict(), "grp": a.group, "answers": list(a.answers)} for a in answers],
                                 columns=["file", "participant", "grp", "after_phase", "instrument", "score", "weighted_score",
-                                         "answers", "text", "simulated"]),
-    }
+                                         "answers", "text", "simulated"]).astype({"score": "Float64", "weighted_score": "Float64"}),
+    }  # typed where a column can be all None (SUS has no weighted score): DuckDB would make it NULL-typed
     casts = {"events": "file, session_id, seq::BIGINT AS seq, kind, time_ns::BIGINT AS time_ns, payload::JSON AS payload"}
     with staged_new(out) as tmp:  # a temporary file of this process beside it, linked into place
         con = duckdb.connect(str(tmp))
