@@ -16,8 +16,10 @@ import sys
 import threading
 import time
 from pathlib import Path
+from typing import Any
 
 HOSTS = ("service", "robot", "ar", "joystick")
+CONNECT_TIMEOUT_S = 20.0  # a good link is made in well under a second; Zenoh retries after 1, 2, 4 s
 
 
 def stop_process(p: subprocess.Popen | None, timeout_s: float = 15.0) -> None:
@@ -52,6 +54,10 @@ def _common(p: argparse.ArgumentParser, study: bool = False) -> None:
     p.add_argument("--task", default="maze")
     p.add_argument("--tls", default=None, metavar="DIR", help="lab TLS folder (lfdlog tls init): ca.pem, <host>.pem, <host>.key; use tls/ endpoints")
     p.add_argument("--tls-name", default=None, help="this host's certificate name in the TLS folder (default: the role)")
+    p.add_argument("--connect-timeout", type=float, default=None, metavar="S",
+                   help="give up (exit 3, saying why) when the peers of --connect are not linked within S seconds (lfdlog live "
+                        f"gives {CONNECT_TIMEOUT_S:g}; default: keep trying, as a host started before its peers must, and with --tls "
+                        f"say after {CONNECT_TIMEOUT_S:g} s why no link was made)")
 
 
 def _task(name: str):
@@ -66,7 +72,40 @@ def _open(args: argparse.Namespace, role: str, mode: str | None = None):
     from .tls import TlsFiles
 
     tls = TlsFiles(args.tls, getattr(args, "tls_name", None) or role) if getattr(args, "tls", None) else None
-    return open_session(args.listen, args.connect, args.config, mode or args.mode, tls)
+    if tls is not None:  # its own certificate first: a sentence naming the file, not a silent failed link
+        from .net import endpoint_host
+
+        import zenoh
+
+        try:  # Zenoh's own line for a handshake a peer refused (the alert; Zenoh gives no peer address there)
+            zenoh.init_log_from_env_or("error,zenoh_link_tls=warn")
+        except Exception:  # noqa: BLE001 - a logger set up already (RUST_LOG) stays as it is
+            pass
+        names = [endpoint_host(e) for e in args.listen if e.startswith("tls/")]
+        page = role == "headset" and getattr(args, "host", None)
+        tls.check(serve=bool(names) or bool(page), connect=bool(args.connect), names=names + ([args.host] if page else []))
+    zs = open_session(args.listen, args.connect, args.config, mode or args.mode, tls)
+    timeout = getattr(args, "connect_timeout", None)
+    if args.connect and (mode or args.mode) != "router":
+        from .tls import LinkError, wait_for_peers
+
+        if timeout is not None:
+            try:
+                wait_for_peers(zs, args.connect, tls, timeout, role)
+            except Exception:
+                zs.close()
+                raise
+        elif tls is not None:  # no deadline: keep trying, but say once why there is no link yet
+            def warn() -> None:
+                try:
+                    wait_for_peers(zs, args.connect, tls, CONNECT_TIMEOUT_S, role)
+                except LinkError as exc:
+                    print(f"{role}: warning: {exc} (still trying)", file=sys.stderr, flush=True)
+                except Exception:  # noqa: BLE001 - the session closed meanwhile: nothing to say
+                    pass
+
+            threading.Thread(target=warn, name="tls-link-check", daemon=True).start()
+    return zs
 
 
 def _stop_on_signals(stop) -> None:
@@ -77,28 +116,44 @@ def _stop_on_signals(stop) -> None:
     signal.signal(signal.SIGINT, handler)
 
 
-def run_service(args: argparse.Namespace) -> int:
-    from learner.entropy import EntropyWeights
-    from learner.loop import GuidanceSettings
+def _service_header(args: argparse.Namespace):
+    """The header the service records: ``--header`` as given (what ``lfdlog live`` built
+    with ``lfdlog.mapping.session_header`` from its options), else a plain live session
+    of ``--task`` with the learner's default settings."""
+    from pydantic import ValidationError
 
+    from learner.settings import describe
+    from lfdlog.errors import InvalidInputError
+    from lfdlog.events import SessionStarted
+    from lfdlog.mapping import session_header
+
+    if args.header is None:
+        return session_header(_task(args.task), participant="live", condition=f"live {args.source}")
+    try:
+        return SessionStarted.model_validate_json(args.header)
+    except ValidationError as exc:
+        raise InvalidInputError(f"--header is not a session header this version records: {describe(exc)}") from None
+
+
+def run_service(args: argparse.Namespace) -> int:
     from .keys import Keys
     from .service import SessionService
 
+    header = _service_header(args)  # refused before Zenoh opens
     zs = _open(args, "service")
-    guidance = GuidanceSettings(weights=EntropyWeights.parse(args.weights), formula=args.formula, rule=args.rule, display=args.display)
     signer = None
     if args.key:
         from lfdlog.signing import load_key_file
 
         signer = load_key_file(args.key)
-    headset_key = None
     if args.headset_key:
         from lfdlog.signing import public_key_from
 
-        headset_key = public_key_from(args.headset_key)
-    service = SessionService(zs, Keys(args.session), args.out, _task(args.task), guidance=guidance, max_demos=args.demos,
-                             source=args.source, log=lambda m: print(m, file=sys.stderr, flush=True), signer=signer,
-                             headset_key=headset_key, shown_events=args.shown_events)
+        header = header.model_copy(update={"headset_key": public_key_from(args.headset_key), "shown_events": True})
+    elif args.shown_events:
+        header = header.model_copy(update={"shown_events": True})
+    service = SessionService(zs, Keys(args.session), args.out, None, max_demos=args.demos,
+                             source=args.source, log=lambda m: print(m, file=sys.stderr, flush=True), signer=signer, header=header)
     _stop_on_signals(service.stop)
     print(f"service: recording session {args.session} to {args.out}", file=sys.stderr, flush=True)
     try:
@@ -390,29 +445,35 @@ def launch(
     time_scale: float = 1.0,
     rrd: str | None = None,
     state_out: str | None = None,
-    rule: str = "entropy",
-    weights: str = "1,1,1",
-    formula: str = "paper",
+    header: Any = None,
     connect: list[str] | None = None,
     timeout_s: float = 600.0,
     cache: str | None = None,
     key: str | None = None,
-    display: str = "heatmap",
     headset_port: int | None = None,
     headset_host: str = "127.0.0.1",
     headset_linger_s: float = 0.0,
     view_port: int | None = None,
     tls_dir: str | None = None,
     headset_key: str | None = None,
+    connect_timeout_s: float = CONNECT_TIMEOUT_S,
 ) -> int:
     """Start service, robot host, AR client, the headset gateway (if ``headset_port`` is
     given; 0 = any free port) and joystick host; wait for the session to end.
+
+    ``header``: the session header the service records (``lfdlog.mapping.session_header``;
+    default a plain live session of ``task`` with the learner's default settings), handed
+    to it whole, so it records every setting it was given.
 
     The headset gateway gets a new host key for this session (in a private temporary
     folder, removed at the end) and the service its public key, so the service records
     the headset's reports and nobody else's; ``headset_key`` (hex or a ``.pub`` file)
     names the key of a headset run on its own (``lfdlog headset --key``). With a headset
-    the service records ``GuidanceShown``, what its reports are checked against."""
+    the service records ``GuidanceShown``, what its reports are checked against.
+
+    Every host runs in one process group (and ends when the launcher dies); a host that
+    ends with an error before the session ended (a refused certificate, no link within
+    ``connect_timeout_s``) stops every host, and the launch returns its exit code."""
     import shutil
     import tempfile
 
@@ -443,7 +504,8 @@ def launch(
         return args
 
     extra = {
-        "service": ["--out", out, "--demos", str(demos), "--rule", rule, "--weights", weights, "--formula", formula, "--display", display, "--source", "simulated" if simulated else "human"]
+        "service": ["--out", out, "--demos", str(demos), "--source", "simulated" if simulated else "human"]
+        + (["--header", header.model_dump_json()] if header is not None else [])
         + (["--key", key] if key else [])
         + (["--headset-key", headset_key, "--shown-events"] if headset_key else []),
         "robot": [],
@@ -456,6 +518,20 @@ def launch(
         + (["--key", str(key_dir / "headset.key")] if key_dir else []),
     }
     procs: dict[str, subprocess.Popen] = {}
+    groups: list[int] = []  # every host in one process group: ended together on every exit path
+    failed: list[str] = []
+    codes: list[int] = []
+
+    def start(cmd: list[str]) -> subprocess.Popen:
+        pgid = groups[0] if groups else 0
+        try:
+            p = subprocess.Popen(cmd, env=env, cwd=root, process_group=pgid, preexec_fn=_end_with_parent)
+        except PermissionError:  # the group's first host ended already (its group with it): a group of its own
+            pgid = 0
+            p = subprocess.Popen(cmd, env=env, cwd=root, process_group=0, preexec_fn=_end_with_parent)
+        if pgid == 0:
+            groups.append(p.pid)
+        return p
 
     def interrupt(*_: object) -> None:
         raise KeyboardInterrupt
@@ -464,16 +540,24 @@ def launch(
     previous = signal.signal(signal.SIGTERM, interrupt) if threading.current_thread() is threading.main_thread() else None
     try:
         for host in hosts:
-            procs[host] = subprocess.Popen(py + [host] + endpoints(host) + extra[host], env=env, cwd=root)
+            procs[host] = start(py + [host] + endpoints(host) + extra[host] + ["--connect-timeout", str(connect_timeout_s)])
             time.sleep(0.3)
         if view_port is not None:
             # Rerun, live: the viewer follows the recording as the service writes it (the same logger as files).
             grpc = _free_port()
             view = [sys.executable, "-m", "lfdlog.cli", "view", "--follow", out, "--serve", "--web-port", str(view_port), "--grpc-port", str(grpc)]
-            procs["view"] = subprocess.Popen(view, env=env, cwd=root)
+            procs["view"] = start(view)
         deadline = time.time() + timeout_s
         while procs["service"].poll() is None and time.time() < deadline:
+            # A host that ends with an error before the session ends (its certificate refused,
+            # no link within its deadline, a bad option) ends the launch: nothing waits on it.
+            failed = [f"the {h} host ended with exit code {p.returncode}" for h, p in procs.items() if p.poll() not in (None, 0)]
+            codes = [p.returncode for p in procs.values() if p.returncode not in (None, 0)]
+            if failed:
+                break
             time.sleep(0.1)
+        if procs["service"].poll() not in (None, 0) and not failed:
+            failed, codes = [f"the service host ended with exit code {procs['service'].returncode}"], [procs["service"].returncode]
         if "headset" in procs and procs["service"].poll() is not None:
             # The page stays up a while after the end (late joiners, a last look).
             try:
@@ -485,35 +569,52 @@ def launch(
     except KeyboardInterrupt:
         pass
     finally:
-        # The service first (it finalizes the recording), then the others.
+        # The service first (it finalizes the recording), then the others; then the whole
+        # group, so that nothing the hosts started outlives the launcher either.
         for host in ("service", "joystick", "robot", "ar", "headset", "view"):
             stop_process(procs.get(host))
+        for pgid in groups:
+            try:
+                os.killpg(pgid, signal.SIGKILL)
+            except (ProcessLookupError, PermissionError):
+                pass
         if previous is not None:
             signal.signal(signal.SIGTERM, previous)
         if key_dir is not None:
             shutil.rmtree(key_dir, ignore_errors=True)
+    if failed:
+        print(f"live: {'; '.join(failed)} before the session ended (the reason is above): every host was stopped", file=sys.stderr, flush=True)
+        return codes[0] if codes and codes[0] > 0 else 1  # the first failed host's code, not that of a host the stop ended
     return procs["service"].returncode if "service" in procs and procs["service"].returncode is not None else 1
+
+
+def _end_with_parent() -> None:
+    """In a launched host, before it runs: end it (SIGTERM) when the launcher dies, even
+    by SIGKILL (Linux ``prctl(PR_SET_PDEATHSIG)``; elsewhere the process group does it)."""
+    if sys.platform.startswith("linux"):
+        import ctypes
+
+        ctypes.CDLL(None, use_errno=True).prctl(1, signal.SIGTERM)  # 1 = PR_SET_PDEATHSIG
 
 
 def register_live(sub: argparse._SubParsersAction) -> None:
     """Add ``lfdlog live`` to lfdlog's command line (entry point group ``lfdlog.commands``)."""
-    from learner.loop import DISPLAYS
-    from lfdlog.cli.options import add_cache, add_guidance, add_key, add_task, positive_int, session_id
+    from lfdlog.cli.options import add_cache, add_guidance, add_key, add_learner, add_max_demos, add_task, session_id
 
     live = sub.add_parser("live", help="the live system over Zenoh: service, robot host, AR client and joystick as processes")
     live.add_argument("--out", default=None, help="session file (default sessions/<session_id>.mcap)")
-    live.add_argument("--demos", type=positive_int, default=3)
+    add_max_demos(live, default=3, deprecated_alias="--demos")
     live.add_argument("--simulated", action="store_true", help="a simulated teacher drives the joystick")
     live.add_argument("--script", default=None, help="replay a recorded joystick stream (JSON lines)")
     add_task(live)
-    add_guidance(live)
+    add_guidance(live, display=True)
+    add_learner(live)
     live.add_argument("--start", type=int, default=0, help="grid index of the simulated teacher's first demo")
     live.add_argument("--connect", action="append", default=[], help="also connect to this Zenoh endpoint (a router: tcp/HOST:7447)")
     live.add_argument("--rrd", default=None, help="the AR client also renders the headset view into this .rrd")
     live.add_argument("--time-scale", type=float, default=1.0, help="< 1 runs the simulated joystick faster than real time")
     live.add_argument("--session-id", type=session_id, default=None)
     add_key(live)
-    live.add_argument("--display", default="heatmap", choices=DISPLAYS, help="what the teacher is shown in training (default heatmap)")
     live.add_argument("--headset", type=int, default=None, metavar="PORT", help="also serve the headset page on PORT (0: any free port; the address is printed)")
     live.add_argument("--headset-host", default="127.0.0.1", help="address the headset page binds to (default 127.0.0.1)")
     live.add_argument("--headset-key", default=None, metavar="PUB", help="record the reports of a headset run on its own (lfdlog headset --key K): its public key, hex or K.pub")
@@ -526,6 +627,7 @@ def register_live(sub: argparse._SubParsersAction) -> None:
 
 def _cmd_live(args: argparse.Namespace) -> int:
     from lfdlog.cli.options import grid_index, key_path_from_args, signer_from_args, settings_from_args
+    from lfdlog.mapping import session_header
     from lfdlog.session import new_session_id
 
     settings = settings_from_args(args)  # refuse bad settings here, before any process starts
@@ -553,12 +655,16 @@ def _cmd_live(args: argparse.Namespace) -> int:
     refuse_existing(out)  # before any host starts
     if not args.simulated and not args.script:
         print("lfdlog live: a real gamepad needs the joystick host on its machine; here use --simulated or --script FILE")
+    simulated = args.simulated or not args.script
+    # The header the service records, whole: every learner and guidance setting given here.
+    header = session_header(settings.task, settings.learner, settings.guidance, participant="live",
+                            condition=f"live {'simulated' if simulated else 'human'}")
     rc = launch(
-        str(out.resolve()), args.demos, session, task=args.task, simulated=args.simulated or not args.script,
-        script=args.script, start=args.start, time_scale=args.time_scale, rrd=args.rrd, rule=args.rule,
-        weights=args.weights, formula=args.formula, connect=args.connect, cache=args.cache,
+        str(out.resolve()), args.max_demos, session, task=args.task, simulated=simulated,
+        script=args.script, start=args.start, time_scale=args.time_scale, rrd=args.rrd, header=header,
+        connect=args.connect, cache=args.cache,
         key=str(key.resolve()) if key else None,
-        display=args.display, headset_port=args.headset, headset_host=args.headset_host, headset_linger_s=args.linger, view_port=args.view, tls_dir=str(Path(args.tls).resolve()) if args.tls else None,
+        headset_port=args.headset, headset_host=args.headset_host, headset_linger_s=args.linger, view_port=args.view, tls_dir=str(Path(args.tls).resolve()) if args.tls else None,
         headset_key=headset_key,
     )
     print(f"live session {session} recorded in {out}" if rc == 0 else f"live session failed (service exit code {rc})")
@@ -595,10 +701,8 @@ def main(argv: list[str] | None = None) -> int:
     _common(s)
     s.add_argument("--out", required=True)
     s.add_argument("--demos", type=int, default=20)
-    s.add_argument("--rule", default="entropy")
-    s.add_argument("--weights", default="1,1,1")
-    s.add_argument("--formula", default="paper")
-    s.add_argument("--display", default="heatmap")
+    s.add_argument("--header", default=None, metavar="JSON",
+                   help="the session header to record (lfdlog live passes the one its options make; default: a live session of --task with the learner's defaults)")
     s.add_argument("--source", default="human")
     s.add_argument("--key", default=None, help="host key file that signs the session (default: unsigned)")
     s.add_argument("--headset-key", default=None, help="the headset host's public key (hex or .pub file): only its reports are recorded")
@@ -636,13 +740,18 @@ def main(argv: list[str] | None = None) -> int:
     rt.add_argument("--tls-name", default=None)
     rt.set_defaults(func=run_router)
     args = parser.parse_args(argv)
-    from lfdlog.errors import LfdlogError
+    from lfdlog.errors import InvalidInputError, LfdlogError
+
+    from .tls import LinkError
 
     try:
+        for name in ("key", "headset_key"):  # '' from an unset variable never means "no key"
+            if getattr(args, name, None) == "":
+                raise InvalidInputError(f"--{name.replace('_', '-')} is empty (an unset variable?): give a key file, or leave the option out")
         return int(args.func(args))
     except LfdlogError as exc:  # bad input: a sentence, not a traceback
         print(f"{parser.prog} {args.role}: error: {exc}", file=sys.stderr, flush=True)
-        return 2
+        return 3 if isinstance(exc, LinkError) else 2
 
 
 if __name__ == "__main__":

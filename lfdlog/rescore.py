@@ -6,8 +6,9 @@ whose header carries the new settings and names its source (``derived_from``: th
 file's sha256 and session id). The learner's events are computed afresh. The source file
 is only read, never written.
 
-With the original settings the new derived events equal the original ones field for
-field (wall times excepted): ``audit`` checks exactly that.
+With the original settings the new derived events repeat the original ones: the same
+decisions exactly, the same numbers within a tolerance (``lfdlog.audit``; ``audit``
+lists the differences).
 
 A damaged source (``store.check_session``) is refused unless ``allow_damaged``; a
 cut-off one is re-scored as far as it goes. The new file is recorded beside its place
@@ -22,25 +23,26 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
+from pydantic import ValidationError
+
+from learner.settings import GuidanceSettings, LearnerSettings, SettingsError, checked, describe
+
 from .errors import InvalidInputError
 from .events import (
-    DERIVED_KINDS,
     DEVICE_KINDS,
     HEADSET_KINDS,
-    VOLATILE_FIELDS,
     DemonstrationDiscarded,
     DemonstrationRecorded,
     DerivedFrom,
     Envelope,
-    GuidanceConfig,
-    LearnerConfig,
     PhaseChanged,
     QuestionnaireAnswered,
     SessionEnded,
     SessionStarted,
     payload,
 )
-from .mapping import header_problems
+from .codec import STORED
+from .mapping import header_problems, session_header
 from .output import staged_new
 from .session import TeachingSession, new_session_id
 from .signing import HostKey
@@ -119,23 +121,24 @@ def rescore(
         raise InvalidInputError(f"{src}: does not start with a SessionStarted event")
     header: SessionStarted = events[0]
     changes = {"weights": tuple(weights) if weights is not None else None, "formula": formula, "rule": rule, **(guidance or {})}
-    new_guidance = GuidanceConfig(**{**header.guidance.model_dump(), **{k: v for k, v in changes.items() if v}})
-    new_learner = LearnerConfig(**{**header.learner.model_dump(), **(learner or {})})
-    new_header = SessionStarted(
-        time_ns=header.time_ns,
-        tool_version=header.tool_version,
-        task=header.task,
-        learner=new_learner,
-        guidance=new_guidance,
-        phase=header.phase,
-        participant=header.participant,
-        condition=header.condition,
-        seed=header.seed,
+    # Read for types as the header was (values are checked just below, with the header's).
+    try:
+        new_guidance = GuidanceSettings.model_validate(
+            {**header.guidance.model_dump(), **{k: v for k, v in changes.items() if v}}, context=STORED)
+        new_learner = LearnerSettings.model_validate({**header.learner.model_dump(), **(learner or {})}, context=STORED)
+        if learner or guidance or weights is not None or formula or rule:
+            checked(new_learner), checked(new_guidance)  # what was asked, named as such (not as the header's)
+    except ValidationError as exc:
+        raise InvalidInputError(f"{src}: the new settings are refused: {describe(exc)}") from None
+    except SettingsError as exc:
+        raise InvalidInputError(f"{src}: the new settings are refused: {exc}") from None
+    new_header = session_header(
+        header.task, new_learner, new_guidance, time_ns=header.time_ns, tool_version=header.tool_version,
+        phase=header.phase, participant=header.participant, condition=header.condition, seed=header.seed,
         derived_from=DerivedFrom(file_sha256=file_sha256(src), session_id=header.session_id),
-        notes=f"re-scored from {header.session_id}",
-        demo_source=header.demo_source,
-        shown_events=header.shown_events,
+        notes=f"re-scored from {header.session_id}", demo_source=header.demo_source, shown_events=header.shown_events,
         headset_key=header.headset_key,  # the key the carried headset reports were accepted from
+        stored=True,
     )
     problems = header_problems(new_header)
     if problems:
@@ -185,36 +188,8 @@ def _replay_into(
 
 
 def audit(original: str | Path, rescored: str | Path) -> list[str]:
-    """Differences between the derived events of two sessions (empty: identical).
+    """The real differences between a session and its re-run (empty: the decisions are
+    identical and every number within the tolerance): ``lfdlog.audit.compare``."""
+    from .audit import compare
 
-    Compares each derived event's payload in order, wall-time fields excepted.
-    """
-    def derived(path: str | Path) -> list[dict[str, Any]]:
-        rows = []
-        # Cross-references are seqs within each file; signatures (one file may be signed,
-        # the other not) shift seqs, so they are compared as positions among the rest.
-        position: dict[int, int] = {}
-        for e in SessionReader(path, warn=False).events():
-            if e.kind == "ChainSigned":
-                continue
-            position[e.seq] = len(position)
-            if e.kind not in DERIVED_KINDS:
-                continue
-            p = payload(e)
-            for f in VOLATILE_FIELDS:
-                p.pop(f, None)
-            for ref in ("model_seq", "evaluation_seq", "entropy_seq"):
-                if ref in p:
-                    p[ref] = position.get(p[ref], -1)
-            rows.append(p)
-        return rows
-
-    a, b = derived(original), derived(rescored)
-    problems = []
-    if len(a) != len(b):
-        problems.append(f"{len(a)} derived events in the original, {len(b)} in the re-scored session")
-    for i, (x, y) in enumerate(zip(a, b)):
-        if x != y:
-            keys = sorted(k for k in set(x) | set(y) if x.get(k) != y.get(k))
-            problems.append(f"derived event {i} ({x.get('kind')}): fields differ: {', '.join(keys)}")
-    return problems
+    return compare(original, rescored).problems

@@ -99,15 +99,17 @@ def test_a_failed_export_leaves_nothing_behind(tmp_path) -> None:
     assert leftovers(tmp_path) == []
 
 
-def test_export_gives_big_integers_as_integers(tmp_path) -> None:
+def test_export_gives_big_integers_exactly_for_any_reader(tmp_path) -> None:
+    """Integers beyond 2**53 - 1 as decimal strings (rule 2's form: JSON.parse keeps them;
+    tests/test_export.py runs Node and pandas on it), smaller ones as JSON integers."""
     src = tmp_path / "s.mcap"
     small_session(src, samples=True)
     out = tmp_path / "ev.jsonl"
     assert main(["export", str(src), "--out", str(out)]) == 0
     rows = [json.loads(line) for line in out.read_text().splitlines()]
-    assert rows[0]["time_ns"] == NOW and isinstance(rows[0]["time_ns"], int)
+    assert rows[0]["time_ns"] == str(NOW) and rows[1]["seq"] == 1
     joy = next(r for r in rows if r["kind"] == "JoystickSampled")
-    assert joy["t_ns"] == [NOW, NOW + 1, NOW + 2]
+    assert joy["t_ns"] == [str(NOW), str(NOW + 1), str(NOW + 2)]
     stored = tmp_path / "stored.jsonl"
     assert main(["export", str(src), "--stored", "--out", str(stored)]) == 0
     assert json.loads(stored.read_text().splitlines()[0])["time_ns"] == str(NOW)  # the bytes the hash covers
@@ -116,7 +118,7 @@ def test_export_gives_big_integers_as_integers(tmp_path) -> None:
 
     with open(tmp_path / "csv" / "JoystickSampled.csv", newline="") as fh:
         first = next(csv.DictReader(fh))
-    assert json.loads(first["t_ns"]) == [NOW, NOW + 1, NOW + 2]
+    assert json.loads(first["t_ns"]) == [str(NOW), str(NOW + 1), str(NOW + 2)] and int(first["time_ns"]) > 2**53
 
 
 def test_recover_refuses_its_source_and_existing_files_and_skips_a_damaged_chunk(tmp_path, capsys) -> None:
@@ -136,8 +138,10 @@ def test_recover_refuses_its_source_and_existing_files_and_skips_a_damaged_chunk
     assert "lost seq " in captured.err and "Traceback" not in captured.err
     from lfdlog.store import SessionReader
 
-    seqs = [e.seq for e in SessionReader(fixed, warn=False).events()]
+    events = list(SessionReader(fixed, warn=False).events())
+    seqs = [e.seq for e in events if e.kind != "SessionRecovered"]
     assert seqs[-1] == 20 and len(seqs) < 21  # the events after the damaged chunk are kept
+    assert events[-1].kind == "SessionRecovered" and events[-1].lost  # the loss is named inside the chain
     assert leftovers(tmp_path) == []
 
 
@@ -177,9 +181,11 @@ def test_readers_warn_on_a_cut_off_file(tmp_path, capsys) -> None:
 def test_readers_warn_on_a_damaged_file_and_rescore_refuses_it(tmp_path, capsys) -> None:
     bad = damaged_golden(tmp_path)
     capsys.readouterr()
-    for argv in (["replay", str(bad)], ["export", str(bad)]):
+    for argv in (["replay", str(bad)], ["export", str(bad), "--include-damaged"]):
         assert main(argv) == 0
         assert "DAMAGED" in capsys.readouterr().err, argv
+    assert main(["export", str(bad)]) == 2  # export refuses a damaged file unless told (issue 22)
+    assert "does not draw on a damaged file" in capsys.readouterr().err
     assert main(["info", str(bad)]) == 1
     out = tmp_path / "re.mcap"
     assert main(["rescore", str(bad), "--out", str(out), "--quiet"]) == 2
@@ -190,15 +196,17 @@ def test_readers_warn_on_a_damaged_file_and_rescore_refuses_it(tmp_path, capsys)
     assert main(["rescore", str(out), "--out", str(out), "--quiet"]) == 2  # nor onto its source
 
 
-def test_plot_of_a_damaged_file_warns(tmp_path, capsys) -> None:
-    """``plot`` reads through ``SessionReader``, which warns when the read stops early."""
+def test_plot_of_a_damaged_file_is_refused_or_warns(tmp_path, capsys) -> None:
+    """``plot`` refuses a damaged file (issue 22); with --include-damaged it draws it, warned."""
     import warnings
 
     bad = damaged_golden(tmp_path)
     capsys.readouterr()
+    assert main(["plot", str(bad), "--png", str(tmp_path / "p.png")]) == 2
+    assert "does not draw on a damaged file" in capsys.readouterr().err and not (tmp_path / "p.png").exists()
     with warnings.catch_warnings():
         warnings.simplefilter("always")
-        assert main(["plot", str(bad), "--png", str(tmp_path / "p.png")]) == 0
+        assert main(["plot", str(bad), "--png", str(tmp_path / "p.png"), "--include-damaged"]) == 0
     err = capsys.readouterr().err
     assert "lfdlog plot: warning:" in err and "unreadable from byte" in err
 

@@ -1,8 +1,12 @@
 """``lfdlog export``: a session's events as JSON lines, or one CSV per kind, into new files.
 
-JSON lines (default) hold each event as the current schema decodes it, so integers are
-JSON integers (canonical rule 2 stores those beyond 2**53, e.g. ``time_ns``, as decimal
-strings); ``--stored`` writes the exact stored bytes instead (what the hashes cover).
+JSON lines (default) hold each event as the current schema decodes it (old versions
+upcast, every field present), with integers exact in any JSON reader: those beyond
+2**53 - 1 (``time_ns``, sample ``t_ns``) as strings of their decimal digits, as canonical
+rule 2 stores them, so JavaScript's ``JSON.parse`` does not round them; pandas'
+``read_json(lines=True)`` reads such a column back as exact int64. ``--stored`` writes
+the exact stored bytes instead (what the hashes cover). CSV cells holding lists or
+objects are JSON in the same form.
 CSV writes one file per kind into a new folder. Nothing is written over a file, nor
 onto the source: the output is staged beside its place and linked in when complete.
 """
@@ -19,6 +23,7 @@ from pathlib import Path
 from typing import Any, TextIO
 
 from ..events import EVENT_TYPES
+from ..jcs import exact_ints
 from .options import one_of
 
 
@@ -29,6 +34,9 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--out", default=None, help="a new file (jsonl; default stdout) or a new folder (csv; required)")
     p.add_argument("--kinds", type=one_of(tuple(EVENT_TYPES), "event kind"), default=None, help="comma-separated event kinds")
     p.add_argument("--stored", action="store_true", help="jsonl: the exact stored bytes (big integers as strings under rule 2)")
+    from .integrity import add_include_damaged
+
+    add_include_damaged(p)
     p.set_defaults(func=run)
 
 
@@ -38,13 +46,13 @@ def _rows(reader: Any, kinds: list[str] | None, stored: bool) -> Any:
     for item in reader.stored():
         if kinds and item.kind not in kinds:
             continue
-        yield item.kind, item.data, (item.stored if stored else decode(item.stored).model_dump(mode="json"))
+        yield item.kind, item.data, (item.stored if stored else exact_ints(decode(item.stored).model_dump(mode="json")))
 
 
 def run(args: argparse.Namespace) -> int:
     from ..errors import InvalidInputError
     from ..store import SessionReader
-    from .integrity import warn_unless_intact
+    from .integrity import refuse_damaged
     from ..output import refuse_existing, refuse_source, staged_new, staged_new_folder
 
     if args.format == "csv" and not args.out:
@@ -52,7 +60,7 @@ def run(args: argparse.Namespace) -> int:
     if args.out:
         refuse_source(args.out, args.file)
         refuse_existing(args.out)
-    warn_unless_intact(args.file, "export")
+    refuse_damaged(args.file, "export", args.include_damaged)
     reader = SessionReader(args.file, warn=False)
     if args.format == "jsonl":
         if not args.out:
@@ -67,7 +75,7 @@ def run(args: argparse.Namespace) -> int:
         files: dict[str, tuple[TextIO, csv.DictWriter]] = {}
         try:
             for kind, _data, row in _rows(reader, args.kinds, args.stored):
-                flat = {k: (json.dumps(v) if isinstance(v, (list, dict)) else v) for k, v in row.items()}
+                flat = {k: (json.dumps(exact_ints(v)) if isinstance(v, (list, dict)) else v) for k, v in row.items()}
                 if kind not in files:
                     fh = open(Path(folder) / f"{kind}.csv", "x", newline="", encoding="utf-8")
                     files[kind] = (fh, csv.DictWriter(fh, fieldnames=list(flat)))

@@ -1,9 +1,10 @@
 """Option groups shared by the commands, declared once, and ``settings_from_args``.
 
-``add_task``, ``add_learner`` (``--k-range``, ``--reg``), ``add_guidance``
-(``--rule``, ``--weights``, ``--formula``, optionally ``--display``), ``add_seed`` and
-``add_cache`` add the options; ``settings_from_args`` turns them into the learner's
-settings, refusing bad values as ``InvalidInputError``. Closed sets of values are
+``add_task``, ``add_learner`` (``--settings FILE``, ``--k-range``, ``--reg``...),
+``add_guidance`` (``--rule``, ``--weights``, ``--formula``, optionally ``--display``),
+``add_max_demos``, ``add_seed`` and ``add_cache`` add the options; ``settings_from_args``
+turns them into the learner's settings (its defaults, under the settings file, under the
+options given), refusing bad values as ``InvalidInputError`` naming the key. Closed sets of values are
 ``choices``: rules from ``learner.guidance.RULES``, formulas from
 ``learner.entropy.FORMULAS``, demo sources from ``learner.demos.SOURCES``, displays.
 ``LFDLOG_CACHE`` is read here (``cache_from_args``), nowhere else; so are the host
@@ -141,15 +142,24 @@ def add_task(p: argparse.ArgumentParser) -> None:
     p.add_argument("--task", default="maze", help=f"built-in task ({', '.join(TASKS)}) or a .json/.toml task file")
 
 
+def add_settings_file(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--settings", default=None, metavar="FILE",
+                   help="learner and guidance settings from a TOML file of [learner] and [guidance] tables, keyed as the session "
+                        "header's fields ('lfdlog info SESSION --settings' prints a session's); the options given here override it")
+
+
 def add_learner(p: argparse.ArgumentParser) -> None:
+    """The learner's most used options (every field: ``--settings FILE``); they default to
+    None: unset, the settings file's value or the learner's default holds."""
     d = _DEFAULT_LEARNER
-    p.add_argument("--k-range", type=k_range, default=d.k_range, help="K tried by BIC, 'first,last' (default 1,8)")
-    p.add_argument("--k-grow", type=int, default=d.k_grow,
+    add_settings_file(p)
+    p.add_argument("--k-range", type=k_range, default=None, help="K tried by BIC, 'first,last' (default 1,8)")
+    p.add_argument("--k-grow", type=non_negative_int, default=None,
                    help=f"while BIC picks the top K, try this many more (up to {d.k_cap}); 0 keeps the range (default {d.k_grow})")
-    p.add_argument("--reg", type=positive_float, default=d.reg, help="TP-GMM covariance regularisation in m^2 (default 1e-6)")
-    p.add_argument("--search", choices=SEARCHES, default=d.search,
+    p.add_argument("--reg", type=positive_float, default=None, help="TP-GMM covariance regularisation in m^2 (default 1e-6)")
+    p.add_argument("--search", choices=SEARCHES, default=None,
                    help=f"each fit after the first warm-started from the previous one, or from scratch (default {d.search})")
-    p.add_argument("--reproduction", choices=REPRODUCTIONS, default=d.reproduction,
+    p.add_argument("--reproduction", choices=REPRODUCTIONS, default=None,
                    help=f"how GMR weighs the components: by time (the paper's), also by the start situation, or by the product's density "
                         f"(default {d.reproduction}; README 'Efficacy drops')")
     p.add_argument("--bandwidth-scale", type=positive_float, default=None,
@@ -157,24 +167,44 @@ def add_learner(p: argparse.ArgumentParser) -> None:
                         "fixed beforehand; 4 did best on the maze but was chosen after seeing the outcomes: README 'Efficacy drops')")
 
 
-def add_guidance(p: argparse.ArgumentParser, *, rule: bool = True, display: bool = False, defaults: bool = True) -> None:
+def add_guidance(p: argparse.ArgumentParser, *, rule: bool = True, display: bool = False) -> None:
     """``--rule`` (if ``rule``), ``--weights``, ``--formula``, ``--normalisation``,
-    ``--heuristic``, ``--proxy`` and ``--display`` (if ``display``); with
-    ``defaults=False`` they default to None (keep what is there)."""
+    ``--heuristic``, ``--proxy`` and ``--display`` (if ``display``). They default to None:
+    unset, the settings file's value holds, else the learner's default (re-scoring: the
+    session's); the help says the learner's default."""
     d = _DEFAULT_GUIDANCE
-    keep = lambda value: value if defaults else None  # noqa: E731
     if rule:
-        p.add_argument("--rule", default=keep(d.rule), choices=RULES, help="guidance rule")
-    p.add_argument("--weights", default=keep("1,1,1"), help="entropy weights alpha,beta,gamma (default 1,1,1)")
-    p.add_argument("--formula", default=keep(d.formula), choices=FORMULAS, help=f"entropy formula (default {d.formula})")
-    p.add_argument("--normalisation", default=keep(d.normalisation), choices=NORMALISATIONS,
+        p.add_argument("--rule", default=None, choices=RULES, help=f"guidance rule (default {d.rule})")
+    p.add_argument("--weights", default=None, help="entropy weights alpha,beta,gamma (default 1,1,1)")
+    p.add_argument("--formula", default=None, choices=FORMULAS, help=f"entropy formula (default {d.formula})")
+    p.add_argument("--normalisation", default=None, choices=NORMALISATIONS,
                    help=f"entropy feature scales: fixed task scales or the paper's grid maximum (default {d.normalisation})")
-    p.add_argument("--heuristic", default=keep(d.heuristic), choices=HEURISTIC_READINGS,
+    p.add_argument("--heuristic", default=None, choices=HEURISTIC_READINGS,
                    help=f"the heuristic rule's reading of 'within 4 cm' / 'surrounded' (default {d.heuristic})")
-    p.add_argument("--proxy", default=keep(d.proxy), choices=PROXIES,
+    p.add_argument("--proxy", default=None, choices=PROXIES,
                    help=f"the lookahead rule's proxy teacher (default {d.proxy}; 'planner' on planner demos is an oracle)")
     if display:
-        p.add_argument("--display", default=d.display, choices=DISPLAYS, help="what the teacher is shown")
+        p.add_argument("--display", default=None, choices=DISPLAYS, help=f"what the teacher is shown (default {d.display})")
+
+
+class _DeprecatedAlias(argparse.Action):
+    """An old option name that still works and says which one replaces it."""
+
+    def __init__(self, *args, new: str = "", **kwargs) -> None:
+        self.new = new
+        super().__init__(*args, **kwargs)
+
+    def __call__(self, parser, namespace, values, option_string=None) -> None:
+        print(f"note: {option_string} is deprecated, use {self.new} (the same in every command)", file=sys.stderr)
+        setattr(namespace, self.dest, values)
+
+
+def add_max_demos(p: argparse.ArgumentParser, default: int = 20, deprecated_alias: str | None = None) -> None:
+    """``--max-demos``: the one name of the demo budget (``deprecated_alias`` still accepted, with a note)."""
+    p.add_argument("--max-demos", type=positive_int, default=default, help=f"stop after this many demos (default {default})")
+    if deprecated_alias:
+        p.add_argument(deprecated_alias, dest="max_demos", type=positive_int, action=_DeprecatedAlias, new="--max-demos",
+                       help="deprecated: --max-demos")
 
 
 def add_demo_source(p: argparse.ArgumentParser) -> None:
@@ -203,9 +233,19 @@ def add_cache(p: argparse.ArgumentParser) -> None:
     p.add_argument("--cache", default=None, help="demo library cache folder (default $LFDLOG_CACHE or ~/.cache/lfdlog)")
 
 
+class _OneKey(argparse.Action):
+    """``--key`` given once: a session is signed by one host key, so a second ``--key``
+    is refused rather than silently replacing the first."""
+
+    def __call__(self, parser, namespace, values, option_string=None) -> None:
+        if getattr(namespace, self.dest, None) is not None:
+            parser.error(f"--key given twice ({getattr(namespace, self.dest)}, {values}): a session is signed by one host key; give one")
+        setattr(namespace, self.dest, values)
+
+
 def add_key(p: argparse.ArgumentParser) -> None:
     """``--key`` and ``--unsigned``: the host key that signs the session."""
-    p.add_argument("--key", default=None,
+    p.add_argument("--key", default=None, action=_OneKey,
                    help=f"host key that signs the session (default ${KEY_ENV}, else {DEFAULT_KEY} if it exists; make one with 'lfdlog key new')")
     p.add_argument("--unsigned", action="store_true", help="record without signing, even if a host key is found")
 
@@ -213,6 +253,8 @@ def add_key(p: argparse.ArgumentParser) -> None:
 def key_path_from_args(args: argparse.Namespace) -> Path | None:
     """The host key file: ``--key``, else ``$LFDLOG_KEY``, else ``~/.config/lfdlog/host.key``
     if it exists, else None (``--unsigned``: None)."""
+    if getattr(args, "key", None) == "":
+        raise InvalidInputError("--key is empty (an unset variable?): give the host key file, or --unsigned to record without one")
     if getattr(args, "unsigned", False):
         if getattr(args, "key", None):
             raise InvalidInputError("--key and --unsigned contradict each other: give one")
@@ -247,7 +289,7 @@ def add_simulated_teacher(p: argparse.ArgumentParser, *, display: bool = False) 
     add_source(p)
     add_demo_source(p)
     p.add_argument("--start", type=int, default=0, help="grid index of the first demo (default 0)")
-    p.add_argument("--max-demos", type=positive_int, default=20, help="stop after this many demos (default 20)")
+    add_max_demos(p)
     add_learner(p)
     add_seed(p)
     add_cache(p)
@@ -287,22 +329,42 @@ def _given(args: argparse.Namespace, *names: str) -> dict:
     return {n: getattr(args, n) for n in names if getattr(args, n, None) is not None}
 
 
+LEARNER_FLAGS = ("k_range", "k_grow", "reg", "search", "warm_at_cap", "reproduction", "bandwidth_scale")
+GUIDANCE_FLAGS = ("formula", "rule", "display", "normalisation", "heuristic", "proxy")
+
+
+def flag_layers(args: argparse.Namespace) -> tuple[dict, dict]:
+    """The learner and guidance fields the command line gave (unset options left out)."""
+    guidance = _given(args, *GUIDANCE_FLAGS)
+    if getattr(args, "weights", None) is not None:
+        guidance["weights"] = weights_from(args.weights)
+    return _given(args, *LEARNER_FLAGS), guidance
+
+
+def file_layers(args: argparse.Namespace) -> tuple[dict, dict]:
+    """The ``[learner]`` and ``[guidance]`` tables of ``--settings FILE`` (empty without)."""
+    if getattr(args, "settings", None) is None:
+        return {}, {}
+    from ..settings_file import read_settings_file
+
+    tables = read_settings_file(args.settings)
+    return tables["learner"], tables["guidance"]
+
+
 def settings_from_args(args: argparse.Namespace) -> Settings:
-    """Task, learner and guidance settings from the shared options (absent ones keep
-    the learner's defaults); refused values are ``InvalidInputError``."""
+    """Task, learner and guidance settings: the learner's defaults, under ``--settings
+    FILE``'s tables, under the options given; refused values are ``InvalidInputError``
+    naming the key."""
+    from ..settings_file import settings_with
+
     task = task_by_name(args.task)
-    if getattr(args, "bandwidth_scale", None) is not None and getattr(args, "reproduction", None) != "situation":
+    file_learner, file_guidance = file_layers(args)
+    flags_learner, flags_guidance = flag_layers(args)
+    where = f"--settings {args.settings} or the options" if getattr(args, "settings", None) else "the options"
+    learner = settings_with(_DEFAULT_LEARNER, file_learner, flags_learner, where=f"{where} [learner]")
+    guidance = settings_with(_DEFAULT_GUIDANCE, file_guidance, flags_guidance, where=f"{where} [guidance]")
+    if "bandwidth_scale" in flags_learner and learner.reproduction != "situation":
         raise InvalidInputError("--bandwidth-scale applies to --reproduction situation only (the other reproductions have no kernel)")
-    try:
-        learner = LearnerSettings(**_given(args, "k_range", "k_grow", "reg", "search", "reproduction", "bandwidth_scale"))
-        guidance = GuidanceSettings(
-            **({"weights": weights_from(args.weights)} if getattr(args, "weights", None) is not None else {}),
-            **_given(args, "formula", "rule", "display", "normalisation", "heuristic", "proxy"),
-        )
-    except InvalidInputError:
-        raise
-    except ValueError as exc:
-        raise InvalidInputError(str(exc)) from None
     return Settings(task, learner, guidance)
 
 

@@ -30,6 +30,9 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--no-reproductions", action="store_true", help="leave out the reproduced trajectories")
     p.add_argument("--seq", type=int, default=None, metavar="N",
                    help="open at step N: the recording holds the session up to seq N (as lfdlog replay --until-seq N shows it)")
+    from .integrity import add_include_damaged
+
+    add_include_damaged(p)
     p.set_defaults(func=run)
 
 
@@ -84,6 +87,10 @@ def _files(args: argparse.Namespace) -> int:
     from ..viewer import save_rrd, telemetry_off_env
     from ..output import staged_new
 
+    from .integrity import refuse_damaged
+
+    for path in args.files:  # every file checked before any is written
+        refuse_damaged(path, "view", args.include_damaged)
     outs = []
     for path, target in zip(args.files, _targets(args)):
         reader = SessionReader(path)
