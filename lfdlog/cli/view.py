@@ -28,6 +28,8 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--web-port", type=int, default=9090, help="port of the web viewer's page")
     p.add_argument("--grpc-port", type=int, default=9876, help="port of the data server the page reads from")
     p.add_argument("--no-reproductions", action="store_true", help="leave out the reproduced trajectories")
+    p.add_argument("--seq", type=int, default=None, metavar="N",
+                   help="open at step N: the recording holds the session up to seq N (as lfdlog replay --until-seq N shows it)")
     from .integrity import add_include_damaged
 
     add_include_damaged(p)
@@ -47,7 +49,11 @@ def run(args: argparse.Namespace) -> int:
         raise InvalidInputError("give either session files or --follow FILE, not both")
     if not args.follow and not args.files:
         raise InvalidInputError("give session files to view, or --follow FILE")
+    if args.seq is not None and args.seq < 0:
+        raise InvalidInputError(f"--seq takes a step of the session (0 or more), got {args.seq}")
     if args.follow:
+        if args.seq is not None:
+            raise InvalidInputError("--seq opens a session file at a step; --follow shows one as it is written (give one of them)")
         return _follow(args)
     return _files(args)
 
@@ -78,7 +84,7 @@ def _files(args: argparse.Namespace) -> int:
     import subprocess
 
     from ..store import SessionReader
-    from ..viewer import save_rrd
+    from ..viewer import save_rrd, telemetry_off_env
     from ..output import staged_new
 
     from .integrity import refuse_damaged
@@ -89,7 +95,7 @@ def _files(args: argparse.Namespace) -> int:
     for path, target in zip(args.files, _targets(args)):
         reader = SessionReader(path)
         with staged_new(target) as tmp:
-            logger = save_rrd(reader.events(), tmp, show_reproductions=not args.no_reproductions)
+            logger = save_rrd(reader.events(seq=(None, args.seq)), tmp, show_reproductions=not args.no_reproductions)
         end = reader.end
         if end is not None and not end.complete:
             print(f"warning: {path} is {end.describe()}; shown up to its last whole record", file=sys.stderr)
@@ -99,15 +105,30 @@ def _files(args: argparse.Namespace) -> int:
         outs.append(str(target))
     rerun = [sys.executable, "-m", "rerun"]
     if args.serve:
-        cmd = rerun + ["--serve-web", "--bind", args.bind, "--web-viewer-port", str(args.web_port), "--port", str(args.grpc_port)] + outs
+        inner = _page_proxy(args)
+        cmd = rerun + ["--serve-web", "--bind", args.bind, "--web-viewer-port", str(inner), "--port", str(args.grpc_port)] + outs
         print(f"web viewer: open {viewer_address(args.bind, args.web_port, args.grpc_port)} (Ctrl-C to stop)", flush=True)
-        return _run_until_stopped(cmd)
+        return _run_until_stopped(cmd, env=telemetry_off_env())
     if args.spawn:
         if not (os.environ.get("DISPLAY") or os.environ.get("WAYLAND_DISPLAY")):
             print("no display: use --save OUT.rrd or --serve instead of --spawn", file=sys.stderr)
             return 2
-        subprocess.Popen(rerun + outs)
+        subprocess.Popen(rerun + outs, env=telemetry_off_env())
     return 0
+
+
+def _page_proxy(args: argparse.Namespace) -> int:
+    """Serve the web viewer's page on --web-port through lfdlog's proxy (a policy that
+    keeps the browser's requests on the viewer's and the data server's address); the
+    port Rerun's own web viewer server is to take (127.0.0.1 only)."""
+    from ..viewer_page import serve_page
+
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        inner = s.getsockname()[1]
+    host = "127.0.0.1" if args.bind in ("0.0.0.0", "::") else args.bind
+    serve_page(args.bind, args.web_port, inner, f"http://{host}:{args.grpc_port}")
+    return inner
 
 
 # ---------------------------------------------------------------------- following
@@ -154,7 +175,7 @@ def _follow(args: argparse.Namespace) -> int:
     import signal
     import subprocess
 
-    from ..viewer import SessionLogger, default_blueprint, recording_for
+    from ..viewer import SessionLogger, default_blueprint, recording_for, telemetry_off_env
     from ..output import refuse_existing, staged_new
 
     path = Path(args.follow)
@@ -165,8 +186,9 @@ def _follow(args: argparse.Namespace) -> int:
     server = None
     if args.serve:
         # A Rerun server without files: the web viewer and a data server we stream into.
-        cmd = [sys.executable, "-m", "rerun", "--serve-web", "--bind", args.bind, "--web-viewer-port", str(args.web_port), "--port", str(args.grpc_port), "--expect-data-soon"]
-        server = subprocess.Popen(cmd, start_new_session=True, stdout=subprocess.DEVNULL)
+        inner = _page_proxy(args)
+        cmd = [sys.executable, "-m", "rerun", "--serve-web", "--bind", args.bind, "--web-viewer-port", str(inner), "--port", str(args.grpc_port), "--expect-data-soon"]
+        server = subprocess.Popen(cmd, start_new_session=True, stdout=subprocess.DEVNULL, env=telemetry_off_env())
         _wait_listening(args.grpc_port)
         print(f"web viewer: open {viewer_address(args.bind, args.web_port, args.grpc_port)} (Ctrl-C to stop)", flush=True)
     stopped = {"now": False}
@@ -189,7 +211,17 @@ def _follow(args: argparse.Namespace) -> int:
                 if args.serve:
                     rec.connect_grpc(f"rerun+http://127.0.0.1:{args.grpc_port}/proxy", default_blueprint=default_blueprint())
                 if args.spawn:
-                    rec.spawn(default_blueprint=default_blueprint())
+                    # rerun's spawn starts the viewer with this process's environment.
+                    saved = {k: os.environ.get(k) for k in ("XDG_CONFIG_HOME", "RERUN_TELEMETRY_ENABLED")}
+                    os.environ.update({k: telemetry_off_env()[k] for k in saved})
+                    try:
+                        rec.spawn(default_blueprint=default_blueprint())
+                    finally:
+                        for k, v in saved.items():
+                            if v is None:
+                                os.environ.pop(k, None)
+                            else:
+                                os.environ[k] = v
                 logger = SessionLogger(rec, show_reproductions=not args.no_reproductions, send_blueprint=True)
             logger.log_event(event)  # type: ignore[union-attr]
             n += 1
@@ -230,12 +262,12 @@ def _stop_group(proc) -> None:
             os.killpg(proc.pid, signal.SIGKILL)
 
 
-def _run_until_stopped(cmd: list[str]) -> int:
+def _run_until_stopped(cmd: list[str], env: dict[str, str] | None = None) -> int:
     """Run ``cmd`` in its own process group; Ctrl-C or SIGTERM stops it (and all it started)."""
     import signal
     import subprocess
 
-    proc = subprocess.Popen(cmd, start_new_session=True)
+    proc = subprocess.Popen(cmd, start_new_session=True, env=env)
 
     def stop(*_: object) -> None:
         raise KeyboardInterrupt

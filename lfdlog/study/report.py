@@ -188,7 +188,7 @@ def markdown(result: dict[str, Any], plan: StudyPlan) -> str:
             def ci(m: str, nd: int = 3) -> str:
                 v = c[m]
                 return f"{_f(v['mean'], nd)} {_ci(v['ci95'][0], v['ci95'][1], f'.{nd}f')}"
-            lines.append(f"| {g} | {ph} | {c['n']} | {ci('time_s', 0)} | {ci('n_demos', 1)} ({c['n_demos']['median']:g}) | "
+            lines.append(f"| {g} | {ph} | {c['n']} | {ci('time_s', 0)} | {ci('n_demos', 1)} ({round(c['n_demos']['median'], 2):g}) | "
                          f"{ci('efficacy')} | {ci('efficiency')} |")
     paper = an.PAPER_STUDY
     lines += ["", "## Change from baseline (ours beside the paper's)", "",
@@ -244,7 +244,7 @@ def markdown(result: dict[str, Any], plan: StudyPlan) -> str:
         for ph in phases:
             c = _cell(result, g, ph)
             ref = paper["median_demos"].get((disp, ph))
-            ours = f"{c['n_demos']['median']:g}" if c is not None else "n/a: no session of this group in this phase"
+            ours = f"{round(c['n_demos']['median'], 2):g}" if c is not None else "n/a: no session of this group in this phase"
             lines.append(f"| {g} | {ph} | {ours} | {ref if ref is not None else 'n/a'} |")
     lines += ["", "## Questionnaires", "", "SUS (0-100): mean [95 % CI], paper beside.", "", "| group | n | ours | paper |", "|---|---|---|---|"]
     for g in result["groups"]:
