@@ -10,6 +10,16 @@ import pytest
 
 from learner.tpgmm import Frame
 
+# No Zenoh session or thread outlives its test, and the run ends even if one does (issue 26).
+from .leak_guard import (  # noqa: F401 - pytest finds hooks by name in this module
+    pytest_configure,
+    pytest_fixture_setup,
+    pytest_runtest_protocol,
+    pytest_runtest_teardown,
+    pytest_sessionfinish,
+    pytest_unconfigure,
+)
+
 TESTS = Path(__file__).resolve().parent
 DATA = TESTS / "data"
 # ../shared/conformance/tpgmm beside the clone (as laid out for developers and CI).

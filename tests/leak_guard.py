@@ -1,0 +1,197 @@
+"""Nothing a test starts outlives it, and the run ends even when a test forgot (issue 26).
+
+Zenoh runs each Python callback on a non-daemon thread that lives as long as its session,
+so one session a failed test never closed kept the interpreter in ``threading._shutdown``
+after pytest's summary, until CI's limit. Here (hooks re-exported by tests/conftest.py):
+
+- ``zenoh.open`` is wrapped (it still opens a real session) to remember which test, and
+  which fixture scope, opened each session;
+- after a test's teardown, a session its body or its function-scoped fixtures opened and
+  left open is closed and the test errors, naming where it was opened (module- and
+  session-scoped fixtures are checked when their scope ends);
+- at the end of the run whatever is still open is closed and named, non-daemon threads
+  still alive are named with their stacks and the test in which they first appeared, the
+  run fails, and the process exits even if such a thread never ends;
+- SIGTERM (``timeout`` in .ci/run) says which test was running and interrupts it, so its
+  finally blocks and fixtures still close what they opened.
+"""
+
+from __future__ import annotations
+
+import faulthandler
+import os
+import signal
+import sys
+import threading
+import time
+import traceback
+from dataclasses import dataclass, field
+
+import pytest
+
+try:  # the guard must not make zenoh a requirement of the suite
+    import zenoh
+except ImportError:  # pragma: no cover
+    zenoh = None  # type: ignore[assignment]
+
+JOIN_S = 10.0  # how long threads get to end after their sessions closed, in all
+
+
+@dataclass
+class Opened:
+    session: object
+    nodeid: str
+    scope: str  # "function" (the test body or a function fixture) or the fixture's scope
+    module: str | None
+    where: str  # the test code that opened it
+
+    def is_open(self) -> bool:
+        try:
+            return not self.session.is_closed()  # type: ignore[attr-defined]
+        except Exception:  # noqa: BLE001 - a session in a bad state counts as closed
+            return False
+
+
+@dataclass
+class _State:
+    opened: list[Opened] = field(default_factory=list)
+    item: pytest.Item | None = None
+    scopes: list[str] = field(default_factory=list)  # fixtures being set up, innermost last
+    thread_seen: dict[int, str] = field(default_factory=dict)  # thread ident -> first test seen in
+    exitstatus: int = 0
+    real_open: object = None
+
+
+STATE = _State()
+
+
+def _where() -> str:
+    """The innermost frame of test code (tests/...) that led to the open."""
+    here = os.path.dirname(os.path.abspath(__file__))
+    frames = [f for f in traceback.extract_stack()[:-2] if os.path.abspath(f.filename).startswith(here) and not f.filename.endswith("leak_guard.py")]
+    f = frames[-1] if frames else traceback.extract_stack()[-3]
+    return f"{os.path.relpath(f.filename)}:{f.lineno} ({f.name})"
+
+
+def _tracking_open(*args, **kwargs):
+    zs = STATE.real_open(*args, **kwargs)  # type: ignore[operator]
+    item = STATE.item
+    STATE.opened.append(Opened(zs, item.nodeid if item else "(outside any test)", STATE.scopes[-1] if STATE.scopes else "function",
+                               item.module.__name__ if item is not None and getattr(item, "module", None) else None, _where()))
+    return zs
+
+
+def _close(records: list[Opened]) -> list[str]:
+    """Close the sessions still open among ``records``; a line naming each."""
+    lines = []
+    for r in records:
+        if r.is_open():
+            try:
+                r.session.close()  # type: ignore[attr-defined]
+                how = "closed it"
+            except Exception as exc:  # noqa: BLE001
+                how = f"closing it failed: {type(exc).__name__}: {exc}"
+            lines.append(f"a Zenoh session opened at {r.where} by {r.nodeid} ({r.scope} scope) was left open; {how}")
+    STATE.opened = [r for r in STATE.opened if r.is_open()]
+    return lines
+
+
+def _on_sigterm(signum, frame) -> None:  # noqa: ARG001
+    capman = STATE_CONFIG.pluginmanager.getplugin("capturemanager") if STATE_CONFIG else None
+    if capman is not None:
+        capman.suspend_global_capture(in_=True)
+    running = os.environ.get("PYTEST_CURRENT_TEST", "no test (between tests)")
+    sys.stderr.write(f"\n=== terminated (signal {signum}) while running: {running}\n")
+    faulthandler.dump_traceback(file=sys.stderr, all_threads=True)
+    sys.stderr.flush()
+    # Interrupt as Ctrl-C does: teardowns run, the summary names what ran.
+    raise KeyboardInterrupt(f"terminated while running {running}")
+
+
+STATE_CONFIG: pytest.Config | None = None
+
+
+def pytest_configure(config: pytest.Config) -> None:
+    global STATE_CONFIG
+    STATE_CONFIG = config
+    if zenoh is not None and STATE.real_open is None:
+        STATE.real_open = zenoh.open
+        zenoh.open = _tracking_open
+    if threading.current_thread() is threading.main_thread():
+        signal.signal(signal.SIGTERM, _on_sigterm)
+
+
+@pytest.hookimpl(wrapper=True)
+def pytest_fixture_setup(fixturedef, request):
+    STATE.scopes.append(fixturedef.scope)
+    try:
+        return (yield)
+    finally:
+        STATE.scopes.pop()
+
+
+@pytest.hookimpl(wrapper=True)
+def pytest_runtest_protocol(item, nextitem):
+    STATE.item = item
+    try:
+        return (yield)
+    finally:
+        STATE.item = None
+
+
+@pytest.hookimpl(wrapper=True)
+def pytest_runtest_teardown(item, nextitem):
+    failure: BaseException | None = None
+    try:
+        result = yield
+    except BaseException as exc:  # noqa: BLE001 - re-raised below, after the check
+        failure, result = exc, None
+    for t in threading.enumerate():
+        STATE.thread_seen.setdefault(t.ident or 0, item.nodeid)
+    mine = [r for r in STATE.opened if r.nodeid == item.nodeid and r.scope == "function"]
+    module_ends = nextitem is None or getattr(nextitem, "module", None) is not getattr(item, "module", None)
+    if module_ends:  # module- and class-scoped fixtures of this module have been finalised
+        modname = item.module.__name__ if getattr(item, "module", None) else None
+        mine += [r for r in STATE.opened if r.module == modname and r.scope in ("module", "class", "package")]
+    lines = _close(mine)
+    if failure is not None:
+        for line in lines:
+            failure.add_note(line)
+        raise failure
+    if lines:
+        pytest.fail("\n".join(lines), pytrace=False)
+    return result
+
+
+def pytest_sessionfinish(session: pytest.Session, exitstatus: int) -> None:
+    lines = _close(list(STATE.opened))
+    deadline = time.monotonic() + JOIN_S
+    main = threading.main_thread()
+    for t in threading.enumerate():
+        if t is not main and not t.daemon:
+            t.join(max(0.0, deadline - time.monotonic()))
+    frames = sys._current_frames()
+    for t in threading.enumerate():
+        if t is not main and not t.daemon and t.is_alive():
+            stack = "".join(traceback.format_stack(frames[t.ident])) if t.ident in frames else "(no Python frame)\n"
+            lines.append(f"non-daemon thread {t.name!r} still alive (first seen after {STATE.thread_seen.get(t.ident or 0, 'the last test')}):\n{stack}")
+    if lines:
+        reporter = session.config.pluginmanager.getplugin("terminalreporter")
+        text = "\n".join(lines)
+        if reporter is not None:
+            reporter.write_sep("=", "left running at the end of the run (issue 26)", red=True)
+            reporter.write_line(text)
+        else:
+            sys.stderr.write(text + "\n")
+        session.exitstatus = pytest.ExitCode.TESTS_FAILED
+    STATE.exitstatus = int(session.exitstatus)
+
+
+@pytest.hookimpl(trylast=True)
+def pytest_unconfigure(config: pytest.Config) -> None:
+    main = threading.main_thread()
+    if any(t is not main and not t.daemon and t.is_alive() for t in threading.enumerate()):
+        # A thread that never ends would hold the interpreter in threading._shutdown.
+        sys.stdout.flush()
+        sys.stderr.flush()
+        os._exit(STATE.exitstatus or int(pytest.ExitCode.TESTS_FAILED))
