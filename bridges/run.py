@@ -7,6 +7,7 @@ headset`` runs the headset gateway alone (joining a live system through ``--conn
 from __future__ import annotations
 
 import argparse
+import functools
 import json
 import os
 import signal
@@ -66,6 +67,10 @@ def _task(name: str):
     return task_by_name(name)
 
 
+# The sessions the running role opened (see _closes_its_sessions).
+_OPENED: list = []
+
+
 def _open(args: argparse.Namespace, role: str, mode: str | None = None):
     """This host's Zenoh session from its command line (TLS when ``--tls`` is given)."""
     from .net import open_session
@@ -85,6 +90,7 @@ def _open(args: argparse.Namespace, role: str, mode: str | None = None):
         page = role == "headset" and getattr(args, "host", None)
         tls.check(serve=bool(names) or bool(page), connect=bool(args.connect), names=names + ([args.host] if page else []))
     zs = open_session(args.listen, args.connect, args.config, mode or args.mode, tls)
+    _OPENED.append(zs)
     timeout = getattr(args, "connect_timeout", None)
     if args.connect and (mode or args.mode) != "router":
         from .tls import LinkError, wait_for_peers
@@ -106,6 +112,27 @@ def _open(args: argparse.Namespace, role: str, mode: str | None = None):
 
             threading.Thread(target=warn, name="tls-link-check", daemon=True).start()
     return zs
+
+
+def _closes_its_sessions(role):
+    """A role that closes the Zenoh sessions it opened on every way out, errors included:
+    each callback of an open session runs on a non-daemon thread, so a role that failed
+    after its first subscriber would otherwise never exit (issue 26)."""
+
+    @functools.wraps(role)
+    def run(args: argparse.Namespace) -> int:
+        mark = len(_OPENED)
+        try:
+            return role(args)
+        finally:
+            while len(_OPENED) > mark:
+                zs = _OPENED.pop()
+                try:
+                    zs.close()  # a no-op for one the role closed itself
+                except Exception as exc:  # noqa: BLE001 - the others must still close
+                    print(f"{role.__name__}: closing Zenoh failed: {type(exc).__name__}: {exc}", file=sys.stderr, flush=True)
+
+    return run
 
 
 def _stop_on_signals(stop) -> None:
@@ -135,6 +162,7 @@ def _service_header(args: argparse.Namespace):
         raise InvalidInputError(f"--header is not a session header this version records: {describe(exc)}") from None
 
 
+@_closes_its_sessions
 def run_service(args: argparse.Namespace) -> int:
     from .keys import Keys
     from .service import SessionService
@@ -167,6 +195,7 @@ def run_service(args: argparse.Namespace) -> int:
     return 0
 
 
+@_closes_its_sessions
 def run_robot(args: argparse.Namespace) -> int:
     import numpy as np
 
@@ -196,6 +225,7 @@ def run_robot(args: argparse.Namespace) -> int:
     return 0
 
 
+@_closes_its_sessions
 def run_joystick(args: argparse.Namespace) -> int:
     from .hosts import JoystickHost, SimulatedTeacher
     from .keys import Keys
@@ -338,6 +368,7 @@ def _gamepad(js, until=lambda: False) -> int:
     return 0
 
 
+@_closes_its_sessions
 def run_ar(args: argparse.Namespace) -> int:
     from .ar_client import ARClient
     from .keys import Keys
@@ -372,6 +403,7 @@ def run_ar(args: argparse.Namespace) -> int:
     return 0
 
 
+@_closes_its_sessions
 def run_headset(args: argparse.Namespace) -> int:
     """The headset gateway: serves the page and forwards the session's events to it;
     with ``--exit-after-end S`` it stops S seconds after the session ended."""
@@ -419,6 +451,7 @@ def run_headset(args: argparse.Namespace) -> int:
     return 0
 
 
+@_closes_its_sessions
 def run_router(args: argparse.Namespace) -> int:
     """A Zenoh router for a multi-host lab (there is no zenohd on the package registries)."""
 
@@ -753,6 +786,9 @@ def main(argv: list[str] | None = None) -> int:
     except LfdlogError as exc:  # bad input: a sentence, not a traceback
         print(f"{parser.prog} {args.role}: error: {exc}", file=sys.stderr, flush=True)
         return 3 if isinstance(exc, LinkError) else 2
+    except OSError as exc:  # a file it cannot write, a port taken: a sentence too (its sessions are closed)
+        print(f"{parser.prog} {args.role}: error: {exc}", file=sys.stderr, flush=True)
+        return 1
 
 
 if __name__ == "__main__":

@@ -354,13 +354,18 @@ class LiveRecorder:
         return ended.reason if ended is not None else "not ended"
 
     def close(self) -> None:
-        self._stop_hosts()
-        if self.cursor.last_fields is not None:
-            self.cursor.publish(**(self.cursor.last_fields | {"state": "done"}))  # the run stops here
-        if self.headset is not None:
-            self.headset.close()
-        self.cursor.close()
-        self.zs.close()
+        # Each step even when one before failed: an open session keeps the process alive (issue 26).
+        try:
+            self._stop_hosts()
+            if self.cursor.last_fields is not None:
+                self.cursor.publish(**(self.cursor.last_fields | {"state": "done"}))  # the run stops here
+        finally:
+            try:
+                if self.headset is not None:
+                    self.headset.close()
+                self.cursor.close()
+            finally:
+                self.zs.close()
 
     def __enter__(self) -> LiveRecorder:
         return self
