@@ -16,6 +16,9 @@ from bridges.service import SessionService
 from lfdlog.replay import fold
 from lfdlog.store import SessionReader, verify
 
+from .service_pump import pump
+from .waiting import GENEROUS_S, linked, wait_until
+
 DEVICE = ("JoystickSampled", "RobotStateSampled")
 
 
@@ -60,9 +63,8 @@ def test_malformed_messages_are_dropped_not_written(maze_libraries, tmp_path) ->
     service = SessionService(zs, keys, out, task, max_demos=5, log=log.append)
     token = other.liveliness().declare_token(keys.alive("tester"))
     try:
-        deadline = time.time() + 30
-        while time.time() < deadline and not any("host tester joined" in m for m in log):
-            time.sleep(0.05)  # the link is up once the service sees the tester's token
+        # The link is up once the service sees the tester's token.
+        wait_until(lambda: any("host tester joined" in m for m in log), "the service to see the tester's token")
         good_demo = libs["expert"].demo(0)
         bad_nan = good_demo.copy()
         bad_nan[3, 1] = np.nan
@@ -78,13 +80,7 @@ def test_malformed_messages_are_dropped_not_written(maze_libraries, tmp_path) ->
         ]
         for key, payload in messages:
             other.put(key, payload, congestion_control=zenoh.CongestionControl.BLOCK)
-        deadline = time.time() + 30
-        while time.time() < deadline and (service.session.n_active < 1 or service.dropped < 7):
-            try:
-                what, sample = service.inbox.get(timeout=0.1)
-            except Exception:  # noqa: BLE001
-                continue
-            service.handle(what, sample)
+        pump(service, lambda: service.session.n_active >= 1 and service.dropped >= 7, "7 drops and the good demo", log, timeout_s=GENEROUS_S)
         assert service.dropped == 7 and service.session.n_active == 1
     finally:
         token.undeclare()
@@ -125,15 +121,14 @@ def test_access_control_refuses_puts_from_the_headset(tmp_path) -> None:
     bad.write_text('{ transport: { auth: { usrpwd: { user: "ar", password: "wrong" } } } }')
     intruder = open_session([], [f"tcp/127.0.0.1:{port}"], str(bad))
     try:
-        time.sleep(1.0)
+        linked(svc, ar)
+        linked(svc, robot)
         ar.put("lfd/acl/event/GuidanceSuggested", b"ar")
         ar.put("lfd/acl/robot/demo", b"ar")
         intruder.put("lfd/acl/robot/demo", b"intruder")
         robot.put("lfd/acl/robot/demo", b"robot")
-        deadline = time.time() + 5
-        while time.time() < deadline and "lfd/acl/robot/demo=robot" not in got:
-            time.sleep(0.05)
-        time.sleep(0.3)
+        wait_until(lambda: "lfd/acl/robot/demo=robot" in got, "the robot's permitted put")
+        time.sleep(0.3)  # a refused put shows only as nothing arriving: a short look for one that should not
         assert got == ["lfd/acl/robot/demo=robot"]  # the headset may not put; a wrong password does not connect
     finally:
         for s in (intruder, robot, ar, svc):
@@ -161,19 +156,15 @@ def test_robot_host_killed_and_restarted(maze_libraries, tmp_path) -> None:
     robot_cmd = [sys.executable, "-m", "bridges.run", "robot", "--session", keys.session,
                  "--listen", f"tcp/127.0.0.1:{robot_port}", "--connect", f"tcp/127.0.0.1:{port}"]
 
-    def wait_for(text: str, count: int = 1, timeout: float = 20.0) -> bool:
-        deadline = time.time() + timeout
-        while time.time() < deadline:
-            if sum(text in m for m in messages) >= count:
-                return True
-            time.sleep(0.05)
-        return False
+    def wait_for(text: str, count: int = 1) -> bool:
+        return bool(wait_until(lambda: sum(text in m for m in messages) >= count, f"{count} x {text!r} in the service's log"))
 
     def wait_linked() -> None:
-        # The joystick dials the robot on Zenoh's back-off (1, 2, 4 s): wait for that link.
-        deadline = time.time() + 20
-        while time.time() < deadline and len(list(joystick.info.peers_zid())) < 2:
-            time.sleep(0.05)
+        # The joystick dials the robot on Zenoh's back-off (1, 2, 4 s): wait for that link,
+        # then for the robot's token over it (declared after its subscribers).
+        wait_until(lambda: len(list(joystick.info.peers_zid())) >= 2, "the joystick's link to the robot")
+        wait_until(lambda: any(r.ok is not None for r in joystick.liveliness().get(keys.alive("robot"), timeout=1.0)),
+                   "the robot's token at the joystick")
 
     def drive(n: int, start: int) -> None:
         for i in range(n):
@@ -187,7 +178,6 @@ def test_robot_host_killed_and_restarted(maze_libraries, tmp_path) -> None:
         robot = subprocess.Popen(robot_cmd, cwd=root)
         assert wait_for("host robot joined")
         wait_linked()
-        time.sleep(0.5)
         drive(50, 1)
         os.kill(robot.pid, signal.SIGKILL)
         robot.wait()
@@ -196,9 +186,8 @@ def test_robot_host_killed_and_restarted(maze_libraries, tmp_path) -> None:
         robot = subprocess.Popen(robot_cmd, cwd=root)
         assert wait_for("host robot joined", count=2)
         wait_linked()
-        time.sleep(1.0)
         drive(50, 71)
-        time.sleep(0.5)
+        wait_until(lambda: service._last_n.get("JoystickSampled") == 120, "the last joystick sample at the service")
     finally:
         service.stop()
         runner.join(timeout=10)

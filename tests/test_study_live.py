@@ -29,6 +29,11 @@ from lfdlog.store import SessionReader, check_session
 from lfdlog.study.plan import load_plan, parse_plan
 from lfdlog.study.verify import verify_study
 
+from .waiting import linked, wait_until
+
+# A six-session study run live: minutes on a loaded 2-core machine (the default limit is per test).
+pytestmark = pytest.mark.timeout(1800)
+
 # Short: three phases (retention runs as baseline does), one trial each, two demos a session.
 PLAN = """
 study_id = "live2"
@@ -63,14 +68,15 @@ def lfdlog_cmd(*args: str) -> list[str]:
     return [sys.executable, "-m", "lfdlog.cli", *args]
 
 
-def start_run(plan: Path, out: Path, cache, *extra: str) -> subprocess.Popen:
-    """The run as a process; its log goes to a file beside the study (``.log``)."""
+def start_run(plan: Path, out: Path, cache, *extra: str, go: str = "auto") -> subprocess.Popen:
+    """The run as a process; its log goes to a file beside the study (``.log``); with
+    ``go="prompt"`` each session waits for the coordinator's Enter (``go_when_asked``)."""
     path = out.with_suffix(f".{time.monotonic_ns()}.log")
     with open(path, "w") as log:
         proc = subprocess.Popen(
-            lfdlog_cmd("study", "run", str(plan), "--out", str(out), "--go", "auto", "--teacher", "simulated", "--time-scale", "0.1",
+            lfdlog_cmd("study", "run", str(plan), "--out", str(out), "--go", go, "--teacher", "simulated", "--time-scale", "0.1",
                        "--cache", str(cache.folder), "--quiet", *extra),
-            stdout=subprocess.PIPE, stderr=log, text=True,
+            stdin=subprocess.PIPE if go == "prompt" else subprocess.DEVNULL, stdout=subprocess.PIPE, stderr=log, text=True,
         )
     proc.log_path = path  # type: ignore[attr-defined]
     return proc
@@ -78,6 +84,14 @@ def start_run(plan: Path, out: Path, cache, *extra: str) -> subprocess.Popen:
 
 def log_of(proc: subprocess.Popen) -> str:
     return Path(proc.log_path).read_text()  # type: ignore[attr-defined]
+
+
+def go_when_asked(proc: subprocess.Popen, number: int) -> None:
+    """The coordinator's Enter, once the run asks for session ``number``."""
+    wait_until(lambda: f"next: session {number}:" in log_of(proc) or proc.poll() is not None, f"the run's prompt for session {number}", 300)
+    assert proc.poll() is None, log_of(proc)[-3000:]
+    proc.stdin.write("\n")  # type: ignore[union-attr]
+    proc.stdin.flush()  # type: ignore[union-attr]
 
 
 class PageClient(threading.Thread):
@@ -107,29 +121,44 @@ def live_study(tmp_path_factory, maze_libraries):
     key = root / "host.key"
     assert main(["key", "new", str(key)]) == 0
     out = root / "study"
-    proc = start_run(plan, out, cache, "--headset", "0", "--key", str(key))
-    endpoint = proc.stdout.readline().strip().removeprefix("study zenoh: ")  # type: ignore[union-attr]
-    url = proc.stdout.readline().strip().removeprefix("headset page: ")  # type: ignore[union-attr]
-    assert url.startswith("http://127.0.0.1:") and endpoint.startswith("tcp/127.0.0.1:"), (endpoint, url)
-    # Late joiners, once the second session (P1 training) is being recorded: a page of the
-    # study's gateway, and a second gateway that asks the study's cursor where it is.
-    sessions = out / "sessions"
-    deadline = time.time() + 180
-    while not (sessions / "P1.training.1.mcap").exists() and time.time() < deadline and proc.poll() is None:
-        time.sleep(0.1)
-    page = PageClient(url)
-    page.start()
-    zs = open_session([], [endpoint])
-    late = study_gateway(zs, "live2", port=0, log=lambda m: None)
-    late_page = PageClient(late.url)
-    late_page.start()
-    rest = proc.stdout.read()  # type: ignore[union-attr]
-    proc.wait(timeout=400)
-    stderr = log_of(proc)
-    page.join(20)
-    late.close()
-    late_page.join(20)
-    zs.close()
+    proc = start_run(plan, out, cache, "--headset", "0", "--key", str(key), go="prompt")
+    zs = late = None
+    late_open = False
+    try:
+        endpoint = proc.stdout.readline().strip().removeprefix("study zenoh: ")  # type: ignore[union-attr]
+        url = proc.stdout.readline().strip().removeprefix("headset page: ")  # type: ignore[union-attr]
+        assert url.startswith("http://127.0.0.1:") and endpoint.startswith("tcp/127.0.0.1:"), (endpoint, url)
+        go_when_asked(proc, 1)
+        # Late joiners, once the first session (P1 baseline) ended and before the second starts
+        # (the run waits for the coordinator's go, so where they join does not depend on the
+        # machine's speed): a page of the study's gateway, and a second gateway that asks the
+        # study's cursor where it is.
+        wait_until(lambda: f"next: session 2:" in log_of(proc) or proc.poll() is not None, "the end of the first session", 300)
+        page = PageClient(url)
+        page.start()
+        zs = open_session([], [endpoint])
+        late = study_gateway(zs, "live2", port=0, log=lambda m: None)
+        late_open = True
+        late_page = PageClient(late.url)
+        late_page.start()
+        wait_until(lambda: late.cursors and page.hello is not None and late_page.hello is not None, "the late joiners' first cursor and pages")
+        for number in range(2, 7):
+            go_when_asked(proc, number)
+        rest = proc.stdout.read()  # type: ignore[union-attr]
+        proc.wait(timeout=400)
+        stderr = log_of(proc)
+        page.join(60)
+        late.close()
+        late_open = False
+        late_page.join(60)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+            proc.wait()
+        if late_open:
+            late.close()
+        if zs is not None:
+            zs.close()
     return {"root": root, "plan": plan, "out": out, "key": key, "rc": proc.returncode, "stdout": rest, "stderr": stderr, "page": page,
             "late": late, "late_page": late_page, "cache": cache}
 
@@ -169,18 +198,19 @@ def test_the_headset_page_followed_the_study_from_where_it_joined(live_study):
     starts = [m for m in msgs if m["kind"] == "SessionStarted"]
     sessions = live_study["out"] / "sessions"
     order = ["P1.baseline.1", "P1.training.1", "P1.transfer.1", "P2.baseline.1", "P2.training.1", "P2.transfer.1"]
-    # Joined during P1 training: the gateway's backlog from the study's start, then every later session in order.
+    # Joined after P1 baseline: the gateway's backlog from the study's start, then every later session in order.
     assert [m["phase"] for m in starts] == [n.split(".")[1] for n in order]
     assert [m["display"] for m in starts] == ["heatmap"] * 3 + ["single"] * 3
     check_sessions(msgs, starts, order, sessions)
     # The gateway that joined mid-study found the running session through the cursor's queryable.
     late, late_msgs = live_study["late"], live_study["late_page"].messages
     late_starts = [m for m in late_msgs if m["kind"] == "SessionStarted"]
-    assert late.cursors[0].participant == "P1" and late.cursors[0].phase in ("training", "transfer")
-    first = order.index(f"P1.{late.cursors[0].phase}.1")
+    # It joined between sessions: the cursor said P1 baseline had ended; it followed every session from the next on.
+    first = late.cursors[0]
+    assert (first.participant, first.phase, first.state) == ("P1", "baseline", "ended")
     assert [m["n"] for m in late_msgs] == list(range(len(late_msgs)))
-    check_sessions(late_msgs, late_starts, order[first:], sessions)
-    assert len(late_starts) == len(order) - first
+    check_sessions(late_msgs, late_starts, order[1:], sessions)
+    assert len(late_starts) == len(order) - 1
 
 
 def check_sessions(msgs, starts, order, sessions) -> None:
@@ -231,11 +261,8 @@ def test_a_live_study_killed_mid_session_resumes(maze_libraries, tmp_path):
     out = tmp_path / "study"
     proc = start_run(plan, out, cache, "--unsigned")
     second = out / "sessions" / "P1.training.1.mcap"
-    deadline = time.time() + 180
-    while time.time() < deadline and proc.poll() is None:
-        if second.exists() and any(e.kind == "DemonstrationRecorded" for e in SessionReader(second, warn=False).events()):
-            break
-        time.sleep(0.1)
+    wait_until(lambda: proc.poll() is not None or (second.exists() and any(e.kind == "DemonstrationRecorded" for e in SessionReader(second, warn=False).events())),
+               "the first demonstration of the second session", 600)
     assert proc.poll() is None, log_of(proc)[-2000:]
     proc.send_signal(signal.SIGKILL)  # no clean-up of any kind: a crash
     proc.communicate(timeout=30)
@@ -245,10 +272,7 @@ def test_a_live_study_killed_mid_session_resumes(maze_libraries, tmp_path):
     assert check_session(second).status != "intact"
     # The hosts died with the runner (PR_SET_PDEATHSIG): none of this session is left.
     sid = next(SessionReader(second, warn=False).events()).session_id
-    deadline = time.time() + 20
-    while hosts_of(sid) and time.time() < deadline:
-        time.sleep(0.2)
-    assert hosts_of(sid) == []
+    wait_until(lambda: hosts_of(sid) == [], f"the hosts of session {sid} to die with the runner")
     assert second.read_bytes() == cut
     resumed = start_run(plan, out, cache, "--unsigned", "--stop-after", "1")
     stdout, _ = resumed.communicate(timeout=300)
@@ -293,8 +317,8 @@ def test_the_study_gateway_follows_the_cursor_and_refuses_hostile_ones():
     pub = CursorPublisher(runner, StudyKeys("s1"))
     where = dict(participant="P1", phase="baseline", trial=1, display="heatmap", task="maze", state="running")
     try:
+        linked(runner, other)  # else the late joiner's query reaches nobody
         pub.publish(session_id="sess0001", **where)
-        time.sleep(0.5)
         gw = study_gateway(other, "s1", log=logs.append)  # joins late: asks the queryable
         try:
             assert gw.keys.session == "sess0001" and [c.n for c in gw.cursors] == [1]
@@ -309,13 +333,12 @@ def test_the_study_gateway_follows_the_cursor_and_refuses_hostile_ones():
             ]
             for data in hostile:
                 other.put(key, data)  # any peer may put (the ACL keeps them off in the lab)
-            time.sleep(1.0)
+            # Puts from one session arrive in order: once the last is refused, all were handled.
+            wait_until(lambda: sum("refused" in m for m in logs) >= len(hostile) - 1, "the hostile cursors' refusals")
             assert gw.keys.session == "sess0001" and [c.n for c in gw.cursors] == [1]
             assert sum("refused" in m for m in logs) == len(hostile) - 1  # the older one is skipped quietly
             pub.publish(session_id="sess0002", **(where | {"phase": "training"}))
-            deadline = time.time() + 10
-            while gw.keys.session != "sess0002" and time.time() < deadline:
-                time.sleep(0.05)
+            wait_until(lambda: gw.keys.session == "sess0002", "the gateway to follow the next session")
             assert gw.keys.session == "sess0002" and gw.cursors[-1].phase == "training"
         finally:
             gw.close()
@@ -338,23 +361,18 @@ def test_the_coordinator_starts_ends_and_stops_sessions_from_the_terminal(maze_l
             stdin=subprocess.PIPE, stdout=subprocess.PIPE, stderr=log, text=True,
         )
     first = out / "sessions" / "P1.baseline.1.mcap"
-    time.sleep(3.0)
-    assert not first.exists()  # nothing starts before the coordinator's go
+    wait_until(lambda: "next: session 1:" in path.read_text() or proc.poll() is not None, "the run's prompt for session 1", 300)
+    assert not first.exists()  # nothing starts before the coordinator's go (it asks for it)
     proc.stdin.write("\n")  # type: ignore[union-attr]
     proc.stdin.flush()  # type: ignore[union-attr]
-    deadline = time.time() + 120
-    while time.time() < deadline and proc.poll() is None:
-        if first.exists() and any(e.kind == "PolicyEvaluated" for e in SessionReader(first, warn=False).events()):
-            break
-        time.sleep(0.1)
+    wait_until(lambda: proc.poll() is not None or (first.exists() and any(e.kind == "PolicyEvaluated" for e in SessionReader(first, warn=False).events())),
+               "the first evaluation", 600)
     proc.stdin.write("done\n")  # type: ignore[union-attr]
     proc.stdin.flush()  # type: ignore[union-attr]
-    deadline = time.time() + 60
-    while time.time() < deadline and "next: session 2" not in path.read_text():
-        time.sleep(0.1)
+    wait_until(lambda: "next: session 2" in path.read_text() or proc.poll() is not None, "the run's prompt for session 2", 300)
     proc.stdin.write("s\n")  # type: ignore[union-attr]
     proc.stdin.flush()  # type: ignore[union-attr]
-    stdout, _ = proc.communicate(timeout=60)
+    stdout, _ = proc.communicate(timeout=300)
     assert proc.returncode == 0, path.read_text()[-3000:]
     assert "1 live sessions recorded" in stdout and "stopped on request" in stdout
     assert "questionnaires to enter (lfdlog study answer): P1.after-baseline.nasa_tlx.mcap" in path.read_text()
@@ -370,7 +388,7 @@ def test_without_the_coordinators_go_nothing_starts(tmp_path):
     plan.write_text(PLAN)
     out = tmp_path / "study"
     run = subprocess.run(lfdlog_cmd("study", "run", str(plan), "--out", str(out), "--teacher", "simulated", "--unsigned"),
-                         stdin=subprocess.DEVNULL, capture_output=True, text=True, timeout=120)
+                         stdin=subprocess.DEVNULL, capture_output=True, text=True, timeout=600)
     assert run.returncode == 0, run.stderr
     assert "no more input from the terminal: stopping here" in run.stderr and "0 live sessions recorded" in run.stdout
     assert "questionnaires" not in run.stdout  # none is due: no phase was run
@@ -389,7 +407,7 @@ def test_the_teacher_ends_a_session_with_the_done_button(tmp_path):
     out = tmp_path / "study"
     run = subprocess.run(lfdlog_cmd("study", "run", str(plan), "--out", str(out), "--go", "auto", "--teacher", "script",
                                     "--teacher-script", str(script), "--stop-after", "1", "--unsigned", "--quiet"),
-                         stdin=subprocess.DEVNULL, capture_output=True, text=True, timeout=180)
+                         stdin=subprocess.DEVNULL, capture_output=True, text=True, timeout=600)
     assert run.returncode == 0, run.stderr[-3000:]
     events = list(SessionReader(out / "sessions" / "P1.baseline.1.mcap").events())
     end = events[-1]
@@ -411,14 +429,14 @@ def test_a_host_that_dies_stops_the_run_and_leaves_the_session_unfinished(tmp_pa
     plan.write_text(PLAN)
     out = tmp_path / "study"
     cmd = lfdlog_cmd("study", "run", str(plan), "--out", str(out), "--go", "auto", "--teacher", "gamepad", "--unsigned")
-    run = subprocess.run(cmd, stdin=subprocess.DEVNULL, capture_output=True, text=True, timeout=120)
+    run = subprocess.run(cmd, stdin=subprocess.DEVNULL, capture_output=True, text=True, timeout=600)
     assert run.returncode == 2 and "the joystick host exited with code 2 during P1.baseline.1.mcap" in run.stderr, run.stderr[-2000:]
     assert "no gamepad support" in run.stderr  # the host said why
     path = out / "sessions" / "P1.baseline.1.mcap"
     v = check_session(path)
     assert v.status == "cut off" and not v.ended and v.problem is None  # finalized, intact, never ended
     kept = path.read_bytes()
-    again = subprocess.run(cmd, stdin=subprocess.DEVNULL, capture_output=True, text=True, timeout=120)
+    again = subprocess.run(cmd, stdin=subprocess.DEVNULL, capture_output=True, text=True, timeout=600)
     assert again.returncode == 2
     aborted = sorted((out / "aborted").iterdir())
     assert [p.name for p in aborted] == ["P1.baseline.1.mcap.1"] and aborted[0].read_bytes() == kept  # set aside, byte for byte

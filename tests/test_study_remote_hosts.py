@@ -8,7 +8,6 @@ from __future__ import annotations
 import json
 import subprocess
 import sys
-import time
 
 import pytest
 
@@ -18,6 +17,7 @@ from lfdlog.store import SessionReader, check_session
 
 from .test_bridges import free_port
 from .test_study_live import PLAN, lfdlog_cmd
+from .waiting import GENEROUS_S, linked, wait_until
 
 # One demo as a gamepad would send it: idle, start, 120 samples to the right, stop, idle.
 ROWS = [([0.0, 0.0], [0, 0, 0, 0])] * 30 + [([0.0, 0.0], [1, 0, 0, 0])] + [([1.0, 0.2], [0, 0, 0, 0])] * 120
@@ -45,11 +45,11 @@ def test_remote_hosts_follow_the_study_from_session_to_session(tmp_path):
         hosts.append(host("robot", "live2", endpoint, "--listen", f"tcp/127.0.0.1:{robot_port}"))
         hosts.append(host("joystick", "live2", endpoint, "--connect", f"tcp/127.0.0.1:{robot_port}", "--script", str(script),
                           "--time-scale", "0.2", "--wait", "0.3"))
-        stdout, stderr = run.communicate(timeout=240)
+        stdout, stderr = run.communicate(timeout=600)
         assert run.returncode == 0, stderr[-3000:]
         logs = []
         for p in hosts:  # the run's last cursor says done: the hosts stop by themselves
-            _, err = p.communicate(timeout=30)
+            _, err = p.communicate(timeout=GENEROUS_S)
             assert p.returncode == 0, err[-2000:]
             logs.append(err)
     finally:
@@ -79,12 +79,12 @@ def test_a_run_with_remote_hosts_that_never_come_leaves_the_session_unfinished(t
     plan.write_text(PLAN)
     out = tmp_path / "study"
     run = subprocess.run(lfdlog_cmd("study", "run", str(plan), "--out", str(out), "--go", "auto", "--hosts", "remote", "--host-timeout", "2",
-                                    "--unsigned"), stdin=subprocess.DEVNULL, capture_output=True, text=True, timeout=120)
+                                    "--unsigned"), stdin=subprocess.DEVNULL, capture_output=True, text=True, timeout=600)
     assert run.returncode == 2 and "no joystick and no robot host joined P1.baseline.1.mcap within 2 s" in run.stderr, run.stderr[-2000:]
     v = check_session(out / "sessions" / "P1.baseline.1.mcap")
     assert v.status == "cut off" and not v.ended  # finalized, never ended: set aside when the run resumes
     refused = subprocess.run(lfdlog_cmd("study", "run", str(plan), "--out", str(out), "--go", "auto", "--hosts", "remote", "--teacher", "simulated"),
-                             stdin=subprocess.DEVNULL, capture_output=True, text=True, timeout=60)
+                             stdin=subprocess.DEVNULL, capture_output=True, text=True, timeout=300)
     assert refused.returncode == 2 and "the joystick host decides who teaches" in refused.stderr, refused.stderr[-2000:]
 
 
@@ -113,8 +113,8 @@ def test_a_host_follower_joins_running_sessions_and_refuses_hostile_cursors():
     pub = CursorPublisher(runner, StudyKeys("s1"))
     where = dict(participant="P1", phase="baseline", trial=1, display="heatmap", task="maze")
     try:
+        linked(runner, other)  # else the late joiner's query reaches nobody
         pub.publish(session_id="sess0001", state="running", **where)
-        time.sleep(0.3)
         follower = StudyHostFollower(other, "s1", lambda keys, cursor: Host(keys), log=logs.append, name="robot")
         try:
             assert opened == ["sess0001"] and follower.current()[1] == "sess0001"  # joined late: asked the queryable
@@ -123,22 +123,19 @@ def test_a_host_follower_joins_running_sessions_and_refuses_hostile_cursors():
                          encode_message(good.model_copy(update={"n": 1})),  # older than the last
                          encode_message(good)[:-1] + b', "x": 1}'):
                 other.put(StudyKeys("s1").current, data)
-            time.sleep(0.5)
+            # Puts from one session arrive in order: once the last is refused, all were handled.
+            wait_until(lambda: sum("refused" in m for m in logs) >= 3, "the hostile cursors' refusals")
             assert opened == ["sess0001"] and sum("refused" in m for m in logs) == 3
             pub.publish(session_id="sess0001", state="ended", **where)
             pub.publish(session_id="sess0002", state="running", **where)
-            deadline = time.time() + 10
-            while opened != ["sess0001", "sess0002"] and time.time() < deadline:
-                time.sleep(0.05)
+            wait_until(lambda: opened == ["sess0001", "sess0002"], "the follower to join the next session")
             assert opened == ["sess0001", "sess0002"] and closed == ["sess0001"]
             pub.publish(session_id="sess0bad", state="running", **where)  # a host that cannot join says why and waits
-            deadline = time.time() + 10
-            while not any("cannot join session sess0bad" in m for m in logs) and time.time() < deadline:
-                time.sleep(0.05)
+            wait_until(lambda: any("cannot join session sess0bad" in m for m in logs), "the follower to say it cannot join")
             assert any("cannot join session sess0bad: ValueError: unknown task" in m for m in logs)
             assert closed == ["sess0001", "sess0002"] and follower.current() == (None, None)
             pub.publish(session_id="sess0bad", state="done", **where)
-            assert follower.done.wait(10) and opened == ["sess0001", "sess0002"]
+            assert follower.done.wait(GENEROUS_S) and opened == ["sess0001", "sess0002"]
         finally:
             follower.close()
     finally:
@@ -170,25 +167,23 @@ def test_hosts_leave_a_killed_runs_session_and_follow_the_resumed_run():
 
     where = dict(participant="P1", phase="baseline", trial=1, display="heatmap", task="maze")
     first = CursorPublisher(runner, StudyKeys("s1"))
-    follower = StudyHostFollower(other, "s1", lambda keys, cursor: Host(keys), log=lambda m: None)
+    logs: list[str] = []
+    linked(runner, other)
+    follower = StudyHostFollower(other, "s1", lambda keys, cursor: Host(keys), log=logs.append)
     second = None
     try:
         first.publish(session_id="sess0001", state="running", **where)
         old = first.last
-        deadline = time.time() + 10
-        while opened != ["sess0001"] and time.time() < deadline:
-            time.sleep(0.05)
+        wait_until(lambda: opened == ["sess0001"], "the follower to join the first session")
         first.close()  # the run is killed: its token goes
-        while closed != ["sess0001"] and time.time() < deadline:
-            time.sleep(0.05)
+        wait_until(lambda: closed == ["sess0001"], "the follower to leave the killed run's session")
         assert closed == ["sess0001"] and follower.current() == (None, None)
         second = CursorPublisher(runner, StudyKeys("s1"))  # the resumed run: n counts from 1 again
         second.publish(session_id="sess0002", state="running", **where)
-        while opened != ["sess0001", "sess0002"] and time.time() < deadline:
-            time.sleep(0.05)
-        assert opened == ["sess0001", "sess0002"]
+        wait_until(lambda: opened == ["sess0001", "sess0002"], "the follower to join the resumed run's session")
         runner.put(StudyKeys("s1").current, old)  # the killed run's cursor, replayed
-        time.sleep(0.5)
+        runner.put(StudyKeys("s1").current, b"{")  # refused with a log line: after it, the replay was handled too
+        wait_until(lambda: any("refused" in m for m in logs), "the malformed cursor's refusal")
         assert opened == ["sess0001", "sess0002"] and follower.current()[1] == "sess0002"
     finally:
         follower.close()
@@ -208,7 +203,7 @@ def test_two_robot_hosts_in_one_session_are_refused(tmp_path):
     out, port, robot_port = tmp_path / "study", free_port(), free_port()
     endpoint = f"tcp/127.0.0.1:{port}"
     run = subprocess.Popen(lfdlog_cmd("study", "run", str(plan), "--out", str(out), "--go", "auto", "--hosts", "remote", "--listen", endpoint,
-                                      "--host-timeout", "30", "--unsigned"),
+                                      "--host-timeout", "300", "--unsigned"),
                            stdin=subprocess.DEVNULL, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
     hosts = []
     try:
@@ -216,7 +211,7 @@ def test_two_robot_hosts_in_one_session_are_refused(tmp_path):
         hosts.append(host("robot", "live2", endpoint, "--listen", f"tcp/127.0.0.1:{robot_port}"))
         hosts.append(host("robot", "live2", endpoint))
         hosts.append(host("joystick", "live2", endpoint, "--connect", f"tcp/127.0.0.1:{robot_port}", "--script", str(script), "--wait", "2"))
-        _, stderr = run.communicate(timeout=120)
+        _, stderr = run.communicate(timeout=600)
     finally:
         for p in [run, *hosts]:
             if p.poll() is None:
@@ -236,7 +231,7 @@ def test_a_listen_endpoint_that_is_wrong_or_open_to_the_network_is_refused(tmp_p
     plan = tmp_path / "p.toml"
     plan.write_text(PLAN)
     run = subprocess.run(lfdlog_cmd("study", "run", str(plan), "--out", str(tmp_path / "study"), "--go", "auto", "--hosts", "remote",
-                                    "--listen", listen, "--unsigned"), stdin=subprocess.DEVNULL, capture_output=True, text=True, timeout=60)
+                                    "--listen", listen, "--unsigned"), stdin=subprocess.DEVNULL, capture_output=True, text=True, timeout=300)
     assert run.returncode == 2 and said in run.stderr and "Traceback" not in run.stderr, run.stderr[-2000:]
     assert not (tmp_path / "study" / "sessions").exists() or not any((tmp_path / "study" / "sessions").iterdir())
 
@@ -252,10 +247,10 @@ def test_a_bad_joystick_script_is_refused_before_any_session(tmp_path, text, sai
     script = tmp_path / "s.jsonl"
     script.write_text(text)
     joystick = subprocess.run([sys.executable, "-m", "bridges.run", "joystick", "--study", "live2", "--script", str(script)],
-                              capture_output=True, text=True, timeout=60)
+                              capture_output=True, text=True, timeout=300)
     assert joystick.returncode == 2 and said in joystick.stderr and "Traceback" not in joystick.stderr, joystick.stderr[-2000:]
     plan = tmp_path / "p.toml"
     plan.write_text(PLAN)
     run = subprocess.run(lfdlog_cmd("study", "run", str(plan), "--out", str(tmp_path / "study"), "--go", "auto", "--teacher", "script",
-                                    "--teacher-script", str(script), "--unsigned"), stdin=subprocess.DEVNULL, capture_output=True, text=True, timeout=60)
+                                    "--teacher-script", str(script), "--unsigned"), stdin=subprocess.DEVNULL, capture_output=True, text=True, timeout=300)
     assert run.returncode == 2 and said in run.stderr, run.stderr[-2000:]
