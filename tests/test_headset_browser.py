@@ -25,6 +25,7 @@ from lfdlog.store import SessionReader
 
 from .browser import browser_paths, wait_for
 from .browser import open_browser as _open_browser
+from .waiting import linked
 
 CHROMIUM, CHROMEDRIVER = browser_paths()
 BLUE, RED = (40, 110, 230), (220, 50, 40)
@@ -229,7 +230,7 @@ def test_guidance_shows_only_in_training(tmp_path, maze_libraries):
     try:
         runner.start()
         driver.get(gateway.url)
-        time.sleep(0.5)
+        linked(zs_robot, zs_service)  # else the demo goes to nobody
         zs_robot.put(keys.robot_demo, encode_message(DemoMessage(samples=tuple(map(tuple, libs["expert"].demo(0))))))
         wait_for(driver, "return window.lfdHeadset.state.suggestion !== null", 60, "the first map and suggestion")  # the service is done with the demo
         drawn = driver.execute_script("return window.lfdHeadset.shown.at(-1)")

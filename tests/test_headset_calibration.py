@@ -35,6 +35,7 @@ from lfdlog.wire import DemoMessage, encode_message
 from .browser import wait_for
 from .service_pump import pump as handle_until
 from .test_headset_browser import open_browser
+from .waiting import wait_until
 
 YAW = 0.4
 P1 = [0.25, 0.74, -0.55]
@@ -151,9 +152,7 @@ def test_calibration_is_recorded_and_places_the_grid_after_a_reload(system) -> N
         # What the headset drew after a demonstration agrees with the service's GuidanceShown.
         zs_robot.put(keys.robot_demo, encode_message(DemoMessage(samples=tuple(map(tuple, libs["expert"].demo(0))))))
         wait_for(driver, "return window.lfdHeadset.state.suggestion !== null", 60, "the first map and suggestion")
-        deadline = time.time() + 30
-        while time.time() < deadline and (service.session.state.drawn is None or service.session.state.drawn.display == "outcomes"):
-            time.sleep(0.1)
+        wait_until(lambda: service.session.state.drawn is not None and service.session.state.drawn.display != "outcomes", "the page's drawing report")
         # The page's own reports (the hostile frame above lacks entropy_seq).
         sent = driver.execute_script("return window.lfdHeadset.reports.filter(r => r.type === 'drew' && 'entropy_seq' in r)")
     finally:

@@ -17,6 +17,8 @@ from bridges.keys import Keys
 from bridges.net import open_session
 from bridges.service import SessionService
 
+from .waiting import GENEROUS_S, wait_until
+
 
 def _free_port() -> int:
     with socket.socket() as s:
@@ -34,7 +36,7 @@ def gateway(tmp_path, maze_libraries):
     service = SessionService(zs_service, keys, tmp_path / "gw.mcap", task)
     gw = HeadsetGateway(zs_gateway, keys, port=0)
     gw.start(catch_up_timeout_s=5)
-    gw.follower.caught_up.wait(10)
+    assert gw.follower.caught_up.wait(GENEROUS_S)
     closed: list[bool] = []
     try:
         yield gw, service, closed
@@ -80,7 +82,7 @@ def test_resume_protocol(gateway) -> None:
                 await asyncio.wait_for(ws.recv(), 1.0)
             service.close("stopped by the test")  # SessionEnded arrives live, as n = 1
             closed.append(True)
-            end = json.loads(await asyncio.wait_for(ws.recv(), 10.0))
+            end = json.loads(await asyncio.wait_for(ws.recv(), GENEROUS_S))
             assert (end["n"], end["kind"], end["reason"]) == (1, "SessionEnded", "stopped by the test")
         async with connect(ws_url) as ws:
             await ws.recv()
@@ -123,7 +125,7 @@ def test_reports_through_the_gateway_flood_and_oversize(tmp_path, maze_libraries
     runner.start()
     gw = HeadsetGateway(zs_gateway, keys, port=0, key=key, log=lambda m: None)
     gw.start(catch_up_timeout_s=5)
-    gw.follower.caught_up.wait(10)
+    assert gw.follower.caught_up.wait(GENEROUS_S)
     calibration = {"type": "calibrated", "method": "hit-test", "position": [0.1, 0.7, -0.4], "orientation": [0, 0.6, 0, 0.8]}
     flood = {"type": "drew", "seq": 0, "display": "outcomes", "evaluation_seq": 0}
 
@@ -143,7 +145,7 @@ def test_reports_through_the_gateway_flood_and_oversize(tmp_path, maze_libraries
                 await ws.send(json.dumps({"type": "resume", "after": -1}))
                 await ws.recv()
                 await ws.send(json.dumps(calibration))
-                out.append(json.loads(await asyncio.wait_for(ws.recv(), 10.0)))
+                out.append(json.loads(await asyncio.wait_for(ws.recv(), GENEROUS_S)))
         return out
 
     took = {}
@@ -155,17 +157,17 @@ def test_reports_through_the_gateway_flood_and_oversize(tmp_path, maze_libraries
             await ws.send(json.dumps({"type": "resume", "after": -1}))
             assert json.loads(await ws.recv())["kind"] == "SessionStarted"
             await ws.send(json.dumps(calibration))
-            back = json.loads(await asyncio.wait_for(ws.recv(), 10.0))
+            back = json.loads(await asyncio.wait_for(ws.recv(), GENEROUS_S))
             assert back["kind"] == "HeadsetCalibrated" and back["position"] == calibration["position"] and back["n"] == 1
             for _ in range(100):
                 await ws.send(json.dumps(flood))
             refusals = []
             while len(refusals) < 60:
-                refusals.append(json.loads(await asyncio.wait_for(ws.recv(), 10.0)))
+                refusals.append(json.loads(await asyncio.wait_for(ws.recv(), GENEROUS_S)))
             await ws.send("x" * 5000)
             with pytest.raises(ConnectionClosed) as closed:
                 while True:
-                    await asyncio.wait_for(ws.recv(), 10.0)
+                    await asyncio.wait_for(ws.recv(), GENEROUS_S)
             assert closed.value.rcvd.code == 1009  # message too big
             took["s"] = time.monotonic() - t0  # the connection's bucket lived no longer than this
         async with connect(f"ws://127.0.0.1:{gw.port}/ws") as ws:  # still serving
@@ -178,11 +180,9 @@ def test_reports_through_the_gateway_flood_and_oversize(tmp_path, maze_libraries
         assert gw.reports_sent["calibrated"] == 0
         refusals = asyncio.run(talk())
         assert {r["reason"] for r in refusals} == {"rate_limited"}
-        deadline = time.time() + 10
-        while time.time() < deadline and service.dropped_by_reason.get("refused", 0) < gw.reports_sent["drew"]:
-            time.sleep(0.05)
-        deadline = time.time() + 20  # the gateway sends its refusal counts when they changed
-        while time.time() < deadline and service.headset_refused != dict(sorted(gw.reports_refused.items())):
+        wait_until(lambda: service.dropped_by_reason.get("refused", 0) >= gw.reports_sent["drew"], "the service's refusals of the forwarded drawings")
+        deadline = time.monotonic() + GENEROUS_S  # the gateway sends its refusal counts when they changed
+        while time.monotonic() < deadline and service.headset_refused != dict(sorted(gw.reports_refused.items())):
             time.sleep(0.05)
     finally:
         service.stop()

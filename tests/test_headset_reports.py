@@ -14,6 +14,7 @@ import numpy as np
 import pytest
 import zenoh
 
+from bridges.headset.reports import HEADSET_BURST, HEADSET_RATE_HZ, VERIFY_BURST, VERIFY_RATE_HZ
 from bridges.keys import Keys
 from bridges.net import open_session
 from bridges.service import SessionService
@@ -27,6 +28,7 @@ from lfdlog.store import SessionReader, verify
 from lfdlog.wire import DropReason, HeadsetCalibration, HeadsetDrawReport, WireError, decode_message, encode_message
 
 from .service_pump import pump as handle_until
+from .waiting import GENEROUS_S, linked, wait_until
 
 NOW = 1_765_700_000_000_000_000
 YAW = 0.5  # rad
@@ -124,9 +126,7 @@ def recorded(tmp_path_factory, maze_libraries):
         handle_until(service, until, what, log)
 
     try:
-        deadline = time.time() + 30
-        while time.time() < deadline and not any("host tester joined" in m for m in log):
-            time.sleep(0.05)
+        wait_until(lambda: any("host tester joined" in m for m in log), "the service to see the tester's token")
         from lfdlog.wire import DemoMessage
 
         put(keys.robot_demo, encode_message(DemoMessage(samples=tuple(map(tuple, libs["expert"].demo(0))))))
@@ -155,13 +155,19 @@ def recorded(tmp_path_factory, maze_libraries):
         # recorded before the flood below, or its drawings could use up the signature
         # checks' budget before the calibration is checked.
         pump(lambda: service.session.state.calibration is not None and service.session.state.drawn is not None, "the headset's two reports")
+
+        def handled() -> int:  # reports refused or recorded so far
+            return sum(service.dropped_by_reason.values()) + sum(k in ("HeadsetDrew", "HeadsetCalibrated") for k in service.kinds.values())
+
+        before = handled()  # the forged ones were handled too: each came before a good one on its key
+        t0 = time.monotonic()  # the recording bucket holds at most its burst here
         put(keys.headset_calibration, encode_message(good_cal))  # replayed
         n_flood = 200
         for i in range(n_flood):  # the headset's key, but a flood
             put(keys.headset_drew, encode_message(sign_report(headset, keys.session, drawn.model_copy(update={"t_ns": drawn.t_ns + 100 + i}))))
-        pump(lambda: sum(service.dropped_by_reason.values()) >= len(forged) - 1 + n_flood - 30 and service.session.state.drawn is not None, "the reports")
-        time.sleep(0.3)
-        pump(lambda: service.inbox.empty(), "the rest")
+        # Every one of them refused or recorded, however long that took on this machine.
+        pump(lambda: handled() - before >= 1 + n_flood, "the replay and the flood")
+        took = time.monotonic() - t0  # the buckets refilled for no longer than this
         # The session goes on: a second demonstration is recorded and answered.
         put(keys.robot_demo, encode_message(DemoMessage(samples=tuple(map(tuple, libs["expert"].demo(30))))))
         pump(lambda: service.session.n_active == 2 and service.session.state.shown.evaluation_seq > shown.evaluation_seq, "the second demo")
@@ -171,11 +177,11 @@ def recorded(tmp_path_factory, maze_libraries):
         service.close("test over")
         peer.close()
         zs.close()
-    yield tmp / "s.mcap", drops, headset, n_flood
+    yield tmp / "s.mcap", drops, headset, n_flood, took
 
 
 def test_only_the_headsets_reports_are_recorded(recorded) -> None:
-    path, drops, headset, n_flood = recorded
+    path, drops, headset, n_flood, took = recorded
     assert verify(path)[1] is None
     events = list(SessionReader(path).events())
     cals = [e for e in events if isinstance(e, HeadsetCalibrated)]
@@ -186,7 +192,8 @@ def test_only_the_headsets_reports_are_recorded(recorded) -> None:
     # evaluation; one replay; the flood beyond its burst.
     assert drops.get("not_headset") == 4 and drops.get("invalid") == 1 and drops.get("non_finite") == 1 and drops.get("refused") == 1
     assert drops.get("replayed") == 1, drops
-    assert drops.get("rate_limited", 0) >= n_flood // 2  # a burst of 30, then 10/s while the flood is handled
+    # A burst of 30 (less the 2 good reports), then 10/s while the flood was handled.
+    assert n_flood - drops.get("rate_limited", 0) <= HEADSET_BURST + HEADSET_RATE_HZ * took + 1, (drops, took)
     assert len(drew) == 1 + (n_flood - drops["rate_limited"])  # the good one and the flood's accepted share
     end = events[-1]
     assert end.dropped_by_reason == dict(sorted(drops.items())) and end.dropped_messages == sum(drops.values())
@@ -194,7 +201,7 @@ def test_only_the_headsets_reports_are_recorded(recorded) -> None:
 
 
 def test_replay_info_export_and_rescore_carry_the_headset_events(recorded, tmp_path, capsys) -> None:
-    path, _, _, _ = recorded
+    path, _, _, _, _ = recorded
     events = list(SessionReader(path).events())
     state = fold(events)
     assert state.calibration is not None and state.calibration.orientation == pytest.approx(Q)
@@ -233,7 +240,7 @@ def test_the_viewer_logs_headset_events_as_text(recorded, tmp_path) -> None:
 
     from lfdlog.viewer import SessionLogger
 
-    path, _, _, _ = recorded
+    path, _, _, _, _ = recorded
     lines: list[str] = []
     for e in SessionReader(path).events():
         if isinstance(e, (HeadsetCalibrated, HeadsetDrew)):
@@ -244,7 +251,7 @@ def test_the_viewer_logs_headset_events_as_text(recorded, tmp_path) -> None:
 
 
 def test_drawn_reports_agree_with_guidance_shown_and_the_check_can_fail(recorded) -> None:
-    path, _, headset, _ = recorded
+    path, _, headset, _, _ = recorded
     events = list(SessionReader(path).events())
     first = check_drawn(events)
     # The first evaluation has the headset's report; the second none (the test sent none).
@@ -296,8 +303,8 @@ def test_the_access_list_lets_the_headset_put_only_its_reports(tmp_path) -> None
     ar = open_session([], [f"tcp/127.0.0.1:{port}"], str(tmp_path / "ar.json5"))
     robot = open_session([], [f"tcp/127.0.0.1:{port}"], str(tmp_path / "robot.json5"))
     try:
-        deadline = time.time() + 10
-        while time.time() < deadline and not {"lfd/acl/headset/drew=ar", "lfd/acl/robot/demo=robot"} <= set(got):
+        deadline = time.monotonic() + GENEROUS_S
+        while time.monotonic() < deadline and not {"lfd/acl/headset/drew=ar", "lfd/acl/robot/demo=robot"} <= set(got):
             ar.put("lfd/acl/robot/demo", b"ar")
             ar.put("lfd/acl/event/GuidanceSuggested", b"ar")
             ar.put("lfd/acl/headset/drew", b"ar")
@@ -322,27 +329,20 @@ def test_a_flood_of_forgeries_is_not_checked_one_by_one(tmp_path, maze_libraries
     service = SessionService(zs, keys, tmp_path / "flood.mcap", task, headset_key=headset.public_key, log=lambda m: None)
     cal = HeadsetCalibration(t_ns=NOW, method="hit-test", position=(0.0, 0.7, -0.5), orientation=(0.0, 0.0, 0.0, 1.0))
     try:
-        time.sleep(0.5)
+        linked(zs, peer)  # else the flood goes to nobody
+        t0 = time.monotonic()  # the verification bucket is full here (a burst of VERIFY_BURST)
         for i in range(300):
             peer.put(keys.headset_calibration, encode_message(sign_report(intruder, keys.session, cal.model_copy(update={"t_ns": NOW + i}))),
                      congestion_control=zenoh.CongestionControl.BLOCK)
-        deadline = time.time() + 30
-        while time.time() < deadline and service.dropped < 300:
-            try:
-                service.handle(*service.inbox.get(timeout=0.1))
-            except Exception:  # noqa: BLE001 - queue.Empty
-                pass
+        handle_until(service, lambda: service.dropped >= 300, "300 refusals", [], timeout_s=GENEROUS_S)
+        took = time.monotonic() - t0  # the bucket refilled for no longer than this
         drops = dict(service.dropped_by_reason)
-        assert drops["not_headset"] + drops["rate_limited"] == 300 and drops["not_headset"] <= 100 + 30, drops
-        time.sleep(2.5)  # the verification bucket refills
+        # Checked: the burst and what refilled while the flood was handled (however slow the machine).
+        assert drops["not_headset"] + drops["rate_limited"] == 300, drops
+        assert drops["not_headset"] <= VERIFY_BURST + VERIFY_RATE_HZ * took + 1, (drops, took)
+        time.sleep(2.5)  # the verification bucket refills (a rate limiter's own clock; a slower machine only waits longer)
         peer.put(keys.headset_calibration, encode_message(sign_report(headset, keys.session, cal.model_copy(update={"t_ns": NOW + 1000}))))
-        deadline = time.time() + 10
-        while time.time() < deadline and service.session.state.calibration is None:
-            try:
-                service.handle(*service.inbox.get(timeout=0.1))
-            except Exception:  # noqa: BLE001
-                pass
-        assert service.session.state.calibration is not None
+        handle_until(service, lambda: service.session.state.calibration is not None, "the headset's own calibration", [], timeout_s=GENEROUS_S)
     finally:
         service.close("test over")
         peer.close()
@@ -357,7 +357,7 @@ def test_a_cut_off_session_with_headset_events(recorded, tmp_path) -> None:
     from lfdlog.events import payload
     from lfdlog.store import check_session
 
-    path, _, _, _ = recorded
+    path, _, _, _, _ = recorded
     blob = path.read_bytes()
     cut = tmp_path / "cut.mcap"
     cut.write_bytes(blob[: int(len(blob) * 0.7)])

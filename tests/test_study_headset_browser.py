@@ -11,6 +11,7 @@ import pytest
 
 from .browser import browser_paths, open_browser, wait_for
 from .test_bridges import free_port
+from .waiting import linked
 
 # headset.js once kept the previous session's SessionEnded (and outcomes) when the next
 # session's SessionStarted arrived, so after the first session it never drew guidance
@@ -49,7 +50,7 @@ def test_the_page_follows_the_study_from_baseline_to_training(tmp_path, maze_lib
             runner.start()
             cursor.publish(session_id=keys.session, participant="P1", phase=phase, trial=1, display="heatmap", task="maze", state="running")
             wait_for(driver, f"return window.lfdHeadset.state.phase === '{phase}'", 30, f"the {phase} session on the page")
-            time.sleep(0.5)
+            linked(zs_robot, zs_runner)  # else the demo goes to nobody
             zs_robot.put(keys.robot_demo, encode_message(DemoMessage(samples=tuple(map(tuple, libs["expert"].demo(0))))))
             # This session's evaluation and entropy map applied (the list holds every applied event).
             wait_for(driver, AFTER_LAST_START.replace("KIND", "EntropyMapComputed"), 60, f"the {phase} entropy map")

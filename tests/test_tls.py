@@ -19,6 +19,8 @@ from bridges.tls import TlsFiles, make_lab
 from lfdlog.errors import InvalidInputError
 from lfdlog.store import SessionReader
 
+from .waiting import GENEROUS_S
+
 WAIT_S = 1.5  # s a message gets to arrive (a good link delivers in milliseconds)
 
 
@@ -52,8 +54,9 @@ def test_init_writes_private_keys_and_never_overwrites(lab) -> None:
     robot.verify_directly_issued_by(ca)  # signed by the lab CA
 
 
-def _delivers(listener: zenoh.Session, client_cfg: zenoh.Config, key: str) -> bool:
-    """Whether a put from a client opened with ``client_cfg`` reaches ``listener``."""
+def _delivers(listener: zenoh.Session, client_cfg: zenoh.Config, key: str, wait_s: float = WAIT_S) -> bool:
+    """Whether a put from a client opened with ``client_cfg`` reaches ``listener`` within
+    ``wait_s`` (a link that should work gets a generous ``wait_s``: it returns once delivered)."""
     got = threading.Event()
     sub = listener.declare_subscriber(key, lambda s: got.set())
     try:
@@ -62,8 +65,8 @@ def _delivers(listener: zenoh.Session, client_cfg: zenoh.Config, key: str) -> bo
         sub.undeclare()
         return False  # refused at open (the link could not be made)
     try:
-        deadline = time.time() + WAIT_S
-        while time.time() < deadline and not got.is_set():
+        deadline = time.monotonic() + wait_s
+        while time.monotonic() < deadline and not got.is_set():
             client.put(key, b"hello")
             time.sleep(0.1)
         return got.is_set()
@@ -89,12 +92,12 @@ def test_a_client_without_a_valid_certificate_cannot_connect(lab, tmp_path) -> N
     endpoint = f"tls/127.0.0.1:{port}"
     try:
         # The positive control first: a host of the lab gets through.
-        assert _delivers(listener, _client(endpoint, TlsFiles(lab, "robot")), "lfd/tls/probe/good")
+        assert _delivers(listener, _client(endpoint, TlsFiles(lab, "robot")), "lfd/tls/probe/good", GENEROUS_S)
         assert not _delivers(listener, _client(endpoint, ca_only=str(lab / "ca.pem")), "lfd/tls/probe/nocert")
         assert not _delivers(listener, _client(endpoint, TlsFiles(other_lab, "robot")), "lfd/tls/probe/othercert")
         assert not _delivers(listener, _client(f"tcp/127.0.0.1:{port}"), "lfd/tls/probe/plain")
         # And again a good one, so the listener was alive throughout.
-        assert _delivers(listener, _client(endpoint, TlsFiles(lab, "ar")), "lfd/tls/probe/good2")
+        assert _delivers(listener, _client(endpoint, TlsFiles(lab, "ar")), "lfd/tls/probe/good2", GENEROUS_S)
     finally:
         listener.close()
 
@@ -127,9 +130,8 @@ def test_the_headset_acl_holds_over_tls(lab) -> None:
     heard: list[str] = []
     headset.declare_subscriber("lfd/acl/event/*", lambda s: heard.append(s.payload.to_bytes().decode()))
     try:
-        time.sleep(0.5)
-        deadline = time.time() + 5
-        while time.time() < deadline and not ("lfd/acl/robot/demo=robot" in got and "service" in heard and "lfd/acl/headset/drew=report" in got):
+        deadline = time.monotonic() + GENEROUS_S  # the puts repeat until the links are up
+        while time.monotonic() < deadline and not ("lfd/acl/robot/demo=robot" in got and "service" in heard and "lfd/acl/headset/drew=report" in got):
             headset.put("lfd/acl/event/GuidanceSuggested", b"headset")
             headset.put("lfd/acl/robot/demo", b"headset")
             headset.put("lfd/acl/headset/drew", b"report")

@@ -46,6 +46,8 @@ from lfdlog.wire import (
     nesting_depth,
 )
 
+from .waiting import GENEROUS_S, linked
+
 NOW = 1_765_700_000_000_000_000
 DEEP = b'{"t_ns": 1, "n": 1, "axes": ' + b"[" * 100_000 + b"]" * 100_000 + b"}"
 
@@ -164,7 +166,7 @@ class Live:
         self.log: list[str] = []
         self.service = SessionService(self.zs, self.keys, self.out, task, max_demos=5, log=self.log.append, **kwargs)
         self.token = self.other.liveliness().declare_token(self.keys.alive("tester"))
-        self.wait(lambda: any("host tester joined" in m for m in self.log))
+        assert self.wait(lambda: any("host tester joined" in m for m in self.log)), "the service never saw the tester's token"
         self.error: BaseException | None = None
         self.runner = threading.Thread(target=self._run, daemon=True)
         self.runner.start()
@@ -176,9 +178,9 @@ class Live:
             self.error = exc
 
     @staticmethod
-    def wait(cond, timeout: float = 30.0) -> bool:
-        deadline = time.time() + timeout
-        while time.time() < deadline:
+    def wait(cond, timeout: float = GENEROUS_S) -> bool:
+        deadline = time.monotonic() + timeout
+        while time.monotonic() < deadline:
             if cond():
                 return True
             time.sleep(0.05)
@@ -332,12 +334,12 @@ def test_the_lab_acl_keeps_devices_off_the_event_keys(tmp_path) -> None:
     svc.declare_subscriber("lfd/acl/**", lambda s: got.append(str(s.key_expr)))
     robot = open_session([], [f"tcp/127.0.0.1:{port}"], str(tmp_path / "robot.json5"))
     try:
-        time.sleep(1.0)
+        linked(svc, robot)
         robot.put("lfd/acl/event/GuidanceSuggested", b"forged")
         robot.put("lfd/acl/history", b"forged")
         robot.put("lfd/acl/robot/state", b"{}")
-        assert Live.wait(lambda: "lfd/acl/robot/state" in got, 5)
-        time.sleep(0.3)
+        assert Live.wait(lambda: "lfd/acl/robot/state" in got)
+        time.sleep(0.3)  # a refused put shows only as nothing arriving: a short look for one that should not
         assert got == ["lfd/acl/robot/state"]
     finally:
         robot.close()
