@@ -187,7 +187,7 @@ def test_robot_host_killed_and_restarted(maze_libraries, tmp_path) -> None:
         assert wait_for("host robot joined", count=2)
         wait_linked()
         drive(50, 71)
-        wait_until(lambda: service._last_n.get("JoystickSampled") == 120, "the last joystick sample at the service")
+        wait_until(lambda: (service._last_n.get("JoystickSampled") or (0,))[0] == 120, "the last joystick sample at the service")
     finally:
         service.stop()
         runner.join(timeout=10)
