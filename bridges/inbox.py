@@ -40,12 +40,17 @@ class Inbox:
         self._open = True
 
     def put(self, what: str, sample: Any) -> bool:
-        """Hand in one message (a Zenoh callback); False when it was refused (counted)."""
+        """Hand in one message (a Zenoh callback); False when it was refused (counted).
+
+        What waits is a copy of the payload's bytes, never the Zenoh sample: a received
+        sample's payload can be a slice of the whole receive batch (tens of KiB), so
+        20 000 waiting samples held ~750 MB under a flood on a loaded machine."""
+        data = sample.payload.to_bytes() if hasattr(sample, "payload") else bytes(sample)
         # A robot state after the done button ends a live session: it waits as the
         # teacher's messages do (its canonical encoding says "done":true), never refused
         # for a full inbox of samples.
-        device = what in DEVICE_TAGS and not (what == "robot" and DONE_MARK in sample.payload.to_bytes())
-        size = 0 if device else len(sample.payload)
+        device = what in DEVICE_TAGS and not (what == "robot" and DONE_MARK in data)
+        size = 0 if device else len(data)
         with self._cv:
             self.arrived[what] += 1
             if not self._open:
@@ -54,7 +59,7 @@ class Inbox:
             if (self._samples >= self.max_samples) if device else (self._control_bytes + size > self.max_control_bytes and self._items):
                 self.overloaded[what] += 1
                 return False
-            self._items.append((what, sample, -1 if device else size))
+            self._items.append((what, data, -1 if device else size))
             if device:
                 self._samples += 1
             else:
@@ -62,8 +67,8 @@ class Inbox:
             self._cv.notify()
         return True
 
-    def get(self, timeout: float | None = None) -> tuple[str, Any]:
-        """The oldest message; ``queue.Empty`` after ``timeout`` s (0: do not wait)."""
+    def get(self, timeout: float | None = None) -> tuple[str, bytes]:
+        """The oldest message (its tag and payload bytes); ``queue.Empty`` after ``timeout`` s (0: do not wait)."""
         with self._cv:
             if not self._items and timeout:
                 self._cv.wait(timeout)

@@ -341,10 +341,9 @@ class SessionService:
         # Through the session, so its state (and the state queryable) holds the report too.
         self.session.record_report(event)
 
-    def handle(self, what: str, sample) -> None:
-        """Process one inbound message: check its contract, then apply it. Nothing
-        raises out of here; refusals are counted by reason."""
-        data = sample.payload.to_bytes()
+    def handle(self, what: str, data: bytes) -> None:
+        """Process one inbound message (its payload, as the inbox holds it): check its
+        contract, then apply it. Nothing raises out of here; refusals are counted by reason."""
         try:
             msg = decode_message(data, MESSAGES[what])
         except WireError as exc:
@@ -403,7 +402,7 @@ class SessionService:
                 break
             self._handle_ending(what, sample)
 
-    def _handle_ending(self, what: str, sample) -> None:
+    def _handle_ending(self, what: str, sample: bytes) -> None:
         """A message that arrived while the session ends: device samples and headset
         reports are recorded; the teacher's (a demo, a discard) is counted, not applied."""
         if what in ("joystick", "robot", "calibration", "drew", "refused") or not (self.session.ended or self.session.reached or self.session.n_active >= self.max_demos):

@@ -15,6 +15,7 @@ from lfdlog.codec import stored_schema
 from lfdlog.events import (
     EVENT_TYPES,
     DemonstrationDiscarded,
+    DemonstrationRefused,
     GuidanceShown,
     HeadsetCalibrated,
     HeadsetDrew,
@@ -51,6 +52,7 @@ def every_kind(maze_libraries, tmp_path_factory):
                 w.sign_head()
         extra = [
             PhaseChanged(phase="retention", reason="test"),
+            DemonstrationRefused(reason="too_large", message="61000 samples", n_bytes=40_000_000, n_samples=61_000, duration_s=610.0),
             DemonstrationDiscarded(demo_id=0, reason="botched"),
             GuidanceShown(display="single", evaluation_seq=3, entropy_seq=4, suggestion_seq=5, suggested_index=7),
             QuestionnaireAnswered(instrument="sus", after_phase="training", answers=(3.0,) * 10, score=50.0),

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import io
 import os
 import signal
 import subprocess
@@ -12,6 +13,8 @@ from pathlib import Path
 
 import pytest
 from mcap.reader import make_reader
+from mcap.records import Chunk
+from mcap.stream_reader import StreamReader
 from mcap.writer import CompressionType, Writer
 
 from lfdlog.codec import canonical, decode, digest, encode, raw
@@ -211,7 +214,11 @@ def test_verify_names_where_a_file_was_tampered(tmp_path) -> None:
     assert n_ok == 7 and problem is not None and problem.startswith("seq 7")
     # A byte flipped inside a compressed chunk breaks the chunk: named by the last good seq.
     blob = bytearray(src.read_bytes())
-    blob[len(blob) // 3] ^= 0xFF
+    # Inside the compressed bytes of a chunk that holds events (not in a header field or an
+    # index, which a run's other time stamps can move len // 3 into: the test was flaky).
+    chunks = [r.data for r in StreamReader(io.BytesIO(bytes(blob)), emit_chunks=True).records if isinstance(r, Chunk) and len(r.data) > 64]
+    at = blob.find(chunks[0])
+    blob[at + len(chunks[0]) // 2] ^= 0xFF
     broken = tmp_path / "broken.mcap"
     broken.write_bytes(bytes(blob))
     n_ok, problem, _ = verify(broken)
