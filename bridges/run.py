@@ -384,11 +384,11 @@ def run_ar(args: argparse.Namespace) -> int:
         logger = SessionLogger(rec, send_blueprint=True)  # the layout fitted to the task once its header arrives
         on_event = logger.log_event
     client = ARClient(zs, Keys(args.session), on_event=on_event, log=lambda m: print(m, file=sys.stderr, flush=True))
+    stop = {"now": False}
+    _stop_on_signals(lambda: stop.update(now=True))  # before "caught up": a stop right after it is not lost
     time.sleep(0.5)  # let the links come up before asking for the history
     n = client.catch_up()
     print(f"ar: caught up on {n} earlier events", file=sys.stderr, flush=True)
-    stop = {"now": False}
-    _stop_on_signals(lambda: stop.update(now=True))
     while not stop["now"] and not client.ended.is_set():
         time.sleep(0.05)
     if logger is not None:
@@ -433,12 +433,12 @@ def run_headset(args: argparse.Namespace) -> int:
 
     if not is_loopback(args.host) and not args.tls:
         print(f"headset: listening beyond this machine on {args.host} without TLS: anyone on the network can watch", file=sys.stderr, flush=True)
+    stop = {"now": False}
+    _stop_on_signals(lambda: stop.update(now=True))  # before the address: a stop right after it is not lost
     # The address goes to stdout (a line a script or a person can take).
     print(f"headset page: {gateway.url}", flush=True)
     if key is not None:
         print(f"headset page for the headset itself (it reports what it draws; keep this link to the headset): {gateway.headset_url}", flush=True)
-    stop = {"now": False}
-    _stop_on_signals(lambda: stop.update(now=True))
     ended_at = None
     while not stop["now"]:
         if ended_at is None and gateway.ended.is_set():
@@ -458,9 +458,9 @@ def run_router(args: argparse.Namespace) -> int:
     if not args.listen:
         args.listen = ["tls/0.0.0.0:7447" if args.tls else "tcp/0.0.0.0:7447"]
     zs = _open(args, "router", mode="router")
-    print(f"router: listening on {', '.join(args.listen)} (Ctrl-C to stop)", file=sys.stderr, flush=True)
     stop = {"now": False}
-    _stop_on_signals(lambda: stop.update(now=True))
+    _stop_on_signals(lambda: stop.update(now=True))  # before the line: a stop right after it is not lost
+    print(f"router: listening on {', '.join(args.listen)} (Ctrl-C to stop)", file=sys.stderr, flush=True)
     while not stop["now"]:
         time.sleep(0.1)
     zs.close()

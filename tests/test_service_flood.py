@@ -37,11 +37,14 @@ RSS_GROWTH_BOUND_MB = 300.0
 START_TIMEOUT_S = 120.0
 
 
-def _rss_mb(pid: int) -> float:
+def _rss_mb(pid: int, field: str = "VmRSS") -> float:
+    """``VmRSS`` (now) or ``VmHWM`` (the peak of this program's memory since its exec) in MB.
+    Not ``wait4``'s ``ru_maxrss``: a child started by vfork inherits the parent's peak (the
+    pytest process's 700 MB after a full run), which is not the service's."""
     for line in Path(f"/proc/{pid}/status").read_text().splitlines():
-        if line.startswith("VmRSS:"):
+        if line.startswith(field + ":"):
             return int(line.split()[1]) / 1024
-    raise AssertionError("no VmRSS")
+    raise AssertionError(f"no {field}")
 
 
 def test_a_flood_is_recorded_or_counted_and_memory_stays_bounded(tmp_path) -> None:
@@ -69,15 +72,21 @@ def test_a_flood_is_recorded_or_counted_and_memory_stays_bounded(tmp_path) -> No
                                cwd=ROOT, capture_output=True, text=True, timeout=START_TIMEOUT_S + 60, env=dict(os.environ, PYTHONPATH=str(ROOT)))
         assert flood.returncode == 0, flood.stderr[-2000:]
         sent = int(flood.stdout.split()[-1])
+        # The peak so far; the ending (after SIGTERM) is sampled until the process exits.
+        peak_mb = _rss_mb(service.pid, "VmHWM")
         service.send_signal(signal.SIGTERM)
-        _, status, usage = os.wait4(service.pid, 0)
-        service.returncode = os.waitstatus_to_exitcode(status)
+        while service.poll() is None:
+            try:
+                peak_mb = max(peak_mb, _rss_mb(service.pid, "VmHWM"))
+            except (OSError, AssertionError):  # exited (or a zombie without memory) meanwhile
+                break
+            time.sleep(0.02)
+        service.wait()
     finally:
         if service.returncode is None:
             service.kill()
             service.wait()
     reader.join(10)
-    peak_mb = usage.ru_maxrss / 1024  # KiB on Linux
     print(f"flood: {sent} samples in {FLOOD_S:g} s ({sent / FLOOD_S:.0f}/s); service RSS ready {rss_ready:.0f} MB, peak {peak_mb:.0f} MB")
     assert service.returncode == 0, "".join(lines)[-2000:]
     assert verify(out)[1] is None
