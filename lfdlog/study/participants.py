@@ -8,10 +8,29 @@ A simulated participant (seeded by the study seed and its id) has
   ``corners_diagonals`` (the rest: corners, then points along the diagonals, 5-7);
 * a belief of how many demonstrations are needed (``Belief.n``) and a strategy shift
   (``Belief.shift``, 0-1: the chance of using "corners then diagonals");
-* a learning model: after each guided training trial the belief moves toward what the
-  guidance led to, ``n <- n + rate (n_trial - n)`` and
-  ``shift <- shift + rate * corner_share * (1 - shift)``, where ``corner_share`` is the
-  share of the trial's demos near a corner of the grid (the guided points);
+* a learning model, one of ``MODELS`` (the plan's ``simulated_model``):
+
+  - ``outcome_feedback`` (the default): the teacher learns from what it sees in every
+    phase, the outcome map after each demo (``SessionState.efficacy_curve``). After each
+    session the belief moves toward the number of demos at which the map first met the
+    stop rule, ``n <- n + rate (n_seen - n)`` (``n_seen`` = that count, or, when the map
+    never met it, two more than the session gave), and, when it was met,
+    ``shift <- shift + rate * min(1, 2 corner_share) * (1 - shift)`` over the demos up to
+    that point. The same rule runs in every phase and every group. Guidance enters only
+    in training, and only through where the demos go: before each demo after the first
+    the teacher follows the shown suggestion with probability ``guidance_gain`` (0-1, the
+    plan's), else it places its own next point; every training session (guided or the
+    control display ``none``) stops when the map meets the stop rule or at
+    ``max_demos``. With ``guidance_gain = 0`` a guided teacher does exactly what a
+    control teacher does (the same draws), so guidance is worth nothing beyond practice.
+    The default 0.5 was chosen before any run of this model, as the midpoint (half of the
+    suggestions followed); it is not from the paper.
+  - ``guided_drift`` (the model before issue 19, kept for ``studies/sim24.toml``): after
+    each *guided* training trial only, ``n <- n + rate (n_trial - n)`` and
+    ``shift <- shift + rate * min(1, 2 corner_share) * (1 - shift)``, where
+    ``corner_share`` is the share of the trial's demos near a corner of the grid (the
+    guided points). Nothing is learnt outside guided training, so efficiency must rise
+    whatever guidance does: the training effect is built in;
 * a demo quality: the expert teacher's style (``QUALITY``: steady, human, shaky);
 * a pace: seconds of thought between demos (less when a suggestion is shown);
 * simulated questionnaire answers: NASA-TLX around a personal load level (effort and,
@@ -40,6 +59,22 @@ QUALITY: dict[str, ExpertStyle] = {
     "shaky": replace(EXPERT_STYLES["human"], jitter=0.015, lag=0.3, route_spread=0.02),
 }
 SIMULATION_LABEL = "SIMULATED participant (a model, not data)"
+MODELS = ("outcome_feedback", "guided_drift")
+DEFAULT_GUIDANCE_GAIN = 0.5  # chosen before any run: the midpoint, half of the suggestions followed
+MODEL_ASSUMPTIONS = {
+    "outcome_feedback": ("the simulated teachers learn from the outcome map they see after each demo, in every phase and "
+                         "group (toward the demo count at which the map first met the stop rule, and toward corners when "
+                         "that worked); guidance acts only in training, where a teacher follows each suggestion with "
+                         "probability guidance_gain = {gain:g} (0: guidance is worth nothing beyond practice)"),
+    "guided_drift": ("the simulated teachers learn only from guided training trials (their demo count moves toward the "
+                     "trial's and their strategy toward corners), so efficiency rises whatever guidance does: the training "
+                     "effect is built into this model (guidance_gain is not used)"),
+}
+
+
+def assumptions(model: str, gain: float) -> str:
+    """What the simulation assumes, in one sentence (the report's first lines)."""
+    return MODEL_ASSUMPTIONS[model].format(gain=gain)
 
 
 @dataclass(frozen=True)
@@ -55,7 +90,7 @@ class Belief:
 class SimulatedParticipant:
     id: str
     group: str
-    display: str  # "heatmap" | "single"
+    display: str  # "heatmap" | "single" | "none" (a control group: training without guidance)
     seed: int
     strategy: str  # baseline strategy, one of STRATEGIES
     belief: Belief  # before training
@@ -157,8 +192,38 @@ def corner_share(indices: list[int], shape: tuple[int, int]) -> float:
     return near / len(indices)
 
 
+def own_points(p: SimulatedParticipant, belief: Belief, shape: tuple[int, int], rng: np.random.Generator) -> list[int]:
+    """The teacher's own order of every grid point (``unguided_points`` first, the rest
+    at random): where a training demo goes when the suggestion is not followed."""
+    pts = unguided_points(p, belief, shape, rng)
+    return pts + [i for i in rng.permutation(shape[0] * shape[1]).tolist() if i not in pts]
+
+
+def seen_count(curve: tuple[tuple[int, float], ...] | list, given: int) -> tuple[int, bool]:
+    """From the outcome map after each demo, ``(n_demos, efficacy)`` per evaluation: the
+    demo count at which it first met the stop rule and True, else ``given + 2`` and False."""
+    from learner.scoring import STOP_EFFICACY
+
+    for n, efficacy in curve:
+        if efficacy >= STOP_EFFICACY:
+            return int(n), True
+    return given + 2, False
+
+
+def learn_from_outcomes(p: SimulatedParticipant, belief: Belief, demos: list[int], curve, shape: tuple[int, int],
+                        max_demos: int) -> Belief:
+    """``outcome_feedback``: the belief after any session whose demos were ``demos`` (grid
+    indices, in order) and whose outcome map after each demo was ``curve``."""
+    lr = p.learning_rate
+    n_seen, met = seen_count(curve, len(demos))
+    n = belief.n + lr * (min(n_seen, max_demos) - belief.n)
+    shift = belief.shift + lr * min(1.0, 2 * corner_share(demos[:n_seen], shape)) * (1 - belief.shift) if met else belief.shift
+    return Belief(n=n, shift=shift)
+
+
 def learn(p: SimulatedParticipant, belief: Belief, trial: list[int], shape: tuple[int, int]) -> Belief:
-    """The belief after a guided training trial that used the demos ``trial`` (grid indices)."""
+    """``guided_drift``: the belief after a guided training trial that used the demos
+    ``trial`` (grid indices)."""
     lr = p.learning_rate
     share = corner_share(trial, shape)
     return Belief(n=belief.n + lr * (len(trial) - belief.n), shift=belief.shift + lr * min(1.0, 2 * share) * (1 - belief.shift))

@@ -1,7 +1,7 @@
 """The study plan: data (TOML), validated with pydantic.
 
-A plan names the study, its groups (each a training display: ``heatmap`` or
-``single``), its participants (each in one group), the phases in order (each a phase
+A plan names the study, its groups (each a training display: ``heatmap``, ``single``
+or ``none``, a control group whose training trials show outcomes only), its participants (each in one group), the phases in order (each a phase
 name of ``lfdlog.events.PHASES``, a built-in task, a number of trials and the
 questionnaires answered after it) and the session limits. Example::
 
@@ -58,7 +58,7 @@ class _Strict(BaseModel):
 
 
 class Group(_Strict):
-    display: Literal["heatmap", "single"]
+    display: Literal["heatmap", "single", "none"]  # none: a control group (training without guidance)
 
 
 class Participant(_Strict):
@@ -74,7 +74,8 @@ class Phase(_Strict):
 
     @property
     def guided(self) -> bool:
-        """Only training shows guidance (paper IV-D)."""
+        """Only training shows guidance (paper IV-D); a group with display ``none`` sees
+        outcomes only there too (``StudyPlan.shows_guidance``)."""
         return self.name == "training"
 
 
@@ -89,6 +90,10 @@ class StudyPlan(_Strict):
     require_signed: bool = False  # study verify then names every session not signed (lfdlog.signing)
     # Demo qualities the simulated participants are drawn from (``participants.QUALITY``).
     simulated_qualities: tuple[Literal["steady", "human", "shaky"], ...] = Field(default=("steady", "human", "shaky"), min_length=1)
+    # The simulated participants' learning model and what guidance adds beyond practice
+    # (lfdlog.study.participants: MODELS, DEFAULT_GUIDANCE_GAIN); recorded sessions ignore both.
+    simulated_model: Literal["outcome_feedback", "guided_drift"] = "outcome_feedback"
+    guidance_gain: float = Field(default=0.5, ge=0.0, le=1.0)
     groups: dict[str, Group]
     phases: tuple[Phase, ...] = Field(min_length=1)
     participants: tuple[Participant, ...] = Field(min_length=1)
@@ -134,6 +139,10 @@ class StudyPlan(_Strict):
             if p.name == name:
                 return p
         raise InvalidInputError(f"phase {name!r} is not in study {self.study_id!r} ({', '.join(p.name for p in self.phases)})")
+
+    def shows_guidance(self, phase: Phase, display: str) -> bool:
+        """Whether ``phase`` shows guidance to a group with ``display``."""
+        return phase.guided and display != "none"
 
     def display(self, pid: str) -> str:
         return self.groups[self.participant(pid).group].display

@@ -24,6 +24,7 @@ from learner import analysis as an
 from ..events import PHASES
 from .collect import AnswerRow, TrialRow
 from .locations import demo_locations, figure5
+from . import participants as sim
 from .plan import StudyPlan
 from .questionnaires import SUS_BENCHMARK, TLX_SUBSCALES
 
@@ -50,6 +51,20 @@ def participant_phase_rows(trials: list[TrialRow]) -> list[dict[str, Any]]:
     return out
 
 
+# Guidance beyond practice: a JZS independent t-test (r = sqrt(2)/2) on each participant's
+# change in efficiency, retention - baseline, guided groups pooled against the control.
+# In a 2 (group) x 2 (phase) mixed design that change is exactly what the group x phase
+# interaction tests, with one g (exact quadrature, no Monte Carlo error) and no
+# participant random effect to integrate, since the baseline is subtracted within each.
+GUIDANCE_DESIGN = "change (retention - baseline efficiency) per participant, guided groups pooled vs control (= group x phase)"
+
+
+def _changes(rows: list[dict[str, Any]], groups: list[str]) -> list[float]:
+    by = {(r["participant"], r["phase"]): r["efficiency"] for r in rows if r["group"] in groups}
+    pids = sorted({p for p, _ in by})
+    return [by[(p, "retention")] - by[(p, "baseline")] for p in pids if (p, "retention") in by and (p, "baseline") in by]
+
+
 def analyse(plan: StudyPlan, trials: list[TrialRow], answers: list[AnswerRow]) -> dict[str, Any]:
     rows = participant_phase_rows(trials)
     groups = list(plan.groups)
@@ -72,10 +87,28 @@ def analyse(plan: StudyPlan, trials: list[TrialRow], answers: list[AnswerRow]) -
                     if c is not None:
                         changes.append(c)
     out["changes"] = changes
-    out["bayes_mixed_anova"] = an.mixed_bayes_anova(rows, "efficiency", ("baseline", "retention"))
+    if out["simulated"]:
+        out["simulation_assumes"] = sim.assumptions(plan.simulated_model, plan.guidance_gain)
+    control = [g for g in groups if display[g] == "none"]
+    # The paper's 2 x 2 (phase x display) is over the guided groups; a control group has its own test below.
+    guided_rows = [r for r in rows if r["group"] not in control]
+    out["bayes_mixed_anova"] = an.mixed_bayes_anova(guided_rows, "efficiency", ("baseline", "retention"))
     why: dict[str, str] = {}  # why a row of the report has no number
     if out["bayes_mixed_anova"] is None:
-        why["bayes_mixed_anova"] = an.mixed_design_gap(rows) or "no result"
+        why["bayes_mixed_anova"] = an.mixed_design_gap(guided_rows) or "no result"
+    out["bayes_guidance_vs_control"] = None
+    if control:
+        gained = _changes(rows, [g for g in groups if g not in control])
+        practised = _changes(rows, control)
+        res = an.bf_ttest_independent(gained, practised)
+        if res is not None:
+            res["design"] = GUIDANCE_DESIGN
+            res["mean_change"] = {"guided": float(np.mean(gained)), "control": float(np.mean(practised))}
+        out["bayes_guidance_vs_control"] = res
+        if res is None:
+            why["bayes_guidance_vs_control"] = an.ttest_gap(gained, practised) or "no result"
+    else:
+        why["bayes_guidance_vs_control"] = "the plan has no control group (display none)"
     by_display = {display[g]: g for g in groups}
     transfer = {g: [r["efficiency"] for r in rows if r["group"] == g and r["phase"] == "transfer"] for g in groups}
     if {"heatmap", "single"} <= set(by_display):
@@ -167,6 +200,8 @@ def markdown(result: dict[str, Any], plan: StudyPlan) -> str:
         lines += [f"- {p}" for p in integrity["problems"][:50]] + (["- ..."] if len(integrity["problems"]) > 50 else []) + [""]
     if result["simulated"]:
         lines += [SIMULATION_BANNER, ""]
+        if result.get("simulation_assumes"):
+            lines += [f"**What the simulation assumes**: {result['simulation_assumes']}.", ""]
     if result.get("unsigned"):
         lines += ["**UNSIGNED values**: these come from events after the last signature of a signed session file, so they are "
                   "not evidence of the recording host (marked UNSIGNED below; run `lfdlog study verify`): "
@@ -229,6 +264,12 @@ def markdown(result: dict[str, Any], plan: StudyPlan) -> str:
         lines.append(f"| training (baseline vs retention), efficiency | {_bf(a['bf10']['training'])} | {paper['bf10_training']} | {h} |")
         lines.append(f"| display (heatmap vs single), efficiency | {_bf(a['bf10']['display'])} | {paper['bf10_display']} | {h} |")
         lines.append(f"| training x display | {_bf(a['bf10']['interaction'])} | n/a | {h} (full vs additive) |")
+    gc = result.get("bayes_guidance_vs_control")
+    if gc or "control group" not in why.get("bayes_guidance_vs_control", "the plan has no control group"):
+        mc = f" (mean change guided {gc['mean_change']['guided']:+.4f}, control {gc['mean_change']['control']:+.4f})" if gc else ""
+        lines.append(f"| guidance beyond practice: guided vs control, change in efficiency{mc} | "
+                     f"{_bf(gc['bf10']) if gc else 'n/a: ' + why.get('bayes_guidance_vs_control', 'no result')} | n/a (no control in the paper) | "
+                     f"{how(gc, 'JZS independent t-test; ' + GUIDANCE_DESIGN)} |")
     lines.append(f"| transfer efficiency, heatmap vs single | {_bf(t['bf10']) if t else 'n/a: ' + why.get('bayes_transfer_display', 'no result')} | {paper['bf10_transfer_display']} | {how(t, 'JZS independent t-test')} |")
     for g in result["groups"]:
         disp = result["groups"][g]["display"]

@@ -198,9 +198,45 @@ def _header_notes(plan: StudyPlan, what: str) -> str:
     return f"study {plan.study_id}: {what}; {sim.SIMULATION_LABEL}; simulated clock"
 
 
+def _teacher_notes(plan: StudyPlan) -> str:
+    """The simulated model in a session's notes (kept out of questionnaire sessions)."""
+    gain = f", guidance_gain {plan.guidance_gain:g}" if plan.simulated_model == "outcome_feedback" else ""
+    return f"; model {plan.simulated_model}{gain}"
+
+
+def _teach_practice(session: TeachingSession, library, p: sim.SimulatedParticipant, belief: sim.Belief,
+                    max_demos: int, gain: float, rng: np.random.Generator, clock: int) -> int:
+    """A training session under ``outcome_feedback``, for every display (``none`` too):
+    before each demo after the first, the teacher follows the shown suggestion with
+    probability ``gain``, else places its own next point; it stops when the outcome map
+    meets the stop rule or at ``max_demos``. One uniform is drawn per demo whatever the
+    display, so with ``gain`` 0 a guided teacher's session is a control teacher's."""
+    task = session.task
+    own = sim.own_points(p, belief, task.grid_shape, rng)
+    index, suggested, follow = own[0], None, False
+    while True:
+        demo = library.demo(index)
+        think = p.think_s * (0.5 if follow else 1.0)  # less thought when following a suggestion
+        clock += int((rng.uniform(0.6, 1.4) * think + float(demo[-1, 0] - demo[0, 0])) * 1e9)
+        session.record_demonstration(demo, source="simulated", suggested_index=suggested, time_ns=clock)
+        state = session.state
+        if state.reached or len(state.active_demos) >= max_demos:
+            return clock
+        suggested = state.suggested_index
+        follow = bool(rng.uniform() < gain) and suggested is not None
+        if follow:
+            if p.display == "heatmap" and state.entropy is not None:
+                index = sim.heatmap_choice(np.asarray(state.entropy.entropy), list(state.demonstrated), rng)
+            else:
+                index = suggested
+        else:
+            index = next(i for i in own if i not in state.demonstrated)
+
+
 def _teach(session: TeachingSession, library, p: sim.SimulatedParticipant, belief: sim.Belief, guided: bool,
            max_demos: int, rng: np.random.Generator, clock: int) -> int:
-    """Drive one session as the simulated participant; returns the clock (ns) at its end."""
+    """Drive one session as the simulated participant (``guided_drift``, and every
+    session outside training); returns the clock (ns) at its end."""
     task = session.task
     shape = task.grid_shape
     think = p.think_s * (0.5 if guided else 1.0)
@@ -361,11 +397,15 @@ def _run_study(
                         session = TeachingSession.start(
                             writer, task, learner, GuidanceSettings(display=display), phase=phase.name,
                             participant=part.id, condition=part.group, seed=plan.seed, time_ns=clock,
-                            notes=_header_notes(plan, f"{phase.name} trial {trial} of {phase.trials}, demo quality {p.quality}"),
+                            notes=_header_notes(plan, f"{phase.name} trial {trial} of {phase.trials}, demo quality {p.quality}"
+                                               + _teacher_notes(plan)),
                             demo_source=library_record(libs.settings(p.quality)), shown_events=True,
                             study_identity=binding.identity,
                         )
-                        clock = _teach(session, library, p, belief, phase.guided, plan.max_demos, rng, clock)
+                        if phase.guided and plan.simulated_model == "outcome_feedback":
+                            clock = _teach_practice(session, library, p, belief, plan.max_demos, plan.guidance_gain, rng, clock)
+                        else:
+                            clock = _teach(session, library, p, belief, phase.guided, plan.max_demos, rng, clock)
                         session.end("the teacher stopped" if not phase.guided else "training trial done", clock + 5 * 10**9)
                         state = session.state
                     binding.added(path, writer.session_id)
@@ -374,7 +414,10 @@ def _run_study(
                         return summary
                 assert state is not None
                 last = state
-                if phase.guided:
+                if plan.simulated_model == "outcome_feedback":  # every phase: what the outcome map showed
+                    belief = sim.learn_from_outcomes(p, belief, [d.grid_index for d in state.active_demos],
+                                                     state.efficacy_curve, task.grid_shape, plan.max_demos)
+                elif phase.guided and display != "none":
                     belief = sim.learn(p, belief, list(state.demonstrated), task.grid_shape)
             for instrument in phase.questionnaires:
                 name = questionnaire_name(part.id, phase.name, instrument)

@@ -9,7 +9,8 @@ is wrong with it:
   gives; the task is the phase's task; the display is the group's;
 * no phase missing or duplicated: every participant x phase x trial of the plan has its
   one file, and no session (by session id) appears twice;
-* the protocol: outside training no ``GuidanceSuggested`` and nothing but outcomes shown;
+* the protocol: outside training, and in a control group's training (display ``none``),
+  no ``GuidanceSuggested`` and nothing but outcomes shown;
   in training only the group's display, and after every evaluation below the stop rule
   the group's display (each ``GuidanceShown`` names the entropy map or the suggestion
   it showed);
@@ -63,14 +64,14 @@ def _protocol(sf: SessionFile, guided: bool, display: str) -> list[str]:
     pending: PolicyEvaluated | None = None
     for e in sf.events:
         if isinstance(e, GuidanceSuggested) and not guided:
-            out.append(f"{name}: guidance suggested at seq {e.seq} in a {phase} session (only training shows guidance)")
+            out.append(f"{name}: guidance suggested at seq {e.seq} in a {phase} session (only training shows guidance, and not to a control group, display none)")
         if isinstance(e, PolicyEvaluated):
             if pending is not None:
                 out.append(f"{name}: nothing shown after the evaluation at seq {pending.seq}")
             pending = e
         if isinstance(e, GuidanceShown):
             if not guided and e.display != "outcomes":
-                out.append(f"{name}: {e.display} shown at seq {e.seq} in a {phase} session (only outcomes may be shown outside training)")
+                out.append(f"{name}: {e.display} shown at seq {e.seq} in a {phase} session (only outcomes may be shown outside training and to a control group)")
             if guided and e.display not in ("outcomes", display):
                 out.append(f"{name}: {e.display} shown at seq {e.seq}, but this participant's group trains with {display}")
             if guided and e.display == "outcomes" and pending is not None and pending.efficacy < STOP_EFFICACY:
@@ -151,7 +152,7 @@ def _session(sf: SessionFile, plan: StudyPlan, display_of: dict[str, str], group
         out.append(f"{name}: {len(demos)} demonstrations, the plan stops a session at {plan.max_demos}")
     if not h.shown_events:
         out.append(f"{name}: records no GuidanceShown events, so what the teacher saw cannot be proven")
-    return out + _protocol(sf, phase.guided, display_of[pid]) + _drawn(sf)
+    return out + _protocol(sf, plan.shows_guidance(phase, display_of[pid]), display_of[pid]) + _drawn(sf)
 
 
 def _drawn(sf: SessionFile) -> list[str]:
