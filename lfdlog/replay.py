@@ -151,7 +151,10 @@ def apply(state: SessionState, event: Envelope) -> SessionState:
         demo = DemoSummary(
             event.demo_id, event.seq, event.source, event.grid_index, event.suggested_index, len(event.samples), event.duration_s
         )
-        return replace(s, demos=s.demos + (demo,))
+        # A demonstration answers the suggestion shown before it (followed or not): from
+        # here nothing is suggested until the fit it causes suggests anew (the headset page
+        # clears its ring here too).
+        return replace(s, demos=s.demos + (demo,), suggestion=None)
     if isinstance(event, DemonstrationDiscarded):
         demos = tuple(replace(d, active=False, discard_reason=event.reason) if d.demo_id == event.demo_id else d for d in s.demos)
         return replace(s, demos=demos)

@@ -16,8 +16,8 @@ are y-down); overlays sit a little above the plane so they draw over it:
 * ``guidance/entropy``: the entropy heatmap as filled cells on the absolute scale of
   the formula (0 .. ``learner.entropy.FORMULA_MAX``), its legend ``guidance/legend``;
   ``guidance/suggestion``: the suggested next point, ringed black and white so it
-  shows on any colour, cleared where ``fold`` clears it (the fit after the demo that
-  followed it, a phase change, the end); ``model/components``: the GMM components as
+  shows on any colour, cleared where ``fold`` clears it (the demo that follows it,
+  a new fit, a phase change, the end); ``model/components``: the GMM components as
   2-sigma ellipses in the global frame of the middle test situation (the view says so);
 * ``metrics/demos/n_demos``, ``metrics/components/K`` (each on its own plot),
   ``metrics/rates/*`` (efficacy, efficiency, 0..1),
@@ -305,6 +305,8 @@ class SessionLogger:
             colour = SOURCE_COLOURS.get(event.source, (120, 120, 120))
             rec.log(f"demos/{event.demo_id}", rr.LineStrips3D([lift(xy, Z["demos"])], colors=[colour], radii=0.0025))
             rec.log(f"demos/{event.demo_id}/start", rr.Points3D(lift(xy[:1], Z["demos"]), colors=[colour], radii=0.004, labels=[f"demo {event.demo_id}"], show_labels=True))
+            # The demonstration answers the suggestion (replay's fold says "no suggestion" from here).
+            rec.log("guidance/suggestion", rr.Clear(recursive=True))
         elif isinstance(event, DemonstrationDiscarded):
             rec.log(f"demos/{event.demo_id}", rr.Clear(recursive=True))
         elif isinstance(event, ModelFitted):
