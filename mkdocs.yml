@@ -40,4 +40,6 @@ nav:
       - Live over Zenoh: live.md
       - The headset page: headset.md
   - Speed: speed.md
-  - Results (dated): results.md
+  - Results (dated):
+      - Findings by date: results.md
+      - 2026-12-21 A simulated study that can fail: results/2026-12-21-simulated-study.md
