@@ -54,17 +54,14 @@ metadata (``audit``), and the versions that computed it (``environment``, see
 
 from __future__ import annotations
 
-import json
 import math
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
 from .events import DERIVED_KINDS, VOLATILE_FIELDS, payload
+from .tolerance import ABS_TOL, REL_TOL, RULE, Tolerance  # noqa: F401 (re-exported: the audit's rule)
 
-RULE = "decisions-exact/numbers-within-tolerance/1"
-REL_TOL = 1e-9
-ABS_TOL = 1e-10
 
 # The events the audit compares: the teacher's demonstrations and phases (copied into a
 # re-run, so equal unless the inputs differ), the learner's, what the display showed, the end.
@@ -86,29 +83,6 @@ NOT_COMPARED: dict[str, frozenset[str]] = {
 }
 REFERENCES = ("model_seq", "evaluation_seq", "entropy_seq", "suggestion_seq")
 EXIT_REPRODUCED, EXIT_DECISIONS_DIFFER, EXIT_NUMBERS_DIFFER = 0, 6, 7
-
-
-@dataclass(frozen=True)
-class Tolerance:
-    rel: float = REL_TOL
-    abs: float = ABS_TOL
-    rule: str = RULE
-
-    def bound(self, a: float, b: float) -> float:
-        return self.abs + self.rel * max(abs(a), abs(b))
-
-    def record(self) -> str:
-        """The metadata value a session file records (JSON)."""
-        return json.dumps({"rule": self.rule, "rel": self.rel, "abs": self.abs}, sort_keys=True)
-
-    @classmethod
-    def recorded(cls, metadata: dict[str, str]) -> Tolerance | None:
-        """The tolerance a file's metadata records, or None (older files)."""
-        try:
-            data = json.loads(metadata["audit"])
-            return cls(float(data["rel"]), float(data["abs"]), str(data["rule"]))
-        except (KeyError, TypeError, ValueError):
-            return None
 
 
 @dataclass

@@ -34,7 +34,6 @@ from __future__ import annotations
 import hashlib
 import json
 import math
-from collections.abc import Callable
 from typing import Any
 
 from pydantic import ValidationError
@@ -42,20 +41,9 @@ from pydantic import ValidationError
 from .errors import CorruptEventError, NewerVersionError, UnknownKindError
 from .events import EVENT_TYPES, GENESIS_HASH, Envelope, Event
 from .jcs import CANONICAL_RULE, MAX_EXACT_INT, jcs, jcs_with
+from .upcasts import UPCASTERS, Upcaster, register_upcaster  # noqa: F401 (the registry lives with the upcasters)
 
 STORED = {"stored": True}  # the validation context of stored events
-Upcaster = Callable[[dict[str, Any]], dict[str, Any]]
-UPCASTERS: dict[tuple[str, int], Upcaster] = {}
-
-
-def register_upcaster(kind: str, from_version: int) -> Callable[[Upcaster], Upcaster]:
-    """Decorator: ``fn`` upcasts a ``kind`` payload from ``from_version`` to the next."""
-
-    def deco(fn: Upcaster) -> Upcaster:
-        UPCASTERS[(kind, from_version)] = fn
-        return fn
-
-    return deco
 
 
 def _check_floats(value: Any) -> None:
@@ -266,8 +254,6 @@ def check_chain(stored: dict[str, Any], expected_seq: int, prev_hash: str, rule:
         return f"seq {expected_seq}: hash does not match its content (the event was altered)"
     return None
 
-
-from . import upcasts  # noqa: E402,F401  (registers the upcasters; it imports register_upcaster above)
 
 __all__ = [
     "CANONICAL_RULE",

@@ -56,7 +56,7 @@ from zstandard import ZstdError  # mcap's chunk decompressor: a damaged chunk ra
 
 from . import __version__
 from . import provenance
-from .audit import Tolerance
+from .tolerance import Tolerance
 from .codec import CANONICAL_RULE, check_chain, decode, raw, rule_of, seal_encoded, stored_schema
 from .errors import InvalidInputError, NewerVersionError, NotASessionError, WriterBusyError
 from .output import staged_new

@@ -1,15 +1,28 @@
 """The upcasters: old stored payloads turned into the current schema's form.
 
-Each is registered with ``lfdlog.codec.register_upcaster`` and applied on decoding only:
+Each is registered with ``register_upcaster`` (the registry is here, so the codec imports
+this module and nothing here imports the codec) and applied on decoding only:
 the stored bytes, and so every hash, stay as written (``codec.check_chain`` hashes the
 stored dict, never an upcast one).
 """
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from typing import Any
 
-from .codec import register_upcaster
+Upcaster = Callable[[dict[str, Any]], dict[str, Any]]
+UPCASTERS: dict[tuple[str, int], Upcaster] = {}  # (kind, from_version) -> the step to the next
+
+
+def register_upcaster(kind: str, from_version: int) -> Callable[[Upcaster], Upcaster]:
+    """Decorator: ``fn`` upcasts a ``kind`` payload from ``from_version`` to the next."""
+
+    def deco(fn: Upcaster) -> Upcaster:
+        UPCASTERS[(kind, from_version)] = fn
+        return fn
+
+    return deco
 
 # What a version 1 header's learner and guidance settings meant where a field was absent:
 # the defaults of version 1's own settings types, written out once here so that a change
