@@ -152,7 +152,7 @@ class LearnerSettings(_Settings):
         lack the field).
     bandwidth_scale : with ``reproduction="situation"``, the bandwidth in units of
         ``situation_bandwidth(task)`` (default 1; the result depends on it, see the
-        README's "Efficacy drops"); absent in a header means 1.
+        docs/learner.md, "Efficacy drops and the situation-weighted GMR"); absent in a header means 1.
     """
 
     k_range: tuple[Whole, Whole] = (1, 8)

@@ -161,10 +161,10 @@ def add_learner(p: argparse.ArgumentParser) -> None:
                    help=f"each fit after the first warm-started from the previous one, or from scratch (default {d.search})")
     p.add_argument("--reproduction", choices=REPRODUCTIONS, default=None,
                    help=f"how GMR weighs the components: by time (the paper's), also by the start situation, or by the product's density "
-                        f"(default {d.reproduction}; README 'Efficacy drops')")
+                        f"(default {d.reproduction}; docs/learner.md 'Efficacy drops')")
     p.add_argument("--bandwidth-scale", type=positive_float, default=None,
                    help=f"with --reproduction situation: the kernel's bandwidth in the task's grid spacings (default {d.bandwidth_scale:g}, "
-                        "fixed beforehand; 4 did best on the maze but was chosen after seeing the outcomes: README 'Efficacy drops')")
+                        "fixed beforehand; 4 did best on the maze but was chosen after seeing the outcomes: docs/learner.md 'Efficacy drops')")
 
 
 def add_guidance(p: argparse.ArgumentParser, *, rule: bool = True, display: bool = False) -> None:
