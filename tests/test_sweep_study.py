@@ -27,6 +27,10 @@ max_demos = 3
 k_max = 3
 seed = 0
 simulated_qualities = ["human"]
+# The sessions the weight assertions below were written on (the teacher goes where it is
+# guided); under the default outcome_feedback model at gain 0.5 the two weightings happen
+# to suggest the same points in these three-demo sessions.
+simulated_model = "guided_drift"
 [groups.heatmap]
 display = "heatmap"
 [groups.single]
