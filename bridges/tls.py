@@ -29,13 +29,12 @@ import argparse
 import datetime as dt
 import ipaddress
 import json
-import os
 import re
 from collections.abc import Sequence
 from pathlib import Path
 
 from lfdlog.errors import InvalidInputError, LfdlogError
-from lfdlog.output import check_folder_path, make_folder
+from lfdlog.output import check_folder_path, make_folder, staged_new_files, write_private
 
 HOST_NAME = re.compile(r"[A-Za-z0-9_-]{1,64}")
 DNS_NAME = re.compile(r"(?=.{1,253}$)([A-Za-z0-9]([A-Za-z0-9-]{0,61}[A-Za-z0-9])?)(\.[A-Za-z0-9]([A-Za-z0-9-]{0,61}[A-Za-z0-9])?)*\.?")
@@ -233,13 +232,6 @@ def apply_to_config(cfg, files: TlsFiles) -> None:
 # ---------------------------------------------------------------------- making them
 
 
-def _write_new(path: Path, data: bytes, private: bool) -> None:
-    flags = os.O_WRONLY | os.O_CREAT | os.O_EXCL
-    fd = os.open(path, flags, 0o600 if private else 0o644)
-    with os.fdopen(fd, "wb") as fh:
-        fh.write(data)
-
-
 def make_lab(folder: str | Path, hosts: Sequence[str] = DEFAULT_HOSTS, ips: Sequence[str] = ("127.0.0.1",), dns: Sequence[str] = ("localhost",), days: int = VALID_DAYS, ca_name: str = "lfdlog lab CA") -> list[Path]:
     """A lab CA and one certificate per host in ``folder`` (created; existing files are
     refused, nothing is overwritten). Returns the files written."""
@@ -272,6 +264,7 @@ def make_lab(folder: str | Path, hosts: Sequence[str] = DEFAULT_HOSTS, ips: Sequ
     existing = [str(p) for p in targets if p.exists()]
     if existing:
         raise InvalidInputError(f"{', '.join(existing)} exist: lfdlog never overwrites a file, choose a new folder")
+    made = not folder.exists()
     make_folder(folder, "the TLS folder")
     now = dt.datetime.now(dt.timezone.utc) - dt.timedelta(minutes=5)
     pem = lambda key: key.private_bytes(serialization.Encoding.PEM, serialization.PrivateFormat.PKCS8, serialization.NoEncryption())  # noqa: E731
@@ -287,9 +280,9 @@ def make_lab(folder: str | Path, hosts: Sequence[str] = DEFAULT_HOSTS, ips: Sequ
         .add_extension(x509.SubjectKeyIdentifier.from_public_key(ca_key.public_key()), critical=False)
         .sign(ca_key, hashes.SHA256())
     )
-    _write_new(folder / "ca.pem", ca.public_bytes(serialization.Encoding.PEM), private=False)
-    _write_new(folder / "ca.key", pem(ca_key), private=True)
-    written = [folder / "ca.pem", folder / "ca.key"]
+    # Every file is written to a temporary name and all are linked at the end: a full
+    # disk leaves none of them, and the same command succeeds once there is room.
+    contents: list[tuple[bytes, int]] = [(ca.public_bytes(serialization.Encoding.PEM), 0o644), (pem(ca_key), 0o600)]
     san = x509.SubjectAlternativeName([x509.DNSName(d) for d in dns] + [x509.IPAddress(a) for a in addresses])
     for f in files:
         key = ec.generate_private_key(ec.SECP256R1())
@@ -303,9 +296,16 @@ def make_lab(folder: str | Path, hosts: Sequence[str] = DEFAULT_HOSTS, ips: Sequ
             .add_extension(x509.AuthorityKeyIdentifier.from_issuer_public_key(ca_key.public_key()), critical=False)
             .sign(ca_key, hashes.SHA256())
         )
-        _write_new(f.cert, cert.public_bytes(serialization.Encoding.PEM), private=False)
-        _write_new(f.key, pem(key), private=True)
-        written += [f.cert, f.key]
+        contents += [(cert.public_bytes(serialization.Encoding.PEM), 0o644), (pem(key), 0o600)]
+    try:
+        with staged_new_files(targets) as tmps:
+            for tmp, (data, mode) in zip(tmps, contents):
+                write_private(tmp, data, mode)
+    except BaseException:
+        if made and not any(folder.iterdir()):  # the folder this call made goes too: a retry starts afresh
+            folder.rmdir()
+        raise
+    written = targets
     return written
 
 

@@ -30,3 +30,8 @@ class NotASessionError(LfdlogError, ValueError):
 
 class WriterBusyError(LfdlogError, RuntimeError):
     """A second writer for a session file."""
+
+
+class OutputError(LfdlogError, OSError):
+    """An output file that could not be written (a full disk, a failing library writer);
+    nothing of it was left behind."""

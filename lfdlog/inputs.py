@@ -74,7 +74,26 @@ def check_regular(path: str | Path, limit: int, what: str) -> int:
     except OSError as exc:
         raise InvalidInputError(f"{what} {p}: cannot read it ({exc.strerror or exc})") from None
     _refuse(p, what, st.st_mode, st.st_size, limit)
+    if st.st_size == 0:
+        _refuse_pseudo(p, what)
     return st.st_size
+
+
+def _refuse_pseudo(p: Path, what: str) -> None:
+    """A regular file that says it is empty but is not (``/proc/self/mem``, ``/sys``
+    files: their size is 0 whatever they hold) is refused; a truly empty file passes."""
+    try:
+        fd = os.open(p, os.O_RDONLY | os.O_NONBLOCK | getattr(os, "O_CLOEXEC", 0))
+    except OSError as exc:
+        raise InvalidInputError(f"{what} {p}: cannot read it ({exc.strerror or exc})") from None
+    try:
+        data = os.read(fd, 1)
+    except OSError as exc:  # /proc/self/mem at offset 0: EIO
+        raise InvalidInputError(f"{what} {p} is no ordinary file (reading it fails: {exc.strerror or exc}): give the file itself") from None
+    finally:
+        os.close(fd)
+    if data:
+        raise InvalidInputError(f"{what} {p} says it is empty but holds data (a /proc or /sys file?), not a regular file: give the file itself")
 
 
 def read_bounded(path: str | Path, limit: int, what: str) -> bytes:

@@ -5,7 +5,9 @@ never onto the file a command reads.
 an error the file is linked into place (``os.link`` fails if ``path`` appeared
 meanwhile: nothing is overwritten, even by a racing writer) and the temporary name is
 removed; on an error, or a full disk, only the temporary file existed and it is removed.
-``staged_new_folder`` does the same for a folder of files (renamed into place).
+``staged_new_folder`` does the same for a folder of files (renamed into place);
+``staged_new_files`` for several files in one (perhaps existing) folder: each is
+linked only when all are written, so they appear together or not at all.
 ``refuse_source`` refuses an output that is (or links to) an input.
 """
 
@@ -80,6 +82,43 @@ def staged_new_folder(path: str | Path) -> Iterator[Path]:
     finally:
         if tmp.exists():
             shutil.rmtree(tmp)
+
+
+@contextmanager
+def staged_new_files(paths: list[Path]) -> Iterator[list[Path]]:
+    """Temporary files beside each of ``paths`` that are linked into place together when
+    the block succeeds: if any cannot be (written, or linked), none of ``paths`` is left."""
+    targets = [refuse_existing(p) for p in paths]
+    tmps = [_partial(t) for t in targets]
+    linked: list[Path] = []
+    try:
+        yield tmps
+        try:
+            for tmp, target in zip(tmps, targets):
+                os.link(tmp, target)
+                linked.append(target)
+        except BaseException as exc:
+            for target in linked:  # ours: a link to the temporary file just made
+                target.unlink(missing_ok=True)
+            if isinstance(exc, FileExistsError):
+                raise InvalidInputError(f"{exc.filename2 or exc.filename} appeared while it was being written: left it alone") from None
+            raise
+    finally:
+        for tmp in tmps:
+            tmp.unlink(missing_ok=True)
+
+
+def write_private(path: Path, data: bytes, mode: int) -> None:
+    """Write ``data`` to the new file ``path`` made with ``mode`` (0600 for a private key:
+    never readable by others, not even for a moment), synced to the disk."""
+    fd = os.open(path, os.O_WRONLY | os.O_CREAT | os.O_EXCL | getattr(os, "O_CLOEXEC", 0), mode)
+    try:
+        view = memoryview(data)
+        while view:  # os.write may write less than asked
+            view = view[os.write(fd, view):]
+        os.fsync(fd)
+    finally:
+        os.close(fd)
 
 
 def write_new_text(path: str | Path, text: str) -> None:

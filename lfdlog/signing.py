@@ -28,6 +28,7 @@ from cryptography.hazmat.primitives.asymmetric.ed25519 import Ed25519PrivateKey,
 
 from .errors import InvalidInputError
 from .inputs import MAX_KEY_BYTES, read_bounded
+from .output import staged_new_files, write_private
 
 ALGORITHM = "ed25519"
 CONTEXT = b"lfdlog chain head v1\n"
@@ -61,34 +62,23 @@ class HostKey:
         )
 
 
-def _write_exclusive(path: Path, data: bytes, mode: int) -> None:
-    fd = os.open(path, os.O_WRONLY | os.O_CREAT | os.O_EXCL, mode)
-    try:
-        os.write(fd, data)
-        os.fsync(fd)
-    finally:
-        os.close(fd)
-
-
 def new_key_file(path: str | Path) -> HostKey:
     """Make a new host key in ``path`` (mode 0600) and its public key in ``path.pub``;
-    refuses if either exists (a key is never replaced: its sessions name it)."""
+    refuses if either exists (a key is never replaced: its sessions name it). Both are
+    written to temporary names and linked together (``staged_new_files``): a full disk
+    leaves neither, so the same command succeeds once there is room."""
     target = Path(path)
+    if not str(path).strip():
+        raise InvalidInputError("the key file: an empty path (an unset variable?): name the key file")
     pub = public_path(target)
     for p in (target, pub):
         if p.exists() or p.is_symlink():
             raise InvalidInputError(f"{p} already exists: a host key is never overwritten (its sessions are signed by it)")
     target.parent.mkdir(parents=True, exist_ok=True, mode=0o700)
     key = HostKey.generate()
-    try:
-        _write_exclusive(target, key.private_pem(), 0o600)
-    except FileExistsError:
-        raise InvalidInputError(f"{target} appeared while the key was made: left it alone") from None
-    try:
-        _write_exclusive(pub, (key.public_key + "\n").encode(), 0o644)
-    except FileExistsError:
-        target.unlink()
-        raise InvalidInputError(f"{pub} appeared while the key was made: left it alone") from None
+    with staged_new_files([target, pub]) as (tmp, tmp_pub):
+        write_private(tmp, key.private_pem(), 0o600)
+        write_private(tmp_pub, (key.public_key + "\n").encode(), 0o644)
     return key
 
 

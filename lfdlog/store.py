@@ -59,6 +59,7 @@ from . import provenance
 from .audit import Tolerance
 from .codec import CANONICAL_RULE, check_chain, decode, raw, rule_of, seal_encoded, stored_schema
 from .errors import InvalidInputError, NewerVersionError, NotASessionError, WriterBusyError
+from .inputs import MAX_SESSION_BYTES, check_regular
 from .output import staged_new
 from .events import DEVICE_KINDS, EVENT_TYPES, GENESIS_HASH, ChainSigned, Envelope, Event, SessionStarted
 from .signing import ALGORITHM, HostKey, check_signature, head_message
@@ -106,6 +107,7 @@ def _check_values(kind: str, values: dict[str, Any]) -> dict[str, tuple[float, .
 
 
 def file_sha256(path: str | Path) -> str:
+    check_regular(path, MAX_SESSION_BYTES, "the session file")
     h = hashlib.sha256()
     with open(path, "rb") as fh:
         for block in iter(lambda: fh.read(1 << 20), b""):
@@ -428,6 +430,9 @@ class SessionReader:
         self.path = Path(path)
         if not self.path.exists():
             raise InvalidInputError(f"{self.path}: no such session file")
+        # A directory, FIFO or device (``/dev/zero``), or a /proc file, is no session: said
+        # here, before MCAP reads it as a cut-off file of 0 events (or hangs on a FIFO).
+        check_regular(self.path, MAX_SESSION_BYTES, "the session file")
         self.end: FileEnd | None = None
         self.metadata: dict[str, str] = {}
         self.schemas: dict[str, tuple[str, bytes]] = {}  # kind -> its channel's (schema encoding, schema data)

@@ -45,7 +45,7 @@ from learner.task import Ball, Box, TaskSpec
 
 from .audit import Tolerance
 from .codec import trajectories_digest
-from .errors import InvalidInputError
+from .errors import InvalidInputError, OutputError
 from .mapping import header_task, tpgmm
 from .events import (
     DemonstrationDiscarded,
@@ -459,8 +459,9 @@ def log_session(events: Iterable[Envelope], recording: rr.RecordingStream | None
     return logger.rec, logger
 
 
-def save_rrd(events: Iterable[Envelope], path: str | Path, show_reproductions: bool = True) -> SessionLogger:
-    """Write a session's events as a .rrd file (with the default blueprint)."""
+def save_rrd(events: Iterable[Envelope], path: str | Path, show_reproductions: bool = True, name: str | Path | None = None) -> SessionLogger:
+    """Write a session's events as a .rrd file (with the default blueprint); ``name`` is
+    the file it becomes (``path`` being its temporary name), said if it cannot be written."""
     events = iter(events)
     first = next(events, None)
     if first is None:
@@ -468,13 +469,17 @@ def save_rrd(events: Iterable[Envelope], path: str | Path, show_reproductions: b
     rec = recording_for(first.session_id)
     task = header_task(first) if isinstance(first, SessionStarted) else None
     devices = not (isinstance(first, SessionStarted) and first.demo_source is not None)
-    rec.save(str(path), default_blueprint=default_blueprint(task, devices))
 
     def chained() -> Iterator[Envelope]:
         yield first
         yield from events
 
-    _, logger = log_session(chained(), rec, show_reproductions)
-    rec.flush()
+    try:
+        rec.save(str(path), default_blueprint=default_blueprint(task, devices))
+        _, logger = log_session(chained(), rec, show_reproductions)
+        rec.flush()  # Rerun's file writer says a full disk only here, as a RuntimeError
+    except RuntimeError as exc:
+        # No disconnect here: it would wait on the file writer that has died.
+        raise OutputError(f"could not write {name or path}: {exc} (a full disk?); nothing was kept: free some space and run it again") from None
     rec.disconnect()
     return logger

@@ -13,7 +13,7 @@ def register(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser("replay", help="the session state after a given seq (or time)")
     p.add_argument("file")
     p.add_argument("--until-seq", type=non_negative_int, default=None, help="the state after this seq (>= 0)")
-    p.add_argument("--until-time-ns", type=int, default=None)
+    p.add_argument("--until-time-ns", type=non_negative_int, default=None, help="the state at this time (ns, >= 0)")
     p.add_argument("--json", action="store_true")
     p.set_defaults(func=run)
 

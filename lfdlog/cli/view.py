@@ -95,7 +95,7 @@ def _files(args: argparse.Namespace) -> int:
     for path, target in zip(args.files, _targets(args)):
         reader = SessionReader(path)
         with staged_new(target) as tmp:
-            logger = save_rrd(reader.events(seq=(None, args.seq)), tmp, show_reproductions=not args.no_reproductions)
+            logger = save_rrd(reader.events(seq=(None, args.seq)), tmp, show_reproductions=not args.no_reproductions, name=target)
         end = reader.end
         if end is not None and not end.complete:
             print(f"warning: {path} is {end.describe()}; shown up to its last whole record", file=sys.stderr)

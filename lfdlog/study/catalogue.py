@@ -22,6 +22,7 @@ from __future__ import annotations
 import json
 from pathlib import Path
 
+from ..errors import OutputError
 from ..events import payload
 from .collect import is_questionnaire, read_folder, rows, signed_through
 from .plan import load_plan
@@ -71,13 +72,27 @@ def build_catalogue(study: str | Path, out: str | Path, include_damaged: bool = 
     }  # typed where a column can be all None (SUS has no weighted score): DuckDB would make it NULL-typed
     casts = {"events": "file, session_id, seq::BIGINT AS seq, kind, time_ns::BIGINT AS time_ns, payload::JSON AS payload, unsigned"}
     with staged_new(out) as tmp:  # a temporary file of this process beside it, linked into place
-        con = duckdb.connect(str(tmp))
+        wal = tmp.with_name(tmp.name + ".wal")  # DuckDB's log beside the temporary file: never left behind
         try:
-            # Bulk inserts from data frames (row-by-row executemany takes ~40 s for a 24-participant study).
-            for table, df in frames.items():
-                con.register(f"_{table}", df)
-                con.execute(f"CREATE TABLE {table} AS SELECT {casts.get(table, '*')} FROM _{table}")
-                con.unregister(f"_{table}")
+            con = duckdb.connect(str(tmp))
+            try:
+                # Bulk inserts from data frames (row-by-row executemany takes ~40 s for a 24-participant study).
+                for table, df in frames.items():
+                    con.register(f"_{table}", df)
+                    con.execute(f"CREATE TABLE {table} AS SELECT {casts.get(table, '*')} FROM _{table}")
+                    con.unregister(f"_{table}")
+                # The tables into the file itself now: on a full disk this fails, where close()
+                # would leave a file without its tables and say nothing.
+                con.execute("CHECKPOINT")
+            finally:
+                con.close()
+            if wal.exists():
+                raise OutputError(f"could not write the catalogue {out}: DuckDB left its tables in its log, not the file "
+                                  "(a full disk?); nothing was kept: free some space and run it again")
+        except (duckdb.IOException, duckdb.TransactionException, duckdb.FatalException) as exc:
+            first = str(exc).splitlines()[0] if str(exc) else type(exc).__name__
+            raise OutputError(f"could not write the catalogue {out}: {first}; nothing was kept: free some space "
+                              "(or choose another folder) and run it again") from None
         finally:
-            con.close()
+            wal.unlink(missing_ok=True)
     return {"sessions": len(sessions), "events": len(events), "trials": len(trials), "answers": len(answers)}
