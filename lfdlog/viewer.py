@@ -31,6 +31,7 @@ Timelines: ``seq`` (the event sequence, the default: scrubbing to a seq shows wh
 
 from __future__ import annotations
 
+import os
 from collections.abc import Iterable, Iterator
 from pathlib import Path
 
@@ -459,6 +460,9 @@ def log_session(events: Iterable[Envelope], recording: rr.RecordingStream | None
     return logger.rec, logger
 
 
+DRAIN_EVERY = 2000  # events between writes of the encoded stream to the .rrd file
+
+
 def save_rrd(events: Iterable[Envelope], path: str | Path, show_reproductions: bool = True, name: str | Path | None = None) -> SessionLogger:
     """Write a session's events as a .rrd file (with the default blueprint); ``name`` is
     the file it becomes (``path`` being its temporary name), said if it cannot be written."""
@@ -470,16 +474,34 @@ def save_rrd(events: Iterable[Envelope], path: str | Path, show_reproductions: b
     task = header_task(first) if isinstance(first, SessionStarted) else None
     devices = not (isinstance(first, SessionStarted) and first.demo_source is not None)
 
-    def chained() -> Iterator[Envelope]:
-        yield first
-        yield from events
-
+    # Rerun encodes into a stream that this function writes to the file: a full disk is
+    # an OSError here (said as a sentence by the caller), where Rerun's own file writer
+    # dies and leaves its flush waiting for ever.
+    stream = rec.binary_stream()
+    rec.send_blueprint(default_blueprint(task, devices), make_active=False, make_default=True)
     try:
-        rec.save(str(path), default_blueprint=default_blueprint(task, devices))
-        _, logger = log_session(chained(), rec, show_reproductions)
-        rec.flush()  # Rerun's file writer says a full disk only here, as a RuntimeError
-    except RuntimeError as exc:
-        # No disconnect here: it would wait on the file writer that has died.
-        raise OutputError(f"could not write {name or path}: {exc} (a full disk?); nothing was kept: free some space and run it again") from None
-    rec.disconnect()
+        with open(path, "xb") as fh:
+
+            def drain(flush: bool) -> None:
+                data = stream.read(flush=flush)
+                if data:
+                    fh.write(data)
+
+            def chained() -> Iterator[Envelope]:
+                yield first
+                for n, event in enumerate(events, 1):
+                    if n % DRAIN_EVERY == 0:  # bounded memory: the encoded bytes so far go to the file
+                        drain(False)
+                    yield event
+
+            _, logger = log_session(chained(), rec, show_reproductions)
+            rec.flush()
+            drain(True)
+            fh.flush()
+            os.fsync(fh.fileno())
+    except OSError as exc:
+        raise OutputError(f"could not write {name or path}: {exc.strerror or exc}; nothing was kept: free some space "
+                          "(or choose another folder) and run it again") from None
+    finally:
+        rec.disconnect()
     return logger

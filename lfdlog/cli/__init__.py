@@ -38,9 +38,11 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def main(argv: Sequence[str] | None = None) -> int:
+    from .options import join_dash_values
+
     parser = build_parser()
     try:
-        args = parser.parse_args(argv)
+        args = parser.parse_args(join_dash_values(sys.argv[1:] if argv is None else argv))
     except SystemExit as exc:  # argparse refused the arguments (it printed why) or --help
         return int(exc.code or 0) if not isinstance(exc.code, str) else 2
     previous = warnings.showwarning

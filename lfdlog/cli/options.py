@@ -15,7 +15,9 @@ from __future__ import annotations
 
 import argparse
 import os
+import re
 import sys
+from collections.abc import Sequence
 from dataclasses import dataclass
 from pathlib import Path
 from typing import TYPE_CHECKING
@@ -303,6 +305,34 @@ class Settings:
     task: TaskSpec
     learner: LearnerSettings
     guidance: GuidanceSettings
+
+
+# Options whose value is a comma list of numbers, which may start with '-': argparse
+# (before Python 3.13) takes '-1,1,1' for an option, as its negative-number rule covers
+# only a single number; '--weights=-1,1,1' always works, and ``join_dash_values`` makes
+# '--weights -1,1,1' that form before parsing, so the value reaches the weights' own check.
+DASH_VALUE_OPTIONS = frozenset({"--weights"})
+_NUMBER_START = re.compile(r"-(\d|\.\d|inf|nan)", re.IGNORECASE)
+
+
+def join_dash_values(argv: Sequence[str]) -> list[str]:
+    """``argv`` with each ``--weights VALUE`` whose VALUE starts like a negative number
+    joined into ``--weights=VALUE`` (nothing after a bare ``--`` is touched)."""
+    out: list[str] = []
+    args = list(argv)
+    i = 0
+    while i < len(args):
+        a = args[i]
+        if a == "--":
+            out += args[i:]
+            break
+        if a in DASH_VALUE_OPTIONS and i + 1 < len(args) and _NUMBER_START.match(args[i + 1]):
+            out.append(f"{a}={args[i + 1]}")
+            i += 2
+            continue
+        out.append(a)
+        i += 1
+    return out
 
 
 def weights_from(text: str) -> EntropyWeights:
