@@ -1,0 +1,237 @@
+"""Every door says a sentence and leaves nothing behind (issue 25): files made on a full
+disk (a real tmpfs, mounted here) leave nothing and the same command succeeds once there
+is room; special files and empty or negative values given as inputs are refused with a
+sentence and a non-zero exit."""
+
+from __future__ import annotations
+
+import os
+import subprocess
+from pathlib import Path
+
+import pytest
+
+from lfdlog.cli import main
+
+ROOT = Path(__file__).resolve().parent.parent
+EXAMPLE = ROOT / "sessions" / "example.mcap"
+STUDY_PLAN = """
+study_id = "tiny"
+max_demos = 5
+k_max = 5
+seed = 0
+simulated_qualities = ["human"]
+[groups.heatmap]
+display = "heatmap"
+[[phases]]
+name = "baseline"
+task = "maze"
+[[participants]]
+id = "P1"
+group = "heatmap"
+"""
+
+
+class Disk:
+    """A mounted tmpfs of ``size`` with a file filling it all but ``free`` bytes."""
+
+    def __init__(self, root: Path, size: str) -> None:
+        self.root = root
+        root.mkdir()
+        if os.geteuid() != 0:
+            pytest.skip("mounting a tmpfs (a real full disk) needs root")
+        done = subprocess.run(["mount", "-t", "tmpfs", "-o", f"size={size}", "tmpfs", str(root)], capture_output=True, text=True)
+        if done.returncode != 0:
+            pytest.skip(f"cannot mount a tmpfs here: {done.stderr.strip()}")
+        self.fill = root / "fill"
+
+    def leave_free(self, free: int) -> None:
+        st = os.statvfs(self.root)
+        room = st.f_bavail * st.f_frsize
+        with open(self.fill, "ab") as fh:
+            fh.write(b"\0" * max(0, room - free))
+        self.filled = room
+
+    def make_room(self) -> None:
+        self.fill.unlink()
+
+    def files(self) -> list[str]:
+        return sorted(str(p.relative_to(self.root)) for p in self.root.rglob("*") if p != self.fill)
+
+    def close(self) -> None:
+        subprocess.run(["umount", str(self.root)], check=False)
+
+
+@pytest.fixture
+def disk(tmp_path):
+    made: list[Disk] = []
+
+    def mount(size: str = "300k") -> Disk:
+        d = Disk(tmp_path / f"disk{len(made)}", size)
+        made.append(d)
+        return d
+
+    yield mount
+    for d in made:
+        d.close()
+
+
+def test_key_new_on_a_full_disk_leaves_nothing_and_the_retry_works(disk, capsys):
+    d = disk()
+    d.leave_free(0)
+    key = d.root / "host.key"
+    assert main(["key", "new", str(key)]) == 2
+    assert "No space left" in capsys.readouterr().err
+    assert d.files() == []  # no 0-byte key file that the retry would refuse
+    d.make_room()
+    assert main(["key", "new", str(key)]) == 0
+    assert (key.stat().st_mode & 0o777) == 0o600
+    capsys.readouterr()
+    assert main(["key", "show", str(key)]) == 0
+    assert len(capsys.readouterr().out.strip()) == 64
+
+
+def test_tls_init_on_a_full_disk_leaves_nothing_and_the_retry_works(disk, capsys):
+    pytest.importorskip("bridges.tls")
+    d = disk()
+    d.leave_free(2048)  # room for the first file or two, not for all fourteen
+    folder = d.root / "tls"
+    assert main(["tls", "init", str(folder)]) == 2
+    assert "No space left" in capsys.readouterr().err
+    assert d.files() == []  # no ca.pem, no 0-byte ca.key, not even the folder
+    d.make_room()
+    assert main(["tls", "init", str(folder)]) == 0
+    assert (folder / "ca.key").stat().st_size > 0 and (folder / "router.key").stat().st_size > 0
+    assert (folder / "ca.key").stat().st_mode & 0o777 == 0o600
+
+
+def _empty_study(tmp_path: Path) -> Path:
+    study = tmp_path / "tiny"
+    (study / "sessions").mkdir(parents=True)
+    (study / "plan.toml").write_text(STUDY_PLAN)
+    return study
+
+
+@pytest.mark.parametrize("free", [0, 64 * 1024])
+def test_study_catalogue_on_a_full_disk_is_a_sentence_and_leaves_nothing(disk, tmp_path, capsys, free):
+    # free=64k: DuckDB's close() used to leave a file without its tables (and a .wal) and say nothing.
+    duckdb = pytest.importorskip("duckdb")
+    study = _empty_study(tmp_path)
+    d = disk("2m")
+    d.leave_free(free)
+    out = d.root / "c.duckdb"
+    assert main(["study", "catalogue", str(study), "--include-damaged", "--out", str(out)]) == 2
+    err = capsys.readouterr().err
+    assert "could not write the catalogue" in err and "Traceback" not in err
+    assert d.files() == []
+    d.make_room()
+    assert main(["study", "catalogue", str(study), "--include-damaged", "--out", str(out)]) == 0
+    with duckdb.connect(str(out), read_only=True) as con:
+        assert {t for (t,) in con.execute("SHOW TABLES").fetchall()} == {"sessions", "events", "trials", "answers"}
+    assert d.files() == ["c.duckdb"]
+
+
+def test_view_save_on_a_full_disk_is_a_sentence_and_leaves_no_partial_rrd(disk, capsys):
+    d = disk("2m")
+    d.leave_free(200 * 1024)  # the .rrd of the example is ~500 kB: Rerun's writer fails midway
+    out = d.root / "x.rrd"
+    assert main(["view", str(EXAMPLE), "--save", str(out)]) == 2
+    err = capsys.readouterr().err
+    assert "could not write" in err and str(out) in err and "Traceback" not in err
+    assert d.files() == []
+    d.make_room()
+    assert main(["view", str(EXAMPLE), "--save", str(out)]) == 0
+    assert d.files() == ["x.rrd"] and out.stat().st_size > 100_000
+
+
+@pytest.fixture
+def fifo(tmp_path):
+    p = tmp_path / "pipe"
+    os.mkfifo(p)
+    return p
+
+
+SPECIAL = [
+    (["verify", "{dev}"], "character device"),
+    (["verify", "{dir}"], "a directory"),
+    (["info", "/proc/self/mem"], "no ordinary file"),
+    (["info", "{fifo}"], "FIFO"),
+    (["replay", "{dev}"], "character device"),
+    (["export", "{dir}", "--out", "{out}/e.jsonl"], "a directory"),
+    (["rescore", "{fifo}", "--out", "{out}/r.mcap", "--unsigned"], "FIFO"),
+    (["plot", "{dev}", "--out", "{out}/p.png"], "character device"),
+    (["view", "{dir}", "--save", "{out}/v.rrd"], "a directory"),
+    (["study", "run", "{dev}", "--out", "{out}/s"], "character device"),
+]
+
+
+@pytest.mark.parametrize("argv,said", SPECIAL, ids=lambda v: " ".join(v) if isinstance(v, list) else None)
+def test_special_files_are_refused_with_a_sentence(argv, said, tmp_path, fifo, capsys):
+    out = tmp_path / "out"
+    out.mkdir()
+    d = tmp_path / "adir"
+    d.mkdir()
+    args = [a.format(dev="/dev/zero", dir=d, fifo=fifo, out=out) for a in argv]
+    assert main(args) == 2
+    err = capsys.readouterr().err
+    assert said in err and "Traceback" not in err
+    assert list(out.iterdir()) == []
+
+
+def test_study_answer_file_from_a_device_is_refused(tmp_path, capsys):
+    study = _empty_study(tmp_path)
+    before = sorted(p.name for p in study.rglob("*"))
+    assert main(["study", "answer", str(study), "--participant", "P1", "--after", "baseline", "--file", "/dev/zero"]) == 2
+    assert "character device" in capsys.readouterr().err
+    assert sorted(p.name for p in study.rglob("*")) == before
+
+
+@pytest.mark.parametrize("argv", [
+    ["verify", str(EXAMPLE), "--key", ""],
+    ["study", "verify", "{study}", "--key", ""],
+    ["simulate", "--out", "{out}/s.mcap", "--key", ""],
+    ["rescore", str(EXAMPLE), "--out", "{out}/r.mcap", "--key", ""],
+    ["recover", str(EXAMPLE), "{out}/c.mcap", "--key", ""],
+])
+def test_an_empty_key_is_an_error(argv, tmp_path, capsys):
+    out = tmp_path / "out"
+    out.mkdir()
+    study = _empty_study(tmp_path)
+    assert main([a.format(out=out, study=study) for a in argv]) == 2
+    assert "empty" in capsys.readouterr().err
+    assert list(out.iterdir()) == []
+
+
+def test_replay_refuses_a_negative_time_like_a_negative_seq(capsys):
+    assert main(["replay", str(EXAMPLE), "--until-seq", "-1"]) == 2
+    assert main(["replay", str(EXAMPLE), "--until-time-ns", "-5"]) == 2
+    err = capsys.readouterr().err
+    assert "--until-time-ns: must be at least 0" in err
+
+
+@pytest.mark.parametrize("form", [["--weights", "-1,1,1"], ["--weights=-1,1,1"]])
+def test_negative_weights_reach_the_weights_check(form, tmp_path, capsys):
+    out = tmp_path / "r.mcap"
+    assert main(["rescore", str(EXAMPLE), "--out", str(out), "--unsigned", *form]) == 2
+    err = capsys.readouterr().err
+    assert "weights must be non-negative" in err and "expected one argument" not in err
+    assert not out.exists()
+
+
+def test_join_dash_values_touches_only_the_value_options():
+    from lfdlog.cli.options import join_dash_values
+
+    assert join_dash_values(["x", "--weights", "-1,1,1", "--seed", "-1"]) == ["x", "--weights=-1,1,1", "--seed", "-1"]
+    assert join_dash_values(["--weights", "--seed", "3"]) == ["--weights", "--seed", "3"]  # a missing value stays an error
+    assert join_dash_values(["--", "--weights", "-1"]) == ["--", "--weights", "-1"]
+
+
+def test_the_disk_helper_really_fills_the_disk(disk):
+    d = disk()
+    d.leave_free(0)
+    with pytest.raises(OSError):
+        with open(d.root / "more", "wb") as fh:
+            fh.write(b"x" * 8192)
+            fh.flush()
+            os.fsync(fh.fileno())
+    (d.root / "more").unlink()
