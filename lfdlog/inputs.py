@@ -62,10 +62,12 @@ def _refuse(path: Path, what: str, mode: int, size: int, limit: int) -> None:
         raise InvalidInputError(f"{what} {path} is {_size_words(size)}, more than the {_size_words(limit)} a {what} may have")
 
 
-def check_regular(path: str | Path, limit: int, what: str) -> int:
+def check_regular(path: str | Path, limit: int, what: str, refuse_pseudo: bool = False) -> int:
     """The size of ``path`` if it is a regular file of at most ``limit`` bytes, else
     ``InvalidInputError`` with a sentence (missing, unreadable, special, too big). For
-    files read later by a library (MCAP sessions), without opening them."""
+    files read later by a library (MCAP sessions), without opening them; with
+    ``refuse_pseudo`` a file that says 0 bytes is opened and probed (a /proc file is refused:
+    the library would read it as an empty file, where ``read_bounded`` bounds what it reads)."""
     p = Path(path)
     try:
         st = p.stat()
@@ -74,7 +76,7 @@ def check_regular(path: str | Path, limit: int, what: str) -> int:
     except OSError as exc:
         raise InvalidInputError(f"{what} {p}: cannot read it ({exc.strerror or exc})") from None
     _refuse(p, what, st.st_mode, st.st_size, limit)
-    if st.st_size == 0:
+    if refuse_pseudo and st.st_size == 0:
         _refuse_pseudo(p, what)
     return st.st_size
 

@@ -107,7 +107,7 @@ def _check_values(kind: str, values: dict[str, Any]) -> dict[str, tuple[float, .
 
 
 def file_sha256(path: str | Path) -> str:
-    check_regular(path, MAX_SESSION_BYTES, "the session file")
+    check_regular(path, MAX_SESSION_BYTES, "the session file", refuse_pseudo=True)
     h = hashlib.sha256()
     with open(path, "rb") as fh:
         for block in iter(lambda: fh.read(1 << 20), b""):
@@ -432,7 +432,7 @@ class SessionReader:
             raise InvalidInputError(f"{self.path}: no such session file")
         # A directory, FIFO or device (``/dev/zero``), or a /proc file, is no session: said
         # here, before MCAP reads it as a cut-off file of 0 events (or hangs on a FIFO).
-        check_regular(self.path, MAX_SESSION_BYTES, "the session file")
+        check_regular(self.path, MAX_SESSION_BYTES, "the session file", refuse_pseudo=True)
         self.end: FileEnd | None = None
         self.metadata: dict[str, str] = {}
         self.schemas: dict[str, tuple[str, bytes]] = {}  # kind -> its channel's (schema encoding, schema data)
