@@ -31,6 +31,7 @@ Timelines: ``seq`` (the event sequence, the default: scrubbing to a seq shows wh
 
 from __future__ import annotations
 
+import os
 from collections.abc import Iterable, Iterator
 from pathlib import Path
 
@@ -45,7 +46,7 @@ from learner.task import Ball, Box, TaskSpec
 
 from .audit import Tolerance
 from .codec import trajectories_digest
-from .errors import InvalidInputError
+from .errors import InvalidInputError, OutputError
 from .mapping import header_task, tpgmm
 from .events import (
     DemonstrationDiscarded,
@@ -461,8 +462,12 @@ def log_session(events: Iterable[Envelope], recording: rr.RecordingStream | None
     return logger.rec, logger
 
 
-def save_rrd(events: Iterable[Envelope], path: str | Path, show_reproductions: bool = True) -> SessionLogger:
-    """Write a session's events as a .rrd file (with the default blueprint)."""
+DRAIN_EVERY = 2000  # events between writes of the encoded stream to the .rrd file
+
+
+def save_rrd(events: Iterable[Envelope], path: str | Path, show_reproductions: bool = True, name: str | Path | None = None) -> SessionLogger:
+    """Write a session's events as a .rrd file (with the default blueprint); ``name`` is
+    the file it becomes (``path`` being its temporary name), said if it cannot be written."""
     events = iter(events)
     first = next(events, None)
     if first is None:
@@ -470,13 +475,35 @@ def save_rrd(events: Iterable[Envelope], path: str | Path, show_reproductions: b
     rec = recording_for(first.session_id)
     task = header_task(first) if isinstance(first, SessionStarted) else None
     devices = not (isinstance(first, SessionStarted) and first.demo_source is not None)
-    rec.save(str(path), default_blueprint=default_blueprint(task, devices))
 
-    def chained() -> Iterator[Envelope]:
-        yield first
-        yield from events
+    # Rerun encodes into a stream that this function writes to the file: a full disk is
+    # an OSError here (said as a sentence by the caller), where Rerun's own file writer
+    # dies and leaves its flush waiting for ever.
+    stream = rec.binary_stream()
+    rec.send_blueprint(default_blueprint(task, devices), make_active=False, make_default=True)
+    try:
+        with open(path, "xb") as fh:
 
-    _, logger = log_session(chained(), rec, show_reproductions)
-    rec.flush()
-    rec.disconnect()
+            def drain(flush: bool) -> None:
+                data = stream.read(flush=flush)
+                if data:
+                    fh.write(data)
+
+            def chained() -> Iterator[Envelope]:
+                yield first
+                for n, event in enumerate(events, 1):
+                    if n % DRAIN_EVERY == 0:  # bounded memory: the encoded bytes so far go to the file
+                        drain(False)
+                    yield event
+
+            _, logger = log_session(chained(), rec, show_reproductions)
+            rec.flush()
+            drain(True)
+            fh.flush()
+            os.fsync(fh.fileno())
+    except OSError as exc:
+        raise OutputError(f"could not write {name or path}: {exc.strerror or exc}; nothing was kept: free some space "
+                          "(or choose another folder) and run it again") from None
+    finally:
+        rec.disconnect()
     return logger
