@@ -782,7 +782,7 @@ def verify(path: str | Path) -> tuple[int, str | None, FileEnd | None]:
 
 
 def _recovery_events(items: list[StoredEvent], src: Path, end: FileEnd | None, lost: list[LostRecords],
-                     signer: HostKey | None) -> list[tuple[str, int, int, bytes]]:
+                     signer: HostKey | None, rule: int) -> list[tuple[str, int, int, bytes]]:
     """The ``SessionRecovered`` record (and the recovering host's ``ChainSigned`` over it)
     that ends a recovered copy, sealed onto the copied chain: (kind, seq, time, bytes)."""
     from .events import SessionRecovered
@@ -791,10 +791,6 @@ def _recovery_events(items: list[StoredEvent], src: Path, end: FileEnd | None, l
     last_seq = last.get("seq") if isinstance(last.get("seq"), int) else len(items) - 1
     prev = last.get("hash") if isinstance(last.get("hash"), str) else GENESIS_HASH  # a broken chain stays broken
     session_id = str(items[0].stored.get("session_id", ""))
-    try:
-        rule = rule_of(items[0].stored)
-    except ValueError:
-        rule = CANONICAL_RULE
     signed = -1  # the last seq a recording signature in the source names (a claim; verify checks it)
     for i, item in enumerate(items):
         if item.kind == "ChainSigned" and (i == 0 or items[i - 1].kind != "SessionRecovered"):
@@ -830,7 +826,7 @@ def recover(src: str | Path, dst: str | Path, *, signer: HostKey | None = None) 
     session_id = str(items[0].stored.get("session_id", ""))
     # The copy's schemas describe its bytes: the stored form of the source's rule.
     rule = rule_of(items[0].stored) if items[0].kind == "SessionStarted" else CANONICAL_RULE
-    appended = _recovery_events(items, src, reader.end, reader.lost, signer)
+    appended = _recovery_events(items, src, reader.end, reader.lost, signer, rule)  # sealed under the copy's rule
     with staged_new(dst) as tmp:
         with open(tmp, "xb") as fh:
             w = Writer(fh, compression=CompressionType.ZSTD)

@@ -54,7 +54,6 @@ def run(args: argparse.Namespace) -> int:
 
     keys = public_keys_from(args.key)  # '' refused; several: all accepted
     v = check_session(args.file)
-    key = next((k for k in keys if v.signed_by(k)), keys[0] if keys else None)  # the given key that signed it, if any
     print(f"{args.file}: {v.describe()}")
     if v.status == DAMAGED:
         return EXIT_DAMAGED
