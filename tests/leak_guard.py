@@ -96,7 +96,16 @@ def _close(records: list[Opened]) -> list[str]:
     return lines
 
 
+_MAIN_PID = os.getpid()
+
+
 def _on_sigterm(signum, frame) -> None:  # noqa: ARG001
+    if os.getpid() != _MAIN_PID:
+        # A forked child (a multiprocessing worker inherits this handler): a SIGTERM there
+        # is its pool ending it, not the run's bound; die as the signal means.
+        signal.signal(signum, signal.SIG_DFL)
+        os.kill(os.getpid(), signum)
+        return
     capman = STATE_CONFIG.pluginmanager.getplugin("capturemanager") if STATE_CONFIG else None
     if capman is not None:
         capman.suspend_global_capture(in_=True)
