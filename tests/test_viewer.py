@@ -218,7 +218,9 @@ def test_the_rerun_processes_lfdlog_starts_have_analytics_off(tmp_path) -> None:
 
     from lfdlog.viewer import telemetry_off_env
 
-    base = dict(os.environ, XDG_CACHE_HOME=str(tmp_path / "cache"), XDG_CONFIG_HOME=str(tmp_path / "user-config"))
+    # Without CI in the environment: Rerun turns its analytics off by itself under CI=true
+    # (its config then reads "null"), and the check must be able to fail.
+    base = {k: v for k, v in os.environ.items() if k != "CI"} | {"XDG_CACHE_HOME": str(tmp_path / "cache"), "XDG_CONFIG_HOME": str(tmp_path / "user-config")}
     def config(env: dict[str, str]) -> dict:
         out = subprocess.run([sys.executable, "-m", "rerun", "analytics", "config"], env=env, capture_output=True, text=True, check=True).stdout
         return json.loads(out[out.index("{"):])
