@@ -32,7 +32,10 @@ from .scoring import Evaluation, frames_for, score_trajectories, situation_bandw
 from .settings import PROXY_SEED_OFFSET, GuidanceSettings, LearnerSettings
 from .task import TaskSpec
 from .bic_search import select_by_bic_growing, select_by_bic_warm, select_by_bic_warm_many
+from .promp import ProMP, fit_promp
 from .tpgmm import MIN_BANDWIDTH, TPGMM
+
+Policy = TPGMM | ProMP  # a fitted model of either learner family
 
 # Experiment labels for a rule with one of its readings (the rule name alone means the
 # settings' own reading): label -> (rule, GuidanceSettings fields to override).
@@ -63,8 +66,8 @@ def proxy_seed(guidance: GuidanceSettings, seed: int) -> int:
 class Update:
     """Everything one loop step computed."""
 
-    model: TPGMM
-    bic: dict[int, float]
+    model: Policy
+    bic: dict[int, float]  # BIC per K tried (TP-GMM) or per basis count tried (ProMP)
     evaluation: Evaluation
     failure: np.ndarray  # (G,) p of eq. 2
     entropy: np.ndarray  # (G,)
@@ -98,23 +101,35 @@ def _em_kwargs(settings: LearnerSettings) -> dict:
     return {"reg": settings.reg, "tol": settings.tol, "max_iter": settings.max_iter}
 
 
+def promp_prior_sd(task: TaskSpec, settings: LearnerSettings) -> float:
+    """The ProMP weight prior's standard deviation (m): ``promp_prior_scale`` times the
+    task's largest grid spacing (a scale of where situations are asked for)."""
+    return settings.promp_prior_scale * situation_bandwidth(task)
+
+
 def fit_policy(
     demos: Sequence[np.ndarray],
     starts: np.ndarray,
     goals: np.ndarray,
     settings: LearnerSettings,
-    previous: TPGMM | None = None,
+    previous: Policy | None = None,
     predicted: bool = False,
-) -> tuple[TPGMM, dict[int, float]]:
+    prior_sd: float | None = None,
+) -> tuple[Policy, dict[int, float]]:
     """Fit on demos already on the time base, with frames at each demo's start and goal.
 
-    previous : with ``settings.search == "warm"``, the fit of ``demos[:-1]`` to start
+    previous : with ``settings.warm_start``, the fit of ``demos[:-1]`` to start
         from (None, or ``search="scratch"``: a fit from scratch).
     predicted : the last demo is a prediction (see ``LearnerSettings.warm_predict``).
+    prior_sd : a ProMP's weight prior (``promp_prior_sd``); needed by that family only.
     """
+    if settings.family == "promp":
+        if prior_sd is None:
+            raise ValueError("a ProMP fit needs the weight prior's standard deviation (promp_prior_sd(task, settings))")
+        return fit_promp(demos, settings.promp_basis, prior_sd, settings.promp_prior_weight, settings.reg)
     frames = [frames_for(s, g) for s, g in zip(starts, goals)]
     em = _em_kwargs(settings)
-    if previous is not None and settings.search == "warm" and len(demos) > 1:
+    if isinstance(previous, TPGMM) and settings.warm_start and len(demos) > 1:
         plan = _warm_plan(settings, previous, predicted)
         if plan is not None:
             new, probe, steps, k_cap = plan
@@ -127,9 +142,10 @@ def fit_policy_many(
     starts: Sequence[np.ndarray],
     goals: Sequence[np.ndarray],
     settings: LearnerSettings,
-    previous: TPGMM | None,
+    previous: Policy | None,
     predicted: bool = True,
-) -> list[tuple[TPGMM, dict[int, float]]]:
+    prior_sd: float | None = None,
+) -> list[tuple[Policy, dict[int, float]]]:
     """``fit_policy`` of several demo sets that extend the demos of ``previous`` by one
     demo each (the lookahead's predictions: ``starts[s]``, ``goals[s]`` (N_s, D) per set),
     warm fits in one batched EM (``select_by_bic_warm_many``); where ``fit_policy``
@@ -137,10 +153,11 @@ def fit_policy_many(
     if not len(demo_sets) == len(starts) == len(goals):
         raise ValueError(f"got {len(demo_sets)} demo sets, {len(starts)} start sets and {len(goals)} goal sets: give one of each per set")
     plan = None
-    if previous is not None and settings.search == "warm" and all(len(d) > 1 for d in demo_sets):
+    if isinstance(previous, TPGMM) and settings.warm_start and all(len(d) > 1 for d in demo_sets):
         plan = _warm_plan(settings, previous, predicted)
     if plan is None or len(demo_sets) < 2:
-        return [fit_policy(d, np.asarray(s), np.asarray(g), settings, previous, predicted) for d, s, g in zip(demo_sets, starts, goals)]
+        return [fit_policy(d, np.asarray(s), np.asarray(g), settings, previous, predicted, prior_sd)
+                for d, s, g in zip(demo_sets, starts, goals)]
     new, probe, steps, k_cap = plan
     frame_sets = [[frames_for(a, b) for a, b in zip(s, g)] for s, g in zip(starts, goals)]
     em = {**_em_kwargs(settings), "max_iter": steps}
@@ -149,7 +166,11 @@ def fit_policy_many(
 
 def check_for_task(settings: LearnerSettings, task: TaskSpec) -> None:
     """``ValueError`` when ``settings`` cannot run on ``task`` (what the settings alone
-    cannot know: the situation reproduction's bandwidth in metres)."""
+    cannot know: the situation reproduction's bandwidth in metres, a ProMP's basis
+    count against the task's time base)."""
+    if settings.family == "promp" and settings.promp_basis[0] > task.n_samples:
+        raise ValueError(f"promp_basis starts at {settings.promp_basis[0]} basis functions, more than the task's "
+                         f"{task.n_samples} samples per demonstration")
     if settings.reproduction == "situation":
         h = settings.bandwidth_scale * situation_bandwidth(task)
         if not h >= MIN_BANDWIDTH:
@@ -157,17 +178,29 @@ def check_for_task(settings: LearnerSettings, task: TaskSpec) -> None:
                              f"below the smallest bandwidth {MIN_BANDWIDTH:g} m")
 
 
-def evaluate_policy(
-    model: TPGMM, task: TaskSpec, settings: LearnerSettings, frames: tuple[np.ndarray, np.ndarray] | None = None
-) -> Evaluation:
-    """Reproduce from every grid point and score (``frames``: ``situation_frames(task)``
-    if already at hand)."""
+def reproduce_grid(
+    model: Policy, task: TaskSpec, settings: LearnerSettings, frames: tuple[np.ndarray, np.ndarray] | None = None
+) -> np.ndarray:
+    """The mean reproductions (G, T, D) from every grid situation (``frames``:
+    ``situation_frames(task)`` if already at hand): a TP-GMM's GMR in the start and goal
+    frames, a ProMP conditioned on the start and the goal (the frames' origins)."""
     A, b = situation_frames(task) if frames is None else frames
+    if isinstance(model, ProMP):
+        mean, _ = model.reproduce_batch(task.time_base(), b[:, 0], b[:, 1])
+        return mean
     mean, _ = model.reproduce_batch(
         task.time_base(), A, b, method=settings.method, reproduction=settings.reproduction,  # type: ignore[arg-type]
         bandwidth=settings.bandwidth_scale * situation_bandwidth(task),
     )
-    return score_trajectories(task, mean, make_checker(task, settings.engine))
+    return mean
+
+
+def evaluate_policy(
+    model: Policy, task: TaskSpec, settings: LearnerSettings, frames: tuple[np.ndarray, np.ndarray] | None = None
+) -> Evaluation:
+    """Reproduce from every grid point and score (``frames``: ``situation_frames(task)``
+    if already at hand)."""
+    return score_trajectories(task, reproduce_grid(model, task, settings, frames), make_checker(task, settings.engine))
 
 
 def disagreement(full: np.ndarray, others: Sequence[np.ndarray]) -> np.ndarray:
@@ -183,18 +216,18 @@ def assess(
     goals: np.ndarray,
     learner: LearnerSettings = LearnerSettings(),
     guidance: GuidanceSettings = GuidanceSettings(),
-    previous: TPGMM | None = None,
+    previous: Policy | None = None,
     predicted: bool = False,
 ) -> Update:
     """Fit, evaluate over the grid and compute the entropy map (no suggestion).
 
     demos : demos on the task's time base (n_samples, 1 + D), one per demonstration.
     starts, goals : (N, D) start and goal of each demo's situation (its frames).
-    previous : the fit of ``demos[:-1]`` (used with ``learner.search == "warm"``).
+    previous : the fit of ``demos[:-1]`` (used with ``learner.warm_start``).
     predicted : the last demo is a prediction (``LearnerSettings.warm_predict``).
     """
     t0 = time.perf_counter()
-    model, bic = fit_policy(demos, np.asarray(starts), np.asarray(goals), learner, previous, predicted)
+    model, bic = fit_policy(demos, np.asarray(starts), np.asarray(goals), learner, previous, predicted, promp_prior_sd(task, learner))
     return _scored(task, model, bic, learner, guidance, time.perf_counter() - t0)
 
 
@@ -205,14 +238,14 @@ def assess_many(
     goals: Sequence[np.ndarray],
     learner: LearnerSettings,
     guidance: GuidanceSettings,
-    previous: TPGMM | None,
+    previous: Policy | None,
     predicted: bool = True,
 ) -> list[Update]:
     """``assess`` of several demo sets that extend the demos of ``previous`` by one
     (predicted) demo each, the fits in one batch (``fit_policy_many``). Each Update's
     ``fit_s`` is its share of the batch's fit time."""
     t0 = time.perf_counter()
-    fits = fit_policy_many(demo_sets, starts, goals, learner, previous, predicted)
+    fits = fit_policy_many(demo_sets, starts, goals, learner, previous, predicted, promp_prior_sd(task, learner))
     share = (time.perf_counter() - t0) / max(len(fits), 1)
     frames = situation_frames(task)
     for arr in frames:
@@ -236,7 +269,7 @@ def rescored(task: TaskSpec, update: Update, guidance: GuidanceSettings) -> Upda
 
 def _scored(
     task: TaskSpec,
-    model: TPGMM,
+    model: Policy,
     bic: dict[int, float],
     learner: LearnerSettings,
     guidance: GuidanceSettings,

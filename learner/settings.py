@@ -19,11 +19,15 @@ from pydantic import BaseModel, BeforeValidator, ConfigDict, Field, PlainSeriali
 
 from .entropy import FORMULAS, NORMALISATIONS, EntropyWeights
 from .guidance import HEURISTIC_READINGS, check_rule
+from .promp import MAX_BASIS
 from .tpgmm import REPRO_METHODS, REPRODUCTIONS
 
 SEARCHES: tuple[str, ...] = ("warm", "scratch")
 AT_CAP: tuple[str, ...] = ("merge", "scratch", "stay")
 WARM_PREDICTS: tuple[str, ...] = ("quick", "probe", "full")
+# The learner families (issue 24): the paper's TP-GMM + GMR, and probabilistic movement
+# primitives conditioned on the situation's start and goal (``learner.promp``).
+FAMILIES: tuple[str, ...] = ("tpgmm", "promp")
 
 
 K_MAX = 200  # components: beyond any K BIC picks here (11-18 at 5 demos, k_cap 40)
@@ -112,7 +116,12 @@ def checked(settings: Any) -> Any:
 
 
 class LearnerSettings(_Settings):
-    """TP-GMM settings of the loop.
+    """The learner's settings: its family, then the TP-GMM's, then the ProMP's.
+
+    family : "tpgmm" (default, the paper's) or "promp" (``learner.promp``); a header
+        without the field was written by a TP-GMM session. The TP-GMM fields below
+        (K, EM, warm start, reproduction) are ignored by a ProMP but ``reg``; the
+        ``promp_*`` fields by a TP-GMM.
 
     k_range : (first, last) K tried by BIC, inclusive.
     k_grow : while BIC picks the last K tried, try the next ``k_grow`` values too (up
@@ -153,6 +162,14 @@ class LearnerSettings(_Settings):
     bandwidth_scale : with ``reproduction="situation"``, the bandwidth in units of
         ``situation_bandwidth(task)`` (default 1; the result depends on it, see the
         docs/learner.md, "Efficacy drops and the situation-weighted GMR"); absent in a header means 1.
+    promp_basis : with ``family="promp"``, the basis functions per dimension tried by BIC,
+        (first, last) inclusive (default 5..25: at most one basis per 4 samples of the
+        default 100-sample time base; BIC on these demos keeps falling towards
+        interpolation, so the last value is often the pick: docs/learner.md).
+    promp_prior_scale : with ``family="promp"``, the weight prior's standard deviation in
+        units of the task's largest grid spacing (``scoring.situation_bandwidth``; default 1).
+    promp_prior_weight : with ``family="promp"``, the prior's worth in demonstrations
+        (default 1): the weight covariance is (scatter + weight * sd^2 I) / (N + weight).
     """
 
     k_range: tuple[Whole, Whole] = (1, 8)
@@ -172,6 +189,16 @@ class LearnerSettings(_Settings):
     warm_at_cap: str = "merge"
     reproduction: str = "time"
     bandwidth_scale: Real = 1.0
+    family: str = "tpgmm"
+    promp_basis: tuple[Whole, Whole] = (5, 25)
+    promp_prior_scale: Real = 1.0
+    promp_prior_weight: Real = 1.0
+
+    @property
+    def warm_start(self) -> bool:
+        """Whether each fit starts from the previous one (a TP-GMM with ``search="warm"``;
+        a ProMP's fit is closed form and depends on the set of demos alone)."""
+        return self.family == "tpgmm" and self.search == "warm"
 
     def _check(self) -> None:
         # Bounds a forged or mistyped header cannot get past (K = 10**9 would allocate
@@ -218,6 +245,15 @@ class LearnerSettings(_Settings):
             )
         if self.warm_at_cap not in AT_CAP:
             raise ValueError(f"warm_at_cap must be one of {AT_CAP}, got {self.warm_at_cap!r}")
+        if self.family not in FAMILIES:
+            raise ValueError(f"family must be one of {FAMILIES}, got {self.family!r}")
+        lo_n, hi_n = self.promp_basis
+        if not 1 <= lo_n <= hi_n <= MAX_BASIS:
+            raise ValueError(f"promp_basis must be (first, last) with 1 <= first <= last <= {MAX_BASIS}, got {self.promp_basis}")
+        for name in ("promp_prior_scale", "promp_prior_weight"):
+            v = getattr(self, name)
+            if not (math.isfinite(v) and 1e-3 <= v <= 1e3):
+                raise ValueError(f"{name} must be a number in 0.001..1000, got {v!r}")
         if self.warm_predict not in WARM_PREDICTS:
             raise ValueError(f"warm_predict must be one of {WARM_PREDICTS}, got {self.warm_predict!r}")
         if isinstance(self.warm_max_iter, bool) or not isinstance(self.warm_max_iter, int) or not 1 <= self.warm_max_iter <= 1000:

@@ -69,6 +69,7 @@ AUDITED_KINDS = ("DemonstrationRecorded", "DemonstrationDiscarded", "PhaseChange
 # Fields computed in floating point: compared within the tolerance.
 NUMBERS: dict[str, frozenset[str]] = {
     "ModelFitted": frozenset({"bic", "priors", "means", "covariances", "log_likelihood"}),
+    "PrimitiveFitted": frozenset({"bic", "weight_mean", "weight_cov", "noise_var"}),
     "PolicyEvaluated": frozenset({"d_goal", "efficacy", "efficiency"}),
     "EntropyMapComputed": frozenset({"failure", "entropy"}),
     "GuidanceSuggested": frozenset({"point"}),

@@ -12,8 +12,8 @@ from learner.gaussians import product_of_gaussians
 from learner.scoring import situation_frames
 from learner.task import Ball, Box, TaskSpec
 
-from .events import ModelFitted
-from .mapping import tpgmm
+from .events import ModelFitted, PrimitiveFitted
+from .mapping import promp, tpgmm
 
 BLUE, RED = (40, 110, 230), (220, 50, 40)
 WALL = (150, 150, 162)  # mid grey: shows on Rerun's dark and light backgrounds
@@ -98,13 +98,19 @@ def ellipse_outline(centre: np.ndarray, cov: np.ndarray, n_std: float = N_STD, n
     return local @ np.array([[c, s], [-s, c]]) + np.asarray(centre, float)[:2]
 
 
-def component_gaussians(event: ModelFitted, task: TaskSpec) -> list[tuple[np.ndarray, np.ndarray]]:
+def component_gaussians(event: ModelFitted | PrimitiveFitted, task: TaskSpec) -> list[tuple[np.ndarray, np.ndarray]]:
     """Each component's spatial Gaussian (mean (D,), covariance (D, D)) in the global
-    frame of the middle test situation: the product of its frames' Gaussians."""
-    model = tpgmm(event)
+    frame of the middle test situation: the product of its frames' Gaussians. For a
+    ProMP, the distribution of its path in that situation at each basis centre (the
+    mean and the step covariance there)."""
     A, b = situation_frames(task)
     pts = task.grid_points()
     mid = int(np.argmin(np.linalg.norm(pts - pts.mean(0), axis=1)))
+    if isinstance(event, PrimitiveFitted):
+        primitive = promp(event)
+        paths, covs = primitive.reproduce_batch(np.linspace(0.0, 1.0, primitive.n_basis), b[mid:mid + 1, 0], b[mid:mid + 1, 1])
+        return [(paths[0, i], covs[0, i]) for i in range(primitive.n_basis)]
+    model = tpgmm(event)
     out = []
     for k in range(model.n_components):
         mus = [A[mid, j] @ model.means_[k, j, 1:] + b[mid, j] for j in range(A.shape[1])]

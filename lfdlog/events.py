@@ -94,12 +94,15 @@ class SessionStarted(Envelope):
     ``learner`` and ``guidance`` are the learner's own settings (``learner.settings``),
     every field written out. Version 2: version 1 headers had their own settings types,
     whose absent fields meant what earlier versions did; ``lfdlog.upcasts`` writes those
-    meanings out, so a header reads the same whichever version wrote it."""
+    meanings out, so a header reads the same whichever version wrote it. Version 3 (this
+    round): ``robot``, ``imported_from`` and the learner's ``family`` and ``promp_*``
+    fields, absent from version 2 (they meant: no arm, not imported, a TP-GMM), so that
+    an older lfdlog says the file is newer instead of calling it invalid."""
 
-    SCHEMA_VERSION: ClassVar[int] = 2
+    SCHEMA_VERSION: ClassVar[int] = 3
 
     kind: Literal["SessionStarted"] = "SessionStarted"
-    schema_version: int = 2
+    schema_version: int = 3
     tool_version: str
     task: dict[str, Any]
     learner: LearnerSettings = LearnerSettings()
@@ -189,6 +192,22 @@ class ModelFitted(Envelope):
     fit_s: float = 0.0  # wall time: volatile, not part of the determinism audit
 
 
+class PrimitiveFitted(Envelope):
+    """A ProMP fitted to the active demonstrations (``learner.promp``; issue 24), the
+    second learner family's ``ModelFitted``: the weight distribution (dimension major),
+    the observation noise and the basis count BIC chose. What replay, the viewer and the
+    export need to reproduce it from any situation (``mapping.promp``)."""
+
+    kind: Literal["PrimitiveFitted"] = "PrimitiveFitted"
+    demo_ids: tuple[int, ...]
+    n_basis: int = Field(ge=1)
+    bic: dict[str, float]
+    weight_mean: tuple[float, ...]  # (D n,)
+    weight_cov: tuple[tuple[float, ...], ...]  # (D n, D n)
+    noise_var: float
+    fit_s: float = 0.0  # wall time: volatile, not part of the determinism audit
+
+
 class PolicyEvaluated(Envelope):
     """The fitted model reproduced from every grid point and scored."""
 
@@ -225,7 +244,13 @@ class GuidanceSuggested(Envelope):
 
 
 class SessionEnded(Envelope):
+    """How the session ended. Version 2 (this round): ``failure``, absent from version 1
+    (it meant: nothing failed)."""
+
+    SCHEMA_VERSION: ClassVar[int] = 2
+
     kind: Literal["SessionEnded"] = "SessionEnded"
+    schema_version: int = 2
     reason: str
     n_demos: int
     efficacy: float | None = None
@@ -484,6 +509,7 @@ Event = Annotated[
         SessionRecovered,  # written by recover
         DemonstrationRefused,  # issue 22: a demonstration refused for its size
         CommandNotFollowed,  # issue 23: what the arm could not follow
+        PrimitiveFitted,  # issue 24: the ProMP family's fit
     ],
     Field(discriminator="kind"),
 ]
@@ -491,7 +517,8 @@ EVENT_CLASSES: tuple[type[Envelope], ...] = get_args(get_args(Event)[0])  # the 
 EVENT_TYPES: dict[str, type[Envelope]] = {cls.model_fields["kind"].default: cls for cls in EVENT_CLASSES}
 DEVICE_KINDS = frozenset({"JoystickSampled", "RobotStateSampled", "JointStateSampled"})
 # Kinds whose payloads follow from the demonstrations and the settings (the audit's subject).
-DERIVED_KINDS = ("ModelFitted", "PolicyEvaluated", "EntropyMapComputed", "GuidanceSuggested")
+DERIVED_KINDS = ("ModelFitted", "PrimitiveFitted", "PolicyEvaluated", "EntropyMapComputed", "GuidanceSuggested")
+FIT_KINDS = ("ModelFitted", "PrimitiveFitted")  # a fit of either learner family
 VOLATILE_FIELDS = frozenset({"fit_s"})
 ENVELOPE_FIELDS = frozenset(Envelope.model_fields) - {"kind"}  # kind names the payload's type
 

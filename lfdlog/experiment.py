@@ -32,6 +32,7 @@ from learner.settings import GuidanceSettings, LearnerSettings
 from learner.task import TaskSpec
 
 from .errors import InvalidInputError
+from .events import FIT_KINDS
 from .learning import ActiveDemo, ChainAssess, one_blas_thread, proxy_key, proxy_loader, proxy_settings
 from .log import MemoryLog
 from .session import TeachingSession
@@ -126,7 +127,8 @@ def run_trial(memo: MemoAssess, rule: str, source: str, initial: int, max_demos:
     state = teach(session, libraries[source], initial, max_demos, guide_last=False)
     points = list(state.demonstrated)
     curve = [efficacy for _, efficacy in state.efficacy_curve]
-    ks = [e.n_components for e in log.events if e.kind == "ModelFitted"]
+    # What BIC chose after each demo: K (a TP-GMM) or the basis count (a ProMP).
+    ks = [e.n_components if e.kind == "ModelFitted" else e.n_basis for e in log.events if e.kind in FIT_KINDS]  # type: ignore[attr-defined]
     efficacy = curve[-1]
     # The proxy is an oracle when its library is the one the trial's demos come from.
     oracle = guidance.rule == "lookahead" and libraries.get(proxy_key(guidance)) is libraries[source]

@@ -158,7 +158,7 @@ class ChainAssess:
     ) -> None:
         self.task, self.learner, self.guidance = task, learner, guidance
         self.key, self.arrays = key, arrays
-        self.warm = learner.search == "warm"
+        self.warm = learner.warm_start
         self.models: dict[tuple[Hashable, ...], TPGMM] = {}
         self.updates: dict[tuple[Hashable, ...], Update] | None = {} if memo_updates else None
 

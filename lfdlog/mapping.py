@@ -19,10 +19,11 @@ from typing import Any
 import numpy as np
 
 from learner.demos import MAX_SEED, LibrarySettings
-from learner.assessment import Update, check_for_task
+from learner.assessment import Policy, Update, check_for_task
 from learner.settings import GuidanceSettings, LearnerSettings, checked
 from learner.scoring import Evaluation
 from learner.task import TaskSpec, task_from_dict
+from learner.promp import ProMP
 from learner.tpgmm import TPGMM
 
 from . import __version__
@@ -35,6 +36,7 @@ from .events import (
     GuidanceSuggested,
     ImportedFrom,
     ModelFitted,
+    PrimitiveFitted,
     PolicyEvaluated,
     RobotDescription,
     SessionStarted,
@@ -163,9 +165,30 @@ def _nested(a: np.ndarray) -> Any:
     return tuple(_nested(x) for x in a) if a.ndim > 1 else tuple(a.tolist())
 
 
+def fit_event(update: Update, demo_ids: tuple[int, ...]) -> ModelFitted | PrimitiveFitted:
+    """The fit of ``update`` as its family's event (a TP-GMM's or a ProMP's)."""
+    return primitive_fitted(update, demo_ids) if isinstance(update.model, ProMP) else model_fitted(update, demo_ids)
+
+
+def primitive_fitted(update: Update, demo_ids: tuple[int, ...]) -> PrimitiveFitted:
+    """The fitted ProMP of ``update`` (BIC per basis count tried)."""
+    m = update.model
+    assert isinstance(m, ProMP)
+    return PrimitiveFitted(
+        demo_ids=demo_ids,
+        n_basis=m.n_basis,
+        bic={str(k): float(v) for k, v in update.bic.items() if np.isfinite(v)},
+        weight_mean=tuple(m.weight_mean.tolist()),
+        weight_cov=_nested(m.weight_cov),
+        noise_var=m.noise_var,
+        fit_s=update.timings.get("fit_s", 0.0),
+    )
+
+
 def model_fitted(update: Update, demo_ids: tuple[int, ...]) -> ModelFitted:
     """The fitted TP-GMM of ``update`` (BIC per K tried; non-finite scores left out)."""
     m = update.model
+    assert isinstance(m, TPGMM)
     return ModelFitted(
         demo_ids=demo_ids,
         n_components=m.n_components,
@@ -224,6 +247,17 @@ def guidance_suggested(index: int, entropy_seq: int, guidance: GuidanceSettings,
 def tpgmm(event: ModelFitted) -> TPGMM:
     """The stored fit as a ``TPGMM`` (it reproduces what the live model reproduced)."""
     return TPGMM.from_parameters(np.array(event.priors), np.array(event.means), np.array(event.covariances), reg=event.reg)
+
+
+def promp(event: PrimitiveFitted) -> ProMP:
+    """The stored fit as a ``ProMP`` (``ValueError`` for a forged one: not positive
+    definite, a weight count that is not D times the basis count)."""
+    return ProMP(event.n_basis, np.array(event.weight_mean, dtype=float), np.array(event.weight_cov, dtype=float), event.noise_var)
+
+
+def policy(event: ModelFitted | PrimitiveFitted) -> Policy:
+    """The stored fit of either family as the learner's model."""
+    return promp(event) if isinstance(event, PrimitiveFitted) else tpgmm(event)
 
 
 def evaluation(event: PolicyEvaluated, task: TaskSpec) -> Evaluation:

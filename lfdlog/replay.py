@@ -24,6 +24,7 @@ from .events import (
     HeadsetCalibrated,
     HeadsetDrew,
     ModelFitted,
+    PrimitiveFitted,
     PhaseChanged,
     PolicyEvaluated,
     QuestionnaireAnswered,
@@ -56,7 +57,7 @@ class SessionState:
     last_time_ns: int = 0
     counts: tuple[tuple[str, int], ...] = ()
     demos: tuple[DemoSummary, ...] = ()
-    model: ModelFitted | None = None
+    model: ModelFitted | PrimitiveFitted | None = None  # the last fit, of either learner family
     evaluation: PolicyEvaluated | None = None
     entropy: EntropyMapComputed | None = None
     suggestion: GuidanceSuggested | None = None
@@ -79,8 +80,9 @@ class SessionState:
 
     @property
     def n_fits(self) -> int:
-        """How many ``ModelFitted`` events so far."""
-        return dict(self.counts).get("ModelFitted", 0)
+        """How many fits (``ModelFitted`` or ``PrimitiveFitted`` events) so far."""
+        counts = dict(self.counts)
+        return counts.get("ModelFitted", 0) + counts.get("PrimitiveFitted", 0)
 
     @property
     def reached(self) -> bool:
@@ -106,7 +108,8 @@ class SessionState:
             "n_active_demos": len(self.active_demos),
             "model": None
             if self.model is None
-            else {"seq": self.model.seq, "n_components": self.model.n_components, "demo_ids": list(self.model.demo_ids)},
+            else {"seq": self.model.seq, "demo_ids": list(self.model.demo_ids),
+                  **({"n_basis": self.model.n_basis} if isinstance(self.model, PrimitiveFitted) else {"n_components": self.model.n_components})},
             "evaluation": None
             if ev is None
             else {"seq": ev.seq, "efficacy": ev.efficacy, "efficiency": ev.efficiency, "success": list(ev.success)},
@@ -158,7 +161,7 @@ def apply(state: SessionState, event: Envelope) -> SessionState:
     if isinstance(event, DemonstrationDiscarded):
         demos = tuple(replace(d, active=False, discard_reason=event.reason) if d.demo_id == event.demo_id else d for d in s.demos)
         return replace(s, demos=demos)
-    if isinstance(event, ModelFitted):
+    if isinstance(event, (ModelFitted, PrimitiveFitted)):
         # A new fit supersedes the guidance derived from the previous one.
         return replace(s, model=event, suggestion=None)
     if isinstance(event, PolicyEvaluated):

@@ -1,8 +1,8 @@
 """The reproductions an evaluation scored, recomputed from the fit it names.
 
 ``PolicyEvaluated`` stores only a digest of the reproduced trajectories (G, T, D); the
-viewer and the rosbag2 export recompute them from the ``ModelFitted`` event with the
-header's reproduction settings (``reproduce``) and check that they are the ones scored
+viewer and the rosbag2 export recompute them from the fit event (``ModelFitted`` or a
+ProMP's ``PrimitiveFitted``) with the header's reproduction settings (``reproduce``) and check that they are the ones scored
 (``reproductions_agree``).
 """
 
@@ -10,23 +10,20 @@ from __future__ import annotations
 
 import numpy as np
 
+from learner.assessment import reproduce_grid
 from learner.settings import LearnerSettings
-from learner.scoring import situation_bandwidth, situation_frames
 from learner.task import TaskSpec
 
 from .codec import trajectories_digest
-from .events import ModelFitted, PolicyEvaluated
-from .mapping import tpgmm
+from .events import ModelFitted, PolicyEvaluated, PrimitiveFitted
+from .mapping import policy
 from .tolerance import Tolerance
 
 
-def reproduce(task: TaskSpec, learner: LearnerSettings, model: ModelFitted) -> np.ndarray:
+def reproduce(task: TaskSpec, learner: LearnerSettings, model: ModelFitted | PrimitiveFitted) -> np.ndarray:
     """The mean reproduction (G, T, D) from every grid situation of ``task`` (m), on the
     task's time base, as the session computed it under ``learner``'s settings."""
-    A, b = situation_frames(task)
-    mean, _ = tpgmm(model).reproduce_batch(task.time_base(), A, b, method=learner.method, reproduction=learner.reproduction,  # type: ignore[arg-type]
-                                           bandwidth=learner.bandwidth_scale * situation_bandwidth(task))
-    return mean
+    return reproduce_grid(policy(model), task, learner)
 
 
 def reproductions_agree(task: TaskSpec, mean: np.ndarray, event: PolicyEvaluated, tol: Tolerance = Tolerance()) -> bool:

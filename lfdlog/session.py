@@ -56,10 +56,10 @@ from .learning import ActiveDemo, Assess, ProxyTeacher, assess_in_order, proxy_l
 from .log import EventLog
 from .mapping import (
     entropy_map_computed,
+    fit_event,
     guidance_settings,
     guidance_suggested,
     learner_settings,
-    model_fitted,
     policy_evaluated,
     session_header,
 )
@@ -341,7 +341,7 @@ class TeachingSession:
         guided = guide and self.phase in GUIDED_PHASES and self.guidance.display != "none"
         rng = self._rng if self._rng is not None else np.random.default_rng([self.seed, self.state.n_fits + 1])
         u = respond(self.task, self.guidance, self._assess, demos, guided, rng, self._proxy_teacher)
-        fitted = self._append(model_fitted(u, tuple(d.demo_id for d in demos)), time_ns)
+        fitted = self._append(fit_event(u, tuple(d.demo_id for d in demos)), time_ns)
         evaluated = self._append(policy_evaluated(u, fitted.seq, len(demos)), time_ns)
         entropy = self._append(entropy_map_computed(u, evaluated.seq, self.guidance), time_ns)
         out = [fitted, evaluated, entropy]

@@ -56,6 +56,28 @@ def session_started_v1(data: dict[str, Any]) -> dict[str, Any]:
     return data
 
 
+# What a version 2 header's new fields meant by their absence: a TP-GMM learner (its
+# ProMP fields unused), no arm, not imported. Written out so that a later change of the
+# defaults cannot change an old file's meaning.
+V2_LEARNER: dict[str, Any] = {"family": "tpgmm", "promp_basis": [5, 25], "promp_prior_scale": 1.0, "promp_prior_weight": 1.0}
+
+
+@register_upcaster("SessionStarted", 2)
+def session_started_v2(data: dict[str, Any]) -> dict[str, Any]:
+    """A version 2 header: the learner's family written out (version 3 added it, and the
+    optional ``robot`` and ``imported_from``, None when absent)."""
+    held = data.get("learner", {})
+    if isinstance(held, dict):
+        data["learner"] = {**V2_LEARNER, **held}
+    return data
+
+
+@register_upcaster("SessionEnded", 1)
+def session_ended_v1(data: dict[str, Any]) -> dict[str, Any]:
+    """Version 2 added the optional ``failure`` (None: nothing failed)."""
+    return data
+
+
 @register_upcaster("GuidanceShown", 1)
 @register_upcaster("HeadsetDrew", 1)
 def how_it_was_drawn_v1(data: dict[str, Any]) -> dict[str, Any]:

@@ -47,7 +47,7 @@ import numpy as np
 import rerun as rr
 import rerun.blueprint as rrb
 
-from learner.scoring import situation_bandwidth, situation_frames
+from learner.settings import LearnerSettings
 from learner.task import Ball, Box, TaskSpec
 
 from . import scene3d
@@ -71,8 +71,8 @@ from .drawing import (
 )
 from .codec import trajectories_digest
 from .errors import InvalidInputError, OutputError
-from .mapping import header_task, tpgmm
-from .reproductions import reproductions_agree  # noqa: F401 (its home was here)
+from .mapping import header_task
+from .reproductions import reproduce, reproductions_agree
 from .events import (
     DemonstrationDiscarded,
     DemonstrationRecorded,
@@ -83,6 +83,7 @@ from .events import (
     HeadsetDrew,
     JoystickSampled,
     ModelFitted,
+    PrimitiveFitted,
     PhaseChanged,
     PolicyEvaluated,
     RobotStateSampled,
@@ -159,12 +160,11 @@ class SessionLogger:
     def __init__(self, recording: rr.RecordingStream, show_reproductions: bool = True, sample_block: int = 20_000, send_blueprint: bool = False) -> None:
         self.rec = recording
         self.task: TaskSpec | None = None
-        self.method = "gmr_then_product"  # the session's reproduction order, from its header
-        self.reproduction = ("time", 1.0)  # and how GMR weighs the components (the option, its bandwidth scale)
+        self.learner = LearnerSettings()  # the session's learner (family, how it reproduces), from its header
         self.formula = "paper"
         self.show_reproductions = show_reproductions
         self.send_blueprint = send_blueprint
-        self.models: dict[int, ModelFitted] = {}
+        self.models: dict[int, ModelFitted | PrimitiveFitted] = {}
         self.warnings: list[str] = []
         # Device samples are sent in blocks of columns (one send_columns call per block):
         # a row-by-row log call costs ~40 us, a sample here ~0.1 us.
@@ -284,8 +284,7 @@ class SessionLogger:
         rec.log("events", rr.TextLog(f"[{event.seq}] {kind}{self._describe(event)}", level=rr.TextLogLevel.INFO))
         if isinstance(event, SessionStarted):
             self.task = header_task(event)
-            self.method = event.learner.method
-            self.reproduction = (event.learner.reproduction, event.learner.bandwidth_scale)
+            self.learner = event.learner
             self.formula = event.guidance.formula
             self._log_task(self.task, devices=event.demo_source is None)
         elif isinstance(event, DemonstrationRecorded):
@@ -297,10 +296,13 @@ class SessionLogger:
             rec.log("guidance/suggestion", rr.Clear(recursive=True))
         elif isinstance(event, DemonstrationDiscarded):
             rec.log(f"demos/{event.demo_id}", rr.Clear(recursive=True))
-        elif isinstance(event, ModelFitted):
+        elif isinstance(event, (ModelFitted, PrimitiveFitted)):
             self.models[event.seq] = event
             self._log_components(event)
-            rec.log("metrics/components/K", rr.Scalars(event.n_components))
+            if isinstance(event, ModelFitted):
+                rec.log("metrics/components/K", rr.Scalars(event.n_components))
+            else:
+                rec.log("metrics/components/basis", rr.Scalars(event.n_basis))
             # A new fit supersedes the suggestion (replay's fold says "no suggestion" from here).
             rec.log("guidance/suggestion", rr.Clear(recursive=True))
         elif isinstance(event, PolicyEvaluated):
@@ -333,6 +335,8 @@ class SessionLogger:
             return f": demo {event.demo_id} ({event.source}) from grid point {event.grid_index}, {len(event.samples)} samples"
         if isinstance(event, ModelFitted):
             return f": K={event.n_components} on demos {list(event.demo_ids)}"
+        if isinstance(event, PrimitiveFitted):
+            return f": ProMP, {event.n_basis} basis functions on demos {list(event.demo_ids)}"
         if isinstance(event, PolicyEvaluated):
             return f": efficacy {event.efficacy:.3f} ({sum(event.success)}/{len(event.success)})"
         if isinstance(event, GuidanceSuggested):
@@ -350,7 +354,9 @@ class SessionLogger:
             return f": {event.display} of evaluation {event.evaluation_seq} (after seq {event.drawn_seq})"
         return ""
 
-    def _log_components(self, event: ModelFitted) -> None:
+    def _log_components(self, event: ModelFitted | PrimitiveFitted) -> None:
+        """A TP-GMM's components, or a ProMP's step Gaussians along its path, in the
+        middle test situation (``drawing.component_gaussians``)."""
         if self.task is None:
             return
         if self.task.dim == 3:
@@ -374,10 +380,7 @@ class SessionLogger:
         self.rec.log("metrics/demos/n_demos", rr.Scalars(event.n_demos))
         model = self.models.get(event.model_seq)
         if model is not None and self.show_reproductions:
-            A, b = situation_frames(task)
-            how, scale = self.reproduction
-            mean, _ = tpgmm(model).reproduce_batch(task.time_base(), A, b, method=self.method, reproduction=how,  # type: ignore[arg-type]
-                                                   bandwidth=scale * situation_bandwidth(task))
+            mean = reproduce(task, self.learner, model)
             if trajectories_digest(mean) != event.trajectories_sha256 and not reproductions_agree(task, mean, event):
                 self.warnings.append(f"seq {event.seq}: recomputed reproductions differ from the recorded ones "
                                      "(distances to the goal beyond the audit's tolerance, or other counts outside the workspace)")

@@ -98,3 +98,31 @@ def test_every_shipped_session_rescores_to_decisions_identical(name, tmp_path) -
     report = compare(src, again)
     assert report.exit_code == EXIT_REPRODUCED, report.lines()
     assert report.tolerance_source.startswith("this lfdlog's default")  # older files record none
+
+
+@pytest.fixture(scope="module")
+def other_kernel_promp(tmp_path_factory):
+    """A short ProMP session (issue 24) recorded by another process under the other kernel."""
+    path = tmp_path_factory.mktemp("kernel-promp") / "promp.mcap"
+    env = {k: v for k, v in os.environ.items() if k != "OPENBLAS_CORETYPE"}
+    if os.environ.get("OPENBLAS_CORETYPE") != "Sandybridge":
+        env["OPENBLAS_CORETYPE"] = "Sandybridge"
+    # On the shelf a ProMP stays below 90 % (docs/learner.md): four fits, each of more demos.
+    subprocess.run([sys.executable, "-m", "lfdlog.cli", "simulate", "--learner", "promp", "--task", "shelf", "--source", "expert",
+                    "--out", str(path), "--max-demos", "4", "--session-id", "kernel02", "--cache", str(tmp_path_factory.mktemp("cache")),
+                    "--unsigned", "--quiet"],
+                   env=env, check=True, capture_output=True, timeout=600)
+    return path
+
+
+def test_a_promp_session_from_another_kernel_audits_as_decisions_identical(other_kernel_promp, tmp_path) -> None:
+    again = tmp_path / "again.mcap"
+    rescore(other_kernel_promp, again)
+    report = compare(other_kernel_promp, again)
+    assert report.exit_code == EXIT_REPRODUCED, report.lines()
+    kinds = [e.kind for e in SessionReader(other_kernel_promp).events()]
+    assert kinds.count("PrimitiveFitted") == 4 and "ModelFitted" not in kinds
+    # A changed prior is a changed fit: the audit names the ProMP's numbers, not a pass.
+    changed = tmp_path / "prior.mcap"
+    rescore(other_kernel_promp, changed, learner={"promp_prior_weight": 5.0})
+    assert compare(other_kernel_promp, changed).exit_code != EXIT_REPRODUCED

@@ -21,6 +21,7 @@ from lfdlog.events import (
     HeadsetCalibrated,
     HeadsetDrew,
     PhaseChanged,
+    PrimitiveFitted,
     QuestionnaireAnswered,
     SessionEnded,
     payload,
@@ -63,6 +64,8 @@ def every_kind(maze_libraries, tmp_path_factory):
             HeadsetCalibrated(method="hit-test", reference_space="local-floor", position=(0.2, 0.75, -0.6),
                               orientation=(0.0, 0.0, 0.0, 1.0), headset_time_ns=NOW, public_key=KEY, signature="cd" * 64),
             HeadsetDrew(display="outcomes", drawn_seq=3, evaluation_seq=3, headset_time_ns=NOW + 5, public_key=KEY, signature="cd" * 64),
+            PrimitiveFitted(demo_ids=(0,), n_basis=2, bic={"2": -812.5}, weight_mean=(0.1, 0.2, 0.3, 0.4),
+                            weight_cov=tuple(tuple(1e-4 * (i == j) for j in range(4)) for i in range(4)), noise_var=1e-6),
             CommandNotFollowed(t_ns=NOW, sample=12, command_kind="velocity", command=(0.15, 0.0), limit="joint_velocity",
                                joints=("joint_a4",), value=(1.4,), bound=(1.308997,), followed=0.93, position=(0.2, 0.3)),
         ]

@@ -13,7 +13,7 @@ from lfdlog.cli import main
 from lfdlog.events import SessionStarted
 from lfdlog.store.reader import SessionReader
 from lfdlog.store.verdict import verify
-from lfdlog.upcasts import V1_GUIDANCE, V1_LEARNER
+from lfdlog.upcasts import V1_GUIDANCE, V1_LEARNER, V2_LEARNER
 
 ROOT = Path(__file__).resolve().parents[1]
 V1_FILES = [ROOT / "tests/data/example_v01.mcap", ROOT / "tests/data/golden_session.mcap", ROOT / "sessions/example.mcap"]
@@ -29,10 +29,13 @@ def test_the_header_holds_the_learners_own_settings() -> None:
     assert SessionStarted.model_fields["learner"].annotation is LearnerSettings
     assert SessionStarted.model_fields["guidance"].annotation is GuidanceSettings
     assert not hasattr(events, "LearnerConfig") and not hasattr(events, "GuidanceConfig")
-    # Every field of the version 1 types has its old meaning written out, no more, no less.
-    assert set(V1_LEARNER) == set(LearnerSettings.model_fields)
+    # Every field of the version 1 types has its old meaning written out, no more, no less;
+    # the fields version 3 added, by version 2's upcaster.
+    assert not set(V1_LEARNER) & set(V2_LEARNER)
+    assert set(V1_LEARNER) | set(V2_LEARNER) == set(LearnerSettings.model_fields)
     assert set(V1_GUIDANCE) == set(GuidanceSettings.model_fields)
     LearnerSettings(**V1_LEARNER), GuidanceSettings(**V1_GUIDANCE)  # and they are settings this version runs
+    LearnerSettings(**V2_LEARNER)
 
 
 @pytest.mark.parametrize("path", V1_FILES, ids=lambda p: p.name)
@@ -41,8 +44,9 @@ def test_a_version_1_header_reads_with_its_old_meanings_and_still_verifies(path:
     stored = next(iter(SessionReader(path, warn=False).stored())).stored
     assert stored["schema_version"] == 1
     header = header_of(path)
-    assert header.schema_version == 2
-    for name, old in (("learner", V1_LEARNER), ("guidance", V1_GUIDANCE)):
+    assert header.schema_version == 3
+    assert header.learner.family == "tpgmm" and header.robot is None and header.imported_from is None
+    for name, old in (("learner", {**V1_LEARNER, **V2_LEARNER}), ("guidance", V1_GUIDANCE)):
         got = getattr(header, name).model_dump(mode="json")
         for key, value in got.items():
             # What the file holds, as held; what it lacks, as version 1 meant it.
@@ -51,6 +55,23 @@ def test_a_version_1_header_reads_with_its_old_meanings_and_still_verifies(path:
         assert (header.learner.search, header.learner.k_grow, header.learner.warm_at_cap) == ("scratch", 0, "scratch")
         assert (header.guidance.formula, header.guidance.normalisation, header.guidance.heuristic, header.guidance.proxy) == \
             ("paper", "grid_max", "radius", "planner")
+
+
+def test_a_version_2_header_reads_as_a_tp_gmm_and_a_newer_one_is_refused_as_newer() -> None:
+    from lfdlog.codec import decode, encode, raw
+    from lfdlog.errors import NewerVersionError
+    from lfdlog.mapping import session_header
+    from learner.tasks import builtin_task
+
+    stored = raw(encode(session_header(builtin_task("maze"), LearnerSettings(), GuidanceSettings())))
+    assert stored["schema_version"] == 3 and stored["learner"]["family"] == "tpgmm"
+    v2 = {**stored, "schema_version": 2, "learner": {k: v for k, v in stored["learner"].items() if k not in V2_LEARNER}}
+    v2.pop("robot", None), v2.pop("imported_from", None)
+    header = decode(v2)
+    assert header.schema_version == 3 and header.learner == LearnerSettings()
+    # A version 2 lfdlog reading a version 3 file says it is newer; so does this one of a version 4 header.
+    with pytest.raises(NewerVersionError, match="SessionStarted schema version 4 is newer"):
+        decode({**stored, "schema_version": 4})
 
 
 def test_settings_are_checked_with_a_sentence_naming_the_field() -> None:
@@ -84,7 +105,7 @@ def test_simulate_and_rescore_record_the_settings_they_were_given(maze_libraries
     assert main(["rescore", str(out), "--out", str(again), "--formula", "binary", "--unsigned", "--quiet"]) == 0
     new = header_of(again)
     assert new.learner == WANT_LEARNER and new.guidance == WANT_GUIDANCE.replace(formula="binary")
-    assert new.derived_from is not None and new.schema_version == 2
+    assert new.derived_from is not None and new.schema_version == 3
 
 
 def test_a_study_records_its_plans_settings(maze_libraries, tmp_path) -> None:

@@ -328,6 +328,46 @@ def test_the_learners_fit_and_reproduction_options_are_axes(setup, client, tmp_p
         parse_spec(spec_text.replace("'scratch'", "'lukewarm'").replace("[4]", "[0]"), setup["root"])
 
 
+def test_the_learner_family_is_an_axis_and_a_tpgmm_cell_keeps_its_id(setup, client, tmp_path):
+    """family = ['tpgmm', 'promp'] (issue 24): each row names its learner, a ProMP cell is
+    the experiment's own loop with a ProMP, and a TP-GMM cell has the id it had before the
+    axis existed (a spec without it), so a folder of old rows stays valid."""
+    from learner.settings import GuidanceSettings, LearnerSettings
+    from lfdlog.demo_cache import DemoCache
+    from lfdlog.experiment import libraries_for, run_experiment
+    from learner.trials import initial_points
+    from lfdlog.sweep.cells import TaskInput, experiment_cells
+    from lfdlog.sweep.spec import parse_spec
+    from lfdlog.task_files import load_task
+
+    base = "kind = 'experiment'\npoints = 3\nmax_demos = 3\n[axes]\ntask = ['tiny.toml']\nrule = ['entropy']\nsource = ['expert']\n"
+    spec = parse_spec(base + "family = ['tpgmm', 'promp']\n", setup["root"])
+    s = run_sweep(spec, tmp_path / "fam", cache_folder=setup["cache"], progress=False, say=lambda _m: None, client=client)
+    assert s.computed == 6 and not s.failed, s.failed
+    rows = read_rows(tmp_path / "fam")
+    assert sorted(r["family"] for r in rows) == ["promp"] * 3 + ["tpgmm"] * 3
+    assert all(r["learner_family"] == r["family"] for r in rows)
+    task = load_task(setup["root"] / "tiny.toml")
+    libs = libraries_for(task, ["expert"], ["entropy"], GuidanceSettings(), 0, DemoCache(setup["cache"]).library)
+    trials = run_experiment(task, libs, ["entropy"], ["expert"], initial_points(task, 3), LearnerSettings(family="promp"),
+                            GuidanceSettings(), max_demos=3, seed=0)
+    mine = {r["initial_point"]: r for r in rows if r["family"] == "promp"}
+    for t in trials:
+        assert (mine[t.initial_point]["points"], mine[t.initial_point]["efficacy_curve"]) == (t.points, t.efficacy_curve)
+    old = parse_spec(base, setup["root"])
+    inputs = [TaskInput("tiny.toml", task, rows[0]["task_hash"])]
+    ids_old = {c["cell_id"] for c in experiment_cells(old, inputs, {("tiny.toml", "expert", 0): rows[0]["library_hash"]})}
+    ids_new = {r["cell_id"] for r in rows if r["family"] == "tpgmm"}
+    assert ids_old == ids_new
+    # The ids lfdlog gave these cells before the family axis existed (computed by commit
+    # 0fb7b24 for the same spec and the inputs' hashes given here).
+    fixed = [TaskInput("tiny.toml", task, "a" * 64)]
+    assert sorted(c["cell_id"] for c in experiment_cells(old, fixed, {("tiny.toml", "expert", 0): "b" * 64})) == [
+        "4117d34cd87550d03d84a6175daddbbe", "5863054368a2369f421eef09c1434950", "c36005edb7288aed724dd323a318750b"]
+    with pytest.raises(InvalidInputError, match="axes.search: it acts only with family 'tpgmm'"):
+        parse_spec(base + "family = ['tpgmm', 'promp']\nsearch = ['warm', 'scratch']\n", setup["root"])
+
+
 def test_a_part_changed_in_place_or_added_is_named_by_run_and_report(setup, client, tmp_path, capsys):
     """Issue 22: one value of a part changed in place (a real Parquet re-write), and a
     part the sweep did not write, are named by ``sweep run`` and ``sweep report``."""

@@ -24,6 +24,7 @@ from lfdlog.events import (
     GuidanceSuggested,
     HeadsetCalibrated,
     ModelFitted,
+    PrimitiveFitted,
     PhaseChanged,
     PolicyEvaluated,
     SessionEnded,
@@ -54,6 +55,8 @@ def _fields(event: Envelope) -> dict[str, Any] | None:
         return {"demo_id": event.demo_id, "reason": event.reason}
     if isinstance(event, ModelFitted):
         return {"n_components": event.n_components, "demo_ids": list(event.demo_ids)}
+    if isinstance(event, PrimitiveFitted):
+        return {"n_basis": event.n_basis, "demo_ids": list(event.demo_ids)}
     if isinstance(event, PolicyEvaluated):
         return {"success": list(event.success), "efficacy": event.efficacy, "efficiency": event.efficiency, "n_demos": event.n_demos}
     if isinstance(event, EntropyMapComputed):

@@ -1,6 +1,8 @@
 """``lfdlog experiment``: the paper's simulation experiment (``lfdlog.experiment``):
-tasks x seeds x guidance rules x demo sources x initial points, analysed by
-``learner.analysis`` (cells with CIs, paired comparisons, the 2 x 2 Bayesian ANOVA)."""
+tasks x learners x seeds x guidance rules x demo sources x initial points, analysed by
+``learner.analysis`` (cells with CIs, paired comparisons, the 2 x 2 Bayesian ANOVA) per
+task and learner. The JSON's ``tasks`` are keyed by the task's name, or, when several
+learner families run (``--learner tpgmm,promp``), by ``task/learner``; each names both."""
 
 from __future__ import annotations
 
@@ -42,7 +44,7 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--points", type=positive_int, default=None, help="N initial points spread over the grid (default: all)")
     p.add_argument("--max-demos", type=positive_int, default=20, help="cap on demos per trial (default 20)")
     add_guidance(p, rule=False)
-    add_learner(p)
+    add_learner(p, many_families=True)
     add_demo_source(p)
     p.add_argument("--jobs", type=positive_int, default=2, help="worker processes (default 2)")
     add_cache(p)
@@ -66,6 +68,19 @@ def run(args: argparse.Namespace) -> int:
 
     s = settings_from_args(args)
     tasks = [task_by_name(name) for name in args.tasks.split(",")] if args.tasks else [s.task]
+    families = args.families or [s.learner.family]
+    try:
+        learners = {f: s.learner.replace(family=f) for f in families}
+    except ValueError as exc:
+        raise InvalidInputError(f"--learner: {exc}") from None
+    from learner.assessment import check_for_task
+
+    for task in tasks:
+        for lrn in learners.values():
+            try:
+                check_for_task(lrn, task)
+            except ValueError as exc:
+                raise InvalidInputError(f"task {task.name!r}: {exc}") from None
     cache = cache_from_args(args)
     for out in (args.json, args.plot):
         if out:
@@ -82,19 +97,22 @@ def run(args: argparse.Namespace) -> int:
     report: dict = {
         "settings": {
             "tasks": [t.name for t in tasks], "rules": args.rules, "sources": args.sources, "seeds": args.seeds,
-            "max_demos": args.max_demos, "points": args.points, "learner": s.learner.model_dump(mode="json"),
+            "max_demos": args.max_demos, "points": args.points, "learners": families,
+            "learner": s.learner.model_dump(mode="json"),
             "guidance": s.guidance.model_dump(mode="json"),
             "demo_source": {"timing": args.timing, "expert_style": args.expert_style},
         },
         "tasks": {},
     }
     t_all = time.perf_counter()
-    for task in tasks:
+    for task, family in [(t, f) for t in tasks for f in families]:
+        learner = learners[family]
+        name = task.name if len(families) == 1 else f"{task.name}/{family}"
         points = initial_points(task, args.points)
         rows: list[dict] = []
         total = len(args.rules) * len(args.sources) * len(points) * len(args.seeds)
         t0 = time.perf_counter()
-        with tqdm(total=total, desc=f"{task.name} trials", unit="trial", disable=args.quiet) as bar:
+        with tqdm(total=total, desc=f"{name} trials", unit="trial", disable=args.quiet) as bar:
             say = (lambda _m: None) if args.quiet else bar.write
 
             def load(task, settings, say=say):
@@ -107,15 +125,15 @@ def run(args: argparse.Namespace) -> int:
                 libs = libraries_for(task, args.sources, args.rules, s.guidance, seed, load,
                                      lambda source, sd: library_settings(args, source, sd))
                 trials = run_experiment(
-                    task, libs, args.rules, args.sources, points, s.learner, s.guidance, args.max_demos, seed,
+                    task, libs, args.rules, args.sources, points, learner, s.guidance, args.max_demos, seed,
                     progress=lambda _t: bar.update(1), jobs=args.jobs,
                 )
-                rows += [{**row, "task": task.name} for row in trials_as_dicts(trials)]
+                rows += [{**row, "task": task.name, "learner": family} for row in trials_as_dicts(trials)]
         result = analyse(rows, args.max_demos, bf_method=args.bayes)
         result.update(elapsed_s=time.perf_counter() - t0, points=points)
-        report["tasks"][task.name] = {"trials": rows, "analysis": result}
-        print_analysis(task.name, result, len(points), args.seeds, args.max_demos)
-        print(f"learner: {describe_learner(s.learner)}")
+        report["tasks"][name] = {"task": task.name, "learner": family, "trials": rows, "analysis": result}
+        print_analysis(name, result, len(points), args.seeds, args.max_demos)
+        print(f"learner: {describe_learner(learner)}")
     report["elapsed_s"] = time.perf_counter() - t_all
     if args.json:
         write_new_text(args.json, json.dumps(report, indent=1))

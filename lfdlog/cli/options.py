@@ -26,7 +26,7 @@ from learner.demos import EXPERT_STYLES, MAX_SEED, SOURCES, TIMINGS, LibrarySett
 from learner.entropy import FORMULAS, NORMALISATIONS, EntropyWeights
 from learner.guidance import HEURISTIC_READINGS, RULES
 from learner.assessment import RULE_VARIANTS
-from learner.settings import DISPLAYS, PROXIES, SEARCHES, GuidanceSettings, LearnerSettings
+from learner.settings import DISPLAYS, FAMILIES, PROXIES, SEARCHES, GuidanceSettings, LearnerSettings
 from learner.tpgmm import REPRODUCTIONS
 from learner.task import TaskSpec
 from learner.tasks import TASKS
@@ -152,11 +152,23 @@ def add_settings_file(p: argparse.ArgumentParser) -> None:
                         "header's fields ('lfdlog info SESSION --settings' prints a session's); the options given here override it")
 
 
-def add_learner(p: argparse.ArgumentParser) -> None:
+def add_learner(p: argparse.ArgumentParser, *, many_families: bool = False) -> None:
     """The learner's most used options (every field: ``--settings FILE``); they default to
-    None: unset, the settings file's value or the learner's default holds."""
+    None: unset, the settings file's value or the learner's default holds. With
+    ``many_families`` (the experiment), ``--learner`` takes a comma-separated list
+    (``args.families``), run one after the other."""
     d = _DEFAULT_LEARNER
     add_settings_file(p)
+    if many_families:
+        p.add_argument("--learner", dest="families", type=one_of(FAMILIES, "learner"), default=None,
+                       help=f"comma-separated learner families run one after the other: {', '.join(FAMILIES)} (default {d.family})")
+    else:
+        p.add_argument("--learner", dest="family", choices=FAMILIES, default=None,
+                       help=f"the learner family: tpgmm (the paper's TP-GMM + GMR) or promp (a ProMP conditioned on the "
+                            f"start and goal; docs/learner.md) (default {d.family})")
+    p.add_argument("--promp-basis", type=k_range, default=None,
+                   help=f"with --learner promp: the basis functions per dimension tried by BIC, 'first,last' "
+                        f"(default {d.promp_basis[0]},{d.promp_basis[1]})")
     p.add_argument("--k-range", type=k_range, default=None, help="K tried by BIC, 'first,last' (default 1,8)")
     p.add_argument("--k-grow", type=non_negative_int, default=None,
                    help=f"while BIC picks the top K, try this many more (up to {d.k_cap}); 0 keeps the range (default {d.k_grow})")
@@ -353,6 +365,10 @@ def describe_learner(lrn) -> str:
     how = {"time": "GMR by time (the paper's)", "density": "GMR weighted by the product's density (not the paper's)"}.get(
         lrn.reproduction, f"GMR weighted by the start situation, bandwidth {lrn.bandwidth_scale:g} grid spacings (not the paper's)"
         if lrn.reproduction == "situation" else f"the reproduction {lrn.reproduction!r}, unknown to this version")
+    if getattr(lrn, "family", "tpgmm") == "promp":
+        lo, hi = lrn.promp_basis
+        return (f"ProMP, {lo}..{hi} basis functions per dimension by BIC, conditioned on the start and goal; weight prior "
+                f"{lrn.promp_prior_scale:g} grid spacings, worth {lrn.promp_prior_weight:g} demos; reg {lrn.reg:g} m^2")
     return f"K {lrn.k_range[0]}..{lrn.k_range[1]}{grow}, fits {search}, reg {lrn.reg:g} m^2, init {lrn.init}, {lrn.method}, {how}"
 
 
@@ -361,7 +377,7 @@ def _given(args: argparse.Namespace, *names: str) -> dict:
     return {n: getattr(args, n) for n in names if getattr(args, n, None) is not None}
 
 
-LEARNER_FLAGS = ("k_range", "k_grow", "reg", "search", "warm_at_cap", "reproduction", "bandwidth_scale")
+LEARNER_FLAGS = ("family", "promp_basis", "k_range", "k_grow", "reg", "search", "warm_at_cap", "reproduction", "bandwidth_scale")
 GUIDANCE_FLAGS = ("formula", "rule", "display", "normalisation", "heuristic", "proxy")
 
 

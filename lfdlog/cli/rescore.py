@@ -14,10 +14,10 @@ from __future__ import annotations
 import argparse
 import sys
 
-from learner.settings import AT_CAP, SEARCHES
+from learner.settings import AT_CAP, FAMILIES, SEARCHES
 from learner.tpgmm import REPRODUCTIONS
 
-from .options import add_guidance, add_key, add_settings_file, file_layers, flag_layers, positive_float, signer_from_args
+from .options import add_guidance, add_key, add_settings_file, file_layers, flag_layers, k_range, positive_float, signer_from_args
 
 
 def register(sub: argparse._SubParsersAction) -> None:
@@ -29,6 +29,9 @@ def register(sub: argparse._SubParsersAction) -> None:
     add_settings_file(p)  # over the session's settings; the options given over the file
     add_guidance(p)  # unset: as the session recorded them
     # The learner's options a re-scoring may change (left out: as the session recorded them).
+    p.add_argument("--learner", dest="family", choices=FAMILIES, default=None,
+                   help="re-score with another learner family: tpgmm (the paper's TP-GMM) or promp (a ProMP)")
+    p.add_argument("--promp-basis", type=k_range, default=None, help="with a ProMP: the basis counts tried by BIC, 'first,last'")
     p.add_argument("--search", choices=SEARCHES, default=None, help="fit each demo set warm-started or from scratch")
     p.add_argument("--warm-at-cap", choices=AT_CAP, default=None, help="warm fits at the K cap: merge, scratch or stay")
     p.add_argument("--reproduction", choices=REPRODUCTIONS, default=None, help="GMR by time (the paper's), by situation, or by density")

@@ -50,7 +50,7 @@ def grid_text(task, success, entropy, demonstrated, suggestion, formula: str = "
 
 def run(args: argparse.Namespace) -> int:
     from ..demo_cache import load_library
-    from ..events import Envelope
+    from ..events import Envelope, PrimitiveFitted
     from ..learning import proxy_loader
     from ..log import MemoryLog
     from ..session import TeachingSession, new_session_id
@@ -78,7 +78,8 @@ def run(args: argparse.Namespace) -> int:
         ev, n = state.evaluation, len(state.active_demos)
         elapsed, clock[0] = time.perf_counter() - clock[0], time.perf_counter()
         done = state.reached or n >= args.max_demos
-        print(f"\ndemo {n} from point {state.demonstrated[-1]}: K={state.model.n_components} by BIC, "  # type: ignore[union-attr]
+        size = f"{state.model.n_basis} basis functions" if isinstance(state.model, PrimitiveFitted) else f"K={state.model.n_components}"  # type: ignore[union-attr]
+        print(f"\ndemo {n} from point {state.demonstrated[-1]}: {size} by BIC, "
               f"efficacy {ev.efficacy:.2f} ({sum(ev.success)}/{task.n_points}), efficiency {ev.efficiency:.3f}, "  # type: ignore[union-attr]
               f"max entropy {max(state.entropy.entropy):.3f}, update {elapsed * 1e3:.0f} ms")  # type: ignore[union-attr]
         for line in grid_text(task, ev.success, np.asarray(state.entropy.entropy), state.demonstrated, None if done else state.suggested_index, s.guidance.formula):  # type: ignore[union-attr]

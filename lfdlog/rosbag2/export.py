@@ -46,6 +46,7 @@ from ..events import (
     JointStateSampled,
     JoystickSampled,
     ModelFitted,
+    PrimitiveFitted,
     PolicyEvaluated,
     RobotStateSampled,
     SessionStarted,
@@ -120,7 +121,7 @@ def messages(events: Iterable[Envelope], warnings: list[str]) -> Iterable[tuple[
     m = _Messages()
     task: TaskSpec | None = None
     header: SessionStarted | None = None
-    models: dict[int, ModelFitted] = {}
+    models: dict[int, ModelFitted | PrimitiveFitted] = {}
     for e in events:
         if isinstance(e, SessionStarted):
             header, task = e, header_task(e)
@@ -137,7 +138,7 @@ def messages(events: Iterable[Envelope], warnings: list[str]) -> Iterable[tuple[
             last = e.samples[-1][0]
             poses = [m.pose(s[1:], e.time_ns - round((last - s[0]) * 1e9)) for s in e.samples]
             yield "/lfdlog/demonstrations", e.time_ns, m.path(e.time_ns, poses)
-        elif isinstance(e, ModelFitted):
+        elif isinstance(e, (ModelFitted, PrimitiveFitted)):
             models[e.seq] = e
         elif isinstance(e, PolicyEvaluated) and task is not None and header is not None:
             if e.model_seq in models:

@@ -104,6 +104,9 @@ def experiment_cells(spec: SweepSpec, tasks: list[TaskInput], hashes: dict[tuple
                     **dict(zip(names, values)), "initial_point": p,
                     "task_hash": t.hash, "library_hash": hashes[(t.name, source, seed)], "proxy_hash": proxy,
                 }
+                if cell.get("family") == "tpgmm":
+                    # The paper's learner: the cell keeps the id it had before the family axis existed.
+                    del cell["family"]
                 cell["cell_id"] = cell_id(cell)
                 out.append(cell)
     return out

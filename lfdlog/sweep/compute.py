@@ -62,7 +62,7 @@ def _memo(cell: dict[str, Any], inputs: dict[str, Any]):
 
     from ..experiment import MemoAssess
 
-    options = {k: cell[k] for k in ("search", "warm_at_cap", "reproduction", "bandwidth_scale") if k in cell}
+    options = {k: cell[k] for k in ("search", "warm_at_cap", "reproduction", "bandwidth_scale", "family") if k in cell}
     learner = LearnerSettings(k_range=tuple(cell["k_range"]), k_grow=cell["k_grow"], reg=cell["reg"], **options)  # type: ignore[arg-type]
     guidance = GuidanceSettings(weights=EntropyWeights(*cell["weights"]), formula=cell["formula"],
                                 normalisation=cell["normalisation"])
@@ -115,6 +115,7 @@ def experiment_cell(cell: dict[str, Any], inputs: dict[str, Any]) -> dict[str, A
     proxy = library(proxy_key(guidance)) if guidance.rule == "lookahead" else None
     return {
         **cell,
+        "family": memo.learner.family,  # a TP-GMM cell's id leaves it out (``cells.experiment_cells``)
         **_experiment_columns(memo.learner, guidance, library(cell["source"]), proxy),
         "task_name": memo.task.name,  # the task's own name (``task`` is the spec's: a name or a file)
         "n_demos": int(t.n_demos), "efficacy": float(t.efficacy), "efficiency": float(t.efficiency),

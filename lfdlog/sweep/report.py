@@ -22,9 +22,9 @@ from ..output import staged_new_folder
 from .results import read_rows
 
 EXPERIMENT_AXES = ("task", "source", "seed", "weights", "formula", "normalisation", "k_range", "k_grow", "reg", "max_demos",
-                   "search", "warm_at_cap", "reproduction", "bandwidth_scale")
+                   "search", "warm_at_cap", "reproduction", "bandwidth_scale", "family")
 SETTING_AXES = ("weights", "formula", "normalisation", "k_range", "k_grow", "reg", "max_demos",
-                "search", "warm_at_cap", "reproduction", "bandwidth_scale")
+                "search", "warm_at_cap", "reproduction", "bandwidth_scale", "family")
 RESCORE_AXES = ("weights", "formula", "normalisation", "rule", "k_range", "k_grow", "reg")
 
 

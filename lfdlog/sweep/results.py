@@ -54,7 +54,7 @@ SCHEMAS = {
     "experiment": pa.schema(_COMMON + [
         ("task", _S), ("task_name", _S), ("rule", _S), ("source", _S), ("seed", _I), ("weights", pa.list_(_F)), ("formula", _S),
         ("normalisation", _S), ("k_range", pa.list_(_I)), ("k_grow", _I), ("reg", _F), ("max_demos", _I),
-        ("search", _S), ("warm_at_cap", _S), ("reproduction", _S), ("bandwidth_scale", _F),
+        ("search", _S), ("warm_at_cap", _S), ("reproduction", _S), ("bandwidth_scale", _F), ("family", _S),
         ("initial_point", _I), ("task_hash", _S), ("library_hash", _S), ("proxy_hash", _S),
         ("n_demos", _I), ("efficacy", _F), ("efficiency", _F), ("reached", _B), ("oracle", _B),
         ("points", pa.list_(_I)), ("efficacy_curve", pa.list_(_F)), ("k_curve", pa.list_(_I)),

@@ -47,7 +47,7 @@ from learner.demos import MAX_SEED, SOURCES
 from learner.entropy import FORMULAS, MAX_WEIGHT, NORMALISATIONS
 from learner.guidance import RULES
 from learner.assessment import RULE_VARIANTS
-from learner.settings import AT_CAP, SEARCHES, LearnerSettings
+from learner.settings import AT_CAP, FAMILIES, SEARCHES, LearnerSettings
 from learner.tpgmm import REPRODUCTIONS
 
 from ..errors import InvalidInputError
@@ -60,7 +60,7 @@ _DEFAULT = LearnerSettings()
 
 # The learner's fit and reproduction options (LearnerSettings): a warm vs scratch or a
 # reproduction comparison is paired on the same cells but for that axis.
-LEARNER_OPTION_AXES = ("search", "warm_at_cap", "reproduction", "bandwidth_scale")
+LEARNER_OPTION_AXES = ("search", "warm_at_cap", "reproduction", "bandwidth_scale", "family")
 EXPERIMENT_AXES = ("task", "rule", "source", "seed", "weights", "formula", "normalisation", "k_range", "k_grow", "reg", "max_demos",
                    *LEARNER_OPTION_AXES)
 RESCORE_AXES = ("weights", "formula", "normalisation", "rule", "k_range", "k_grow", "reg")
@@ -136,8 +136,8 @@ def _check_value(axis: str, v: Any, base: Path) -> str | None:
         return None if ok else f"expected a whole number {lo}..{hi}, got {v!r}"
     if axis == "reg":
         return None if _finite(v) and 0 < v <= 1 else f"expected a finite number of m^2 in (0, 1], got {v!r}"
-    if axis in ("search", "warm_at_cap", "reproduction"):
-        allowed = {"search": SEARCHES, "warm_at_cap": AT_CAP, "reproduction": REPRODUCTIONS}[axis]
+    if axis in ("search", "warm_at_cap", "reproduction", "family"):
+        allowed = {"search": SEARCHES, "warm_at_cap": AT_CAP, "reproduction": REPRODUCTIONS, "family": FAMILIES}[axis]
         return None if v in allowed else f"unknown {axis} {v!r}: choose from {', '.join(allowed)}"
     if axis == "bandwidth_scale":
         return None if _finite(v) and 0.001 <= v <= 1000 else f"expected a number of grid spacings in 0.001..1000, got {v!r}"
@@ -285,7 +285,8 @@ def parse_spec(text: str, base: str | Path = ".", source: str = "spec") -> Sweep
             if axis not in axes and axis not in raw:
                 axes[axis] = list(EXPERIMENT_DEFAULTS.get(axis, [20]))
         # An option that only acts with another's value: crossed with the others it repeats cells.
-        for axis, needs, value in (("bandwidth_scale", "reproduction", "situation"), ("warm_at_cap", "search", "warm")):
+        for axis, needs, value in (("bandwidth_scale", "reproduction", "situation"), ("warm_at_cap", "search", "warm"),
+                                   *((a, "family", "tpgmm") for a in ("search", "reproduction", "k_range", "k_grow"))):
             others = [v for v in axes.get(needs, []) if v != value]
             if len(axes.get(axis, [])) > 1 and others:
                 problems.append(f"axes.{axis}: it acts only with {needs} {value!r}; crossed with {needs} {others[0]!r} its "

@@ -1,0 +1,93 @@
+"""Print the task x learner x rule tables (markdown) of an ``lfdlog experiment --json``
+file run with several tasks and ``--learner tpgmm,promp`` (issue 24, item 4).
+
+    .venv/bin/python benchmarks/learners_table.py OUT.json
+
+Per task/learner block and demo source: each rule's mean efficiency (the paper's
+measure: efficacy / demos at the stop), mean demos, the share of trials at the cap, the
+mean efficacy after 5 and after 10 demos (a trial that stopped earlier keeps its last
+efficacy: what it would have been is not measured) and the mean final efficacy. Then
+entropy against each other rule with the library as the replicate
+(``learner.replicates.library_comparison``: pooled ratio of efficiencies, two-stage
+bootstrap 95 % CI, JZS paired t-test over the libraries' means) and the rules ranked by
+mean efficiency. Where every trial of a block stops at the cap, efficiency is final
+efficacy / cap: the ratio then compares final efficacies.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import os
+import sys
+from collections import defaultdict
+
+sys.path.insert(0, os.path.join(os.path.dirname(__file__), ".."))
+
+from learner.replicates import library_comparison  # noqa: E402
+
+
+def _bf(x: float | None) -> str:
+    return "-" if x is None or (isinstance(x, float) and math.isnan(x)) else f"{x:.3g}"
+
+
+def after(curve: list[float], n: int) -> float:
+    """Efficacy after n demos (the last one carried when the trial stopped before)."""
+    return curve[min(n, len(curve)) - 1]
+
+
+def block_tables(name: str, block: dict, cap: int) -> list[str]:
+    rows = block["trials"]
+    rules = list(dict.fromkeys(r["rule"] for r in rows))
+    sources = list(dict.fromkeys(r["source"] for r in rows))
+    seeds = sorted({r["seed"] for r in rows})
+    points = sorted({r["initial_point"] for r in rows})
+    out = [f"### {name}: {len(points)} initial points x {len(seeds)} libraries per source, cap {cap} demos", ""]
+    ranking: dict[str, list[str]] = {}
+    for source in sources:
+        cells: dict[str, list[dict]] = defaultdict(list)
+        for r in rows:
+            if r["source"] == source:
+                cells[r["rule"]].append(r)
+        out += [f"{source} demos:", "",
+                "| rule | efficiency | demos | at cap | efficacy after 5 | after 10 | final efficacy | entropy / rule [95% CI], BF10 over libraries |",
+                "|---|---|---|---|---|---|---|---|"]
+        for rule in rules:
+            c = cells[rule]
+            eff = sum(r["efficiency"] for r in c) / len(c)
+            demos = sum(r["n_demos"] for r in c) / len(c)
+            capped = sum(1 for r in c if not r["reached"] and r["n_demos"] >= cap) / len(c)
+            a5 = sum(after(r["efficacy_curve"], 5) for r in c) / len(c)
+            a10 = sum(after(r["efficacy_curve"], 10) for r in c) / len(c)
+            fin = sum(r["efficacy"] for r in c) / len(c)
+            cmp = "" if rule == "entropy" else _versus(rows, rule, source)
+            out.append(f"| {rule} | {eff:.3f} | {demos:.2f} | {capped:.0%} | {a5:.3f} | {a10:.3f} | {fin:.3f} | {cmp} |")
+        means = {rule: sum(r["efficiency"] for r in cells[rule]) / len(cells[rule]) for rule in rules}
+        ranking[source] = sorted(rules, key=lambda k: -means[k])
+        out.append("")
+    out += [f"ranked by mean efficiency: " + "; ".join(f"{s}: " + " > ".join(r) for s, r in ranking.items()), ""]
+    return out
+
+
+def _versus(rows: list[dict], rule: str, source: str) -> str:
+    r = library_comparison(rows, ("entropy", source), (rule, source))
+    if r is None:
+        return "no shared points"
+    lo, hi = r["ci95"]
+    ci = f"[{lo:.2f}, {hi:.2f}]" if lo == lo else "(no CI)"
+    return f"{r['ratio']:.2f} {ci}, BF10 {_bf(r.get('library_bf10'))}"
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    ap.add_argument("json")
+    args = ap.parse_args()
+    data = json.loads(open(args.json).read())
+    cap = data["settings"]["max_demos"]
+    for name, block in data["tasks"].items():
+        print("\n".join(block_tables(name, block, cap)))
+
+
+if __name__ == "__main__":
+    main()
