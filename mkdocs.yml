@@ -32,6 +32,7 @@ nav:
       - ROS 2 bags out and in: rosbag2.md
   - The learner:
       - TP-GMM and its fits: learner.md
+      - "The second learner: ProMP": promp.md
       - Tasks and demonstration sources: tasks.md
       - Entropy and guidance: guidance.md
   - The experiment: experiment.md
@@ -45,5 +46,6 @@ nav:
   - Speed: speed.md
   - Results (dated):
       - Findings by date: results.md
+      - 2026-12-22 Tasks x learners x rules: results/2026-12-22-learners.md
       - 2026-12-21 Replicates that are replicates: results/2026-12-21-replicates.md
       - 2026-12-21 A simulated study that can fail: results/2026-12-21-simulated-study.md

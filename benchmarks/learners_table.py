@@ -64,10 +64,19 @@ def block_tables(name: str, block: dict, cap: int) -> list[str]:
             cmp = "" if rule == "entropy" else _versus(rows, rule, source)
             out.append(f"| {rule} | {eff:.3f} | {demos:.2f} | {capped:.0%} | {a5:.3f} | {a10:.3f} | {fin:.3f} | {cmp} |")
         means = {rule: sum(r["efficiency"] for r in cells[rule]) / len(cells[rule]) for rule in rules}
-        ranking[source] = sorted(rules, key=lambda k: -means[k])
+        ranking[source] = _ranked(means)
         out.append("")
-    out += [f"ranked by mean efficiency: " + "; ".join(f"{s}: " + " > ".join(r) for s, r in ranking.items()), ""]
+    out += ["ranked by mean efficiency (= : equal to 3 decimals; not a test): " + "; ".join(f"{s}: {r}" for s, r in ranking.items()), ""]
     return out
+
+
+def _ranked(means: dict[str, float]) -> str:
+    """'a > b = c': the rules by mean efficiency, equal ones (to 3 decimals) joined by '='."""
+    order = sorted(means, key=lambda k: -means[k])
+    text = order[0]
+    for prev, rule in zip(order, order[1:]):
+        text += (" = " if round(means[prev], 3) == round(means[rule], 3) else " > ") + rule
+    return text
 
 
 def _versus(rows: list[dict], rule: str, source: str) -> str:

@@ -125,3 +125,20 @@ def test_a_bad_learner_is_refused_with_a_sentence(tmp_path, capsys) -> None:
     err = capsys.readouterr().err
     assert "promp_basis" in err and "Traceback" not in err and not (tmp_path / "x.mcap").exists()
     LearnerSettings(family="promp")  # and the default range is one this version runs
+
+
+def test_the_settings_file_chooses_the_family_and_the_options_override_it(tmp_path, capsys) -> None:
+    settings = tmp_path / "s.toml"
+    settings.write_text('[learner]\nfamily = "promp"\npromp_basis = [6, 12]\n')
+    one = tmp_path / "one.mcap"
+    assert main(["simulate", "--settings", str(settings), "--max-demos", "1", "--out", str(one), "--unsigned", "--quiet"]) == 0
+    header = next(iter(SessionReader(one).events()))
+    assert header.learner.family == "promp" and header.learner.promp_basis == (6, 12)
+    two = tmp_path / "two.mcap"
+    assert main(["simulate", "--settings", str(settings), "--learner", "tpgmm", "--max-demos", "1", "--out", str(two),
+                 "--unsigned", "--quiet"]) == 0
+    assert next(iter(SessionReader(two).events())).learner.family == "tpgmm"
+    # info prints the settings as a file that runs the same learner again
+    capsys.readouterr()
+    assert main(["info", str(one), "--settings"]) == 0
+    assert 'family = "promp"' in capsys.readouterr().out

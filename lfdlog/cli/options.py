@@ -165,7 +165,7 @@ def add_learner(p: argparse.ArgumentParser, *, many_families: bool = False) -> N
     else:
         p.add_argument("--learner", dest="family", choices=FAMILIES, default=None,
                        help=f"the learner family: tpgmm (the paper's TP-GMM + GMR) or promp (a ProMP conditioned on the "
-                            f"start and goal; docs/learner.md) (default {d.family})")
+                            f"start and goal; docs/promp.md) (default {d.family})")
     p.add_argument("--promp-basis", type=k_range, default=None,
                    help=f"with --learner promp: the basis functions per dimension tried by BIC, 'first,last' "
                         f"(default {d.promp_basis[0]},{d.promp_basis[1]})")
