@@ -26,6 +26,7 @@ import numpy as np
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 FIXTURE = ROOT / "tests" / "data" / "bayesfactor_oracle.json"
+NESTED = FIXTURE.with_name("bayesfactor_oracle_nested.json")  # the nested library design (2026-12-22)
 R_SCRIPT = ROOT / "tests" / "bayesfactor_oracle.R"
 
 
@@ -103,6 +104,27 @@ def synthetic_sets(seed: int = 20261221) -> list[dict]:
     return out
 
 
+def nested_sets(seed: int = 20261222) -> list[dict]:
+    """The experiment's paired design since 2026-12-22 (learner.analysis.bayes_anova): rule
+    x source with two random effects, the demo library (source x seed, independent per
+    source) and its initial points nested in it; no true source effect, a spread between
+    libraries."""
+    rng = np.random.default_rng(seed)
+    y: list[float] = []
+    f: dict[str, list[str]] = {"rule": [], "source": [], "block": [], "library": []}
+    for s in range(4):
+        for source in ("planner", "expert"):
+            lib = rng.normal(0, 0.03)
+            for p in range(6):
+                pt = rng.normal(0, 0.02)
+                for rule, shift in (("entropy", 0.02), ("heuristic", 0.0)):
+                    y.append(0.25 + lib + pt + shift + rng.normal(0, 0.005))
+                    for k, v in (("rule", rule), ("source", source), ("block", f"{source}:{s}:{p}"), ("library", f"{source}:{s}")):
+                        f[k].append(v)
+    return [{"name": "synthetic-nested-library", "kind": "anova", "source": f"synthetic, numpy default_rng({seed})", "y": y,
+             "factors": f, "fixed": ["rule", "source"], "random": ["block", "library"]}]
+
+
 def run_r(datasets: list[dict], iterations: int, methods: str) -> dict:
     with tempfile.TemporaryDirectory() as tmp:
         src, dst = Path(tmp) / "in.json", Path(tmp) / "out.json"
@@ -177,7 +199,17 @@ def main() -> int:
     p.add_argument("--study", type=Path, action="append", default=[])
     p.add_argument("--iterations", type=int, default=100000)
     p.add_argument("--write", action="store_true", help="run R and write the fixture (a new file)")
+    p.add_argument("--write-nested", action="store_true",
+                   help="run R (method simple) on the nested library design and write its fixture (a new file)")
     a = p.parse_args()
+    if a.write_nested:
+        if NESTED.exists():
+            print(f"{NESTED} exists: not overwritten", file=sys.stderr)
+            return 2
+        sets = nested_sets()
+        NESTED.write_text(json.dumps({"datasets": sets, "r": run_r(sets, a.iterations, "simple")}, indent=1))
+        print(f"wrote {NESTED}")
+        return 0
     if a.write:
         sets = []
         for i, e in enumerate(a.experiment):

@@ -18,9 +18,16 @@ as ``method="bic"``: with blocks as fixed effects it inflates the evidence (the
 parameters grow with the data), so it is an option, labelled, not the default. The
 effects tested, as BayesFactor's model table reports them: ``rule`` (efficiency ~ rule
 vs ~ 1), ``source`` (~ source vs ~ 1) and ``interaction`` (~ rule * source vs ~ rule +
-source). ``design="paired"`` adds the initial point x seed (the point x demo library)
-as a block to every model, a random effect under JZS (``whichRandom``) and fixed blocks
-under BIC; ``independent`` treats the trials as independent groups.
+source). ``design="paired"`` adds two random effects to every model (``whichRandom``):
+the demo library (one source's draw for one seed: the planner and the expert libraries
+of a seed are independent) and, nested in it, the initial point of that library (a
+block holding the two rules' trials from it). The source is thus judged against the
+spread between libraries, its replicates, and the rule within each point. Until
+2026-12-22 the block was the seed's point across both sources and there was no library
+term: that paired independent libraries and took points for replicates of the source
+(the JZS agreement with R's anovaBF for this design: ``tests/test_bayes_oracle.py``,
+"synthetic-nested-library"). Under BIC the blocks are fixed effects, nested in the
+source, which they then leave nothing to explain: its Bayes factor is NaN there.
 """
 
 from __future__ import annotations
@@ -45,7 +52,8 @@ JZS_METHOD = "JZS (Rouder et al. 2012; learner.bayes, as R BayesFactor)"
 BIC_METHOD = "BIC approximation (Wagenmakers 2007), statsmodels OLS"
 JZS_PRIOR = f"fixed effects r = {bayes.R_FIXED:g}, random effects r = {bayes.R_RANDOM:g}"
 EXPERIMENT_DESIGNS = {"independent": "independent groups (rule x source)",
-                      "paired": "rule x source + initial point x library as a block (random under JZS, fixed under BIC)"}
+                      "paired": "rule x source + the library (source x seed) and its initial points, random under JZS "
+                                "(fixed blocks under BIC)"}
 
 
 def _check_method(method: str) -> None:
@@ -185,28 +193,36 @@ def bayes_anova(rows: Sequence[dict], rules: tuple[str, str], sources: tuple[str
         return None
     df = pd.DataFrame(
         {"eff": [r["efficiency"] for r in keep], "rule": [r["rule"] for r in keep], "source": [r["source"] for r in keep],
-         "block": [f"{r['seed']}:{r['initial_point']}" for r in keep]}
+         # a library is one source's draw for one seed (the sources' libraries are independent); a block one of its points
+         "library": [f"{r['source']}:{r['seed']}" for r in keep],
+         "block": [f"{r['source']}:{r['seed']}:{r['initial_point']}" for r in keep]}
     )
     if not np.ptp(df["eff"].to_numpy(dtype=float)) > 0:  # all alike (one trial per cell, all at the cap): no Bayes factor
         return None
     out: dict[str, Any] = {"design": design, "design_label": EXPERIMENT_DESIGNS[design],
                            "levels": {"rule": list(rules), "source": list(sources)}, "n": len(df), "paper_bf10": PAPER_BF10}
     if method == "jzs":
-        random = ["block"] if design == "paired" else []
-        res = jzs_two_way(df["eff"].to_numpy(), {c: list(df[c]) for c in ("rule", "source", "block")}, ("rule", "source"),
+        random = ["block", "library"] if design == "paired" else []
+        res = jzs_two_way(df["eff"].to_numpy(), {c: list(df[c]) for c in ("rule", "source", "block", "library")}, ("rule", "source"),
                           random, iterations, seed)
         out.update(method=JZS_METHOD, prior=JZS_PRIOR, **res, bf10=_bfs(res["log10_bf10"]),
                    iterations=iterations, seed=seed)
         return out
-    extra = " + C(block)" if design == "paired" else ""
-    null = "eff ~ 1" if not extra else "eff ~ C(block)"
-    b0 = _bic(null, df)
-    b_rule = _bic("eff ~ C(rule)" + extra, df)
-    b_source = _bic("eff ~ C(source)" + extra, df)
-    b_add = _bic("eff ~ C(rule) + C(source)" + extra, df)
-    b_int = _bic("eff ~ C(rule) * C(source)" + extra, df)
-    log10 = {"rule": (b0 - b_rule) / 2 / math.log(10), "source": (b0 - b_source) / 2 / math.log(10),
-             "interaction": (b_add - b_int) / 2 / math.log(10)}
+    if design == "paired":
+        # Fixed blocks nested in the source span it: the source term is the blocks' own
+        # (not estimable, NaN) and is left out of the models that would repeat it.
+        # The interaction as its one contrast column (patsy's C(rule):C(source) without the
+        # source's main effect would add dummies the blocks already span).
+        df["ix"] = [float(r == rules[0] and s == sources[0]) for r, s in zip(df["rule"], df["source"])]
+        b0 = _bic("eff ~ C(block)", df)
+        b_add = _bic("eff ~ C(rule) + C(block)", df)
+        log10 = {"rule": (b0 - b_add) / 2 / math.log(10), "source": math.nan,
+                 "interaction": (b_add - _bic("eff ~ C(rule) + ix + C(block)", df)) / 2 / math.log(10)}
+    else:
+        b0 = _bic("eff ~ 1", df)
+        b_add = _bic("eff ~ C(rule) + C(source)", df)
+        log10 = {"rule": (b0 - _bic("eff ~ C(rule)", df)) / 2 / math.log(10), "source": (b0 - _bic("eff ~ C(source)", df)) / 2 / math.log(10),
+                 "interaction": (b_add - _bic("eff ~ C(rule) * C(source)", df)) / 2 / math.log(10)}
     out.update(method=BIC_METHOD, prior="unit information (BIC)", log10_bf10=log10, bf10=_bfs(log10))
     return out
 

@@ -32,7 +32,11 @@ from learner import bayes
 
 HERE = Path(__file__).parent
 FIXTURE = json.loads((HERE / "data" / "bayesfactor_oracle.json").read_text())
-SETS = {d["name"]: d for d in FIXTURE["datasets"]}
+# The experiment's nested library design (2026-12-22; benchmarks/bayesfactor_oracle.py --write-nested):
+# its own file, R's "simple" estimates at 50000 iterations.
+NESTED = json.loads((HERE / "data" / "bayesfactor_oracle_nested.json").read_text())
+SETS = {d["name"]: d for d in FIXTURE["datasets"] + NESTED["datasets"]}
+R_RESULTS = {**FIXTURE["r"]["results"], **NESTED["r"]["results"]}
 
 
 def ours(d: dict, iterations: int = 20000) -> dict[str, bayes.Marginal]:
@@ -52,7 +56,7 @@ def assert_agrees(name: str, mine: dict[str, bayes.Marginal], theirs: dict[str, 
 @pytest.mark.parametrize("name", sorted(SETS))
 def test_agrees_with_recorded_bayesfactor(name: str) -> None:
     d = SETS[name]
-    r = FIXTURE["r"]["results"][name]
+    r = R_RESULTS[name]
     mine = ours(d)
     if d["kind"] == "ttest":
         assert_agrees(name, mine, {"ttest": r["ttest"]})

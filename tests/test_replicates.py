@@ -184,3 +184,27 @@ def test_independent_ratio_needs_three_libraries_a_group() -> None:
     assert lo <= r3["ratio"] <= hi and r3["se"] > 0
     with pytest.raises(ValueError, match="one or more libraries"):
         independent_ratio(a, [np.array([])])
+
+
+def test_the_paired_anova_takes_the_library_not_the_point_as_the_source_replicate() -> None:
+    """The 2 x 2 JZS ANOVA's paired design (learner.analysis.bayes_anova): with no source
+    effect but a spread between the (independent) libraries, the source's evidence must stay
+    weak; taking the seed's points as pairs across sources, or the points as replicates of
+    the source, made it overwhelming (6e13 on data like these before 2026-12-22)."""
+    from learner.analysis import bayes_anova
+
+    rng = np.random.default_rng(1)
+    rows = []
+    for seed in range(6):
+        for source in ("planner", "expert"):
+            lib = rng.normal(0, 0.03)  # each library its own level, independent of the other source's
+            for p in range(8):
+                pt = rng.normal(0, 0.02)
+                for rule, shift in (("entropy", 0.02), ("heuristic", 0.0)):
+                    rows.append({"rule": rule, "source": source, "seed": seed, "initial_point": p, "n_demos": 4, "efficacy": 0.9,
+                                 "reached": True, "efficiency": 0.25 + lib + pt + shift + rng.normal(0, 0.005)})
+    a = bayes_anova(rows, ("entropy", "heuristic"), design="paired", iterations=4000)
+    assert a["bf10"]["source"] < 10 and a["bf10"]["rule"] > 1e10
+    assert "library" in a["design_label"]
+    bic = bayes_anova(rows, ("entropy", "heuristic"), design="paired", method="bic")
+    assert math.isnan(bic["log10_bf10"]["source"])  # fixed blocks nested in the source: not estimable
