@@ -1,7 +1,7 @@
 """Print the task x learner x rule tables (markdown) of an ``lfdlog experiment --json``
 file run with several tasks and ``--learner tpgmm,promp`` (issue 24, item 4).
 
-    .venv/bin/python benchmarks/learners_table.py OUT.json
+    .venv/bin/python benchmarks/learners_table.py OUT.json [--anova]
 
 Per task/learner block and demo source: each rule's mean efficiency (the paper's
 measure: efficacy / demos at the stop), mean demos, the share of trials at the cap, the
@@ -11,7 +11,10 @@ entropy against each other rule with the library as the replicate
 (``learner.replicates.library_comparison``: pooled ratio of efficiencies, two-stage
 bootstrap 95 % CI, JZS paired t-test over the libraries' means) and the rules ranked by
 mean efficiency. Where every trial of a block stops at the cap, efficiency is final
-efficacy / cap: the ratio then compares final efficacies.
+efficacy / cap: the ratio then compares final efficacies. ``--anova`` adds, per block,
+the 2 x 2 JZS ANOVA (entropy vs each rule x planner vs expert) recomputed from the
+trials with this version's ``learner.analysis.bayes_anova`` (paired design: the library
+and its points as random effects).
 """
 
 from __future__ import annotations
@@ -25,6 +28,7 @@ from collections import defaultdict
 
 sys.path.insert(0, os.path.join(os.path.dirname(__file__), ".."))
 
+from learner.analysis import bayes_anova  # noqa: E402
 from learner.replicates import library_comparison  # noqa: E402
 
 
@@ -91,11 +95,27 @@ def _versus(rows: list[dict], rule: str, source: str) -> str:
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("json")
+    ap.add_argument("--anova", action="store_true", help="the 2 x 2 JZS ANOVAs too (slow: a minute or more per block)")
     args = ap.parse_args()
     data = json.loads(open(args.json).read())
     cap = data["settings"]["max_demos"]
     for name, block in data["tasks"].items():
         print("\n".join(block_tables(name, block, cap)))
+        if args.anova:
+            print("\n".join(anova_lines(block["trials"])) + "\n")
+
+
+def anova_lines(rows: list[dict]) -> list[str]:
+    rules = [r for r in dict.fromkeys(x["rule"] for x in rows) if r != "entropy"]
+    out = ["| 2 x 2 JZS ANOVA (paired: library and its points random) | BF10 rule | BF10 source | BF10 interaction |", "|---|---|---|---|"]
+    for rule in rules:
+        a = bayes_anova(rows, ("entropy", rule), design="paired")
+        if a is None:
+            out.append(f"| entropy vs {rule} x planner vs expert | - | - | - |")
+            continue
+        bf = a["bf10"]
+        out.append(f"| entropy vs {rule} x planner vs expert | {_bf(bf['rule'])} | {_bf(bf['source'])} | {_bf(bf['interaction'])} |")
+    return out
 
 
 if __name__ == "__main__":

@@ -80,7 +80,7 @@ def plain_page_problem(host: str) -> str:
 
 def check_page_bind(host: str, tls: bool, option: str = "--headset-host") -> None:
     """A headset page beyond this machine needs TLS (``lfdlog live`` always signs its reports)."""
-    from .net import is_loopback  # zenoh: only when a command runs, not when lfdlog starts
+    from .endpoints import is_loopback
 
     if not tls and not is_loopback(host):
         raise InvalidInputError(f"{option} {host}: {plain_page_problem(host)}")
@@ -88,7 +88,7 @@ def check_page_bind(host: str, tls: bool, option: str = "--headset-host") -> Non
 
 def check_endpoint(endpoint: str, option: str = "--connect") -> None:
     """A Zenoh endpoint ``proto/host:port``."""
-    from .net import endpoint_host
+    from .endpoints import endpoint_host
 
     try:
         endpoint_host(endpoint)

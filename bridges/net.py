@@ -10,7 +10,6 @@ connects to the others' ports, so it works on one machine with nothing else runn
 
 from __future__ import annotations
 
-import ipaddress
 import json
 from collections.abc import Sequence
 from typing import TYPE_CHECKING
@@ -48,28 +47,4 @@ def make_config(
 
 def open_session(listen: Sequence[str] = (), connect: Sequence[str] = (), config_file: str | None = None, mode: str = "peer", tls: TlsFiles | None = None) -> zenoh.Session:
     return zenoh.open(make_config(listen, connect, config_file, mode, tls))
-
-
-def is_loopback(host: str) -> bool:
-    """Whether ``host`` (an address or name to bind or reach) is this machine only:
-    ``localhost``, 127.0.0.0/8, ``::1`` and an IPv4-mapped loopback; any other name, an
-    unspecified address (0.0.0.0, ::) and anything unparsable are not."""
-    name = host.strip().strip("[]").rstrip(".").lower()
-    if name == "localhost":
-        return True
-    try:
-        ip = ipaddress.ip_address(name)
-    except ValueError:
-        return False
-    mapped = getattr(ip, "ipv4_mapped", None)
-    return ip.is_loopback or (mapped is not None and mapped.is_loopback)
-
-
-def endpoint_host(endpoint: str) -> str:
-    """The host of a Zenoh endpoint ``proto/host:port`` (``ValueError`` when it is none)."""
-    proto, sep, rest = endpoint.partition("/")
-    host, colon, port = rest.rpartition(":")
-    if not sep or not colon or not proto or not host or not port.isdigit():
-        raise ValueError(f"{endpoint!r} is no Zenoh endpoint (proto/host:port, e.g. tcp/127.0.0.1:7447)")
-    return host
 

@@ -431,7 +431,7 @@ def run_headset(args: argparse.Namespace) -> int:
     else:
         gateway = HeadsetGateway(zs, Keys(args.session), host=args.host, port=args.port, ssl=ssl, log=log, key=key)
         gateway.start()
-    from .net import is_loopback
+    from .endpoints import is_loopback
 
     if not is_loopback(args.host) and not args.tls:
         print(f"headset: listening beyond this machine on {args.host} without TLS: anyone on the network can watch", file=sys.stderr, flush=True)

@@ -91,7 +91,7 @@ def check_host_files(folder: str | Path, host: str, *, listen: Sequence[str], co
     endpoints of ``listen`` (their addresses in its certificate) and, ``page_host``, the
     headset page; ``connect``: it dials peers. A host makes this check at start
     (``roles._open``), and ``lfdlog live`` for every host before any starts."""
-    from .net import endpoint_host
+    from .endpoints import endpoint_host
 
     names = [endpoint_host(e) for e in listen if e.startswith("tls/")]
     return TlsFiles(folder, host).check(serve=bool(names) or bool(page_host), connect=connect,

@@ -221,7 +221,7 @@ def test_a_reporting_gateway_beyond_this_machine_needs_https() -> None:
     """The report token would cross the network in clear (and WebXR needs https beyond
     localhost): a gateway with a key refuses to bind beyond loopback without TLS; a
     watch-only gateway, or loopback, is fine."""
-    from bridges.net import is_loopback
+    from bridges.endpoints import is_loopback
     from lfdlog.errors import InvalidInputError
     from lfdlog.signing import HostKey
 

@@ -43,7 +43,7 @@ from lfdlog.wire import DropReason, HeadsetCalibration, HeadsetRefusals, WireErr
 from ..checks import plain_page_problem
 from ..follow import EventFollower
 from ..keys import Keys
-from ..net import is_loopback
+from ..endpoints import is_loopback
 from .reports import HEADSET_BURST, HEADSET_RATE_HZ, RateBound
 from .messages import hello_message, page_message, parse_report, parse_resume_request, refused_message
 

@@ -99,7 +99,8 @@ class LiveRecorder:
         config: str | None = None,
         log: Callable[[str], None] = lambda m: print(m, file=sys.stderr, flush=True),
     ) -> None:
-        from ..net import endpoint_host, is_loopback, open_session
+        from ..endpoints import endpoint_host, is_loopback
+        from ..net import open_session
 
         if headset_port is not None:  # before Zenoh opens: a port the page cannot bind is a sentence, not a run without it
             check_port(headset_port, "--headset")
