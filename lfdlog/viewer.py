@@ -19,8 +19,9 @@ are y-down); overlays sit a little above the plane so they draw over it:
   shows on any colour, its "next: N" label above the grid (clear of the demo labels)
   joined to the ring by a line, all cleared where ``fold`` clears it (the demo that
   follows it, a new fit, a phase change, the end); ``model/components``: the GMM components as
-  2-sigma ellipses in the global frame of the middle test situation (the view says so);
-* ``metrics/demos/n_demos``, ``metrics/components/K`` (each on its own plot),
+  2-sigma ellipses in the global frame of the middle test situation (the view says so), or
+  for a ProMP session its conditioned path there, a 2-sigma ellipse at each basis centre;
+* ``metrics/demos/n_demos``, ``metrics/components/K`` (a ProMP's ``metrics/components/basis``; each on its own plot),
   ``metrics/rates/*`` (efficacy, efficiency, 0..1),
   ``metrics/entropy/*`` (max and mean, nats); ``events``: a text log of every event but
   the device sample batches; ``devices/*``: joystick and robot samples (sent in column
@@ -95,13 +96,21 @@ APP_ID = "lfdlog"
 # ---------------------------------------------------------------------- layout
 
 
-def default_blueprint(task: TaskSpec | None = None, devices: bool = True) -> rrb.Blueprint:
+def _model_words(family: str, dim: int) -> str:
+    """What the scene's model entity shows, for the view's title."""
+    shape = "ellipsoids" if dim == 3 else "ellipses"
+    if family == "promp":
+        return f"ProMP path: 2-sigma {shape} at its basis centres, in the middle test point"
+    return f"GMM {shape}: 2 sigma, in the frame of the middle test point"
+
+
+def default_blueprint(task: TaskSpec | None = None, devices: bool = True, family: str = "tpgmm") -> rrb.Blueprint:
     """The layout: the plane seen from above (y up; a 3-D task from the teacher's side,
-    z up), demos, K, rates, entropy, devices
+    z up), demos, the model's size (K, or a ProMP's basis count), rates, entropy, devices
     (unless ``devices`` is False: a simulated session samples none) and the event log;
-    ``seq`` as the timeline."""
+    ``seq`` as the timeline. ``family``: the session's learner (the titles say what is drawn)."""
     if task is not None and task.dim == 3:
-        return _blueprint(_scene_3d(task), devices)
+        return _blueprint(_scene_3d(task, family), devices, family)
     if task is not None:
         lo, hi = np.asarray(task.workspace.lower[:2], float), np.asarray(task.workspace.upper[:2], float)
     else:
@@ -111,34 +120,35 @@ def default_blueprint(task: TaskSpec | None = None, devices: bool = True) -> rrb
         kind=rrb.Eye3DKind.Orbital, position=(centre[0], centre[1], 1.25 * extent), look_target=(centre[0], centre[1], 0.0), eye_up=(0.0, 1.0, 0.0)
     )
     plane = rrb.Spatial3DView(
-        name="maze (from above, y up; GMM ellipses: 2 sigma, in the frame of the middle test point)", origin="/", contents=SCENE,
+        name=f"maze (from above, y up; {_model_words(family, 2)})", origin="/", contents=SCENE,
         eye_controls=eye, line_grid=rrb.LineGrid3D(visible=False),
     )
-    return _blueprint(plane, devices)
+    return _blueprint(plane, devices, family)
 
 
 SCENE = ["/maze/**", "/demos/**", "/grid/**", "/guidance/**", "/model/**"]
 
 
-def _scene_3d(task: TaskSpec) -> rrb.Spatial3DView:
+def _scene_3d(task: TaskSpec, family: str = "tpgmm") -> rrb.Spatial3DView:
     """A 3-D task seen from the teacher's side (-y), a little from above, z up."""
     lo, hi = np.asarray(task.workspace.lower, float), np.asarray(task.workspace.upper, float)
     centre, extent = 0.5 * (lo + hi), float(np.max(hi - lo))
     eye = rrb.EyeControls3D(kind=rrb.Eye3DKind.Orbital, position=(centre[0], lo[1] - 1.6 * extent, hi[2] + 0.6 * extent),
                             look_target=tuple(centre), eye_up=(0.0, 0.0, 1.0))
     return rrb.Spatial3DView(
-        name=f"{task.name} (3-D, z up, seen from the teacher's side; GMM ellipsoids: 2 sigma, in the frame of the middle test point)",
+        name=f"{task.name} (3-D, z up, seen from the teacher's side; {_model_words(family, 3)})",
         origin="/", contents=SCENE, eye_controls=eye, line_grid=rrb.LineGrid3D(visible=False),
     )
 
 
-def _blueprint(plane: rrb.Spatial3DView, devices: bool) -> rrb.Blueprint:
+def _blueprint(plane: rrb.Spatial3DView, devices: bool, family: str = "tpgmm") -> rrb.Blueprint:
+    size = "ProMP basis functions (BIC)" if family == "promp" else "GMM components (K)"
     return rrb.Blueprint(
         rrb.Horizontal(
             plane,
             rrb.Vertical(
                 rrb.TimeSeriesView(name="demonstrations (n_demos)", origin="/metrics/demos"),
-                rrb.TimeSeriesView(name="GMM components (K)", origin="/metrics/components"),
+                rrb.TimeSeriesView(name=size, origin="/metrics/components"),
                 rrb.TimeSeriesView(name="rates (efficacy, efficiency)", origin="/metrics/rates", axis_y=rrb.ScalarAxis(range=(0.0, 1.0))),
                 rrb.TimeSeriesView(name="entropy (nats)", origin="/metrics/entropy"),
                 *([rrb.TimeSeriesView(name="devices", origin="/devices")] if devices else []),
@@ -185,7 +195,7 @@ class SessionLogger:
             self._log_task_3d(task)
             self._log_legend(task)
             if self.send_blueprint:
-                self.rec.send_blueprint(default_blueprint(task, devices), make_active=True, make_default=True)
+                self.rec.send_blueprint(default_blueprint(task, devices, self.learner.family), make_active=True, make_default=True)
             return
         rec = self.rec
         ws = task.workspace
@@ -214,7 +224,7 @@ class SessionLogger:
         rec.log(f"maze/{name}", rr.Points3D(lift(fixed, Z["outcome"]), radii=0.01, colors=[(20, 160, 60)], labels=[name]), static=True)
         self._log_legend(task)
         if self.send_blueprint:
-            rec.send_blueprint(default_blueprint(task, devices), make_active=True, make_default=True)
+            rec.send_blueprint(default_blueprint(task, devices, self.learner.family), make_active=True, make_default=True)
 
     def _log_task_3d(self, task: TaskSpec) -> None:
         """A 3-D task's static scene: obstacles solid, workspace and grid zone as wireframes."""
@@ -539,11 +549,12 @@ def save_rrd(events: Iterable[Envelope], path: str | Path, show_reproductions: b
     rec = recording_for(first.session_id)
     task = header_task(first) if isinstance(first, SessionStarted) else None
     devices = not (isinstance(first, SessionStarted) and first.demo_source is not None)
+    family = first.learner.family if isinstance(first, SessionStarted) else "tpgmm"
     out: RrdFile | None = None
     try:
         out = RrdFile(rec, path, name)
         # Active too: the web viewer showed its own heuristic layout for a served file with a default blueprint only.
-        rec.send_blueprint(default_blueprint(task, devices), make_active=True, make_default=True)
+        rec.send_blueprint(default_blueprint(task, devices, family), make_active=True, make_default=True)
 
         def chained() -> Iterator[Envelope]:
             yield first

@@ -90,6 +90,17 @@ def test_the_view_draws_the_primitive_and_its_reproductions(promp_session, tmp_p
         strips = [np.array(s) for s in row["LineStrips3D:strips"]]
         assert len(strips) == 24
         np.testing.assert_allclose([np.linalg.norm(s[-1] - goal) for s in strips], ev.d_goal, atol=1e-6)
+    # The layout's titles say what is drawn: a ProMP's basis count and path, not GMM components.
+    import rerun.chunk as rc
+
+    reader = rc.RrdReader(out)
+    names = []
+    for store in reader.blueprints():
+        for chunk in reader.stream(store=store):
+            batch = chunk.to_record_batch()
+            names += [repr(batch.column(n).to_pylist()) for n in batch.schema.names if n.endswith(":display_name")]
+    text = " ".join(names)
+    assert "ProMP basis functions (BIC)" in text and "ProMP path" in text and "GMM" not in text
 
 
 def test_the_bag_export_carries_its_reproductions(promp_session, tmp_path) -> None:
