@@ -109,11 +109,6 @@ class ProMP:
     def n_dims(self) -> int:
         return self.weight_mean.shape[0] // self.n_basis
 
-    def n_parameters(self) -> int:
-        """Free parameters of the distribution: D n means + D n (D n + 1) / 2 covariances + sigma^2."""
-        m = self.weight_mean.shape[0]
-        return m + m * (m + 1) // 2 + 1
-
     def _observation(self) -> np.ndarray:
         """H (2 D, D n): the bases at t = 0 (rows 0..D-1) and t = 1 (rows D..2D-1)."""
         ends = basis(np.array([0.0, 1.0]), self.n_basis)  # (2, n)
@@ -151,11 +146,6 @@ class ProMP:
         blocks = cov.reshape(D, n, D, n)
         step = np.einsum("tn,dnem,tm->tde", phi, blocks, phi) + self.noise_var * np.eye(D)
         return paths, np.broadcast_to(step, (len(means),) + step.shape)
-
-    def mean_path(self, t: np.ndarray) -> np.ndarray:
-        """The unconditioned mean path (T, D) (what the viewer draws for the fit)."""
-        phi = basis(as_finite_array(t, "t", ndim=1), self.n_basis)
-        return phi @ self.weight_mean.reshape(self.n_dims, self.n_basis).T
 
 
 def _demo_arrays(demos: Sequence[np.ndarray]) -> list[np.ndarray]:
