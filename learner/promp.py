@@ -3,9 +3,9 @@
 Paraschos, Daniel, Peters, Neumann, "Probabilistic Movement Primitives", NIPS 2013. A
 demonstration is a path y(t), t the phase in [0, 1] (the task's time base), written as
 ``y_d(t) = phi(t) . w_d + eps`` per dimension d: ``phi(t)`` are n normalised Gaussian
-basis functions (centres evenly spaced over [0, 1], variance ``h = 1 / (8 n^2 ln(1/0.7))``,
-the basis of the paper's authors and of the ``movement_primitives`` package, which the
-tests use as an oracle), the same for every dimension; ``w`` (D n weights, dimension
+basis functions (centres evenly spaced over [0, 1], variance ``h = 1 / (8 n^2 ln(1/0.7))``:
+the width convention of the ``movement_primitives`` package, which the tests use as an
+oracle; the paper gives none), the same for every dimension; ``w`` (D n weights, dimension
 major) is Gaussian, ``w ~ N(mu_w, Sigma_w)``, and ``eps ~ N(0, sigma^2)``.
 
 Fit (closed form; it depends only on the set of demos, never on their order but for the

@@ -31,7 +31,7 @@ class Trial:
     efficacy_curve: list[float] = field(default_factory=list)
     seed: int = 0
     oracle: bool = False  # the rule's predictions came from the library it was scored on
-    k_curve: list[int] = field(default_factory=list)  # K chosen by BIC after each demo
+    k_curve: list[int] = field(default_factory=list)  # what BIC chose after each demo: K (TP-GMM) or the basis count (ProMP)
 
 
 def initial_points(task: TaskSpec, n: int | None) -> list[int]:

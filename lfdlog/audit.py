@@ -9,14 +9,14 @@ session records into:
 * **decisions**, compared exactly: the demonstrations given (their samples, grid points
   and sources, copied into a re-run: a difference means other inputs), discards and
   phase changes, the demo set of each fit (``demo_ids``), the K chosen
-  and the Ks tried (``n_components``, the keys of ``bic``), the EM's iteration count and
-  convergence, per grid point success and the collision and outside counts, the number
+  and the Ks tried (``n_components``, the keys of ``bic``; a ProMP's ``n_basis`` and the
+  basis counts tried), the EM's iteration count and convergence, per grid point success and the collision and outside counts, the number
   of demos, every setting copied into an event (weights, formula, rule, display,
   ``reg``), the suggestion (``suggested_index``), what the display showed
   (``GuidanceShown``), and the end (``SessionEnded``: reason, demos, reached), plus the
   order and kinds of these events and the shapes of every array;
 * **numbers**, compared within a tolerance: fitted priors, means, covariances, the
-  log-likelihood, BIC, distances to the goal, efficacy and efficiency, failure and
+  log-likelihood (a ProMP's weight mean and covariance, ``noise_var``), BIC, distances to the goal, efficacy and efficiency, failure and
   entropy maps, suggested points. Two numbers agree when
   ``|a - b| <= ABS_TOL + REL_TOL * max(|a|, |b|)``.
 

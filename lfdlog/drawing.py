@@ -12,6 +12,7 @@ from learner.gaussians import product_of_gaussians
 from learner.scoring import situation_frames
 from learner.task import Ball, Box, TaskSpec
 
+from .errors import CorruptEventError
 from .events import ModelFitted, PrimitiveFitted
 from .mapping import promp, tpgmm
 
@@ -99,6 +100,17 @@ def ellipse_outline(centre: np.ndarray, cov: np.ndarray, n_std: float = N_STD, n
 
 
 def component_gaussians(event: ModelFitted | PrimitiveFitted, task: TaskSpec) -> list[tuple[np.ndarray, np.ndarray]]:
+    """``_component_gaussians``, with a stored fit that is not one of this task (a forged
+    file) said as ``CorruptEventError`` naming the event."""
+    try:
+        return _component_gaussians(event, task)
+    except (ValueError, IndexError) as exc:
+        if isinstance(exc, CorruptEventError):
+            raise
+        raise CorruptEventError(f"the fit at seq {event.seq} does not fit the session's task: {exc}") from None
+
+
+def _component_gaussians(event: ModelFitted | PrimitiveFitted, task: TaskSpec) -> list[tuple[np.ndarray, np.ndarray]]:
     """Each component's spatial Gaussian (mean (D,), covariance (D, D)) in the global
     frame of the middle test situation: the product of its frames' Gaussians. For a
     ProMP, the distribution of its path in that situation at each basis centre (the

@@ -94,10 +94,11 @@ class SessionStarted(Envelope):
     ``learner`` and ``guidance`` are the learner's own settings (``learner.settings``),
     every field written out. Version 2: version 1 headers had their own settings types,
     whose absent fields meant what earlier versions did; ``lfdlog.upcasts`` writes those
-    meanings out, so a header reads the same whichever version wrote it. Version 3 (this
-    round): ``robot``, ``imported_from`` and the learner's ``family`` and ``promp_*``
-    fields, absent from version 2 (they meant: no arm, not imported, a TP-GMM), so that
-    an older lfdlog says the file is newer instead of calling it invalid."""
+    meanings out, so a header reads the same whichever version wrote it. Version 3
+    (2026-12-22): the learner's ``family`` and ``promp_*`` fields (absent from version 2:
+    a TP-GMM), so that an older lfdlog says the file is newer instead of calling it
+    invalid. (``robot`` and ``imported_from`` joined version 2 without a bump, both
+    optional: None when absent.)"""
 
     SCHEMA_VERSION: ClassVar[int] = 3
 
@@ -244,8 +245,9 @@ class GuidanceSuggested(Envelope):
 
 
 class SessionEnded(Envelope):
-    """How the session ended. Version 2 (this round): ``failure``, absent from version 1
-    (it meant: nothing failed)."""
+    """How the session ended. Version 2 (2026-12-22) marks the fields that joined version
+    1 after its first files without a bump (the last: ``failure``, issue 25; each optional,
+    its default when absent), so a reader from before them says "newer"."""
 
     SCHEMA_VERSION: ClassVar[int] = 2
 

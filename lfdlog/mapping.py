@@ -3,9 +3,11 @@
 * settings -> header: ``session_header``, the one builder of a ``SessionStarted``; the
   header holds the learner's own settings (``learner.settings``), so there is nothing to
   convert; ``header_problems`` says what in a stored header this version cannot re-run.
-* a learner ``Update`` -> ``ModelFitted``, ``PolicyEvaluated``, ``EntropyMapComputed``,
-  ``GuidanceSuggested`` (payloads; the log seals them and fills in seqs).
-* ``ModelFitted`` -> ``TPGMM`` (``tpgmm``) and ``PolicyEvaluated`` -> ``Evaluation``
+* a learner ``Update`` -> ``ModelFitted`` (a ProMP's: ``PrimitiveFitted``; ``fit_event``),
+  ``PolicyEvaluated``, ``EntropyMapComputed``, ``GuidanceSuggested`` (payloads; the log
+  seals them and fills in seqs).
+* ``ModelFitted`` -> ``TPGMM`` (``tpgmm``), ``PrimitiveFitted`` -> ``ProMP`` (``promp``;
+  either: ``policy``) and ``PolicyEvaluated`` -> ``Evaluation``
   (``evaluation``; the reproduced trajectories are stored only as a digest).
 
 Used by the session, rescore and the viewer. Numbers: metres, seconds, m^2.
@@ -28,7 +30,7 @@ from learner.tpgmm import TPGMM
 
 from . import __version__
 from .codec import STORED, trajectories_digest
-from .errors import InvalidInputError
+from .errors import CorruptEventError, InvalidInputError
 from .events import (
     PHASES,
     DerivedFrom,
@@ -245,14 +247,22 @@ def guidance_suggested(index: int, entropy_seq: int, guidance: GuidanceSettings,
 
 
 def tpgmm(event: ModelFitted) -> TPGMM:
-    """The stored fit as a ``TPGMM`` (it reproduces what the live model reproduced)."""
-    return TPGMM.from_parameters(np.array(event.priors), np.array(event.means), np.array(event.covariances), reg=event.reg)
+    """The stored fit as a ``TPGMM`` (it reproduces what the live model reproduced);
+    ``CorruptEventError`` naming the event for one no fit can have (a forged file)."""
+    try:
+        return TPGMM.from_parameters(np.array(event.priors), np.array(event.means), np.array(event.covariances), reg=event.reg)
+    except ValueError as exc:
+        raise CorruptEventError(f"the TP-GMM fit at seq {event.seq} is not a model: {exc}") from None
 
 
 def promp(event: PrimitiveFitted) -> ProMP:
-    """The stored fit as a ``ProMP`` (``ValueError`` for a forged one: not positive
-    definite, a weight count that is not D times the basis count)."""
-    return ProMP(event.n_basis, np.array(event.weight_mean, dtype=float), np.array(event.weight_cov, dtype=float), event.noise_var)
+    """The stored fit as a ``ProMP``; ``CorruptEventError`` naming the event for one no
+    fit can have (not positive definite, a weight count that is not D times the basis
+    count, a basis count beyond any: a forged file)."""
+    try:
+        return ProMP(event.n_basis, np.array(event.weight_mean, dtype=float), np.array(event.weight_cov, dtype=float), event.noise_var)
+    except ValueError as exc:
+        raise CorruptEventError(f"the ProMP fit at seq {event.seq} is not a model: {exc}") from None
 
 
 def policy(event: ModelFitted | PrimitiveFitted) -> Policy:
@@ -262,7 +272,7 @@ def policy(event: ModelFitted | PrimitiveFitted) -> Policy:
 
 def evaluation(event: PolicyEvaluated, task: TaskSpec) -> Evaluation:
     """The stored grid scores as an ``Evaluation``; its ``trajectories`` are empty
-    (G, 0, D): only their digest is stored (``tpgmm(model).reproduce_batch`` recomputes them)."""
+    (G, 0, D): only their digest is stored (``lfdlog.reproductions.reproduce`` recomputes them)."""
     return Evaluation(
         d_goal=np.array(event.d_goal, dtype=float),
         n_collision=np.array(event.n_collision, dtype=int),

@@ -15,6 +15,7 @@ from learner.settings import LearnerSettings
 from learner.task import TaskSpec
 
 from .codec import trajectories_digest
+from .errors import CorruptEventError
 from .events import ModelFitted, PolicyEvaluated, PrimitiveFitted
 from .mapping import policy
 from .tolerance import Tolerance
@@ -22,8 +23,14 @@ from .tolerance import Tolerance
 
 def reproduce(task: TaskSpec, learner: LearnerSettings, model: ModelFitted | PrimitiveFitted) -> np.ndarray:
     """The mean reproduction (G, T, D) from every grid situation of ``task`` (m), on the
-    task's time base, as the session computed it under ``learner``'s settings."""
-    return reproduce_grid(policy(model), task, learner)
+    task's time base, as the session computed it under ``learner``'s settings;
+    ``CorruptEventError`` for a stored fit that is no model, or not one of this task (its
+    dimensions or frames are not the task's: a forged file)."""
+    fitted = policy(model)
+    try:
+        return reproduce_grid(fitted, task, learner)
+    except ValueError as exc:
+        raise CorruptEventError(f"the fit at seq {model.seq} does not fit the session's task: {exc}") from None
 
 
 def reproductions_agree(task: TaskSpec, mean: np.ndarray, event: PolicyEvaluated, tol: Tolerance = Tolerance()) -> bool:

@@ -4,7 +4,7 @@
 ``change_phase``, ``end``), validates it, asks the learner (``lfdlog.learning``), builds
 the events (``lfdlog.mapping``) and appends them through an ``EventLog`` (the MCAP
 ``SessionWriter`` or a ``MemoryLog``). After every change of the active demonstrations
-it fits the TP-GMM (``ModelFitted``), scores the grid (``PolicyEvaluated``), computes
+it fits the learner (a TP-GMM's ``ModelFitted`` or a ProMP's ``PrimitiveFitted``), scores the grid (``PolicyEvaluated``), computes
 the entropy map (``EntropyMapComputed``) and, in the training phase, the guidance
 rule's next point (``GuidanceSuggested``); then what the teacher's display shows
 (``GuidanceShown``, when the header asks for it: outcomes only outside training, the

@@ -64,8 +64,8 @@ V2_LEARNER: dict[str, Any] = {"family": "tpgmm", "promp_basis": [5, 25], "promp_
 
 @register_upcaster("SessionStarted", 2)
 def session_started_v2(data: dict[str, Any]) -> dict[str, Any]:
-    """A version 2 header: the learner's family written out (version 3 added it, and the
-    optional ``robot`` and ``imported_from``, None when absent)."""
+    """A version 2 header: the learner's family written out (version 3 added it; the
+    optional ``robot`` and ``imported_from`` some version 2 headers hold pass as held)."""
     held = data.get("learner", {})
     if isinstance(held, dict):
         data["learner"] = {**V2_LEARNER, **held}
@@ -74,7 +74,8 @@ def session_started_v2(data: dict[str, Any]) -> dict[str, Any]:
 
 @register_upcaster("SessionEnded", 1)
 def session_ended_v1(data: dict[str, Any]) -> dict[str, Any]:
-    """Version 2 added the optional ``failure`` (None: nothing failed)."""
+    """Version 2 added no field: it marks those version 1 gained without a bump (the
+    last, ``failure``); a version 1 payload holds them or means their defaults."""
     return data
 
 

@@ -120,6 +120,8 @@ def test_the_experiment_names_the_learner_in_every_trial(tmp_path, capsys) -> No
                  "--seeds", "0", "--points", "2", "--max-demos", "3", "--jobs", "1", "--quiet", "--json", str(out)]) == 0
     report = json.loads(out.read_text())
     assert set(report["tasks"]) == {"maze/tpgmm", "maze/promp"}
+    assert report["settings"]["learners"] == ["tpgmm", "promp"] and report["settings"]["learner"]["family"] == "tpgmm"
+    assert {f: s["family"] for f, s in report["settings"]["learner_by_family"].items()} == {"tpgmm": "tpgmm", "promp": "promp"}
     for name, block in report["tasks"].items():
         assert block["task"] == "maze" and name == f"maze/{block['learner']}"
         assert {r["learner"] for r in block["trials"]} == {block["learner"]} and len(block["trials"]) == 4
@@ -153,3 +155,74 @@ def test_the_settings_file_chooses_the_family_and_the_options_override_it(tmp_pa
     capsys.readouterr()
     assert main(["info", str(one), "--settings"]) == 0
     assert 'family = "promp"' in capsys.readouterr().out
+
+
+def test_an_option_of_the_other_family_is_refused_not_ignored(promp_session, tmp_path, capsys) -> None:
+    path, _ = promp_session
+    for argv, words in (
+        (["simulate", "--promp-basis", "5,10", "--out", str(tmp_path / "a.mcap"), "--unsigned"], "--promp-basis: an option of the promp learner"),
+        (["simulate", "--learner", "promp", "--k-range", "1,4", "--search", "scratch", "--out", str(tmp_path / "b.mcap"), "--unsigned"],
+         "--k-range, --search: an option of the tpgmm learner"),
+        (["rescore", str(path), "--search", "scratch", "--out", str(tmp_path / "c.mcap"), "--unsigned"], "--search: an option of the tpgmm"),
+        (["experiment", "--learner", "promp", "--k-grow", "0", "--quiet"], "--k-grow: an option of the tpgmm"),
+    ):
+        capsys.readouterr()
+        assert main(argv) == 2, argv
+        assert words in capsys.readouterr().err, argv
+    assert not list(tmp_path.iterdir())
+    # Both families run: each option reaches the one that reads it.
+    out = tmp_path / "both.json"
+    assert main(["experiment", "--learner", "tpgmm,promp", "--promp-basis", "6,9", "--k-grow", "0", "--rules", "entropy",
+                 "--sources", "expert", "--seeds", "0", "--points", "1", "--max-demos", "2", "--jobs", "1", "--quiet", "--json", str(out)]) == 0
+    by = json.loads(out.read_text())["settings"]["learner_by_family"]
+    assert by["promp"]["promp_basis"] == [6, 9] and by["tpgmm"]["k_grow"] == 0
+
+
+@pytest.mark.parametrize("forgery", ["not_positive_definite", "other_dimension"])
+def test_a_forged_fit_is_refused_by_view_and_export_with_a_sentence(promp_session, tmp_path, capsys, forgery) -> None:
+    """A re-chained copy whose last fit no ProMP of this task can have: view and the bag
+    export say which event and why (exit 2), write nothing and leave the file as it was."""
+    from lfdlog.store.writer import SessionWriter
+
+    path, _ = promp_session
+    events = list(SessionReader(path).events())
+    last = max(i for i, e in enumerate(events) if e.kind == "PrimitiveFitted")
+    fit = events[last]
+    m = len(fit.weight_mean)
+    if forgery == "not_positive_definite":
+        bad = fit.model_copy(update={"weight_cov": tuple(tuple(-1.0 * (i == j) for j in range(m)) for i in range(m))})
+    else:  # 2-D weights for the 3-D shelf
+        n = fit.n_basis
+        bad = fit.model_copy(update={"weight_mean": fit.weight_mean[: 2 * n],
+                                     "weight_cov": tuple(row[: 2 * n] for row in fit.weight_cov[: 2 * n])})
+    forged = tmp_path / "forged.mcap"
+    with SessionWriter(forged, events[0].session_id) as w:
+        for i, e in enumerate(events):
+            w.append((bad if i == last else e).model_copy(update={"seq": 0, "hash": "", "session_id": ""}), e.time_ns)
+    before = forged.read_bytes()
+    for argv, out in ((["view", str(forged), "--save"], tmp_path / "v.rrd"), (["export", str(forged), "--format", "rosbag2", "--out"], tmp_path / "bag")):
+        capsys.readouterr()
+        assert main([*argv, str(out)]) == 2
+        err = capsys.readouterr().err
+        assert f"fit at seq {fit.seq}" in err and "Traceback" not in err, err
+        assert not out.exists()
+    assert forged.read_bytes() == before
+
+
+def test_the_headset_feed_carries_a_primitive_fit(promp_session) -> None:
+    from bridges.headset.messages import page_message
+
+    path, _ = promp_session
+    fit = next(e for e in SessionReader(path).events() if e.kind == "PrimitiveFitted")
+    msg = json.loads(page_message(fit, 7))
+    assert msg["kind"] == "PrimitiveFitted" and msg["n_basis"] == fit.n_basis and msg["demo_ids"] == list(fit.demo_ids)
+    assert "weight_cov" not in msg  # the page gets what it shows, not the model
+
+
+def test_a_basis_range_beyond_the_tasks_time_base_is_refused() -> None:
+    from learner.assessment import check_for_task
+
+    short = SHELF.model_copy(update={"n_samples": 3})
+    with pytest.raises(ValueError, match="promp_basis starts at 5 basis functions, more than the task's 3 samples"):
+        check_for_task(LearnerSettings(family="promp"), short)
+    check_for_task(LearnerSettings(), short)  # a TP-GMM has no basis

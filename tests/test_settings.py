@@ -69,6 +69,10 @@ def test_a_version_2_header_reads_as_a_tp_gmm_and_a_newer_one_is_refused_as_newe
     v2.pop("robot", None), v2.pop("imported_from", None)
     header = decode(v2)
     assert header.schema_version == 3 and header.learner == LearnerSettings()
+    # The upcast writes the version 2 meaning out (not left to today's defaults, which may change).
+    from lfdlog.codec import upcast
+
+    assert {k: upcast(dict(v2))["learner"][k] for k in V2_LEARNER} == V2_LEARNER
     # A version 2 lfdlog reading a version 3 file says it is newer; so does this one of a version 4 header.
     with pytest.raises(NewerVersionError, match="SessionStarted schema version 4 is newer"):
         decode({**stored, "schema_version": 4})

@@ -274,3 +274,26 @@ def test_refusals_with_clear_messages(tmp_path) -> None:
         list(SessionReader(newer).events())
     with pytest.raises(InvalidInputError, match="no such session"):
         SessionReader(tmp_path / "missing.mcap")
+
+
+def test_an_event_of_a_newer_schema_is_refused_as_newer_not_called_damaged(tmp_path, monkeypatch, capsys) -> None:
+    """A header written by a newer lfdlog (schema version 4 here) is not damage: ``verify``
+    says to upgrade (exit 2), as for a newer file format, and never "DAMAGED"."""
+    from learner.tasks import builtin_task
+    from lfdlog.cli import main
+    from lfdlog.events import SessionEnded, SessionStarted
+    from lfdlog.mapping import session_header
+    from lfdlog.store.verdict import check_session
+
+    path = tmp_path / "future.mcap"
+    with monkeypatch.context() as m:
+        m.setattr(SessionStarted, "SCHEMA_VERSION", 4)  # what a newer lfdlog would write
+        with SessionWriter(path, "future01") as w:
+            w.append(session_header(builtin_task("maze")), time_ns=1)
+            w.append(SessionEnded(reason="done", n_demos=0), time_ns=2)
+    with pytest.raises(NewerVersionError, match="SessionStarted schema version 4 is newer"):
+        check_session(path)
+    capsys.readouterr()
+    assert main(["verify", str(path)]) == 2
+    err = capsys.readouterr().err
+    assert "newer than this lfdlog reads" in err and "upgrade lfdlog" in err and "DAMAGED" not in err.upper()

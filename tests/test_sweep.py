@@ -364,8 +364,10 @@ def test_the_learner_family_is_an_axis_and_a_tpgmm_cell_keeps_its_id(setup, clie
     fixed = [TaskInput("tiny.toml", task, "a" * 64)]
     assert sorted(c["cell_id"] for c in experiment_cells(old, fixed, {("tiny.toml", "expert", 0): "b" * 64})) == [
         "4117d34cd87550d03d84a6175daddbbe", "5863054368a2369f421eef09c1434950", "c36005edb7288aed724dd323a318750b"]
-    with pytest.raises(InvalidInputError, match="axes.search: it acts only with family 'tpgmm'"):
-        parse_spec(base + "family = ['tpgmm', 'promp']\nsearch = ['warm', 'scratch']\n", setup["root"])
+    for axis, values in (("search", "['warm', 'scratch']"), ("warm_at_cap", "['merge', 'stay']"), ("reproduction", "['time', 'density']"),
+                         ("bandwidth_scale", "[1, 4]"), ("k_range", "[[1, 4], [1, 8]]"), ("k_grow", "[0, 4]")):
+        with pytest.raises(InvalidInputError, match=f"axes.{axis}: it acts only with family 'tpgmm'"):
+            parse_spec(base + f"family = ['tpgmm', 'promp']\n{axis} = {values}\n", setup["root"])
 
 
 def test_a_part_changed_in_place_or_added_is_named_by_run_and_report(setup, client, tmp_path, capsys):

@@ -98,7 +98,9 @@ def run(args: argparse.Namespace) -> int:
         "settings": {
             "tasks": [t.name for t in tasks], "rules": args.rules, "sources": args.sources, "seeds": args.seeds,
             "max_demos": args.max_demos, "points": args.points, "learners": families,
-            "learner": s.learner.model_dump(mode="json"),
+            # the first family's settings (what one learner ran with), and each family's
+            "learner": learners[families[0]].model_dump(mode="json"),
+            "learner_by_family": {f: lrn.model_dump(mode="json") for f, lrn in learners.items()},
             "guidance": s.guidance.model_dump(mode="json"),
             "demo_source": {"timing": args.timing, "expert_style": args.expert_style},
         },

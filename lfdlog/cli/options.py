@@ -413,7 +413,23 @@ def settings_from_args(args: argparse.Namespace) -> Settings:
     guidance = settings_with(_DEFAULT_GUIDANCE, file_guidance, flags_guidance, where=f"{where} [guidance]")
     if "bandwidth_scale" in flags_learner and learner.reproduction != "situation":
         raise InvalidInputError("--bandwidth-scale applies to --reproduction situation only (the other reproductions have no kernel)")
+    check_family_flags(flags_learner, getattr(args, "families", None) or [learner.family])
     return Settings(task, learner, guidance)
+
+
+TPGMM_FLAGS = ("k_range", "k_grow", "search", "warm_at_cap", "reproduction", "bandwidth_scale")
+PROMP_FLAGS = ("promp_basis",)
+
+
+def check_family_flags(flags: dict, families: Sequence[str]) -> None:
+    """``InvalidInputError`` for a learner option given on the command line that none of
+    ``families`` reads (it would be recorded and have no effect)."""
+    for family, names in (("tpgmm", TPGMM_FLAGS), ("promp", PROMP_FLAGS)):
+        given = [n for n in names if n in flags]
+        if given and family not in families:
+            options = ", ".join("--" + n.replace("_", "-") for n in given)
+            raise InvalidInputError(f"{options}: an option of the {family} learner, and this runs {' and '.join(families)} "
+                                    f"(--learner {family} to use it)")
 
 
 def cache_from_args(args: argparse.Namespace) -> DemoCache:

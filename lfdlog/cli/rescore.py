@@ -60,6 +60,10 @@ def run(args: argparse.Namespace) -> int:
     flags_learner, flags_guidance = flag_layers(args)
     learner = {**file_learner, **flags_learner}
     guidance = {**file_guidance, **flags_guidance}
+    from ..store.reader import SessionReader
+    from .options import check_family_flags
+
+    check_family_flags(flags_learner, [learner.get("family") or SessionReader(args.src, warn=False).header().learner.family])
     refuse_source(args.out, args.src)
     refuse_existing(args.out)
     verdict = warn_unless_intact(args.src, "rescore")

@@ -286,7 +286,8 @@ def parse_spec(text: str, base: str | Path = ".", source: str = "spec") -> Sweep
                 axes[axis] = list(EXPERIMENT_DEFAULTS.get(axis, [20]))
         # An option that only acts with another's value: crossed with the others it repeats cells.
         for axis, needs, value in (("bandwidth_scale", "reproduction", "situation"), ("warm_at_cap", "search", "warm"),
-                                   *((a, "family", "tpgmm") for a in ("search", "reproduction", "k_range", "k_grow"))):
+                                   *((a, "family", "tpgmm") for a in ("search", "warm_at_cap", "reproduction", "bandwidth_scale",
+                                                                      "k_range", "k_grow"))):
             others = [v for v in axes.get(needs, []) if v != value]
             if len(axes.get(axis, [])) > 1 and others:
                 problems.append(f"axes.{axis}: it acts only with {needs} {value!r}; crossed with {needs} {others[0]!r} its "
