@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import fcntl
 import os
 from pathlib import Path
 
@@ -17,6 +18,7 @@ from .leak_guard import (  # noqa: F401 - pytest finds hooks by name in this mod
     pytest_runtest_protocol,
     pytest_runtest_teardown,
     pytest_sessionfinish,
+    pytest_testnodeready,
     pytest_unconfigure,
 )
 
@@ -44,13 +46,43 @@ def load_case(name: str) -> dict:
     return d
 
 
+# Under pytest-xdist (the README's `pytest -n 2`) the slowest files start first, so that no
+# worker is left with a long one at the end while the other idles (files go to workers whole,
+# in collection order: pyproject's addopts). Measured on a full run (issue: the suite's time),
+# slowest first; a file not named here keeps its place after them.
+SLOW_FIRST = (
+    "test_study_live.py", "test_sweep.py", "test_study.py", "test_live_launch.py", "test_long_demo.py",
+    "test_inputs.py", "test_arm.py", "test_bridges.py", "test_study_remote_hosts.py", "test_leak_guard.py",
+    "test_headset_browser.py", "test_experiment.py", "test_study_control.py", "test_viewer_web.py",
+    "test_roles_exit.py", "test_fuzz_cli.py", "test_tls.py", "test_replicates.py",
+)
+
+
+def pytest_collection_modifyitems(session: pytest.Session, config: pytest.Config, items: list[pytest.Item]) -> None:
+    if not hasattr(config, "workerinput"):  # a run in one process keeps pytest's order
+        return
+    rank = {name: i for i, name in enumerate(SLOW_FIRST)}
+    items.sort(key=lambda item: rank.get(item.path.name, len(rank)))  # stable: within a file, and the rest, as collected
+
+
 @pytest.fixture(scope="session")
-def maze_libraries(tmp_path_factory):
-    """The default maze's planner and expert demo libraries (built once per test run)."""
+def maze_libraries(tmp_path_factory, request):
+    """The default maze's planner and expert demo libraries (built once per test run: under
+    pytest-xdist into one cache folder of the run that the first worker builds and the
+    others, waiting on a lock, load; the cache links each entry into place, never rewrites)."""
     from learner.demos import LibrarySettings
     from learner.task import maze_task
     from lfdlog.demo_cache import DemoCache
 
-    cache = DemoCache(tmp_path_factory.mktemp("demo-cache"))
+    if hasattr(request.config, "workerinput"):
+        run = tmp_path_factory.getbasetemp().parent  # this run's, shared by its workers (popen-gwN below it)
+        folder = run / "demo-cache"
+        lock_path = run / "demo-cache.lock"
+    else:
+        folder = tmp_path_factory.mktemp("demo-cache")
+        lock_path = folder.parent / f"{folder.name}.lock"
+    cache = DemoCache(folder)
     task = maze_task()
-    return task, cache, {s: cache.library(task, LibrarySettings(source=s)) for s in ("planner", "expert")}
+    with open(lock_path, "w") as lock:
+        fcntl.flock(lock, fcntl.LOCK_EX)  # released when the file closes
+        return task, cache, {s: cache.library(task, LibrarySettings(source=s)) for s in ("planner", "expert")}
