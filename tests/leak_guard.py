@@ -13,7 +13,10 @@ after pytest's summary, until CI's limit. Here (hooks re-exported by tests/conft
   still alive are named with their stacks and the test in which they first appeared, the
   run fails, and the process exits even if such a thread never ends;
 - SIGTERM (``timeout`` in .ci/run) says which test was running and interrupts it, so its
-  finally blocks and fixtures still close what they opened.
+  finally blocks and fixtures still close what they opened. Under pytest-xdist (``-n 2``)
+  each worker does so for its own test; the controller, which runs none, passes the signal
+  on to its workers (``timeout`` signals the whole process group, a plain ``kill`` only the
+  controller) and lets them end the run.
 """
 
 from __future__ import annotations
@@ -99,6 +102,20 @@ def _close(records: list[Opened]) -> list[str]:
 _MAIN_PID = os.getpid()
 
 
+REPEAT_S = 5.0  # a second SIGTERM this soon is the same signal again (``timeout`` sends it to the pytest process, then to its group)
+WORKERS: dict[str, int] = {}  # under pytest-xdist, in the controller: worker id -> pid
+_TERMINATED: list[float] = []  # when this process took the run's SIGTERM
+
+
+@pytest.hookimpl(optionalhook=True)
+def pytest_testnodeready(node) -> None:
+    """xdist's controller: remember each worker's pid, to pass SIGTERM on to it."""
+    try:  # execnet's remote info, fetched (and kept) when xdist set the worker up
+        WORKERS[str(node.gateway.id)] = int(node.gateway._rinfo().pid)
+    except Exception:  # noqa: BLE001 - without it a plain kill of the controller ends the workers unnamed, as xdist does
+        pass
+
+
 def _on_sigterm(signum, frame) -> None:  # noqa: ARG001
     if os.getpid() != _MAIN_PID:
         # A forked child (a multiprocessing worker inherits this handler): a SIGTERM there
@@ -106,10 +123,29 @@ def _on_sigterm(signum, frame) -> None:  # noqa: ARG001
         signal.signal(signum, signal.SIG_DFL)
         os.kill(os.getpid(), signum)
         return
+    now = time.monotonic()
+    if _TERMINATED and now - _TERMINATED[-1] < REPEAT_S:
+        return  # already ending: a second interrupt would break the teardowns the first lets run
+    _TERMINATED.append(now)
     capman = STATE_CONFIG.pluginmanager.getplugin("capturemanager") if STATE_CONFIG else None
     if capman is not None:
         capman.suspend_global_capture(in_=True)
-    running = os.environ.get("PYTEST_CURRENT_TEST", "no test (between tests)")
+    if WORKERS:  # the xdist controller: the tests run in the workers, and they name them
+        told = []
+        for wid, pid in sorted(WORKERS.items()):
+            try:
+                os.kill(pid, signum)
+                told.append(f"{wid} (pid {pid})")
+            except ProcessLookupError:
+                pass
+        if told:
+            sys.stderr.write(f"\n=== terminated (signal {signum}): passed on to the workers {', '.join(told)}; each names its running test\n")
+            sys.stderr.flush()
+            return  # the workers end their tests; xdist then ends the run as interrupted
+    if STATE_CONFIG is not None and STATE_CONFIG.pluginmanager.hasplugin("dsession"):
+        running = "no test (the xdist controller, before its workers were up)"  # its PYTEST_CURRENT_TEST is inherited, not its own
+    else:
+        running = os.environ.get("PYTEST_CURRENT_TEST", "no test (between tests)")
     sys.stderr.write(f"\n=== terminated (signal {signum}) while running: {running}\n")
     faulthandler.dump_traceback(file=sys.stderr, all_threads=True)
     sys.stderr.flush()

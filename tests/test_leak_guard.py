@@ -10,15 +10,20 @@ import sys
 import time
 from pathlib import Path
 
+import pytest
+
 ROOT = Path(__file__).resolve().parent.parent
 LEAKS = Path(__file__).resolve().parent / "data" / "leaks"
 DEADLINE_S = 120.0  # the bound: the run ends within two minutes
 
 
-def _pytest(name: str, *extra: str, env: dict[str, str] | None = None) -> subprocess.Popen:
+def _pytest(name: str, *extra: str, env: dict[str, str] | None = None, group: bool = False) -> subprocess.Popen:
+    # Not the xdist worker's variables of the run that runs this test (when it runs under -n).
+    mine = {k: v for k, v in os.environ.items() if not k.startswith("PYTEST_XDIST")}
     return subprocess.Popen(
         [sys.executable, "-m", "pytest", "-q", "-p", "no:cacheprovider", *extra, str(LEAKS / name)],
-        cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True, env={**os.environ, **(env or {})},
+        cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True, env={**mine, **(env or {})},
+        start_new_session=group,  # a process group of its own, to be signalled as ``timeout`` does
     )
 
 
@@ -66,6 +71,27 @@ def test_sigterm_names_the_running_test_and_the_run_ends(tmp_path) -> None:
         time.sleep(0.05)
     assert marker.exists(), f"the hanging test never started:\n{proc.communicate()[0] if proc.poll() is not None else ''}"
     proc.send_signal(signal.SIGTERM)
+    out = _finish(proc)
+    assert proc.returncode != 0, out
+    assert "terminated (signal 15) while running: tests/data/leaks/hangs.py::test_hangs_with_a_session_open" in out, out
+    assert "left open" not in out, out
+
+
+@pytest.mark.parametrize("to", ["the controller", "the process group"])
+def test_under_xdist_sigterm_names_the_test_a_worker_runs_and_the_run_ends(tmp_path, to) -> None:
+    # The README runs the suite with -n 2: the test runs in a worker, not in the process CI's
+    # ``timeout`` started. A plain kill reaches only that controller (it passes it on);
+    # ``timeout`` signals the whole group (each process then takes it once).
+    marker = tmp_path / "running"
+    proc = _pytest("hangs.py", "-n", "2", env={"LFDLOG_HANG_MARKER": str(marker)}, group=True)
+    deadline = time.monotonic() + DEADLINE_S
+    while not marker.exists() and proc.poll() is None and time.monotonic() < deadline:
+        time.sleep(0.05)
+    assert marker.exists(), f"the hanging test never started:\n{proc.communicate()[0] if proc.poll() is not None else ''}"
+    if to == "the controller":
+        proc.send_signal(signal.SIGTERM)
+    else:
+        os.killpg(proc.pid, signal.SIGTERM)
     out = _finish(proc)
     assert proc.returncode != 0, out
     assert "terminated (signal 15) while running: tests/data/leaks/hangs.py::test_hangs_with_a_session_open" in out, out
