@@ -17,7 +17,7 @@ MAX_LINES = 300
 # The quick start, exactly as a newcomer copies it: the main job, then the whole test suite.
 MAIN_JOB = ("python3 -m venv .venv && .venv/bin/pip install -q -e . && id=$(date +%Y%m%d-%H%M%S) && "
             ".venv/bin/lfdlog simulate --session-id \"$id\" && .venv/bin/lfdlog info \"sessions/$id.mcap\"")
-TEST_SUITE = "python3 -m venv .venv && .venv/bin/pip install -q -e '.[dev]' && .venv/bin/python -m pytest -q"
+TEST_SUITE = "python3 -m venv .venv && .venv/bin/pip install -q -e '.[dev]' && .venv/bin/python -m pytest -q -n 2"
 
 
 def commands(parser: argparse.ArgumentParser, prefix: str = "lfdlog") -> set[str]:
