@@ -37,7 +37,9 @@ try:  # the guard must not make zenoh a requirement of the suite
 except ImportError:  # pragma: no cover
     zenoh = None  # type: ignore[assignment]
 
-JOIN_S = 10.0  # how long threads get to end after their sessions closed, in all
+# How long threads get to end after their sessions closed, in all; tests/test_leak_guard.py
+# sets less for the run it starts with a thread that never ends (it waits all of it).
+JOIN_S = float(os.environ.get("LFDLOG_LEAK_JOIN_S", "10"))
 
 
 @dataclass

@@ -46,7 +46,7 @@ def test_a_failed_test_that_leaves_its_session_open_ends_the_run_red() -> None:
 
 
 def test_a_thread_that_never_ends_is_named_and_the_run_still_exits() -> None:
-    proc = _pytest("leaked_thread.py")
+    proc = _pytest("leaked_thread.py", env={"LFDLOG_LEAK_JOIN_S": "1"})  # the thread never ends: the run waits all of it
     out = _finish(proc)
     assert proc.returncode == 1, out
     assert "1 passed" in out, out
