@@ -18,6 +18,7 @@ from .leak_guard import (  # noqa: F401 - pytest finds hooks by name in this mod
     pytest_runtest_protocol,
     pytest_runtest_teardown,
     pytest_sessionfinish,
+    pytest_testnodedown,
     pytest_testnodeready,
     pytest_unconfigure,
 )

@@ -223,6 +223,17 @@ def pytest_runtest_teardown(item, nextitem):
     return result
 
 
+FROM_WORKERS: list[str] = []  # under pytest-xdist, in the controller: what the workers' end-of-run checks found
+
+
+@pytest.hookimpl(optionalhook=True)
+def pytest_testnodedown(node, error) -> None:  # noqa: ARG001
+    """xdist's controller: a worker's end-of-run findings, sent with its end (a worker's
+    own terminal is not shown)."""
+    for line in getattr(node, "workeroutput", {}).get("leak_guard", []):
+        FROM_WORKERS.append(f"[worker {node.gateway.id}] {line}")
+
+
 def pytest_sessionfinish(session: pytest.Session, exitstatus: int) -> None:
     lines = _close(list(STATE.opened))
     deadline = time.monotonic() + JOIN_S
@@ -235,6 +246,10 @@ def pytest_sessionfinish(session: pytest.Session, exitstatus: int) -> None:
         if t is not main and not t.daemon and t.is_alive():
             stack = "".join(traceback.format_stack(frames[t.ident])) if t.ident in frames else "(no Python frame)\n"
             lines.append(f"non-daemon thread {t.name!r} still alive (first seen after {STATE.thread_seen.get(t.ident or 0, 'the last test')}):\n{stack}")
+    workeroutput = getattr(session.config, "workeroutput", None)
+    if workeroutput is not None:  # an xdist worker: sent to the controller with the worker's end
+        workeroutput["leak_guard"] = lines
+    lines = FROM_WORKERS + lines
     if lines:
         reporter = session.config.pluginmanager.getplugin("terminalreporter")
         text = "\n".join(lines)
