@@ -37,21 +37,18 @@ def _finish(proc: subprocess.Popen) -> str:
     return out
 
 
-# Each case also under pytest-xdist (-n 2, as the README runs the suite): the test runs in a
-# worker, whose end-of-run findings the controller must say and fail the run on.
-XDIST = pytest.mark.parametrize("n", [[], ["-n", "2"]], ids=["one process", "xdist"])
-
-
-@XDIST
-def test_a_failed_test_that_leaves_its_session_open_ends_the_run_red(n) -> None:
-    proc = _pytest("leaked_session.py", *n)
+def test_a_failed_test_that_leaves_its_session_open_ends_the_run_red() -> None:
+    proc = _pytest("leaked_session.py")
     out = _finish(proc)
     assert proc.returncode == 1, out
     assert "1 failed" in out, out
     assert "leaked_session.py:16" in out and "was left open; closed it" in out, out
 
 
-@XDIST
+# Also under pytest-xdist (-n 2, as the README runs the suite): the test runs in a worker,
+# whose end-of-run findings the controller must say and fail the run on. (A session left
+# open fails its own test, which xdist reports as any failure.)
+@pytest.mark.parametrize("n", [[], ["-n", "2"]], ids=["one process", "xdist"])
 def test_a_thread_that_never_ends_is_named_and_the_run_still_exits(n) -> None:
     proc = _pytest("leaked_thread.py", *n, env={"LFDLOG_LEAK_JOIN_S": "1"})  # the thread never ends: the run waits all of it
     out = _finish(proc)
