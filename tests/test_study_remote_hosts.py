@@ -116,6 +116,10 @@ def test_a_host_follower_joins_running_sessions_and_refuses_hostile_cursors():
     try:
         linked(runner, other)  # else the late joiner's query reaches nobody
         pub.publish(session_id="sess0001", state="running", **where)
+        # The queryable's declaration reaches the other peer after the link is up: on a loaded
+        # machine (seen once under -n 2) the follower's one query went to nobody before it did.
+        wait_until(lambda: any(r.ok is not None for r in other.get(pub.keys.current, timeout=5.0)),
+                   "the publisher's queryable, seen from the late joiner's peer")
         follower = StudyHostFollower(other, "s1", lambda keys, cursor: Host(keys), log=logs.append, name="robot")
         try:
             assert opened == ["sess0001"] and follower.current()[1] == "sess0001"  # joined late: asked the queryable
