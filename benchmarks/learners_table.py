@@ -3,6 +3,8 @@ file run with several tasks and ``--learner tpgmm,promp`` (issue 24, item 4).
 
     .venv/bin/python benchmarks/learners_table.py OUT.json [--anova]
 
+(OUT.json or OUT.json.gz; 2026-12-22's run is benchmarks/results/2026-12-22-learners.json.gz.)
+
 Per task/learner block and demo source: each rule's mean efficiency (the paper's
 measure: efficacy / demos at the stop), mean demos, the share of trials at the cap, the
 mean efficacy after 5 and after 10 demos (a trial that stopped earlier keeps its last
@@ -20,6 +22,7 @@ and its points as random effects).
 from __future__ import annotations
 
 import argparse
+import gzip
 import json
 import math
 import os
@@ -97,7 +100,9 @@ def main() -> None:
     ap.add_argument("json")
     ap.add_argument("--anova", action="store_true", help="the 2 x 2 JZS ANOVAs too (slow: a minute or more per block)")
     args = ap.parse_args()
-    data = json.loads(open(args.json).read())
+    opener = gzip.open if args.json.endswith(".gz") else open
+    with opener(args.json, "rt") as fh:
+        data = json.load(fh)
     cap = data["settings"]["max_demos"]
     for name, block in data["tasks"].items():
         print("\n".join(block_tables(name, block, cap)))
