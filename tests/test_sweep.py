@@ -206,7 +206,7 @@ def test_the_folder_refuses_another_spec_changed_inputs_a_second_writer_and_a_da
     quiet = {"progress": False, "say": lambda _m: None, "client": client, "cache_folder": setup["cache"]}
     other = setup["root"] / "other.toml"
     other.write_text(SPEC.replace("[1, 3, 1]", "[1, 4, 1]"))
-    with pytest.raises(InvalidInputError, match="holds a sweep of another spec"):
+    with pytest.raises(InvalidInputError, match="holds a sweep of another spec .*it differs in weights"):
         run_sweep(load_spec(other), out, **quiet)
     # Rows computed by other code (the learner changed since): a new folder, not a mix.
     code = out / "code.sha256"

@@ -184,3 +184,20 @@ def test_an_option_crossed_with_values_it_does_not_act_with_is_refused(tmp_path)
     # one value each, or only the value they act with: fine
     assert parse_spec(base + "reproduction = ['time', 'situation']\nbandwidth_scale = [4]\n", tmp_path)
     assert parse_spec(base + "reproduction = ['situation']\nbandwidth_scale = [1, 2, 4]\n", tmp_path)
+
+
+def test_a_folder_made_by_an_earlier_lfdlog_is_named_as_such(tmp_path) -> None:
+    """A spec file the folder was made with, read by a version with a new axis (here the
+    learner family): the refusal says the folder is an earlier lfdlog's, not "another spec"."""
+    import json
+
+    from lfdlog.sweep.results import _spec_difference
+
+    new = parse_spec(GOOD, tmp_path).canonical()
+    old = json.loads(new)
+    del old["axes"]["family"]  # what 0fb7b24 recorded for the same file
+    said = _spec_difference(json.dumps(old), new)
+    assert "axes the folder's record lacks (family ['tpgmm'])" in said and "earlier lfdlog" in said
+    other = json.loads(new)
+    other["axes"]["seed"] = [5]
+    assert _spec_difference(json.dumps(other), new) == "; it differs in seed"

@@ -26,6 +26,8 @@ can also re-write the list; the study's signed manifest is where keys come in.)
 
 from __future__ import annotations
 
+import json
+
 import fcntl
 import hashlib
 import os
@@ -104,11 +106,12 @@ class SweepFolder:
         fails to start leaves no record)."""
         target = self.path / SPEC
         if target.exists():
-            if target.read_text(encoding="utf-8") != canonical:
+            held = target.read_text(encoding="utf-8")
+            if held != canonical:
                 empty = "" if self.parts() else (f"; it holds no rows yet (its first run computed no cell), so removing it "
                                                  f"(rm -r {self.path}) loses nothing")
-                raise InvalidInputError(f"{self.path} holds a sweep of another spec ({target}): a sweep folder keeps one "
-                                        f"spec; choose a new --out, or run the spec it was made with{empty}")
+                raise InvalidInputError(f"{self.path} holds a sweep of another spec ({target}{_spec_difference(held, canonical)}): "
+                                        f"a sweep folder keeps one spec; choose a new --out, or run the spec it was made with{empty}")
             return False
         if not record:
             return False
@@ -280,3 +283,25 @@ def read_rows(path: str | Path) -> list[dict[str, Any]]:
               f"{' ...' if len(gone) > 3 else ''}): their cells are not in these rows (a re-run computes them again)", file=sys.stderr)
     rows = [r for p in parts for r in _read_part(p).to_pylist()]
     return sorted(rows, key=lambda r: r["cell_id"])
+
+
+def _spec_difference(held: str, new: str) -> str:
+    """How two canonical specs differ, for the refusal: the axes one has and the other
+    lacks (an axis an earlier lfdlog did not have, as this one reads the same file) or
+    holds other values of; "" when they cannot be read."""
+    try:
+        a, b = json.loads(held), json.loads(new)
+    except ValueError:
+        return ""
+    axes_a, axes_b = a.get("axes", {}), b.get("axes", {})
+    new_axes = sorted(set(axes_b) - set(axes_a))
+    parts = [f"this lfdlog reads the spec with axes the folder's record lacks ({', '.join(f'{k} {axes_b[k]}' for k in new_axes)}): "
+             "it was made by an earlier lfdlog"] if new_axes else []
+    other = sorted(k for k in set(axes_a) & set(axes_b) if axes_a[k] != axes_b[k])
+    other += sorted(k for k in ("kind", "points", "study", "phases", "write_sessions") if a.get(k) != b.get(k))
+    if other:
+        parts.append("it differs in " + ", ".join(other))
+    gone = sorted(set(axes_a) - set(axes_b))
+    if gone:
+        parts.append("the record has axes this lfdlog does not know (" + ", ".join(gone) + ")")
+    return "; " + "; ".join(parts) if parts else ""
