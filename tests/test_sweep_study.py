@@ -174,3 +174,24 @@ def test_a_sweep_never_writes_into_the_study_it_reads(study):
         with pytest.raises(InvalidInputError, match="overlaps the study folder|inside the sessions folder of the study"):
             run(spec(root, "in.toml", ""), out, client=None)
     assert sorted(p.name for p in (root / "st").rglob("*")) == before
+
+
+def test_a_study_re_scored_with_the_other_learner_family(study, client, tmp_path):
+    """family = ["promp"] re-scores every session with a ProMP: new fits, the same demos;
+    a cell without the axis has the id it had before the axis existed."""
+    from lfdlog.sweep.cells import rescore_cells, study_sessions
+    from lfdlog.sweep.spec import load_spec
+
+    root, shas = study
+    out = root / "promp"
+    s = run(spec(root, "p.toml", 'write_sessions = true\n[axes]\nfamily = ["promp"]\n'), out, client)
+    assert s.computed == 4 and not s.failed, s.failed
+    for r in read_rows(out):
+        assert r["family"] == "promp" and r["learner_family"] == "promp" and r["n_demos"] >= 1
+        events = list(SessionReader(out / "sessions" / r["session_file"]).events())
+        assert events[0].learner.family == "promp" and any(e.kind == "PrimitiveFitted" for e in events)
+        assert not any(e.kind == "ModelFitted" for e in events)
+    assert {p.name: sha(p) for p in (root / "st" / "sessions").glob("*.mcap")} == shas
+    same = load_spec(spec(root, "same2.toml", ""))
+    sid, sessions = study_sessions(same)
+    assert all("family" not in c for c in rescore_cells(same, sid, sessions))

@@ -149,6 +149,9 @@ def rescore_cells(spec: SweepSpec, study_id: str, sessions: list[SourceSession])
         for values in itertools.product(*(a[k] for k in a)):
             cell = {"kind": "rescore", "study": study_id, "file": s.path.name, "participant": s.participant, "group": s.group,
                     "phase": s.phase, "trial": s.trial, **dict(zip(a, values)), "source_sha256": s.sha256}
+            if cell.get("family", "") is None:
+                # The session's own learner (the axis left out): the cell keeps the id it had before the axis existed.
+                del cell["family"]
             cell["cell_id"] = cell_id(cell)
             cell["path"] = str(s.path)  # where a worker reads it; not part of the id (the content is)
             out.append(cell)

@@ -165,7 +165,7 @@ def run_cells(kind: str, cells: list[dict[str, Any]], context: Any, code: str | 
 
 def _changes(cell: dict[str, Any]) -> dict[str, Any]:
     """rescore's keyword arguments for a cell (None: keep the session's)."""
-    learner = {k: (tuple(cell[k]) if k == "k_range" else cell[k]) for k in ("k_range", "k_grow", "reg") if cell.get(k) is not None}
+    learner = {k: (tuple(cell[k]) if k == "k_range" else cell[k]) for k in ("k_range", "k_grow", "reg", "family") if cell.get(k) is not None}
     return {
         "weights": tuple(cell["weights"]) if cell.get("weights") is not None else None,
         "formula": cell.get("formula"), "rule": cell.get("rule"), "learner": learner or None,

@@ -25,7 +25,7 @@ EXPERIMENT_AXES = ("task", "source", "seed", "weights", "formula", "normalisatio
                    "search", "warm_at_cap", "reproduction", "bandwidth_scale", "family")
 SETTING_AXES = ("weights", "formula", "normalisation", "k_range", "k_grow", "reg", "max_demos",
                 "search", "warm_at_cap", "reproduction", "bandwidth_scale", "family")
-RESCORE_AXES = ("weights", "formula", "normalisation", "rule", "k_range", "k_grow", "reg")
+RESCORE_AXES = ("weights", "formula", "normalisation", "rule", "k_range", "k_grow", "reg", "family")
 
 
 def _label(v: Any) -> str:

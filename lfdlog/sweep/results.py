@@ -64,7 +64,7 @@ SCHEMAS = {
     "rescore": pa.schema(_COMMON + [
         ("study", _S), ("file", _S), ("participant", _S), ("group", _S), ("phase", _S), ("trial", _I),
         ("weights", pa.list_(_F)), ("formula", _S), ("normalisation", _S), ("rule", _S), ("k_range", pa.list_(_I)),
-        ("k_grow", _I), ("reg", _F), ("source_sha256", _S), ("simulated", _B), ("task_name", _S), ("session_seed", _I),
+        ("k_grow", _I), ("reg", _F), ("family", _S), ("source_sha256", _S), ("simulated", _B), ("task_name", _S), ("session_seed", _I),
         ("n_demos", _I), ("n_updates", _I), ("new_session", _S), ("session_file", _S),
         ("suggestions_before", pa.list_(_I)), ("suggestions_after", pa.list_(_I)), ("changed_suggestions", _I),
         ("efficacy_before", _F), ("efficacy_after", _F), ("efficiency_before", _F), ("efficiency_after", _F),

@@ -63,7 +63,7 @@ _DEFAULT = LearnerSettings()
 LEARNER_OPTION_AXES = ("search", "warm_at_cap", "reproduction", "bandwidth_scale", "family")
 EXPERIMENT_AXES = ("task", "rule", "source", "seed", "weights", "formula", "normalisation", "k_range", "k_grow", "reg", "max_demos",
                    *LEARNER_OPTION_AXES)
-RESCORE_AXES = ("weights", "formula", "normalisation", "rule", "k_range", "k_grow", "reg")
+RESCORE_AXES = ("weights", "formula", "normalisation", "rule", "k_range", "k_grow", "reg", "family")
 TOP_KEYS = {
     "experiment": {"kind", "description", "points", "max_demos", "axes"},
     "rescore": {"kind", "description", "study", "phases", "write_sessions", "axes"},
