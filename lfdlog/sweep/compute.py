@@ -218,6 +218,7 @@ def rescore_cell(cell: dict[str, Any], sessions_dir: str | None) -> dict[str, An
     eff = lambda xs: (xs[-1] / n if xs and n else None)  # noqa: E731
     return {
         **{k: v for k, v in cell.items() if k != "path"},
+        "family": cell.get("family"),  # the axis (None: as recorded; a cell's id leaves it out then)
         **settings_columns(learner_settings(ran.learner), guidance, ran.demo_source, proxy),
         "task_name": str(ran.task.get("name", "")), "session_seed": int(ran.seed),
         "simulated": "SIMULATED" in header.notes,  # lfdlog.study labels a simulated participant's sessions so
