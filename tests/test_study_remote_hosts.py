@@ -149,6 +149,45 @@ def test_a_host_follower_joins_running_sessions_and_refuses_hostile_cursors():
         runner.close()
 
 
+def test_a_host_that_started_before_the_run_joins_its_running_session():
+    """A host started before the run (its machine was up first): its first query reaches
+    nobody, and the run's first cursor is put as the run starts, before the host's retry
+    has linked the two (Zenoh retries a connect endpoint about every half second), so that
+    put is lost too. The run's liveliness token arriving with the link makes the host ask
+    again, and it joins the running session without waiting for the next cursor."""
+    from bridges.keys import StudyKeys
+    from bridges.net import open_session
+    from bridges.study.wire import CursorPublisher
+
+    port = free_port()
+    opened: list[str] = []
+
+    class Host:
+        def __init__(self, keys) -> None:
+            opened.append(keys.session)
+
+        def close(self) -> None:
+            pass
+
+    hostside = open_session([], [f"tcp/127.0.0.1:{port}"])  # the run is not there yet
+    follower = StudyHostFollower(hostside, "s3", lambda keys, cursor: Host(keys), log=lambda _m: None, name="robot")
+    runner = pub = None
+    try:
+        assert opened == [] and follower.current() == (None, None)  # nobody to ask yet
+        runner = open_session([f"tcp/127.0.0.1:{port}"], [])
+        pub = CursorPublisher(runner, StudyKeys("s3"))
+        pub.publish(session_id="sess0301", state="running", participant="P1", phase="baseline", trial=1, display="heatmap", task="maze")
+        wait_until(lambda: opened == ["sess0301"], "the host to join the running session once linked to the run")
+        assert follower.current()[1] == "sess0301"
+    finally:
+        follower.close()
+        if pub is not None:
+            pub.close()
+        for z in (hostside, runner):
+            if z is not None:
+                z.close()
+
+
 def test_hosts_leave_a_killed_runs_session_and_follow_the_resumed_run():
     """A killed run's hosts leave its session when its liveliness token goes; the resumed
     run counts its cursors from 1 again and is followed (newer by its start time), while a

@@ -45,12 +45,23 @@ class StudyHostFollower:
         # the run can tell two robot hosts in one session apart (Zenoh merges equal tokens).
         self.instance = f"{name}-{secrets.token_hex(4)}"
         self._instance_token = None
+        self._asks: list[threading.Thread] = []
         self.sub = zs.declare_subscriber(self.study.current, lambda s: self.on_cursor(s.payload.to_bytes()))
         # The run went away (killed, or its machine lost): leave its session; a resumed run's cursors bring the next.
-        self.runner_sub = zs.liveliness().declare_subscriber(self.study.runner, self._on_runner)
-        for reply in zs.get(self.study.current, timeout=5.0):  # joined late: where is the study now?
-            if reply.ok is not None:
-                self.on_cursor(reply.ok.payload.to_bytes())
+        # Its token appearing (now or later: history) says it is reachable: ask where the study is then too.
+        self.runner_sub = zs.liveliness().declare_subscriber(self.study.runner, self._on_runner, history=True)
+        self._ask()  # joined late: where is the study now?
+
+    def _ask(self) -> None:
+        """Query the run's current cursor (a late joiner's, or once the run becomes
+        reachable: a cursor put before this host was routed to the run is otherwise
+        missed until the next one)."""
+        try:
+            for reply in self.zs.get(self.study.current, timeout=5.0):
+                if reply.ok is not None:
+                    self.on_cursor(reply.ok.payload.to_bytes())
+        except zenoh.ZError:
+            pass  # the session closed meanwhile (close())
 
     def on_cursor(self, data: bytes) -> None:
         cursor = read_cursor(data, self.study, self.log, self.name)
@@ -80,6 +91,15 @@ class StudyHostFollower:
                 self.done.set()
 
     def _on_runner(self, sample) -> None:
+        if sample.kind == zenoh.SampleKind.PUT:
+            # Not on Zenoh's callback thread: a query there would wait on the thread that delivers its replies.
+            with self.lock:
+                if self._closed:
+                    return
+                ask = threading.Thread(target=self._ask, name=f"{self.name}-ask", daemon=True)
+                self._asks.append(ask)
+            ask.start()
+            return
         if sample.kind == zenoh.SampleKind.DELETE:
             with self.lock:
                 if self.host is not None:
@@ -112,3 +132,6 @@ class StudyHostFollower:
         with self.lock:
             self._closed = True
             self._close_host()
+            asks = list(self._asks)
+        for ask in asks:  # each query ends by its own timeout
+            ask.join(timeout=10.0)
