@@ -44,7 +44,7 @@ import numpy as np
 
 from .checks import as_finite_array, check_shape
 
-OVERLAP = 0.7  # neighbouring basis functions' overlap (Paraschos et al.; movement_primitives)
+OVERLAP = 0.7  # neighbouring basis functions' overlap (movement_primitives' convention for the width)
 RIDGE = 1e-10  # ridge of the per-demo regression, relative to the mean of diag(Phi^T Phi)
 MAX_BASIS = 200  # basis functions per dimension: beyond any path the time base can hold
 
