@@ -291,7 +291,7 @@ def test_an_event_of_a_newer_schema_is_refused_as_newer_not_called_damaged(tmp_p
         with SessionWriter(path, "future01") as w:
             w.append(session_header(builtin_task("maze")), time_ns=1)
             w.append(SessionEnded(reason="done", n_demos=0), time_ns=2)
-    with pytest.raises(NewerVersionError, match="SessionStarted schema version 4 is newer"):
+    with pytest.raises(NewerVersionError, match=r"future.mcap: seq 0: SessionStarted schema version 4 is newer"):
         check_session(path)
     capsys.readouterr()
     assert main(["verify", str(path)]) == 2

@@ -195,3 +195,13 @@ def test_a_study_re_scored_with_the_other_learner_family(study, client, tmp_path
     same = load_spec(spec(root, "same2.toml", ""))
     sid, sessions = study_sessions(same)
     assert all("family" not in c for c in rescore_cells(same, sid, sessions))
+
+
+def test_a_tpgmm_option_crossed_with_a_promp_re_scoring_is_refused(study):
+    from lfdlog.errors import InvalidInputError
+    from lfdlog.sweep.spec import load_spec
+
+    root, _ = study
+    with pytest.raises(InvalidInputError, match="axes.k_grow: it acts only with family 'tpgmm'"):
+        load_spec(spec(root, "x.toml", '[axes]\nfamily = ["tpgmm", "promp"]\nk_grow = [0, 4]\n'))
+    assert load_spec(spec(root, "y.toml", '[axes]\nfamily = ["tpgmm"]\nk_grow = [0, 4]\n'))

@@ -93,12 +93,13 @@ class StudyHostFollower:
     def _on_runner(self, sample) -> None:
         if sample.kind == zenoh.SampleKind.PUT:
             # Not on Zenoh's callback thread: a query there would wait on the thread that delivers its replies.
-            with self.lock:
+            with self.lock:  # started under the lock: close() never joins a thread not yet started
                 if self._closed:
                     return
+                self._asks = [a for a in self._asks if a.is_alive()]
                 ask = threading.Thread(target=self._ask, name=f"{self.name}-ask", daemon=True)
                 self._asks.append(ask)
-            ask.start()
+                ask.start()
             return
         if sample.kind == zenoh.SampleKind.DELETE:
             with self.lock:

@@ -60,15 +60,20 @@ def run(args: argparse.Namespace) -> int:
     flags_learner, flags_guidance = flag_layers(args)
     learner = {**file_learner, **flags_learner}
     guidance = {**file_guidance, **flags_guidance}
-    from ..store.reader import SessionReader
-    from .options import check_family_flags
-
-    check_family_flags(flags_learner, [learner.get("family") or SessionReader(args.src, warn=False).header().learner.family])
     refuse_source(args.out, args.src)
     refuse_existing(args.out)
     verdict = warn_unless_intact(args.src, "rescore")
     if verdict.status == DAMAGED and not args.allow_damaged:
         raise InvalidInputError(f"{args.src} is damaged: not re-scored (--allow-damaged re-scores what can be read)")
+    if flags_learner and not learner.get("family"):  # a learner option without a family: the session's must read it
+        from ..store.reader import SessionReader
+        from .options import check_family_flags
+
+        check_family_flags(flags_learner, [SessionReader(args.src, warn=False, skip_damaged=args.allow_damaged).header().learner.family])
+    elif flags_learner:
+        from .options import check_family_flags
+
+        check_family_flags(flags_learner, [learner["family"]])
     signer = signer_from_args(args)
     before = file_sha256(args.src)
     with tqdm(desc="re-scoring", unit="event", file=sys.stderr, disable=args.quiet) as bar:

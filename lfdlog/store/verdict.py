@@ -200,8 +200,8 @@ def check_session(path: str | Path) -> Verdict:
             if problem is None:
                 try:
                     decode(item.stored)
-                except NewerVersionError:
-                    raise  # written by a newer lfdlog: not damaged, unreadable here (said as such by the caller)
+                except NewerVersionError as exc:  # written by a newer lfdlog: not damaged, unreadable here
+                    raise NewerVersionError(f"{path}: seq {n}: {exc}") from None
                 except ValueError as exc:
                     problem = f"seq {n}: {exc}"
             if problem is None:

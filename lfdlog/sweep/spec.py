@@ -312,6 +312,11 @@ def parse_spec(text: str, base: str | Path = ".", source: str = "spec") -> Sweep
         for axis in names:
             if axis not in raw:
                 axes[axis] = [None]  # as recorded
+        # A TP-GMM option crossed with a ProMP re-scoring repeats its cells (a ProMP reads none of them).
+        for axis in ("k_range", "k_grow"):
+            if len(axes.get(axis, [])) > 1 and "promp" in axes.get("family", []):
+                problems.append(f"axes.{axis}: it acts only with family 'tpgmm'; crossed with family 'promp' its values would "
+                                f"compute the same cells: sweep {axis} in a spec whose family axis is ['tpgmm'] (or left out)")
         for v in axes.get("rule", []):
             if v is not None and v not in RULES:
                 problems.append(f"axes.rule: a re-scoring takes a rule name ({', '.join(RULES)}), got {v!r}")
