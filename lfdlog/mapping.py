@@ -172,6 +172,11 @@ def fit_event(update: Update, demo_ids: tuple[int, ...]) -> ModelFitted | Primit
     return primitive_fitted(update, demo_ids) if isinstance(update.model, ProMP) else model_fitted(update, demo_ids)
 
 
+def _finite_bic(update: Update) -> dict[str, float]:
+    """BIC per candidate tried (K, or a ProMP's basis count), non-finite scores left out."""
+    return {str(k): float(v) for k, v in update.bic.items() if np.isfinite(v)}
+
+
 def primitive_fitted(update: Update, demo_ids: tuple[int, ...]) -> PrimitiveFitted:
     """The fitted ProMP of ``update`` (BIC per basis count tried)."""
     m = update.model
@@ -179,7 +184,7 @@ def primitive_fitted(update: Update, demo_ids: tuple[int, ...]) -> PrimitiveFitt
     return PrimitiveFitted(
         demo_ids=demo_ids,
         n_basis=m.n_basis,
-        bic={str(k): float(v) for k, v in update.bic.items() if np.isfinite(v)},
+        bic=_finite_bic(update),
         weight_mean=tuple(m.weight_mean.tolist()),
         weight_cov=_nested(m.weight_cov),
         noise_var=m.noise_var,
@@ -194,7 +199,7 @@ def model_fitted(update: Update, demo_ids: tuple[int, ...]) -> ModelFitted:
     return ModelFitted(
         demo_ids=demo_ids,
         n_components=m.n_components,
-        bic={str(k): float(v) for k, v in update.bic.items() if np.isfinite(v)},
+        bic=_finite_bic(update),
         priors=tuple(m.priors_.tolist()),
         means=_nested(np.asarray(m.means_)),
         covariances=_nested(np.asarray(m.covariances_)),

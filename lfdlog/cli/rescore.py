@@ -17,7 +17,17 @@ import sys
 from learner.settings import AT_CAP, FAMILIES, SEARCHES
 from learner.tpgmm import REPRODUCTIONS
 
-from .options import add_guidance, add_key, add_settings_file, file_layers, flag_layers, k_range, positive_float, signer_from_args
+from .options import (
+    add_guidance,
+    add_key,
+    add_settings_file,
+    check_family_flags,
+    file_layers,
+    flag_layers,
+    k_range,
+    positive_float,
+    signer_from_args,
+)
 
 
 def register(sub: argparse._SubParsersAction) -> None:
@@ -65,15 +75,11 @@ def run(args: argparse.Namespace) -> int:
     verdict = warn_unless_intact(args.src, "rescore")
     if verdict.status == DAMAGED and not args.allow_damaged:
         raise InvalidInputError(f"{args.src} is damaged: not re-scored (--allow-damaged re-scores what can be read)")
-    if flags_learner and not learner.get("family"):  # a learner option without a family: the session's must read it
+    if flags_learner:  # a learner option: the family it runs with must read it (without --learner, the session's)
         from ..store.reader import SessionReader
-        from .options import check_family_flags
 
-        check_family_flags(flags_learner, [SessionReader(args.src, warn=False, skip_damaged=args.allow_damaged).header().learner.family])
-    elif flags_learner:
-        from .options import check_family_flags
-
-        check_family_flags(flags_learner, [learner["family"]])
+        family = learner.get("family") or SessionReader(args.src, warn=False, skip_damaged=args.allow_damaged).header().learner.family
+        check_family_flags(flags_learner, [family])
     signer = signer_from_args(args)
     before = file_sha256(args.src)
     with tqdm(desc="re-scoring", unit="event", file=sys.stderr, disable=args.quiet) as bar:
